@@ -1,0 +1,64 @@
+"""Agent registry: every agent, the action space it fits, and how to build it with or without DR2."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..config import apply_overrides
+from ..plugin import VARIANTS, DR2Config
+from .sac import TASK_OVERRIDES as SAC_TASK_OVERRIDES
+from .sac import SACAgent, SACConfig
+
+
+@dataclass(frozen=True)
+class AgentSpec:
+    cls: type
+    config: type
+    kind: str
+    """``continuous`` (DMC) or ``discrete`` (Atari)."""
+    description: str
+    task_overrides: dict
+
+
+AGENTS = {
+    "sac": AgentSpec(SACAgent, SACConfig, "continuous",
+                     "pixel SAC with random-shift augmentation (RAD/DrQ recipe, CURL hyper-parameters)",
+                     SAC_TASK_OVERRIDES),
+}
+
+VARIANT_HELP = {
+    "base": "the agent alone",
+    "dr2": "+ redundancy-reduction loss and meta-learned dimensional mask (full DR2)",
+    "dr2_no_rr": "+ mask only (paper's 'DR2 w/o RR' ablation)",
+    "dr2_no_mask": "+ redundancy-reduction loss only (paper's 'DR2 w/o dimensional mask')",
+}
+assert set(VARIANT_HELP) == set(VARIANTS)
+
+
+class UnknownAgentError(ValueError):
+    """An agent name not in :data:`AGENTS`, or an agent that does not fit the task's action space."""
+
+
+def agent_spec(name: str) -> AgentSpec:
+    if name not in AGENTS:
+        raise UnknownAgentError(f"unknown agent {name!r}; valid agents: {', '.join(AGENTS)}")
+    return AGENTS[name]
+
+
+def agent_config(name: str, task: str, agent_args: dict | None = None, batch_size: int | None = None):
+    """The agent's config for a task: paper defaults, per-task overrides, then the user's overrides."""
+    spec = agent_spec(name)
+    cfg = apply_overrides(spec.config(), spec.task_overrides.get(task, {}))
+    if batch_size is not None:
+        cfg = apply_overrides(cfg, {"batch_size": batch_size})
+    return apply_overrides(cfg, agent_args or {})
+
+
+def make_agent(name: str, env, variant: str = "base", agent_cfg=None, dr2_args: dict | None = None):
+    """Build agent ``name`` for ``env`` (which gives ``frame_shape``, ``frame_stack``, ``action_shape``)."""
+    spec = agent_spec(name)
+    if spec.kind != env.kind:
+        raise UnknownAgentError(f"agent {name!r} is for {spec.kind} actions but task {env.name!r} "
+                                f"has {env.kind} actions")
+    dr2_cfg = DR2Config.for_variant(variant, **(dr2_args or {}))
+    obs_shape = (env.frame_shape[0] * env.frame_stack, *env.frame_shape[1:])
+    return spec.cls(obs_shape, env.action_shape, agent_cfg or spec.config(), dr2_cfg)

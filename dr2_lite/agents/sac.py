@@ -1,0 +1,212 @@
+"""Pixel SAC with random-shift augmentation (the RAD/DrQ recipe), the base every DMC agent extends.
+
+One update, top to bottom (``SACAgent.update``):
+
+1. sample a batch, augment ``obs`` and ``next_obs`` (random shift, or CURL's random crop);
+2. TD target from the *target* encoder and target critic: ``r + gamma^n (min Q' - alpha log pi)``;
+3. critic (+ encoder) step on the TD loss, plus ``beta * L_RR`` when DR2 is on (Eq. 4, mask frozen);
+4. DR2 meta step: the mask from the TD loss only (Eq. 5-6);
+5. every 2 updates: actor and temperature on the (detached) masked representation;
+6. every 2 updates: soft target updates (Q 0.01, encoder 0.05, DR2's target projector).
+
+With DR2, ``z^A = projector(encoder(aug_1(obs)))`` and ``z^B = target_projector(target_encoder(aug_2(obs)))``,
+and the mask multiplies the 50-d representation that both the actor and the critic read.
+Hyper-parameters are CURL's / PlayVirtual's SAC (see ``SACConfig``).
+"""
+from __future__ import annotations
+
+import copy
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+from torch.func import functional_call
+
+from ..augment import augment, center_crop
+from ..nets import Actor, Critic, Encoder, soft_update
+from ..plugin import DR2, DR2Config
+
+
+@dataclass
+class SACConfig:
+    """SAC hyper-parameters (CURL ``train.py``/``curl_sac.py``; PlayVirtual ``DMControl/src/configs``)."""
+
+    batch_size: int = 512
+    """PlayVirtual's configs use 512 on all six tasks (CURL's cartpole script: 128)."""
+    lr: float = 1e-3
+    """Adam lr of actor, critic and encoder (CURL; PlayVirtual uses 2e-4 for cheetah_run)."""
+    alpha_lr: float = 1e-4
+    """Adam lr of log(alpha), with beta1 0.5 (CURL)."""
+    init_temperature: float = 0.1
+    gamma: float = 0.99
+    tau_q: float = 0.01
+    """Soft-update rate of the target Q heads (CURL)."""
+    tau_encoder: float = 0.05
+    """Soft-update rate of the target encoder (CURL)."""
+    actor_update_every: int = 2
+    target_update_every: int = 2
+    hidden_dim: int = 1024
+    feature_dim: int = 50
+    num_filters: int = 32
+    """CURL: 32; PlayVirtual's configs: 64."""
+    tanh_feature: bool = True
+    """LayerNorm + tanh feature (DrQ); CURL/PlayVirtual stop at LayerNorm."""
+    augmentation: str = "shift"
+    """``shift`` (DrQ/RAD, 84 px renders) or ``crop`` (CURL, 100 px renders cropped to 84)."""
+    n_step: int = 1
+    """n-step TD targets (1 in CURL/PlayVirtual; DrQ-v2 uses 3)."""
+
+    @property
+    def render_size(self) -> int:
+        return 100 if self.augmentation == "crop" else 84
+
+
+TASK_OVERRIDES = {"cheetah_run": {"lr": 2e-4}}  # PlayVirtual configs/cheetah_run.yaml:21,26,34
+
+
+@contextmanager
+def frozen(module: nn.Module):
+    """Temporarily stop gradients into ``module``'s parameters (e.g. the critic inside the actor loss)."""
+    params = [p for p in module.parameters() if p.requires_grad]
+    for p in params:
+        p.requires_grad_(False)
+    try:
+        yield
+    finally:
+        for p in params:
+            p.requires_grad_(True)
+
+
+class EncoderQ(nn.Module):
+    """``(obs, action, omega) -> (Q1, Q2)`` through encoder, mask and critic: the function of theta
+    whose TD loss is L_RL in DR2's meta step (evaluated with ``functional_call``)."""
+
+    def __init__(self, encoder: Encoder, critic: Critic):
+        super().__init__()
+        self.encoder, self.critic = encoder, critic
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor, omega: torch.Tensor):
+        return self.critic(self.encoder(obs) * omega, action)
+
+
+class SACAgent(nn.Module):
+    """Pixel SAC; ``dr2`` (a :class:`DR2Config`) turns it into SAC + DR2."""
+
+    def __init__(self, obs_shape: tuple[int, int, int], action_shape: tuple[int, ...], cfg: SACConfig,
+                 dr2: DR2Config | None = None):
+        super().__init__()
+        self.cfg = cfg
+        action_dim = int(np.prod(action_shape))
+        self.encoder = Encoder((obs_shape[0], 84, 84), cfg.feature_dim, cfg.num_filters, tanh=cfg.tanh_feature)
+        self.critic = Critic(cfg.feature_dim, action_dim, cfg.hidden_dim)
+        self.actor = Actor(cfg.feature_dim, action_dim, cfg.hidden_dim)
+        self.target_encoder = copy.deepcopy(self.encoder).requires_grad_(False)
+        self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
+        self.log_alpha = nn.Parameter(torch.tensor(float(np.log(cfg.init_temperature))))
+        self.target_entropy = -float(action_dim)
+        self.dr2 = DR2(cfg.feature_dim, dr2) if dr2 is not None else None
+        self.encoder_q = EncoderQ(self.encoder, self.critic)
+
+        theta = [*self.encoder.parameters(), *self.critic.parameters()]
+        if self.dr2 is not None:
+            theta += self.dr2.theta_parameters()
+        self.critic_optimizer = torch.optim.Adam(theta, lr=cfg.lr)
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
+        self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr, betas=(0.5, 0.999))
+        self.num_updates = 0
+
+    # ------------------------------------------------------------------ acting
+    def masked(self, h: torch.Tensor) -> torch.Tensor:
+        return h if self.dr2 is None else self.dr2.masked(h)
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        """Action in ``[-1, 1]^A`` for one stacked uint8 observation ``(k*C, H, W)``."""
+        x = center_crop(torch.from_numpy(obs)[None], 84)
+        action, _ = self.actor(self.masked(self.encoder(x)), deterministic=deterministic)
+        return action[0].numpy()
+
+    def optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        opts = {"critic": self.critic_optimizer, "actor": self.actor_optimizer, "alpha": self.alpha_optimizer}
+        if self.dr2 is not None and self.dr2.mask_optimizer is not None:
+            opts["mask"] = self.dr2.mask_optimizer
+        return opts
+
+    def get_extra_state(self):
+        return {"num_updates": self.num_updates, "dr2_updates": self.dr2.updates if self.dr2 else 0}
+
+    def set_extra_state(self, state):
+        self.num_updates = state["num_updates"]
+        if self.dr2 is not None:
+            self.dr2.updates = state["dr2_updates"]
+
+    # ------------------------------------------------------------------ learning
+    def update(self, replay, batch_size: int | None = None) -> dict[str, float]:
+        cfg, dr2 = self.cfg, self.dr2
+        batch = replay.sample(batch_size or cfg.batch_size, n_step=cfg.n_step, gamma=cfg.gamma)
+        n = batch["obs"].shape[0]
+        obs = augment(batch["obs"], cfg.augmentation)
+        next_obs = augment(batch["next_obs"], cfg.augmentation)
+        action, reward, discount = batch["action"], batch["reward"], batch["discount"]
+        use_rr = dr2 is not None and dr2.projector is not None
+
+        # TD target. One target-encoder pass also encodes the second view z^B of obs for DR2.
+        with torch.no_grad():
+            target_input = torch.cat([next_obs, augment(batch["obs"], cfg.augmentation)]) if use_rr else next_obs
+            h_target = self.target_encoder(target_input)
+            h_next = self.masked(h_target[:n])
+            next_action, next_log_prob = self.actor(h_next)
+            tq1, tq2 = self.target_critic(h_next, next_action)
+            alpha = self.log_alpha.exp()
+            target_q = reward + discount * (torch.min(tq1, tq2) - alpha * next_log_prob)
+
+        # Critic and encoder (Eq. 4: L_RL + beta * L_RR, mask frozen).
+        h = self.encoder(obs)
+        h_masked = self.masked(h)
+        q1, q2 = self.critic(h_masked, action)
+        critic_loss = F.mse_loss(q1, target_q) + F.mse_loss(q2, target_q)
+        logs = {"critic_loss": critic_loss.item(), "q_mean": q1.mean().item()}
+        loss = critic_loss
+        if use_rr:
+            rr, rr_logs = dr2.rr_loss(h, h_target[n:])
+            loss = loss + rr
+            logs.update(rr_logs)
+        self.critic_optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.critic_optimizer.step()
+
+        # DR2 meta step (Eq. 5-6): the mask from the TD loss alone, at the updated theta.
+        if dr2 is not None:
+            def rl_loss(params, logits):
+                mq1, mq2 = functional_call(self.encoder_q, params, (obs, action, dr2.mask_weights(logits)))
+                return F.mse_loss(mq1, target_q) + F.mse_loss(mq2, target_q)
+            logs.update(dr2.meta_step(rl_loss, dict(self.encoder_q.named_parameters())))
+
+        self.num_updates += 1
+        if self.num_updates % cfg.actor_update_every == 0:
+            logs.update(self._update_actor(h_masked.detach()))
+        if self.num_updates % cfg.target_update_every == 0:
+            soft_update(self.critic, self.target_critic, cfg.tau_q)
+            soft_update(self.encoder, self.target_encoder, cfg.tau_encoder)
+            if dr2 is not None:
+                dr2.update_target()
+        return logs
+
+    def _update_actor(self, h: torch.Tensor) -> dict[str, float]:
+        action, log_prob = self.actor(h)
+        with frozen(self.critic):
+            q1, q2 = self.critic(h, action)
+        alpha = self.log_alpha.exp().detach()
+        actor_loss = (alpha * log_prob - torch.min(q1, q2)).mean()
+        self.actor_optimizer.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        self.actor_optimizer.step()
+
+        alpha_loss = -(self.log_alpha * (log_prob.detach() + self.target_entropy)).mean()
+        self.alpha_optimizer.zero_grad(set_to_none=True)
+        alpha_loss.backward()
+        self.alpha_optimizer.step()
+        return {"actor_loss": actor_loss.item(), "alpha": alpha.item(), "entropy": -log_prob.mean().item()}

@@ -1,0 +1,80 @@
+"""Atomic, complete checkpoints: networks, optimisers, replay buffer, every RNG, and the loop's state.
+
+Layout of ``RUN/checkpoint/``: ``agent.pt`` (tensors only, loaded with ``weights_only=True``),
+``replay.npz`` and ``state.json``. A checkpoint is written to ``checkpoint.tmp/`` and renamed into
+place, so an interruption at any moment leaves either the old or the new checkpoint, never half of one.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+import torch
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint that cannot be read (truncated, corrupt, or from a different agent)."""
+
+
+def _fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def save_checkpoint(run_dir: Path, agent, replay, state: dict) -> None:
+    """Write ``agent`` (modules + optimisers), ``replay`` and the JSON-able ``state`` atomically."""
+    final, tmp, old = run_dir / "checkpoint", run_dir / "checkpoint.tmp", run_dir / "checkpoint.old"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    blob = {"agent": agent.state_dict(),
+            "optimizers": {k: o.state_dict() for k, o in agent.optimizers().items()},
+            "torch_rng": torch.get_rng_state()}
+    with open(tmp / "agent.pt", "wb") as f:
+        torch.save(blob, f)
+        f.flush()
+        os.fsync(f.fileno())
+    replay.save(tmp / "replay.npz")
+    with open(tmp / "state.json", "w") as f:
+        json.dump(state, f)
+        f.flush()
+        os.fsync(f.fileno())
+    _fsync_dir(tmp)
+    if final.exists():
+        shutil.rmtree(old, ignore_errors=True)
+        final.rename(old)
+    tmp.rename(final)
+    _fsync_dir(run_dir)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def checkpoint_dir(run_dir: Path) -> Path | None:
+    """The checkpoint to resume from, or None. Falls back to ``checkpoint.old`` if a rename was cut short."""
+    for name in ("checkpoint", "checkpoint.old"):
+        if (run_dir / name / "state.json").exists():
+            return run_dir / name
+    return None
+
+
+def load_checkpoint(path: Path, agent, replay) -> dict:
+    """Restore ``agent`` and ``replay`` from ``path`` in place; returns the saved loop state."""
+    try:
+        with open(path / "state.json") as f:
+            state = json.load(f)
+        blob = torch.load(path / "agent.pt", map_location="cpu", weights_only=True)
+        agent.load_state_dict(blob["agent"])
+        optimizers = agent.optimizers()
+        if set(optimizers) != set(blob["optimizers"]):
+            raise KeyError(f"optimisers {sorted(blob['optimizers'])} != {sorted(optimizers)}")
+        for name, opt in optimizers.items():
+            opt.load_state_dict(blob["optimizers"][name])
+        replay.load(path / "replay.npz")
+        torch.set_rng_state(blob["torch_rng"])
+    except Exception as err:  # any failure to read means the checkpoint cannot be trusted
+        raise CheckpointError(f"checkpoint {path} is unreadable ({type(err).__name__}: {err}); "
+                              f"move the run folder away or delete {path} to start over") from err
+    return state

@@ -1,0 +1,169 @@
+"""``python -m dr2_lite``: train, list agents and tasks, run the demo.
+
+Every bad input ends in one line on stderr and a non-zero exit, never a traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+STEP_NOTE = ("All step counts are ENVIRONMENT steps (simulator steps) = agent steps x action repeat, "
+             "as DMC-100k counts them: cartpole_swingup (action repeat 8) at 100000 env steps is 12500 "
+             "agent steps and updates.")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, not usage + traceback
+        self.exit(2, f"dr2_lite: error: {message} (see --help)\n")
+
+
+def _value(text: str):
+    try:
+        return json.loads(text)
+    except ValueError:
+        return text
+
+
+def _pairs(items: list[str], flag: str) -> dict:
+    out = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"{flag} takes KEY=VALUE, got {item!r}")
+        out[key.replace("-", "_")] = _value(value)
+    return out
+
+
+def _variant(args) -> str:
+    chosen = [v for v, on in (("dr2", args.dr2), ("dr2_no_rr", args.dr2_no_rr),
+                              ("dr2_no_mask", args.dr2_no_mask)) if on]
+    if len(chosen) > 1:
+        raise ValueError("choose at most one of --dr2, --dr2-no-rr, --dr2-no-mask")
+    return chosen[0] if chosen else "base"
+
+
+def _positive(text: str) -> int:
+    value = int(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="python -m dr2_lite", description="DR2 for pixel RL: train, evaluate, report.",
+                     epilog=STEP_NOTE)
+    parser.add_argument("--version", action="store_true", help="print the version and exit")
+    sub = parser.add_subparsers(dest="command", parser_class=_Parser)
+
+    t = sub.add_parser("train", help="train one agent on one task (resumes if interrupted)", epilog=STEP_NOTE)
+    t.add_argument("--agent", default="sac", help="agent name (see `agents`)")
+    t.add_argument("--task", default="cartpole_swingup", help="task name (see `tasks`)")
+    t.add_argument("--seed", type=int, default=1)
+    t.add_argument("--dr2", action="store_true", help="add DR2 (RR loss + meta-learned mask)")
+    t.add_argument("--dr2-no-rr", action="store_true", help="DR2 without the RR loss (ablation)")
+    t.add_argument("--dr2-no-mask", action="store_true", help="DR2 without the mask (ablation)")
+    t.add_argument("--budget", choices=("ci", "small", "full"), default=None,
+                   help="preset sizes (default: $DR2_BUDGET, else small)")
+    t.add_argument("--env-steps", type=_positive, help="training length in ENVIRONMENT steps")
+    t.add_argument("--eval-every", type=_positive, help="evaluate every N ENVIRONMENT steps")
+    t.add_argument("--eval-episodes", type=_positive, help="episodes per evaluation (paper: 10)")
+    t.add_argument("--init-agent-steps", type=int, help="random-action AGENT steps before updates")
+    t.add_argument("--batch-size", type=_positive)
+    t.add_argument("--threads", type=_positive, help="torch threads")
+    t.add_argument("--set", action="append", metavar="KEY=VALUE", help="override an agent config field")
+    t.add_argument("--dr2-set", action="append", metavar="KEY=VALUE",
+                   help="override a DR2Config field, e.g. meta_every=4")
+    t.add_argument("--out", help="run folder (default runs/AGENT-VARIANT/TASK/seedN)")
+    t.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    sub.add_parser("agents", help="list agents and DR2 variants")
+    sub.add_parser("tasks", help="list tasks")
+
+    d = sub.add_parser("demo", help="quick sac vs sac+DR2 on cartpole_swingup: table + PNG")
+    d.add_argument("--budget", choices=("ci", "small", "full"), default=None,
+                   help="default: $DR2_BUDGET, else ci (a pipeline demo, not a result)")
+    d.add_argument("--seeds", type=_positive, default=1)
+    d.add_argument("--out", default="runs/demo")
+    return parser
+
+
+def _train_config(args):
+    from .config import TrainConfig, budget
+
+    return TrainConfig(agent=args.agent, task=args.task, variant=_variant(args), seed=args.seed,
+                       budget=args.budget or budget(), env_steps=args.env_steps, eval_every=args.eval_every,
+                       eval_episodes=args.eval_episodes, init_agent_steps=args.init_agent_steps,
+                       batch_size=args.batch_size, agent_args=_pairs(args.set, "--set"),
+                       dr2_args=_pairs(args.dr2_set, "--dr2-set"), threads=args.threads)
+
+
+def cmd_train(args) -> int:
+    from .train import check_config, train
+
+    cfg = check_config(_train_config(args))
+    out = args.out or f"runs/{cfg.agent}-{cfg.variant}/{cfg.task}/seed{cfg.seed}"
+    train(cfg, out, progress=not args.no_progress)
+    print(f"done: {out}/eval.csv")
+    return 0
+
+
+def cmd_agents(_args) -> int:
+    from .agents import AGENTS, VARIANT_HELP
+
+    for name, spec in AGENTS.items():
+        print(f"{name:<20} [{spec.kind}] {spec.description}")
+    print("\nvariants (any agent): ")
+    for variant, text in VARIANT_HELP.items():
+        print(f"  {variant:<12} {text}")
+    return 0
+
+
+def cmd_tasks(_args) -> int:
+    from .envs import TASKS
+
+    for name, (_domain, _task, repeat) in TASKS.items():
+        print(f"{name:<20} action repeat {repeat}  ({1000 // repeat} agent steps per 1000-env-step episode)")
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from .config import budget
+    from .experiments import demo
+
+    demo(budget=args.budget or budget(default="ci"), seeds=args.seeds, out=Path(args.out))
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.version:
+        from . import __version__
+        print(__version__)
+        return 0
+    if args.command is None:
+        parser.print_help()
+        return 0
+    from .agents import UnknownAgentError
+    from .checkpoint import CheckpointError
+    from .config import ConfigError
+    from .envs import UnknownTaskError
+    from .gl import RenderBackendError
+    from .train import RunConflict, TrainingDiverged
+
+    handlers = {"train": cmd_train, "agents": cmd_agents, "tasks": cmd_tasks, "demo": cmd_demo}
+    try:
+        return handlers[args.command](args)
+    except (ConfigError, UnknownAgentError, UnknownTaskError, RunConflict, CheckpointError,
+            TrainingDiverged, RenderBackendError, ValueError) as err:
+        print(f"dr2_lite: error: {err}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("dr2_lite: interrupted; rerun the same command to resume from the last checkpoint", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,104 @@
+"""Run configuration and the ``ci | small | full`` budgets.
+
+One switch, ``DR2_BUDGET`` (or ``--budget``), sizes every experiment; the code path is the same at
+every budget. Step counts are **environment steps** (``env_step``) unless a name says ``agent``:
+an agent step is ``action_repeat`` env steps.
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+from dataclasses import dataclass, field
+
+BUDGETS = ("ci", "small", "full")
+
+# Per-budget defaults for TrainConfig fields left as None. ``full`` is the paper protocol
+# (PlayVirtual: 100k env steps, evaluation every 5000 env steps over 10 episodes, 1000 random agent
+# steps first). ``small`` is what this 2-core CPU affords for an honest small-budget experiment;
+# ``ci`` only exercises every code path.
+BUDGET_DEFAULTS = {
+    "ci": dict(env_steps=2000, eval_every=1000, eval_episodes=1, init_agent_steps=100, batch_size=32),
+    "small": dict(env_steps=40_000, eval_every=4000, eval_episodes=5, init_agent_steps=1000, batch_size=128),
+    "full": dict(env_steps=100_000, eval_every=5000, eval_episodes=10, init_agent_steps=1000, batch_size=None),
+}
+
+
+class ConfigError(ValueError):
+    """A configuration value that cannot work (bad budget, non-positive steps, ...)."""
+
+
+def budget(default: str = "small") -> str:
+    """The budget in force: ``$DR2_BUDGET`` if set, else ``default``; checked against :data:`BUDGETS`."""
+    value = os.environ.get("DR2_BUDGET", default).strip().lower() or default
+    if value not in BUDGETS:
+        raise ConfigError(f"DR2_BUDGET must be one of {', '.join(BUDGETS)}, got {value!r}")
+    return value
+
+
+@dataclass
+class TrainConfig:
+    """Everything that defines a training run. ``None`` fields take the budget's default."""
+
+    agent: str = "sac"
+    """Agent name from the registry (``python -m dr2_lite agents``)."""
+    task: str = "cartpole_swingup"
+    """Task name (``domain_task`` for DMC)."""
+    variant: str = "base"
+    """``base``, ``dr2``, ``dr2_no_rr`` or ``dr2_no_mask``."""
+    seed: int = 1
+    budget: str = field(default_factory=budget)
+    """``ci``, ``small`` or ``full``; sets the None fields below."""
+    env_steps: int | None = None
+    """Training length in ENVIRONMENT steps (= agent steps x action repeat), as DMC-100k counts."""
+    eval_every: int | None = None
+    """Evaluate every this many environment steps (and at the end)."""
+    eval_episodes: int | None = None
+    """Episodes per evaluation, deterministic actions (paper protocol: 10)."""
+    init_agent_steps: int | None = None
+    """AGENT steps of uniform random actions before updates start (CURL: 1000)."""
+    batch_size: int | None = None
+    """Update batch; None at the ``full`` budget means the agent's paper value."""
+    replay_size: int = 100_000
+    """Replay capacity in transitions (CURL/PlayVirtual: 100k)."""
+    agent_args: dict = field(default_factory=dict)
+    """Overrides of the agent's config dataclass fields."""
+    dr2_args: dict = field(default_factory=dict)
+    """Overrides of DR2Config fields (beta_rr, meta_every, meta_mode, ...)."""
+    threads: int | None = None
+    """torch intra-op threads; None keeps torch's default."""
+
+    def resolved(self) -> TrainConfig:
+        """A copy with the budget's defaults filled in, validated."""
+        if self.budget not in BUDGETS:
+            raise ConfigError(f"budget must be one of {', '.join(BUDGETS)}, got {self.budget!r}")
+        filled = {k: v for k, v in BUDGET_DEFAULTS[self.budget].items() if getattr(self, k) is None}
+        cfg = dataclasses.replace(self, **filled)
+        for name in ("env_steps", "eval_every", "eval_episodes", "replay_size"):
+            if getattr(cfg, name) <= 0:
+                raise ConfigError(f"{name} must be positive, got {getattr(cfg, name)}")
+        if cfg.init_agent_steps < 0:
+            raise ConfigError(f"init_agent_steps must be >= 0, got {cfg.init_agent_steps}")
+        if cfg.batch_size is not None and cfg.batch_size < 2:
+            raise ConfigError(f"batch_size must be >= 2, got {cfg.batch_size}")
+        return cfg
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TrainConfig:
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise ConfigError(f"unknown config keys: {', '.join(sorted(unknown))}")
+        return cls(**d)
+
+
+def apply_overrides(cfg, overrides: dict):
+    """``dataclasses.replace`` that names the valid fields when an override key is wrong."""
+    names = {f.name for f in dataclasses.fields(cfg)}
+    unknown = set(overrides) - names
+    if unknown:
+        raise ConfigError(f"unknown {type(cfg).__name__} field(s) {', '.join(sorted(unknown))}; "
+                          f"valid: {', '.join(sorted(names))}")
+    return dataclasses.replace(cfg, **overrides)

@@ -1,0 +1,34 @@
+"""Evaluation: full episodes with deterministic actions (the paper protocol: 10 episodes, mean action).
+
+Each evaluation episode is seeded from ``(seed, episode index)`` alone, so evaluating the same agent
+twice gives the same returns and evaluation never disturbs the training RNG streams.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .envs import FrameStack
+
+
+def run_episode(agent, env, seed: int, deterministic: bool = True, max_agent_steps: int | None = None) -> float:
+    """Return of one episode of ``agent`` in ``env`` started from seed ``seed``."""
+    env.seed(seed)
+    stack = FrameStack(env.frame_stack)
+    obs = stack.reset(env.reset())
+    total, steps = 0.0, 0
+    while True:
+        step = env.step(agent.act(obs, deterministic=deterministic))
+        total += step.reward
+        steps += 1
+        if step.last or (max_agent_steps is not None and steps >= max_agent_steps):
+            return total
+        obs = stack.push(step.frame)
+
+
+def evaluate(agent, env, episodes: int, seed: int = 0) -> np.ndarray:
+    """Returns of ``episodes`` evaluation episodes, shape ``(episodes,)``."""
+    agent.eval()
+    try:
+        return np.array([run_episode(agent, env, seed=seed * 1000 + i) for i in range(episodes)])
+    finally:
+        agent.train()

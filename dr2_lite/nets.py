@@ -1,0 +1,123 @@
+"""Networks shared by the agents: pixel ``Encoder``, tanh-Gaussian ``Actor``, twin-Q ``Critic``, ``mlp``.
+
+Architecture of the CURL / SAC-AE line (CURL ``encoder.py`` and ``curl_sac.py``): four 3x3 convs with
+strides 2,1,1,1, a linear trunk to a 50-d feature, LayerNorm (and tanh, as in DrQ); MLPs of 1024;
+orthogonal init for linear layers and delta-orthogonal init for convs.
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+
+def weight_init(m: nn.Module) -> None:
+    """Orthogonal init for Linear, delta-orthogonal (centre tap, ReLU gain) for Conv2d, zero biases (CURL)."""
+    if isinstance(m, nn.Linear):
+        nn.init.orthogonal_(m.weight.data)
+        if m.bias is not None:
+            m.bias.data.fill_(0.0)
+    elif isinstance(m, nn.Conv2d):
+        m.weight.data.fill_(0.0)
+        mid = m.weight.size(2) // 2
+        nn.init.orthogonal_(m.weight.data[:, :, mid, mid], nn.init.calculate_gain("relu"))
+        if m.bias is not None:
+            m.bias.data.fill_(0.0)
+
+
+def mlp(in_dim: int, hidden: int, out_dim: int, depth: int = 2) -> nn.Sequential:
+    """``depth`` hidden layers of width ``hidden`` with ReLU, then a linear output."""
+    layers, d = [], in_dim
+    for _ in range(depth):
+        layers += [nn.Linear(d, hidden), nn.ReLU(inplace=True)]
+        d = hidden
+    layers.append(nn.Linear(d, out_dim))
+    return nn.Sequential(*layers)
+
+
+class Encoder(nn.Module):
+    """Pixels ``(B, C, H, W)`` uint8 -> representation ``h (B, feature_dim)``.
+
+    Normalises ``x / 255 - 0.5`` inside (one fused pass), convs run channels-last, then
+    Linear -> LayerNorm (-> tanh). ``h`` is the representation DR2 masks.
+    """
+
+    def __init__(self, obs_shape: tuple[int, int, int], feature_dim: int = 50, num_filters: int = 32,
+                 num_layers: int = 4, tanh: bool = True):
+        super().__init__()
+        c, h, w = obs_shape
+        convs = [nn.Conv2d(c, num_filters, 3, stride=2)]
+        for _ in range(num_layers - 1):
+            convs.append(nn.Conv2d(num_filters, num_filters, 3, stride=1))
+        self.convs = nn.ModuleList(convs)
+        out_h = (h - 3) // 2 + 1 - 2 * (num_layers - 1)
+        out_w = (w - 3) // 2 + 1 - 2 * (num_layers - 1)
+        self.conv_dim = num_filters * out_h * out_w
+        self.trunk = nn.Linear(self.conv_dim, feature_dim)
+        self.norm = nn.LayerNorm(feature_dim)
+        self.tanh = tanh
+        self.feature_dim = feature_dim
+        self.apply(weight_init)
+        self.to(memory_format=torch.channels_last)
+
+    def forward_conv(self, obs: torch.Tensor) -> torch.Tensor:
+        x = torch.addcmul(torch.tensor(-0.5), obs.float(), torch.tensor(1.0 / 255.0))
+        x = x.contiguous(memory_format=torch.channels_last)
+        for conv in self.convs:
+            x = torch.relu(conv(x))
+        return x.flatten(1)
+
+    def forward_head(self, conv: torch.Tensor) -> torch.Tensor:
+        h = self.norm(self.trunk(conv))
+        return torch.tanh(h) if self.tanh else h
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.forward_head(self.forward_conv(obs))
+
+
+class Actor(nn.Module):
+    """Tanh-squashed Gaussian policy on a representation ``h (B, F)``; log-std squashed into [-10, 2]."""
+
+    LOG_STD_MIN, LOG_STD_MAX = -10.0, 2.0
+
+    def __init__(self, feature_dim: int, action_dim: int, hidden: int = 1024):
+        super().__init__()
+        self.net = mlp(feature_dim, hidden, 2 * action_dim)
+        self.apply(weight_init)
+
+    def forward(self, h: torch.Tensor, deterministic: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+        """Returns ``(action in [-1, 1], log_prob (B, 1))``; the mean action when ``deterministic``."""
+        mu, log_std = self.net(h).chunk(2, dim=-1)
+        if deterministic:
+            return torch.tanh(mu), torch.zeros_like(mu[:, :1])
+        log_std = torch.tanh(log_std)
+        log_std = self.LOG_STD_MIN + 0.5 * (self.LOG_STD_MAX - self.LOG_STD_MIN) * (log_std + 1)
+        noise = torch.randn_like(mu)
+        pre_tanh = mu + noise * log_std.exp()
+        action = torch.tanh(pre_tanh)
+        gaussian_log_prob = (-0.5 * noise.pow(2) - log_std).sum(-1, keepdim=True) \
+            - 0.5 * math.log(2 * math.pi) * mu.shape[-1]
+        # Change of variables for the tanh squashing (SAC, appendix C).
+        log_prob = gaussian_log_prob - torch.log(torch.relu(1 - action.pow(2)) + 1e-6).sum(-1, keepdim=True)
+        return action, log_prob
+
+
+class Critic(nn.Module):
+    """Twin Q-functions ``Q_1, Q_2 (h, a) -> (B, 1)`` (clipped double Q)."""
+
+    def __init__(self, feature_dim: int, action_dim: int, hidden: int = 1024):
+        super().__init__()
+        self.q1 = mlp(feature_dim + action_dim, hidden, 1)
+        self.q2 = mlp(feature_dim + action_dim, hidden, 1)
+        self.apply(weight_init)
+
+    def forward(self, h: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        ha = torch.cat([h, action], dim=-1)
+        return self.q1(ha), self.q2(ha)
+
+
+@torch.no_grad()
+def soft_update(net: nn.Module, target: nn.Module, tau: float) -> None:
+    """``target <- (1 - tau) * target + tau * net`` for every parameter (Polyak averaging)."""
+    torch._foreach_lerp_(list(target.parameters()), list(net.parameters()), tau)
