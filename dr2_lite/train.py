@@ -77,8 +77,7 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> Path:
     out = Path(out)
     if (out / "status.json").exists() and (out / "config.json").exists():
         _claim(out, cfg)
-        if progress:
-            print(f"{out}: run already finished; nothing to do")
+        print(f"{out}: run already finished; nothing to do")
         return out
     if cfg.threads:
         torch.set_num_threads(cfg.threads)

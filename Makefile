@@ -1,0 +1,19 @@
+# Two commands set everything up on a fresh machine (see README):
+#   make demo   install (.venv + Debian GL libraries if missing), then the quick DR2-vs-baseline run
+#   make test   install, then pytest over tests/ and nbval over every notebook at the ci budget
+PY := .venv/bin/python
+
+.PHONY: setup demo test clean-notebooks
+
+setup:
+	@bash scripts/setup.sh
+
+demo: setup
+	$(PY) -m dr2_lite demo
+
+test: setup
+	DR2_BUDGET=ci MPLBACKEND=Agg $(PY) -m pytest -q tests notebooks --nbval-lax \
+		--nbval-sanitize-with notebooks/sanitize.cfg --nbval-current-env
+
+clean-notebooks:
+	$(PY) -m jupyter nbconvert --clear-output --inplace notebooks/*.ipynb

@@ -1,0 +1,112 @@
+"""The real CLI at the ci budget: smoke runs, resume == uninterrupted, and bad input."""
+import json
+import os
+import subprocess
+import sys
+
+import pandas as pd
+import pytest
+
+# Small but real: 2 cartpole episodes (2000 env steps = 250 agent steps), updates from agent step 100.
+TRAIN = ["train", "--budget", "ci", "--task", "cartpole_swingup", "--seed", "3", "--env-steps", "2000",
+         "--eval-every", "1000", "--batch-size", "16", "--no-progress"]
+
+
+def cli(*args, env=None, check=True):
+    result = subprocess.run([sys.executable, "-m", "dr2_lite", *args], capture_output=True, text=True,
+                            env={**os.environ, **(env or {})}, timeout=600)
+    if check and result.returncode != 0:
+        raise AssertionError(f"exit {result.returncode}\n{result.stdout}\n{result.stderr}")
+    return result
+
+
+@pytest.fixture(scope="module")
+def base_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs") / "sac-base"
+    cli(*TRAIN, "--out", str(out))
+    return out
+
+
+def test_sac_smoke(base_run):
+    evals = pd.read_csv(base_run / "eval.csv")
+    assert list(evals["env_step"]) == [0, 1000, 2000]
+    assert set(evals[["agent", "variant", "task", "budget"]].iloc[0]) == {"sac", "base", "cartpole_swingup", "ci"}
+    train = pd.read_csv(base_run / "train.csv")
+    assert list(train["env_step"]) == [1000, 2000] and "critic_loss" in train
+    assert json.loads((base_run / "status.json").read_text())["finished"]
+
+
+def test_sac_dr2_smoke(tmp_path):
+    out = tmp_path / "sac-dr2"
+    cli(*TRAIN, "--dr2", "--env-steps", "1000", "--init-agent-steps", "100", "--out", str(out))
+    train = pd.read_csv(out / "train.csv")
+    for column in ("rr_loss", "rr_invariance", "rr_redundancy", "rr_mean_abs_offdiag", "meta_grad_norm",
+                   "mask_min", "mask_mean", "mask_max", "mask_below_half_max"):
+        assert column in train, column
+    assert (train["mask_mean"] != 0.5).all()  # the mask was updated
+
+
+def test_resume_after_kill_equals_uninterrupted(base_run, tmp_path):
+    out = tmp_path / "resumed"
+    crashed = cli(*TRAIN, "--out", str(out), env={"DR2_TEST_CRASH_AT_ENV_STEP": "1500"}, check=False)
+    assert crashed.returncode == 3  # died like kill -9, after the checkpoint at the 1000-step episode end
+    assert not (out / "status.json").exists()
+    cli(*TRAIN, "--out", str(out))
+    pd.testing.assert_frame_equal(pd.read_csv(out / "eval.csv"), pd.read_csv(base_run / "eval.csv"))
+    cols = ["env_step", "episode_return", "critic_loss"]
+    pd.testing.assert_frame_equal(pd.read_csv(out / "train.csv")[cols], pd.read_csv(base_run / "train.csv")[cols])
+
+
+def test_finished_run_is_not_redone(base_run):
+    before = (base_run / "eval.csv").read_text()
+    result = cli(*TRAIN, "--out", str(base_run))
+    assert "already finished" in result.stdout
+    assert (base_run / "eval.csv").read_text() == before
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--agent", "dqn"], "unknown agent"),
+    (["--task", "cartpole_balance"], "unknown DMC task"),
+    (["--env-steps", "0"], "positive"),
+    (["--env-steps", "-5"], "positive"),
+    (["--dr2", "--dr2-no-rr"], "at most one"),
+    (["--set", "lr"], "KEY=VALUE"),
+    (["--set", "learning_rate=1"], "unknown SACConfig field"),
+    (["--dr2", "--dr2-set", "meta_mode=exact"], "meta_mode"),
+])
+def test_bad_input_one_line_error(tmp_path, args, message):
+    result = cli(*TRAIN, "--out", str(tmp_path / "x"), *args, check=False)
+    assert result.returncode != 0
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0] and "Traceback" not in result.stderr, result.stderr
+
+
+def test_bad_budget_env(tmp_path):
+    result = cli(*TRAIN[:1], "--out", str(tmp_path / "x"), env={"DR2_BUDGET": "huge"}, check=False)
+    assert result.returncode == 1 and "DR2_BUDGET" in result.stderr
+
+
+def test_out_with_another_runs_config_is_refused(base_run):
+    before = (base_run / "eval.csv").read_text()
+    result = cli(*TRAIN, "--seed", "4", "--out", str(base_run), check=False)
+    assert result.returncode == 1 and "different run" in result.stderr and "seed" in result.stderr
+    assert (base_run / "eval.csv").read_text() == before
+
+
+def test_corrupt_checkpoint_is_refused(base_run, tmp_path):
+    out = tmp_path / "corrupt"
+    cli(*TRAIN, "--out", str(out), env={"DR2_TEST_CRASH_AT_ENV_STEP": "1500"}, check=False)
+    (out / "checkpoint" / "agent.pt").write_bytes(b"not a checkpoint")
+    result = cli(*TRAIN, "--out", str(out), check=False)
+    assert result.returncode == 1 and "unreadable" in result.stderr
+    assert (out / "checkpoint" / "agent.pt").read_bytes() == b"not a checkpoint"  # nothing destroyed
+
+
+def test_help_and_listings():
+    assert "ENVIRONMENT steps" in cli("train", "--help").stdout
+    agents = cli("agents").stdout
+    assert "sac" in agents and "dr2_no_mask" in agents
+    assert "cartpole_swingup" in cli("tasks").stdout
+    assert cli("--version").stdout.strip()
+    result = cli("fly", check=False)
+    assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1

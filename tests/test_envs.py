@@ -1,0 +1,70 @@
+"""DMC wrapper: shapes, action repeat, seeding, errors."""
+import numpy as np
+import pytest
+
+from dr2_lite.envs import TASKS, DMCEnv, FrameStack, UnknownTaskError, make_env
+
+
+@pytest.fixture(scope="module")
+def cartpole():
+    env = make_env("cartpole_swingup", seed=3)
+    yield env
+    env.close()
+
+
+def test_shapes_and_action_repeat(cartpole):
+    frame = cartpole.reset()
+    assert frame.shape == (3, 84, 84) and frame.dtype == np.uint8
+    assert cartpole.action_repeat == 8 and cartpole.action_shape == (1,)
+    steps = 0
+    while True:
+        step = cartpole.step(np.zeros(1, np.float32))
+        steps += 1
+        assert 0.0 <= step.reward <= 8.0  # at most 1 per env step, 8 env steps per agent step
+        assert not step.terminal
+        if step.last:
+            break
+    assert steps == 1000 // 8
+
+
+def test_seeding_reproduces_episodes():
+    a, b = make_env("cartpole_swingup", seed=5), make_env("cartpole_swingup", seed=5)
+    c = make_env("cartpole_swingup", seed=6)
+    fa, fb, fc = a.reset(), b.reset(), c.reset()
+    np.testing.assert_array_equal(fa, fb)
+    assert not np.array_equal(fa, fc)
+    action = np.array([0.7], np.float32)
+    np.testing.assert_array_equal(a.step(action).frame, b.step(action).frame)
+    state = a.get_state()
+    first = a.reset()
+    a.set_state(state)
+    np.testing.assert_array_equal(a.reset(), first)
+    for env in (a, b, c):
+        env.close()
+
+
+def test_unknown_task_lists_valid_ones():
+    with pytest.raises(UnknownTaskError, match="cartpole_swingup"):
+        DMCEnv("cartpole_balance")
+
+
+def test_bad_action_shape(cartpole):
+    cartpole.reset()
+    with pytest.raises(ValueError, match="shape"):
+        cartpole.step(np.zeros(3, np.float32))
+
+
+def test_all_paper_tasks_known():
+    paper = {"finger_spin", "cartpole_swingup", "reacher_easy", "cheetah_run", "walker_walk", "ball_in_cup_catch"}
+    assert paper <= set(TASKS)
+    assert {t: TASKS[t][2] for t in paper} == {"finger_spin": 2, "cartpole_swingup": 8, "reacher_easy": 4,
+                                              "cheetah_run": 4, "walker_walk": 2, "ball_in_cup_catch": 4}
+
+
+def test_frame_stack():
+    fs = FrameStack(3)
+    f0, f1 = np.zeros((3, 2, 2), np.uint8), np.ones((3, 2, 2), np.uint8)
+    assert fs.reset(f0).shape == (9, 2, 2)
+    obs = fs.push(f1)
+    np.testing.assert_array_equal(obs[:6], 0)
+    np.testing.assert_array_equal(obs[6:], 1)
