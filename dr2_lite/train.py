@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -116,7 +117,8 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> Path:
         bar.set_postfix_str(f"eval {returns.mean():.1f}", refresh=False)
 
     bar = tqdm(total=total_agent_steps * repeat, initial=resumed_at, unit=" env step", disable=not progress,
-               desc=f"{cfg.agent}/{cfg.variant} {cfg.task} s{cfg.seed}", dynamic_ncols=True)
+               desc=f"{cfg.agent}/{cfg.variant} {cfg.task} s{cfg.seed}", dynamic_ncols=True,
+               mininterval=0.5 if sys.stderr.isatty() else 30.0)
     stack = FrameStack(env.frame_stack)
     obs, sums, n_updates, t_start, ep_return = None, {}, 0, time.time(), 0.0
     if state["next_eval"] == 0:
