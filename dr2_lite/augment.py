@@ -63,7 +63,7 @@ def intensity(x: torch.Tensor, scale: float = 0.05) -> torch.Tensor:
     return x * (1.0 + scale * noise)
 
 
-AUGMENTATIONS = {"shift": random_shift, "crop": random_crop}
+AUGMENTATIONS = ("shift", "crop")  # names accepted by augment()
 
 
 def augment(x: torch.Tensor, kind: str, out_size: int = 84) -> torch.Tensor:
