@@ -22,6 +22,7 @@ from torch import nn
 from .mask import META_MODES, DimensionalMask, mask_meta_grad
 from .redundancy import cross_correlation, mean_abs_offdiag, rr_terms_from_c
 
+META_SCOPES = ("head", "all")
 VARIANTS = {
     "base": None,
     "dr2": dict(use_rr=True, use_mask=True),
@@ -60,10 +61,20 @@ class DR2Config:
     """'second_order' (exact, the paper), 'first_order', or 'finite_difference' (MetaMask's DARTS)."""
     fd_eps: float = 0.01
     """Finite-difference step r = fd_eps / ||v|| for meta_mode='finite_difference' (DARTS, MetaMask)."""
+    meta_scope: str = "head"
+    """Which of theta the trial step (Eq. 6) moves. 'all': every weight before the RL loss (encoder
+    convs included; the paper's theta_E). 'head': everything after the conv stack (trunk, LayerNorm,
+    critic), reading this update's conv features as constants: ~5x cheaper on CPU, our default."""
+    meta_batch: int | None = None
+    """Evaluate the meta objective on the first ``meta_batch`` samples of the batch (None: all)."""
 
     def __post_init__(self):
         if self.meta_mode not in META_MODES:
             raise ValueError(f"meta_mode must be one of {', '.join(META_MODES)}, got {self.meta_mode!r}")
+        if self.meta_scope not in META_SCOPES:
+            raise ValueError(f"meta_scope must be one of {', '.join(META_SCOPES)}, got {self.meta_scope!r}")
+        if self.meta_batch is not None and self.meta_batch < 2:
+            raise ValueError(f"meta_batch must be >= 2 or None, got {self.meta_batch}")
         if self.meta_every < 1:
             raise ValueError(f"meta_every must be >= 1, got {self.meta_every}")
         for name in ("beta_rr", "mask_lr", "meta_lr", "fd_eps", "target_tau"):

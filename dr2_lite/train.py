@@ -24,6 +24,7 @@ from .checkpoint import checkpoint_dir, load_checkpoint, save_checkpoint
 from .config import ConfigError, TrainConfig
 from .envs import FrameStack, make_env
 from .evaluate import evaluate
+from .perf import tune_allocator
 from .replay import ReplayBuffer
 from .results import CsvLog
 
@@ -82,6 +83,7 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> Path:
         return out
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
+    tune_allocator()
 
     env = make_env(cfg.task, seed=cfg.seed, image_size=acfg.render_size)
     eval_env = make_env(cfg.task, seed=cfg.seed + 10_000, image_size=acfg.render_size)

@@ -5,7 +5,8 @@ One update, top to bottom (``SACAgent.update``):
 1. sample a batch, augment ``obs`` and ``next_obs`` (random shift, or CURL's random crop);
 2. TD target from the *target* encoder and target critic: ``r + gamma^n (min Q' - alpha log pi)``;
 3. critic (+ encoder) step on the TD loss, plus ``beta * L_RR`` when DR2 is on (Eq. 4, mask frozen);
-4. DR2 meta step: the mask from the TD loss only (Eq. 5-6);
+4. DR2 meta step: the mask from the TD loss only (Eq. 5-6), by default with the trial step over the
+   weights after the conv stack (``DR2Config.meta_scope``);
 5. every 2 updates: actor and temperature on the (detached) masked representation;
 6. every 2 updates: soft target updates (Q 0.01, encoder 0.05, DR2's target projector).
 
@@ -81,15 +82,21 @@ def frozen(module: nn.Module):
 
 
 class EncoderQ(nn.Module):
-    """``(obs, action, omega) -> (Q1, Q2)`` through encoder, mask and critic: the function of theta
-    whose TD loss is L_RL in DR2's meta step (evaluated with ``functional_call``)."""
+    """``(x, action, omega) -> (Q1, Q2)`` through encoder, mask and critic: the function of theta whose
+    TD loss is L_RL in DR2's meta step (evaluated with ``functional_call``). ``x`` is pixels, or the
+    conv features when ``from_conv`` (DR2's ``meta_scope='head'``: the trial step skips the convs)."""
 
     def __init__(self, encoder: Encoder, critic: Critic):
         super().__init__()
         self.encoder, self.critic = encoder, critic
 
-    def forward(self, obs: torch.Tensor, action: torch.Tensor, omega: torch.Tensor):
-        return self.critic(self.encoder(obs) * omega, action)
+    def forward(self, x: torch.Tensor, action: torch.Tensor, omega: torch.Tensor, from_conv: bool = False):
+        h = self.encoder.forward_head(x) if from_conv else self.encoder(x)
+        return self.critic(h * omega, action)
+
+    def meta_parameters(self, scope: str) -> dict[str, torch.Tensor]:
+        """theta of the trial step: all weights, or (``head``) all but the conv stack's."""
+        return {k: v for k, v in self.named_parameters() if scope == "all" or not k.startswith("encoder.convs.")}
 
 
 class SACAgent(nn.Module):
@@ -164,7 +171,8 @@ class SACAgent(nn.Module):
             target_q = reward + discount * (torch.min(tq1, tq2) - alpha * next_log_prob)
 
         # Critic and encoder (Eq. 4: L_RL + beta * L_RR, mask frozen).
-        h = self.encoder(obs)
+        conv = self.encoder.forward_conv(obs)
+        h = self.encoder.forward_head(conv)
         h_masked = self.masked(h)
         q1, q2 = self.critic(h_masked, action)
         critic_loss = F.mse_loss(q1, target_q) + F.mse_loss(q2, target_q)
@@ -180,11 +188,7 @@ class SACAgent(nn.Module):
 
         # DR2 meta step (Eq. 5-6): the mask from the TD loss alone, at the updated theta.
         if dr2 is not None:
-            def rl_loss(params, logits):
-                mq1, mq2 = functional_call(self.encoder_q, params, (obs, action, dr2.mask_weights(logits)))
-                return F.mse_loss(mq1, target_q) + F.mse_loss(mq2, target_q)
-            logs.update(dr2.meta_step(rl_loss, dict(self.encoder_q.named_parameters())))
-
+            logs.update(self._meta_step(obs, conv, action, target_q))
         self.num_updates += 1
         if self.num_updates % cfg.actor_update_every == 0:
             logs.update(self._update_actor(h_masked.detach()))
@@ -194,6 +198,19 @@ class SACAgent(nn.Module):
             if dr2 is not None:
                 dr2.update_target()
         return logs
+
+    def _meta_step(self, obs, conv, action, target_q) -> dict[str, float]:
+        """DR2's Eq. 5-6 with L_RL = the critic's TD loss, on the first ``meta_batch`` samples."""
+        dr2 = self.dr2
+        m = dr2.cfg.meta_batch or obs.shape[0]
+        head = dr2.cfg.meta_scope == "head"
+        x = conv[:m].detach() if head else obs[:m]
+        action, target_q = action[:m], target_q[:m]
+
+        def rl_loss(params, logits):
+            q1, q2 = functional_call(self.encoder_q, params, (x, action, dr2.mask_weights(logits), head))
+            return F.mse_loss(q1, target_q) + F.mse_loss(q2, target_q)
+        return dr2.meta_step(rl_loss, self.encoder_q.meta_parameters(dr2.cfg.meta_scope))
 
     def _update_actor(self, h: torch.Tensor) -> dict[str, float]:
         action, log_prob = self.actor(h)
