@@ -86,6 +86,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="default: $DR2_BUDGET, else ci (a pipeline demo, not a result)")
     d.add_argument("--seeds", type=_positive, default=1)
     d.add_argument("--out", default="runs/demo")
+
+    m = sub.add_parser("summarize", help="collect run folders: eval_all.csv, final_scores.csv, learning_curve.png")
+    m.add_argument("runs", help="folder holding run folders (any depth)")
+    m.add_argument("--out", default=None, help="where to write (default: the runs folder)")
+    m.add_argument("--title", default=None)
+    m.add_argument("--random-episodes", type=_positive, default=10,
+                   help="episodes of the uniform-random policy drawn as the floor")
     return parser
 
 
@@ -136,6 +143,15 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def cmd_summarize(args) -> int:
+    from .experiments import summarize
+
+    out = Path(args.out or args.runs)
+    summarize(Path(args.runs), out, title=args.title, random_episodes=args.random_episodes)
+    print(f"wrote {out}/eval_all.csv, final_scores.csv, random_policy.csv, learning_curve.png")
+    return 0
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -153,11 +169,12 @@ def main(argv=None) -> int:
     from .gl import RenderBackendError
     from .train import RunConflict, TrainingDiverged
 
-    handlers = {"train": cmd_train, "agents": cmd_agents, "tasks": cmd_tasks, "demo": cmd_demo}
+    handlers = {"train": cmd_train, "agents": cmd_agents, "tasks": cmd_tasks, "demo": cmd_demo,
+                "summarize": cmd_summarize}
     try:
         return handlers[args.command](args)
     except (ConfigError, UnknownAgentError, UnknownTaskError, RunConflict, CheckpointError,
-            TrainingDiverged, RenderBackendError, ValueError) as err:
+            TrainingDiverged, RenderBackendError, ValueError, FileNotFoundError) as err:
         print(f"dr2_lite: error: {err}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

@@ -32,3 +32,29 @@ def evaluate(agent, env, episodes: int, seed: int = 0) -> np.ndarray:
         return np.array([run_episode(agent, env, seed=seed * 1000 + i) for i in range(episodes)])
     finally:
         agent.train()
+
+
+class RandomPolicy:
+    """Uniform random actions: the floor every learning curve is read against."""
+
+    def __init__(self, env, seed: int = 0):
+        self.env, self.rng = env, np.random.default_rng(seed)
+
+    def act(self, obs, deterministic: bool = True):
+        return self.env.random_action(self.rng)
+
+    def eval(self):
+        return self
+
+    train = eval
+
+
+def random_policy_returns(task: str, episodes: int, seed: int = 0) -> np.ndarray:
+    """Returns of a uniform random policy on ``task`` over ``episodes`` seeded episodes."""
+    from .envs import make_env
+
+    env = make_env(task, seed=seed)
+    try:
+        return evaluate(RandomPolicy(env, seed), env, episodes, seed=seed)
+    finally:
+        env.close()

@@ -5,9 +5,10 @@ from pathlib import Path
 
 import pandas as pd
 
-from .config import TrainConfig
+from .config import BUDGET_DEFAULTS, TrainConfig
 from .plots import learning_curves
 from .results import load_runs
+from .evaluate import random_policy_returns
 from .train import train
 
 
@@ -20,6 +21,35 @@ def final_scores(evals: pd.DataFrame) -> pd.DataFrame:
     return table.reset_index()
 
 
+def summarize(root: Path, out: Path | None = None, title: str | None = None,
+              random_episodes: int = 10) -> pd.DataFrame:
+    """Collect every run under ``root`` into ``out`` (default ``root``): ``eval_all.csv``,
+    ``final_scores.csv`` and ``learning_curve.png`` with a uniform-random policy's mean return as a
+    dashed floor (``random_policy.csv``). Prints and returns the final-score table."""
+    root = Path(root)
+    out = Path(out) if out is not None else root
+    out.mkdir(parents=True, exist_ok=True)
+    evals = load_runs(root)
+    evals.to_csv(out / "eval_all.csv", index=False)
+    table = final_scores(evals)
+    table.to_csv(out / "final_scores.csv", index=False)
+    floors = pd.DataFrame([{"task": task, "episodes": random_episodes,
+                            "mean_return": float(random_policy_returns(task, random_episodes).mean())}
+                           for task in sorted(evals["task"].unique())])
+    floors.to_csv(out / "random_policy.csv", index=False)
+    fig, ax = learning_curves(evals, title=title)
+    for row in floors.itertuples():
+        ax.axhline(row.mean_return, ls="--", color="grey", lw=1)
+        ax.annotate(f"random policy ({row.task})", (0, row.mean_return), textcoords="offset points",
+                    xytext=(2, 3), fontsize=8, color="grey")
+    fig.savefig(out / "learning_curve.png", dpi=120)
+    steps = ", ".join(sorted({f"{t}: {int(s)}" for t, s in table[["task", "env_step"]].itertuples(index=False)}))
+    print(f"\nFinal evaluation return (env steps = agent steps x action repeat; {steps}):")
+    print(table.to_string(index=False, float_format=lambda x: f"{x:.1f}"))
+    print("Uniform random policy: " + ", ".join(f"{r.task} {r.mean_return:.1f}" for r in floors.itertuples()))
+    return table
+
+
 def demo(budget: str = "ci", seeds: int = 1, out: Path = Path("runs/demo"), task: str = "cartpole_swingup",
          progress: bool = True) -> pd.DataFrame:
     """Train ``sac`` and ``sac + DR2`` on ``task``; print the final-score table, save CSV and PNG in ``out``."""
@@ -28,14 +58,8 @@ def demo(budget: str = "ci", seeds: int = 1, out: Path = Path("runs/demo"), task
         for seed in range(1, seeds + 1):
             cfg = TrainConfig(agent="sac", task=task, variant=variant, seed=seed, budget=budget)
             train(cfg, out / f"sac-{variant}" / task / f"seed{seed}", progress=progress)
-    evals = load_runs(out)
-    evals.to_csv(out / "eval_all.csv", index=False)
-    table = final_scores(evals)
-    table.to_csv(out / "final_scores.csv", index=False)
-    fig, _ = learning_curves(evals, title=f"sac vs sac+DR2, {task}, budget={budget}")
-    fig.savefig(out / "learning_curve.png", dpi=120)
-    print(f"\nFinal evaluation return ({task}, budget '{budget}', env steps = agent steps x action repeat):")
-    print(table.to_string(index=False, float_format=lambda x: f"{x:.1f}"))
+    table = summarize(out, title=f"sac vs sac+DR2, {task}, budget={budget}",
+                      random_episodes=BUDGET_DEFAULTS[budget]["eval_episodes"])
     if budget == "ci":
         print("\nThe 'ci' budget only checks that the pipeline runs; it says nothing about which agent is better.")
     print(f"\nwrote {out / 'final_scores.csv'} and {out / 'learning_curve.png'}")

@@ -145,10 +145,11 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> Path:
         bar.update(repeat)
 
         if state["agent_step"] > cfg.init_agent_steps:
-            logs = agent.update(replay, cfg.batch_size)
+            logs = agent.update(replay, cfg.batch_size, env_step=env_step)
             _check_finite(logs, env_step, out)
-            for k, v in logs.items():
-                sums[k] = sums.get(k, 0.0) + v
+            for k, v in logs.items():  # some logs (DR2's meta step) come only every few updates
+                total, count = sums.get(k, (0.0, 0))
+                sums[k] = (total + v, count + 1)
             n_updates += 1
         finished = state["agent_step"] >= total_agent_steps
         if env_step >= state["next_eval"] or finished:
@@ -160,7 +161,7 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> Path:
             train_log.append({**ident, "env_step": env_step, "agent_step": state["agent_step"],
                               "episode": state["episode"], "episode_return": ep_return, "budget": cfg.budget,
                               "updates": n_updates, "wall_s": round(elapsed, 2),
-                              **{k: v / n_updates for k, v in sums.items()}})
+                              **{k: total / count for k, (total, count) in sums.items()}})
             bar.set_postfix_str(f"return {ep_return:.1f}, {n_updates / max(elapsed, 1e-9):.2f} upd/s")
             obs, sums, n_updates, t_start = None, {}, 0, time.time()
         if (step.last and env_step >= state["next_checkpoint"]) or finished:

@@ -5,6 +5,8 @@ from dataclasses import dataclass
 
 from ..config import apply_overrides
 from ..plugin import VARIANTS, DR2Config
+from .curl import CURLAgent, CURLConfig
+from .playvirtual import PlayVirtualAgent, PlayVirtualConfig
 from .sac import TASK_OVERRIDES as SAC_TASK_OVERRIDES
 from .sac import SACAgent, SACConfig
 
@@ -23,6 +25,12 @@ AGENTS = {
     "sac": AgentSpec(SACAgent, SACConfig, "continuous",
                      "pixel SAC with random-shift augmentation (RAD/DrQ recipe, CURL hyper-parameters)",
                      SAC_TASK_OVERRIDES),
+    "curl": AgentSpec(CURLAgent, CURLConfig, "continuous",
+                      "CURL: SAC + contrastive InfoNCE between two random crops (momentum key encoder)",
+                      SAC_TASK_OVERRIDES),
+    "playvirtual": AgentSpec(PlayVirtualAgent, PlayVirtualConfig, "continuous",
+                             "PlayVirtual: SAC + K-step latent prediction + cycle-consistent virtual "
+                             "trajectories (the paper's DMC base)", SAC_TASK_OVERRIDES),
 }
 
 VARIANT_HELP = {

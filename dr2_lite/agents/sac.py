@@ -4,7 +4,9 @@ One update, top to bottom (``SACAgent.update``):
 
 1. sample a batch, augment ``obs`` and ``next_obs`` (random shift, or CURL's random crop);
 2. TD target from the *target* encoder and target critic: ``r + gamma^n (min Q' - alpha log pi)``;
-3. critic (+ encoder) step on the TD loss, plus ``beta * L_RR`` when DR2 is on (Eq. 4, mask frozen);
+3. critic (+ encoder) step on the TD loss, plus the base agent's auxiliary loss (none here; CURL's
+   InfoNCE, PlayVirtual's prediction and cycle losses in their files), plus ``beta * L_RR`` when DR2 is
+   on (Eq. 4, mask frozen);
 4. DR2 meta step: the mask from the TD loss only (Eq. 5-6), by default with the trial step over the
    weights after the conv stack (``DR2Config.meta_scope``);
 5. every 2 updates: actor and temperature on the (detached) masked representation;
@@ -116,14 +118,34 @@ class SACAgent(nn.Module):
         self.target_entropy = -float(action_dim)
         self.dr2 = DR2(cfg.feature_dim, dr2) if dr2 is not None else None
         self.encoder_q = EncoderQ(self.encoder, self.critic)
+        self.build_auxiliary(action_dim)
 
-        theta = [*self.encoder.parameters(), *self.critic.parameters()]
+        theta = [*self.encoder.parameters(), *self.critic.parameters(), *self.auxiliary_parameters()]
         if self.dr2 is not None:
             theta += self.dr2.theta_parameters()
         self.critic_optimizer = torch.optim.Adam(theta, lr=cfg.lr)
         self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
         self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr, betas=(0.5, 0.999))
         self.num_updates = 0
+
+    # ------------------------------------------------------------------ what a base agent adds
+    needs_second_view = False
+    """Whether :meth:`auxiliary_loss` reads the target encoder's view of a second augmentation of obs."""
+
+    def build_auxiliary(self, action_dim: int) -> None:
+        """Create the base agent's representation-learning modules (none for plain SAC)."""
+
+    def auxiliary_parameters(self) -> list[nn.Parameter]:
+        """Their parameters, trained with the encoder and critic (theta)."""
+        return []
+
+    def auxiliary_loss(self, h: torch.Tensor, h_view2: torch.Tensor | None, replay, env_step: int | None):
+        """The base agent's representation loss, added to the critic loss: ``(loss or None, logs)``.
+
+        ``h``: online representation of ``obs`` (with gradient); ``h_view2``: target encoder on a
+        second augmentation of ``obs`` (no gradient; None unless ``needs_second_view`` or DR2's RR).
+        """
+        return None, {}
 
     # ------------------------------------------------------------------ acting
     def masked(self, h: torch.Tensor) -> torch.Tensor:
@@ -151,7 +173,7 @@ class SACAgent(nn.Module):
             self.dr2.updates = state["dr2_updates"]
 
     # ------------------------------------------------------------------ learning
-    def update(self, replay, batch_size: int | None = None) -> dict[str, float]:
+    def update(self, replay, batch_size: int | None = None, env_step: int | None = None) -> dict[str, float]:
         cfg, dr2 = self.cfg, self.dr2
         batch = replay.sample(batch_size or cfg.batch_size, n_step=cfg.n_step, gamma=cfg.gamma)
         n = batch["obs"].shape[0]
@@ -159,10 +181,11 @@ class SACAgent(nn.Module):
         next_obs = augment(batch["next_obs"], cfg.augmentation)
         action, reward, discount = batch["action"], batch["reward"], batch["discount"]
         use_rr = dr2 is not None and dr2.projector is not None
+        second_view = use_rr or self.needs_second_view
 
-        # TD target. One target-encoder pass also encodes the second view z^B of obs for DR2.
+        # TD target. One target-encoder pass also encodes a second view of obs (DR2's z^B, CURL's key).
         with torch.no_grad():
-            target_input = torch.cat([next_obs, augment(batch["obs"], cfg.augmentation)]) if use_rr else next_obs
+            target_input = torch.cat([next_obs, augment(batch["obs"], cfg.augmentation)]) if second_view else next_obs
             h_target = self.target_encoder(target_input)
             h_next = self.masked(h_target[:n])
             next_action, next_log_prob = self.actor(h_next)
@@ -178,6 +201,10 @@ class SACAgent(nn.Module):
         critic_loss = F.mse_loss(q1, target_q) + F.mse_loss(q2, target_q)
         logs = {"critic_loss": critic_loss.item(), "q_mean": q1.mean().item()}
         loss = critic_loss
+        aux, aux_logs = self.auxiliary_loss(h, h_target[n:] if second_view else None, replay, env_step)
+        if aux is not None:
+            loss = loss + aux
+            logs.update(aux_logs)
         if use_rr:
             rr, rr_logs = dr2.rr_loss(h, h_target[n:])
             loss = loss + rr
