@@ -87,6 +87,10 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--seeds", type=_positive, default=1)
     d.add_argument("--out", default="runs/demo")
 
+    b = sub.add_parser("bench", help="measure update, env and replay speeds here, as ratios to a reference update")
+    b.add_argument("--quick", action="store_true", help="a reduced set, under a minute")
+    b.add_argument("--json", default=None, help="also write the report (JSON) here")
+
     m = sub.add_parser("summarize", help="collect run folders: eval_all.csv, final_scores.csv, learning_curve.png")
     m.add_argument("runs", help="folder holding run folders (any depth)")
     m.add_argument("--out", default=None, help="where to write (default: the runs folder)")
@@ -152,6 +156,12 @@ def cmd_summarize(args) -> int:
     return 0
 
 
+def cmd_bench(args) -> int:
+    from .bench import main as bench_main
+
+    return bench_main(args)
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -170,7 +180,7 @@ def main(argv=None) -> int:
     from .train import RunConflict, TrainingDiverged
 
     handlers = {"train": cmd_train, "agents": cmd_agents, "tasks": cmd_tasks, "demo": cmd_demo,
-                "summarize": cmd_summarize}
+                "summarize": cmd_summarize, "bench": cmd_bench}
     try:
         return handlers[args.command](args)
     except (ConfigError, UnknownAgentError, UnknownTaskError, RunConflict, CheckpointError,

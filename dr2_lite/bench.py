@@ -1,0 +1,254 @@
+"""``python -m dr2_lite bench``: how fast every part of the pipeline runs on this machine, in one run.
+
+Machines are noisy, so every timed setting is also given relative to a reference measured in the same
+run: update speeds relative to the plain DrQ-v2-style update in ``benchmarks/reference_update.py``
+at the same batch (``update_ratio``), DR2 variants relative to their base agent (``dr2_cost_ratio`` =
+base updates/s / variant updates/s, i.e. how many base updates one DR2 update costs).
+
+Measured: updates/s of every DMC agent with and without DR2 (``meta_every`` 1 and 4, each
+``meta_mode``, both ``meta_scope``\\ s) at the CPU preset's batch (128) and the paper's (512); env
+steps/s per task (render included) and Atari agent steps/s; where a training iteration's time goes
+(env step, replay sampling, augmentation, update); achieved GFLOP/s of the update against a dense
+matmul measured in the same run; peak resident memory of a 100k-env-step DMC replay and a
+100k-agent-step Atari replay. ``--quick`` runs a reduced set in under a minute.
+"""
+from __future__ import annotations
+
+import importlib.util
+import json
+import platform
+import resource
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
+from .agents import AGENTS
+from .augment import augment
+from .envs import TASKS, make_env
+from .perf import tune_allocator
+from .plugin import DR2Config
+from .replay import ReplayBuffer
+
+REFERENCE = Path(__file__).resolve().parent.parent / "benchmarks" / "reference_update.py"
+
+DR2_SETTINGS = {
+    "base": None,
+    "dr2": {},
+    "dr2 meta_every=4": {"meta_every": 4},
+    "dr2 first_order": {"meta_mode": "first_order"},
+    "dr2 finite_difference": {"meta_mode": "finite_difference"},
+    "dr2 meta_scope=all": {"meta_scope": "all"},
+    "dr2_no_mask (RR only)": {"use_mask": False},
+}
+
+
+def _reference_module():
+    if not REFERENCE.is_file():
+        raise FileNotFoundError(f"{REFERENCE} not found: `bench` runs from a source checkout")
+    spec = importlib.util.spec_from_file_location("reference_update", REFERENCE)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _rate(fn, n: int, warmup: int = 2) -> float:
+    """Calls per second of ``fn`` over ``n`` calls after ``warmup`` untimed ones."""
+    for _ in range(warmup):
+        fn()
+    start = time.perf_counter()
+    for _ in range(n):
+        fn()
+    return n / (time.perf_counter() - start)
+
+
+def _flops(fn) -> float:
+    with FlopCounterMode(display=False) as counter:
+        fn()
+    return float(counter.get_total_flops())
+
+
+def filled_replay(transitions: int, frame_shape=(3, 84, 84), episode: int = 125, action_shape=(1,),
+                  action_dtype=np.float32) -> ReplayBuffer:
+    """A replay buffer holding ``transitions`` random-pixel transitions in episodes of ``episode``."""
+    rng = np.random.default_rng(0)
+    buf = ReplayBuffer(transitions + transitions // episode + 2, frame_shape, action_shape,
+                       3 if frame_shape[0] == 3 else 4, action_dtype)
+    frame = rng.integers(0, 255, frame_shape, dtype=np.uint8)
+    buf.start_episode(frame)
+    for t in range(transitions):
+        end = (t + 1) % episode == 0
+        buf.add(np.zeros(action_shape, action_dtype), 0.0, frame, episode_end=end)
+        if end and t + 1 < transitions:
+            buf.start_episode(frame)
+    return buf
+
+
+def matmul_peak(n: int = 2048, reps: int = 5) -> float:
+    """Dense fp32 matmul GFLOP/s: the practical peak the update is compared with."""
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    return 2 * n ** 3 * _rate(lambda: a @ b, reps) / 1e9
+
+
+def reference_speed(batch: int, n: int) -> tuple[float, float]:
+    """(updates/s, GFLOP per update) of the plain reference update."""
+    ref = _reference_module()
+    torch.manual_seed(0)
+    model, data = ref.ReferenceSAC(), ref.random_batch(batch)
+    return _rate(lambda: model.update(*data), n), _flops(lambda: model.update(*data)) / 1e9
+
+
+def agent_speed(name: str, dr2: dict | None, batch: int, replays: dict, n: int) -> tuple[float, float]:
+    """(updates/s, GFLOP per update) of agent ``name`` (with DR2 settings ``dr2``, None = base)."""
+    spec = AGENTS[name]
+    cfg = spec.config(batch_size=batch)
+    torch.manual_seed(0)
+    agent = spec.cls((9, 84, 84), (1,), cfg, None if dr2 is None else DR2Config(**dr2))
+    replay = replays[cfg.render_size]
+    step = iter(range(10 ** 9))
+    update = lambda: agent.update(replay, env_step=60_000 + next(step))  # noqa: E731 (after PlayVirtual's warm-up)
+    return _rate(update, n), _flops(update) / 1e9
+
+
+def agent_steps_per_s(env, agent_steps: int) -> float:
+    """Agent steps/s of ``env`` alone with uniform random actions (render included)."""
+    env.reset()
+    rng = np.random.default_rng(0)
+    start = time.perf_counter()
+    for _ in range(agent_steps):
+        if env.step(env.random_action(rng)).last:
+            env.reset()
+    return agent_steps / (time.perf_counter() - start)
+
+
+def env_speed(task: str, agent_steps: int) -> float:
+    """Env steps/s (agent steps x action repeat) of a DMC task, render included."""
+    env = make_env(task, seed=0)
+    try:
+        return agent_steps_per_s(env, agent_steps) * env.action_repeat
+    finally:
+        env.close()
+
+
+def iteration_breakdown(task: str, agent: str, batch: int, replays: dict, n: int) -> dict:
+    """Seconds per training iteration (1 agent step + 1 update) spent in each part, and fractions."""
+    env_rate = env_speed(task, max(n, 10)) / TASKS[task][2]  # agent steps/s
+    spec = AGENTS[agent]
+    cfg = spec.config(batch_size=batch)
+    replay = replays[cfg.render_size]
+    sample = 1.0 / _rate(lambda: replay.sample(batch), n)
+    batch_obs = replay.sample(batch)["obs"]
+    aug = 2.0 / _rate(lambda: augment(batch_obs, cfg.augmentation), n)  # obs and next_obs
+    update = 1.0 / agent_speed(agent, None, batch, replays, n)[0]
+    parts = {"env_step": 1.0 / env_rate, "replay_sample": sample, "augmentation": aug,
+             "update_rest": max(update - sample - aug, 0.0)}
+    total = sum(parts.values())
+    return {"seconds": {k: round(v, 5) for k, v in parts.items()},
+            "fraction": {k: round(v / total, 3) for k, v in parts.items()},
+            "env_replay_aug_fraction": round((parts["env_step"] + sample + aug) / total, 3)}
+
+
+def replay_memory(transitions: int, frame_shape: tuple[int, ...], action_shape, action_dtype) -> dict:
+    """Frame-array size and the process's peak-RSS increase while filling a replay buffer."""
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    buf = filled_replay(transitions, frame_shape, action_shape=action_shape, action_dtype=action_dtype)
+    after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    out = {"transitions": transitions, "frames_MB": round(buf.frames.nbytes / 2 ** 20, 1),
+           "peak_rss_increase_MB": round((after - before) / 1024, 1)}
+    del buf
+    return out
+
+
+def bench(quick: bool = False, log=print) -> dict:
+    """Run every measurement; returns the report dict (see the module docstring)."""
+    tune_allocator()
+    n_upd = 3 if quick else 8
+    batches = [32] if quick else [128, 512]
+    agents = ["sac"] if quick else [a for a, s in AGENTS.items() if s.kind == "continuous"]
+    settings = ["base", "dr2"] if quick else list(DR2_SETTINGS)
+    report = {"machine": platform.processor() or platform.machine(), "python": sys.version.split()[0],
+              "torch": torch.__version__, "torch_threads": torch.get_num_threads(), "quick": quick}
+
+    # Memory first, while the process is small.
+    report["memory"] = {
+        "dmc_100k_env_steps": replay_memory(2000 if quick else 50_000, (3, 84, 84), (1,), np.float32),
+        "atari_100k_agent_steps": replay_memory(2000 if quick else 100_000, (1, 84, 84), (), np.int64)}
+    if quick:
+        report["memory"]["note"] = "quick: 2000 transitions only"
+    for k, v in report["memory"].items():
+        if isinstance(v, dict):
+            log(f"replay {k:<24} {v['transitions']:>7} transitions: frames {v['frames_MB']} MB, "
+                f"peak RSS +{v['peak_rss_increase_MB']} MB")
+
+    peak = matmul_peak(1024 if quick else 2048)
+    report["matmul_peak_gflops"] = round(peak, 1)
+    log(f"dense fp32 matmul: {peak:.1f} GFLOP/s")
+
+    replays = {84: filled_replay(600), 100: filled_replay(600, (3, 100, 100))}
+    report["updates"] = {}
+    for batch in batches:
+        ref_a, ref_flop = reference_speed(batch, n_upd)
+        rows = {}
+        for agent in agents:
+            base_rate = None
+            for setting in settings:
+                rate, flop = agent_speed(agent, DR2_SETTINGS[setting], batch, replays, n_upd)
+                base_rate = rate if setting == "base" else base_rate
+                rows[f"{agent} {setting}"] = {"updates_per_s": round(rate, 3), "gflop_per_update": round(flop, 2),
+                                              "achieved_gflops": round(rate * flop, 1),
+                                              "dr2_cost_ratio": round(base_rate / rate, 3)}
+        ref_b, _ = reference_speed(batch, n_upd)  # again at the end: the mean of both brackets the agents
+        ref = (ref_a + ref_b) / 2
+        for name, row in rows.items():
+            row["update_ratio"] = round(row["updates_per_s"] / ref, 3)
+        report["updates"][str(batch)] = {
+            "reference": {"updates_per_s": round(ref, 3), "gflop_per_update": round(ref_flop, 2),
+                          "achieved_gflops": round(ref * ref_flop, 1), "update_ratio": 1.0,
+                          "fraction_of_matmul_peak": round(ref * ref_flop / peak, 3)},
+            **rows}
+        log(f"\nbatch {batch}: reference {ref:.2f} upd/s ({ref * ref_flop:.1f} GFLOP/s)")
+        for name, row in rows.items():
+            log(f"  {name:<34} {row['updates_per_s']:6.2f} upd/s  {row['update_ratio']:5.2f}x reference  "
+                f"{row['achieved_gflops']:6.1f} GFLOP/s  DR2 cost {row['dr2_cost_ratio']:.2f}x base")
+
+    report["env_steps_per_s"] = {}
+    tasks = ["cartpole_swingup"] if quick else [t for t in TASKS if t != "walker_stand"]
+    for task in tasks:
+        report["env_steps_per_s"][task] = round(env_speed(task, 30 if quick else 250), 1)
+        log(f"env {task:<20} {report['env_steps_per_s'][task]:8.1f} env steps/s (render included)")
+    report.update(_atari_speed(quick, log))
+
+    batch = 32 if quick else 128
+    report["iteration_breakdown"] = {"task": "cartpole_swingup", "agent": "sac", "batch": batch,
+                                     **iteration_breakdown("cartpole_swingup", "sac", batch, replays, n_upd)}
+    log(f"\ntraining iteration (cartpole_swingup, sac, batch {batch}): "
+        + ", ".join(f"{k} {v:.0%}" for k, v in report["iteration_breakdown"]["fraction"].items()))
+    return report
+
+
+def _atari_speed(quick: bool, log) -> dict:
+    """Atari agent steps/s per game (env alone), if the Atari pipeline is installed."""
+    try:
+        from .atari import AtariEnv  # noqa: F401
+    except ImportError:
+        return {"atari_agent_steps_per_s": "unavailable (dr2_lite.atari not present)"}
+    out = {}
+    for game in (["Pong"] if quick else ["Pong", "MsPacman", "Breakout"]):
+        env = make_env(game, seed=0)
+        out[game] = round(agent_steps_per_s(env, 200 if quick else 2000), 1)
+        env.close()
+        log(f"atari {game:<18} {out[game]:8.1f} agent steps/s")
+    return {"atari_agent_steps_per_s": out}
+
+
+def main(args) -> int:
+    """``python -m dr2_lite bench [--quick] [--json FILE]`` (parser in ``cli.py``)."""
+    report = bench(quick=args.quick)
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(report, indent=2))
+        print(f"wrote {args.json}")
+    return 0
