@@ -61,12 +61,16 @@ class Encoder(nn.Module):
         self.apply(weight_init)
         self.to(memory_format=torch.channels_last)
 
-    def forward_conv(self, obs: torch.Tensor) -> torch.Tensor:
+    def conv_maps(self, obs: torch.Tensor) -> torch.Tensor:
+        """The last conv layer's activations ``(B, filters, 35, 35)`` (what Grad-CAM looks at)."""
         x = torch.addcmul(torch.tensor(-0.5), obs.float(), torch.tensor(1.0 / 255.0))
         x = x.contiguous(memory_format=torch.channels_last)
         for conv in self.convs:
             x = torch.relu(conv(x))
-        return x.flatten(1)
+        return x
+
+    def forward_conv(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.conv_maps(obs).flatten(1)
 
     def forward_head(self, conv: torch.Tensor) -> torch.Tensor:
         h = self.norm(self.trunk(conv))

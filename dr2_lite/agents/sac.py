@@ -151,11 +151,20 @@ class SACAgent(nn.Module):
     def masked(self, h: torch.Tensor) -> torch.Tensor:
         return h if self.dr2 is None else self.dr2.masked(h)
 
+    test_mask: torch.Tensor | None = None
+    """A fixed 0/1 (or any) weight per representation dimension applied when acting, on top of DR2's
+    mask: the random test-time masking of the paper's Fig. 2 (``analysis.masked_evaluation``)."""
+
+    def policy_features(self, x: torch.Tensor) -> torch.Tensor:
+        """The representation the actor reads for pixels ``x (B, k*C, 84, 84)``: masked, test mask applied."""
+        h = self.masked(self.encoder(x))
+        return h if self.test_mask is None else h * self.test_mask
+
     @torch.no_grad()
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         """Action in ``[-1, 1]^A`` for one stacked uint8 observation ``(k*C, H, W)``."""
         x = center_crop(torch.from_numpy(obs)[None], 84)
-        action, _ = self.actor(self.masked(self.encoder(x)), deterministic=deterministic)
+        action, _ = self.actor(self.policy_features(x), deterministic=deterministic)
         return action[0].numpy()
 
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:

@@ -1,0 +1,154 @@
+"""Looking inside a representation: the paper's Fig. 1 (embeddings as images), its redundancy
+statistics, Fig. 2 (random test-time masking vs. return) and Fig. 6 (Grad-CAM).
+
+Derived in ``notebooks/01_dimensional_redundancy``, ``02_dimensional_confounders`` and
+``09_what_the_mask_sees``. Embeddings are arrays ``z: (N, D)``: N samples, D dimensions.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import torch
+import torch.nn.functional as F
+
+from .evaluate import evaluate
+
+
+def _as_numpy(z) -> np.ndarray:
+    z = z.detach().cpu().numpy() if isinstance(z, torch.Tensor) else np.asarray(z)
+    if z.ndim != 2:
+        raise ValueError(f"embeddings must be (N, D), got shape {z.shape}")
+    return z.astype(np.float64)
+
+
+def embedding_image(z) -> np.ndarray:
+    """Fig. 1: embeddings ``(N, D)`` as an RGB image ``(N, ceil(D/3), 3)`` in [0, 1].
+
+    Each dimension is min-max scaled over the samples, and every three consecutive dimensions form
+    one pixel's (R, G, B) (D is zero-padded to a multiple of 3). Redundant dimensions show up as
+    columns whose colours move together down the samples; a constant dimension is 0.
+    """
+    z = _as_numpy(z)
+    lo, hi = z.min(axis=0), z.max(axis=0)
+    scaled = np.where(hi > lo, (z - lo) / np.where(hi > lo, hi - lo, 1.0), 0.0)
+    pad = (-scaled.shape[1]) % 3
+    scaled = np.pad(scaled, ((0, 0), (0, pad)))
+    return scaled.reshape(scaled.shape[0], -1, 3)
+
+
+def correlation_matrix(z) -> np.ndarray:
+    """Pearson correlation ``(D, D)`` of the dimensions over the samples; constant dimensions give 0."""
+    z = _as_numpy(z)
+    z = z - z.mean(axis=0)
+    norm = np.sqrt((z ** 2).sum(axis=0))
+    z = z / np.where(norm > 0, norm, 1.0)
+    return z.T @ z
+
+
+def effective_rank(z) -> float:
+    """Effective rank ``exp(H(p))`` of the centred embeddings, ``p`` = normalised singular values
+    (Roy & Vetterli 2007): D for perfectly spread variance, 1 when one direction carries it all."""
+    z = _as_numpy(z)
+    s = np.linalg.svd(z - z.mean(axis=0), compute_uv=False)
+    if s.sum() == 0:
+        return 0.0
+    p = s / s.sum()
+    p = p[p > 0]
+    return float(np.exp(-(p * np.log(p)).sum()))
+
+
+def redundancy_stats(z) -> dict:
+    """One-number summaries of redundancy for embeddings ``(N, D)``.
+
+    ``mean_abs_offdiag_corr``: mean |Pearson correlation| between distinct dimensions;
+    ``effective_rank`` and ``effective_rank_ratio`` (over D); ``dead_dims``: constant dimensions.
+    """
+    z = _as_numpy(z)
+    c = correlation_matrix(z)
+    d = c.shape[0]
+    off = (np.abs(c).sum() - np.abs(np.diag(c)).sum()) / max(d * (d - 1), 1)
+    rank = effective_rank(z)
+    return {"dims": d, "mean_abs_offdiag_corr": float(off), "effective_rank": rank,
+            "effective_rank_ratio": rank / d, "dead_dims": int((z.std(axis=0) == 0).sum())}
+
+
+@torch.no_grad()
+def encode(agent, frames: np.ndarray, batch: int = 64) -> np.ndarray:
+    """The representation the agent's policy reads (DR2's mask applied) for stacked observations
+    ``frames: (N, k*C, H, W)`` uint8; returns ``(N, D)``."""
+    from .augment import center_crop
+
+    out = []
+    for i in range(0, len(frames), batch):
+        x = center_crop(torch.from_numpy(np.ascontiguousarray(frames[i:i + batch])), 84)
+        out.append(agent.policy_features(x).numpy())
+    return np.concatenate(out)
+
+
+def random_masks(dim: int, ratio: float, n: int, seed: int = 0) -> np.ndarray:
+    """``n`` 0/1 masks ``(n, dim)``, each zeroing ``round(ratio * dim)`` dimensions drawn at random."""
+    if not 0.0 <= ratio <= 1.0:
+        raise ValueError(f"mask ratio must be in [0, 1], got {ratio}")
+    rng = np.random.default_rng(seed)
+    k = int(round(ratio * dim))
+    masks = np.ones((n, dim), np.float32)
+    for row in masks:
+        row[rng.choice(dim, size=k, replace=False)] = 0.0
+    return masks
+
+
+def masked_evaluation(agent, env, ratios=(0.0, 0.1, 0.2, 0.3, 0.5), masks_per_ratio: int = 5,
+                      episodes: int = 1, seed: int = 0) -> pd.DataFrame:
+    """Fig. 2: evaluate ``agent`` with random subsets of its representation zeroed at test time.
+
+    For each ratio, ``masks_per_ratio`` random masks (ratio 0: the unmasked agent, once); every mask
+    is evaluated on the same seeded episodes. Returns one row per mask: ``ratio, mask, episode_return``
+    (mean over ``episodes``), ``dims_zeroed`` and ``beats_unmasked``.
+    """
+    dim = agent.cfg.feature_dim
+    rows = []
+    try:
+        for ratio in ratios:
+            masks = random_masks(dim, ratio, 1 if ratio == 0 else masks_per_ratio, seed=seed + int(ratio * 1000))
+            for i, mask in enumerate(masks):
+                agent.test_mask = torch.from_numpy(mask)
+                ret = float(evaluate(agent, env, episodes, seed=seed).mean())
+                rows.append({"ratio": ratio, "mask": i, "dims_zeroed": int((mask == 0).sum()), "episode_return": ret})
+    finally:
+        agent.test_mask = None
+    df = pd.DataFrame(rows)
+    unmasked = df.loc[df["ratio"] == 0, "episode_return"]
+    df["beats_unmasked"] = df["episode_return"] > (unmasked.iloc[0] if len(unmasked) else np.inf)
+    return df
+
+
+def grad_cam(agent, obs: np.ndarray, target: str = "q") -> np.ndarray:
+    """Fig. 6: Grad-CAM (Selvaraju et al. 2017) of the agent's last conv layer for one stacked
+    observation ``obs: (k*C, H, W)`` uint8; returns a ``(84, 84)`` heat map in [0, 1].
+
+    ``target="q"``: the critic's min-Q of the deterministic policy action; ``"actor"``: the norm of
+    the actor's mean action. Channel weights are the spatially averaged gradients of the target
+    with respect to the last conv activations; the map is ``relu(sum_c w_c A_c)``, upsampled.
+    """
+    from .augment import center_crop
+
+    if target not in ("q", "actor"):
+        raise ValueError(f"target must be 'q' or 'actor', got {target!r}")
+    enc = agent.encoder
+    x = center_crop(torch.from_numpy(np.ascontiguousarray(obs))[None], 84)
+    a = enc.conv_maps(x).detach().requires_grad_(True)
+    h = agent.masked(enc.forward_head(a.flatten(1)))
+    if agent.test_mask is not None:
+        h = h * agent.test_mask
+    action, _ = agent.actor(h, deterministic=True)
+    if target == "q":
+        q1, q2 = agent.critic(h, action)
+        out = torch.min(q1, q2).sum()
+    else:
+        out = action.norm()
+    (grad,) = torch.autograd.grad(out, a)
+    weights = grad.mean(dim=(2, 3), keepdim=True)
+    cam = torch.relu((weights * a).sum(dim=1, keepdim=True))
+    cam = F.interpolate(cam, size=(84, 84), mode="bilinear", align_corners=False)[0, 0]
+    top = cam.max()
+    return (cam / top if top > 0 else cam).detach().numpy()

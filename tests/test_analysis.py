@@ -1,0 +1,81 @@
+"""Fig. 1 / Fig. 2 / Fig. 6 helpers on tiny inputs with known answers."""
+import numpy as np
+import pytest
+import torch
+
+from dr2_lite import analysis
+from dr2_lite.agents.sac import SACAgent, SACConfig
+
+
+def test_embedding_image_scales_and_packs_rgb():
+    z = np.array([[0.0, 10.0, 5.0, 1.0], [2.0, 20.0, 5.0, 3.0]])
+    img = analysis.embedding_image(z)
+    assert img.shape == (2, 2, 3)
+    np.testing.assert_allclose(img[:, 0], [[0, 0, 0], [1, 1, 0]])  # dim 2 is constant -> 0
+    np.testing.assert_allclose(img[:, 1], [[0, 0, 0], [1, 0, 0]])  # dim 3, then zero padding
+
+
+def test_redundancy_stats_known_cases():
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(500, 1))
+    duplicated = np.hstack([x, 2 * x, -x])  # one direction, three copies
+    s = analysis.redundancy_stats(duplicated)
+    assert s["mean_abs_offdiag_corr"] == pytest.approx(1.0)
+    assert s["effective_rank"] == pytest.approx(1.0, abs=1e-6)
+    white = np.linalg.qr(rng.normal(size=(500, 4)))[0] * np.sqrt(500)  # orthogonal columns
+    w = analysis.redundancy_stats(white - white.mean(0))
+    assert w["effective_rank"] == pytest.approx(4.0, rel=0.05) and w["mean_abs_offdiag_corr"] < 0.1
+    assert analysis.redundancy_stats(np.hstack([x, np.ones((500, 1))]))["dead_dims"] == 1
+    with pytest.raises(ValueError, match=r"\(N, D\)"):
+        analysis.redundancy_stats(np.zeros(5))
+
+
+def test_random_masks_zero_the_requested_share():
+    m = analysis.random_masks(50, 0.2, 4, seed=1)
+    assert m.shape == (4, 50) and set((m == 0).sum(1)) == {10}
+    assert not np.array_equal(m[0], m[1])
+    with pytest.raises(ValueError, match="ratio"):
+        analysis.random_masks(5, 1.5, 1)
+
+
+def tiny_agent():
+    torch.manual_seed(0)
+    return SACAgent((9, 84, 84), (1,), SACConfig(hidden_dim=16, num_filters=4))
+
+
+def test_test_time_mask_changes_features_and_grad_cam_is_a_map():
+    agent = tiny_agent()
+    frames = np.random.default_rng(0).integers(0, 255, (3, 9, 84, 84), dtype=np.uint8)
+    z = analysis.encode(agent, frames)
+    agent.test_mask = torch.zeros(agent.cfg.feature_dim)
+    assert np.all(analysis.encode(agent, frames) == 0)
+    agent.test_mask = None
+    assert z.shape == (3, agent.cfg.feature_dim) and np.abs(z).sum() > 0
+    for target in ("q", "actor"):
+        cam = analysis.grad_cam(agent, frames[0], target=target)
+        assert cam.shape == (84, 84) and cam.min() >= 0 and cam.max() <= 1
+    with pytest.raises(ValueError, match="target"):
+        analysis.grad_cam(agent, frames[0], target="value")
+
+
+class _Env:
+    """A one-step env whose reward is the action: returns reveal the test-time mask's effect."""
+    frame_stack = 3
+
+    def seed(self, s):
+        pass
+
+    def reset(self):
+        return np.zeros((3, 84, 84), np.uint8)
+
+    def step(self, action):
+        from dr2_lite.envs import Step
+        return Step(np.zeros((3, 84, 84), np.uint8), float(action[0]), False, True)
+
+
+def test_masked_evaluation_rows_and_restores_the_agent():
+    agent = tiny_agent()
+    df = analysis.masked_evaluation(agent, _Env(), ratios=(0.0, 0.5), masks_per_ratio=3, episodes=1)
+    assert list(df["ratio"]) == [0.0, 0.5, 0.5, 0.5] and list(df["dims_zeroed"]) == [0, 25, 25, 25]
+    assert agent.test_mask is None
+    assert df["episode_return"].nunique() > 1  # different masks, different actions
