@@ -85,6 +85,21 @@ def encode(agent, frames: np.ndarray, batch: int = 64) -> np.ndarray:
     return np.concatenate(out)
 
 
+def collect_observations(agent, env, n: int, seed: int = 0) -> np.ndarray:
+    """``n`` stacked observations ``(n, k*C, H, W)`` uint8 visited by ``agent`` (deterministic) in ``env``."""
+    from .envs import FrameStack
+
+    env.seed(seed)
+    stack = FrameStack(env.frame_stack)
+    obs, frames = stack.reset(env.reset()), []
+    agent.eval()
+    while len(frames) < n:
+        frames.append(obs)
+        step = env.step(agent.act(obs, deterministic=True))
+        obs = stack.reset(env.reset()) if step.last else stack.push(step.frame)
+    return np.stack(frames)
+
+
 def random_masks(dim: int, ratio: float, n: int, seed: int = 0) -> np.ndarray:
     """``n`` 0/1 masks ``(n, dim)``, each zeroing ``round(ratio * dim)`` dimensions drawn at random."""
     if not 0.0 <= ratio <= 1.0:

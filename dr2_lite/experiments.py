@@ -1,4 +1,5 @@
-"""Ready-made experiments built on :func:`dr2_lite.train.train` (the demo of ``make demo``)."""
+"""Ready-made experiments built on :func:`dr2_lite.train.train`: the demo of ``make demo``, the
+in-process grids the notebooks run, and the trained agents notebooks 01, 02 and 09 study."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -9,6 +10,7 @@ from .config import BUDGET_DEFAULTS, TrainConfig
 from .plots import learning_curves
 from .results import load_runs
 from .evaluate import random_policy_returns
+from .pretrained import CHECKPOINT_DIR, export_policy, load_policy
 from .train import train
 
 
@@ -50,14 +52,48 @@ def summarize(root: Path, out: Path | None = None, title: str | None = None,
     return table
 
 
+def run_grid(agents, variants, tasks, seeds, budget: str, out: str | Path, progress: bool = False,
+             **overrides) -> pd.DataFrame:
+    """Train every (agent, variant, task, seed) in this process, one after another, into
+    ``out/<agent>-<variant>/<task>/seed<N>`` (resumable; finished runs are skipped), and return all
+    their evaluations as one long DataFrame. ``overrides`` are :class:`TrainConfig` fields (e.g.
+    ``env_steps``). For many runs or a cluster use ``python -m dr2_lite sweep``."""
+    out = Path(out)
+    for agent in agents:
+        for variant in variants:
+            for task in tasks:
+                for seed in seeds:
+                    cfg = TrainConfig(agent=agent, task=task, variant=variant, seed=seed, budget=budget, **overrides)
+                    train(cfg, out / f"{agent}-{variant}" / task / f"seed{seed}", progress=progress)
+    return load_runs(out)
+
+
+def trained_agents(budget: str, task: str = "cartpole_swingup", seed: int = 1, variants=("base", "dr2"),
+                   runs: str | Path = "runs/trained", progress: bool = False) -> dict:
+    """``{variant: trained sac agent}`` for notebooks that study a trained agent.
+
+    At the ``ci`` budget these are the fp16 policies shipped in ``data/checkpoints/`` (trained at the
+    ``small`` budget; see their ``.json`` provenance). At ``small``/``full`` the agents are trained
+    here (resumable) and exported the same way.
+    """
+    agents = {}
+    for variant in variants:
+        if budget == "ci":
+            path = CHECKPOINT_DIR / f"{task}-sac-{variant}-seed{seed}.pt"
+        else:
+            run = Path(runs) / budget / f"sac-{variant}" / task / f"seed{seed}"
+            train(TrainConfig(agent="sac", task=task, variant=variant, seed=seed, budget=budget), run,
+                  progress=progress)
+            path = export_policy(run, run / "policy.pt")
+        agents[variant] = load_policy(path)
+    return agents
+
+
 def demo(budget: str = "ci", seeds: int = 1, out: Path = Path("runs/demo"), task: str = "cartpole_swingup",
          progress: bool = True) -> pd.DataFrame:
     """Train ``sac`` and ``sac + DR2`` on ``task``; print the final-score table, save CSV and PNG in ``out``."""
     out = Path(out)
-    for variant in ("base", "dr2"):
-        for seed in range(1, seeds + 1):
-            cfg = TrainConfig(agent="sac", task=task, variant=variant, seed=seed, budget=budget)
-            train(cfg, out / f"sac-{variant}" / task / f"seed{seed}", progress=progress)
+    run_grid(["sac"], ["base", "dr2"], [task], range(1, seeds + 1), budget, out, progress=progress)
     table = summarize(out, title=f"sac vs sac+DR2, {task}, budget={budget}",
                       random_episodes=BUDGET_DEFAULTS[budget]["eval_episodes"])
     if budget == "ci":
