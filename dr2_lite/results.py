@@ -1,17 +1,29 @@
 """Results as data: the long-format CSVs a run writes, and loading them back.
 
 Every run folder holds ``config.json``, ``train.csv`` (one row per training episode) and ``eval.csv``
-(one row per evaluation: ``agent,variant,task,seed,env_step,episode_return,...``). ``env_step``
-always counts environment steps (agent steps x action repeat).
+(one row per evaluation: ``agent,variant,task,seed,env_step,episode_return,...``), and
+``status.json`` once it finished. ``env_step`` always counts environment steps (agent steps x action
+repeat).
+
+Reading results back, from the bottom up: :func:`list_runs` (one row per run folder, finished or
+not), :func:`load_results` (every evaluation of every run, long format), :func:`final_returns` (one
+row per run), :func:`final_score_table` (mean and std over seeds), :func:`format_score_table` (the
+``mean±std`` layout of the paper's Table 2) and :func:`compare_with_paper` (ours beside the paper's
+numbers). Ground floor; the only module of ours it reads is :mod:`dr2_lite.paper`, itself ground
+floor and pure data, for the Human/Random scores of the HNS and the paper's tables.
 """
 from __future__ import annotations
 
 import csv
 import io
+import json
 import os
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
+
+from . import paper
 
 
 class CsvLog:
@@ -82,3 +94,227 @@ def load_runs(root: str | Path, kind: str = "eval") -> pd.DataFrame:
     if not frames:
         raise FileNotFoundError(f"no {kind}.csv under {root}")
     return pd.concat(frames, ignore_index=True)
+
+
+#: Columns that identify one run.
+RUN_KEY = ["agent", "variant", "task", "budget", "seed"]
+#: (agent, variant) here -> the paper's method name. Plain SAC (and any other pair) has no
+#: counterpart in the paper's tables.
+PAPER_METHODS = {("playvirtual", "dr2"): "DR2", ("playvirtual", "base"): "PlayVirtual",
+                 ("curl", "base"): "CURL"}
+#: Episode return of a perfect DMC episode (1000 steps, reward <= 1 each): the scale of ``normalized``.
+DMC_MAX_RETURN = 1000.0
+
+
+def _as_paths(paths) -> list[Path]:
+    return [Path(p) for p in ([paths] if isinstance(paths, (str, os.PathLike)) else paths)]
+
+
+def _is_run_dir(d: Path) -> bool:
+    return (d / "eval.csv").is_file() or "config" in _read_json(d / "config.json")
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def run_dirs(paths) -> list[Path]:
+    """Every run folder in ``paths`` (one folder, a tree, or a list of either), sorted, no repeats.
+
+    A run folder holds ``eval.csv`` or a ``config.json`` written by the training loop.
+    """
+    found = set()
+    for root in _as_paths(paths):
+        if not root.exists():
+            raise FileNotFoundError(f"{root} does not exist")
+        candidates = [root] + [p.parent for name in ("eval.csv", "config.json") for p in root.rglob(name)]
+        found |= {d.resolve() for d in candidates if d.is_dir() and _is_run_dir(d)}
+    return sorted(found)
+
+
+def list_runs(paths) -> pd.DataFrame:
+    """One row per run folder under ``paths``: ``agent, variant, task, budget, seed, env_steps``
+    (planned, from ``config.json``), ``finished`` (``status.json`` says so), ``last_env_step`` (of
+    its last evaluation, NaN before the first), ``evals`` (rows of ``eval.csv``) and ``run_dir``."""
+    rows = []
+    for d in run_dirs(paths):
+        cfg = _read_json(d / "config.json").get("config", {})
+        evals = pd.read_csv(d / "eval.csv") if (d / "eval.csv").is_file() else pd.DataFrame()
+        first = evals.iloc[0] if len(evals) else {}
+        row = {k: cfg.get(k, first.get(k, None) if len(evals) else None) for k in RUN_KEY}
+        row.update(env_steps=cfg.get("env_steps"),
+                   finished=bool(_read_json(d / "status.json").get("finished", False)),
+                   last_env_step=float(evals["env_step"].max()) if len(evals) else np.nan,
+                   evals=len(evals), run_dir=str(d))
+        rows.append(row)
+    if not rows:
+        raise FileNotFoundError(f"no run folder (eval.csv or config.json) under {', '.join(map(str, _as_paths(paths)))}")
+    return pd.DataFrame(rows)
+
+
+def load_results(paths) -> pd.DataFrame:
+    """Every evaluation of every run under ``paths`` as one long DataFrame.
+
+    ``paths``: a run folder, a tree of them, or a list of either. Columns: those of ``eval.csv``
+    (``agent, variant, task, seed, env_step, episode_return, return_std, eval_episodes, budget``),
+    the run's identity filled in from ``config.json`` where the CSV lacks it, ``finished``,
+    ``target_env_steps`` (planned length) and ``run_dir``. Raises FileNotFoundError when no run
+    folder or no evaluation row is found.
+    """
+    runs = list_runs(paths)
+    frames = []
+    for run in runs.itertuples(index=False):
+        path = Path(run.run_dir) / "eval.csv"
+        if not path.is_file():
+            continue
+        evals = pd.read_csv(path)
+        for k in RUN_KEY:
+            if k not in evals.columns:
+                evals[k] = getattr(run, k)
+        frames.append(evals.assign(finished=run.finished, target_env_steps=run.env_steps, run_dir=run.run_dir))
+    frames = [f for f in frames if len(f)]
+    if not frames:
+        raise FileNotFoundError(f"{len(runs)} run folder(s) under {', '.join(map(str, _as_paths(paths)))} "
+                                "but no evaluation yet (every eval.csv is empty or absent)")
+    df = pd.concat(frames, ignore_index=True)
+    lead = ["agent", "variant", "task", "seed", "env_step", "episode_return", "budget"]
+    return df[lead + [c for c in df.columns if c not in lead]]
+
+
+def is_atari(task) -> bool:
+    """Whether ``task`` names an Atari-100k game of the paper's Table 1 (``"Alien"``, ``"MsPacman"``)."""
+    return task in set(paper.atari_games())
+
+
+def normalized_score(returns, tasks) -> np.ndarray:
+    """Scores on one scale for aggregates: HNS for Atari games (Table 1), return / 1000 for DMC.
+
+    ``returns``, ``tasks``: equal-length sequences; returns a float array of the same length.
+    """
+    returns, tasks = np.asarray(returns, dtype=float), np.asarray(tasks, dtype=object)
+    out = returns / DMC_MAX_RETURN
+    for game in set(tasks) & set(paper.atari_games()):
+        out[tasks == game] = paper.human_normalized_score(returns[tasks == game], game)
+    return out
+
+
+def final_returns(df: pd.DataFrame, step: int | None = None) -> pd.DataFrame:
+    """One row per run: its last evaluation, or the one at ``env_step == step``.
+
+    ``df``: long format as from :func:`load_results` (runs told apart by ``run_dir`` when present,
+    else by ``RUN_KEY``). Adds ``normalized`` (:func:`normalized_score`) and, for Atari games,
+    ``hns``. With ``step``, runs that were never evaluated there are left out.
+    """
+    key = ["run_dir"] if "run_dir" in df.columns else [k for k in RUN_KEY if k in df.columns]
+    if step is None:
+        last = df.loc[df.groupby(key, sort=False)["env_step"].idxmax()]
+    else:
+        last = df[df["env_step"] == step]
+        if last.empty:
+            raise ValueError(f"no evaluation at env_step {step}; evaluated at {sorted(df['env_step'].unique())}")
+    last = last.assign(normalized=normalized_score(last["episode_return"], last["task"]))
+    atari = last["task"].map(is_atari)
+    if atari.any():
+        last["hns"] = last["normalized"].where(atari)
+    return last.sort_values(RUN_KEY).reset_index(drop=True)
+
+
+def final_score_table(df: pd.DataFrame, step: int | None = None) -> pd.DataFrame:
+    """Final evaluation return per (agent, variant, task, budget, env_step): mean and std over seeds.
+
+    ``df``: long format (:func:`load_results`). Each run contributes its last evaluation (or the
+    one at ``step``). Runs that stopped at different env steps land in separate rows, so a number is
+    never an average over different training lengths. Columns ``agent, variant, task, budget,
+    env_step, seeds`` (count), ``runs`` (more than ``seeds`` when two run folders repeat a seed),
+    ``seed_list``, ``mean``, ``std`` (sample std, NaN for one seed),
+    ``finished`` (how many of those runs finished, when ``df`` says), and for Atari games
+    ``hns_mean, hns_std``.
+    """
+    last = final_returns(df, step)
+    group = ["agent", "variant", "task", "budget", "env_step"]
+    aggs = dict(seeds=("seed", "nunique"), runs=("seed", "size"), seed_list=("seed", lambda s: ",".join(map(str, sorted(s)))),
+                mean=("episode_return", "mean"), std=("episode_return", "std"))
+    if "finished" in last.columns:
+        aggs.update(finished=("finished", "sum"))
+    if "hns" in last.columns:
+        aggs.update(hns_mean=("hns", "mean"), hns_std=("hns", "std"))
+    table = last.groupby(group, sort=True).agg(**aggs).reset_index()
+    table["env_step"] = table["env_step"].astype(int)
+    return table
+
+
+def method_label(agent, variant) -> str:
+    """How a method is named in our tables: ``agent+variant`` (``playvirtual+dr2``)."""
+    return f"{agent}+{variant}"
+
+
+def _cell(mean, std, digits) -> str:
+    if pd.isna(mean):
+        return ""
+    return f"{mean:.{digits}f}" + (" (1 seed)" if pd.isna(std) else f"±{std:.{digits}f}")
+
+
+def format_score_table(table: pd.DataFrame, value: str = "mean", digits: int = 0) -> pd.DataFrame:
+    """``mean±std`` strings, tasks as rows and methods as columns, like the paper's Table 2.
+
+    ``table``: from :func:`final_score_table`. ``value="hns"`` shows ``hns_mean±hns_std`` (Atari).
+    Methods are ``agent+variant``, with ``[budget]`` when the table holds several budgets. Where a
+    method has rows at several env steps for one task (unfinished seeds) the furthest one is shown,
+    and every cell ends in ``@ N env steps`` whenever the cells shown are not all at one env step.
+    A single seed shows ``mean (1 seed)``; an absent (task, method) is ``""``.
+    """
+    mean_col, std_col = ("mean", "std") if value == "mean" else (f"{value}_mean", f"{value}_std")
+    t = table.sort_values("env_step").copy()
+    several_budgets = t["budget"].nunique() > 1
+    t["method"] = [method_label(a, v) + (f" [{b}]" if several_budgets else "")
+                   for a, v, b in zip(t["agent"], t["variant"], t["budget"])]
+    t = t.drop_duplicates(["task", "method"], keep="last")
+    steps_differ = t["env_step"].nunique() > 1
+    t["cell"] = [_cell(m, s, digits) + (f" @ {e:,} env steps" if steps_differ and not pd.isna(m) else "")
+                 for m, s, e in zip(t[mean_col], t[std_col], t["env_step"])]
+    wide = t.pivot(index="task", columns="method", values="cell").fillna("")
+    wide.columns.name = None
+    return wide
+
+
+def paper_counterpart(agent: str, variant: str) -> str | None:
+    """The paper's name for our (agent, variant), e.g. ``("playvirtual", "dr2") -> "DR2"``; None if
+    the paper reports no such method (plain SAC, our ablations)."""
+    return PAPER_METHODS.get((agent, variant))
+
+
+def compare_with_paper(table: pd.DataFrame) -> pd.DataFrame:
+    """Ours beside the paper, long format: one ``here`` and one ``paper`` row per matched cell.
+
+    ``table``: from :func:`final_score_table`. A row of ours is matched when its method has a paper
+    counterpart (:data:`PAPER_METHODS`) and the paper has that task: DMC tasks against Table 2's
+    DMC-500k when ours ran >= 500k env steps, else DMC-100k; Atari games against Table 1 (100k agent
+steps = 400k env steps at frame skip 4; Table 1 prints no std). Columns
+    ``task, method`` (the paper's name), ``source`` (``here``/``paper``), ``mean, std, env_step``
+    (the paper's benchmark steps on its rows), ``seeds``, ``benchmark``, ``agent, variant, budget``.
+    The env steps differ whenever ours ran shorter than the paper: read them, never assume them.
+    """
+    dmc, atari = paper.paper_table("dmc"), paper.paper_table("atari100k")
+    rows = []
+    for r in table.itertuples(index=False):
+        name = paper_counterpart(r.agent, r.variant)
+        if name is None:
+            continue
+        if is_atari(r.task):
+            cell = atari[(atari.game == r.task) & (atari.method == name)]
+            bench, steps = "atari100k", 400_000  # 100k agent steps x frame skip 4, counted as env steps
+            p_mean, p_std = (cell.score.iloc[0], np.nan) if len(cell) else (None, None)
+        else:
+            bench, steps = ("dmc500k", 500_000) if r.env_step >= 500_000 else ("dmc100k", 100_000)
+            cell = dmc[(dmc.benchmark == bench) & (dmc.task == r.task) & (dmc.method == name)]
+            p_mean, p_std = (cell["mean"].iloc[0], cell["std"].iloc[0]) if len(cell) else (None, None)
+        if p_mean is None:
+            continue
+        common = dict(task=r.task, method=name, benchmark=bench, agent=r.agent, variant=r.variant, budget=r.budget)
+        rows.append(dict(common, source="here", mean=r.mean, std=r.std, env_step=int(r.env_step), seeds=r.seeds))
+        rows.append(dict(common, source="paper", mean=float(p_mean), std=float(p_std), env_step=steps, seeds=np.nan))
+    cols = ["task", "method", "source", "mean", "std", "env_step", "seeds", "benchmark", "agent", "variant", "budget"]
+    return pd.DataFrame(rows, columns=cols)

@@ -1,0 +1,132 @@
+"""dr2_lite.results on run folders written by hand: loading, final scores, formatting, paper match."""
+import json
+import math
+
+import pandas as pd
+import pytest
+
+from dr2_lite import paper, results
+
+COLS = "agent,variant,task,seed,env_step,episode_return,return_std,eval_episodes,budget"
+
+
+def write_run(path, agent="sac", variant="base", task="cartpole_swingup", seed=1, budget="small",
+              returns=((0, 1.0), (1000, 2.0)), env_steps=1000, finished=True, drop=()):
+    """A run folder as train.py leaves it: config.json, eval.csv, and status.json once finished."""
+    path.mkdir(parents=True)
+    cfg = dict(agent=agent, task=task, variant=variant, seed=seed, budget=budget, env_steps=env_steps)
+    (path / "config.json").write_text(json.dumps({"dr2_lite": "0.1.0", "config": cfg}))
+    cols = [c for c in COLS.split(",") if c not in drop]
+    lines = [",".join(cols)]
+    for step, ret in returns:
+        row = dict(agent=agent, variant=variant, task=task, seed=seed, env_step=step, episode_return=ret,
+                   return_std=0.0, eval_episodes=2, budget=budget)
+        lines.append(",".join(str(row[c]) for c in cols))
+    (path / "eval.csv").write_text("\n".join(lines) + "\n")
+    if finished:
+        (path / "status.json").write_text(json.dumps({"finished": True, "env_steps": env_steps}))
+    return path
+
+
+@pytest.fixture
+def tree(tmp_path):
+    root = tmp_path / "runs"
+    write_run(root / "sac-base/cartpole_swingup/seed1", seed=1, returns=((0, 1.0), (1000, 100.0)))
+    write_run(root / "sac-base/cartpole_swingup/seed2", seed=2, returns=((0, 3.0), (1000, 200.0)))
+    write_run(root / "sac-dr2/cartpole_swingup/seed1", variant="dr2", returns=((0, 5.0), (1000, 50.0)))
+    write_run(root / "sac-dr2/cartpole_swingup/seed2", variant="dr2", seed=2, returns=((0, 7.0),),
+              finished=False)
+    return root
+
+
+def test_load_results_tree_folder_and_list(tree):
+    df = results.load_results(tree)
+    assert list(df.columns[:7]) == ["agent", "variant", "task", "seed", "env_step", "episode_return", "budget"]
+    assert len(df) == 7 and {"finished", "target_env_steps", "run_dir"} <= set(df.columns)
+    assert df.groupby("run_dir")["finished"].first().sum() == 3
+    one = results.load_results(tree / "sac-base/cartpole_swingup/seed2")
+    assert one["episode_return"].tolist() == [3.0, 200.0]
+    both = results.load_results([tree, tree / "sac-base/cartpole_swingup/seed2"])  # no run counted twice
+    assert len(both) == 7
+
+
+def test_load_results_fills_identity_from_config(tmp_path):
+    write_run(tmp_path / "r", agent="curl", variant="dr2", drop=("variant", "budget"))
+    df = results.load_results(tmp_path)
+    assert df["variant"].tolist() == ["dr2", "dr2"] and df["budget"].tolist() == ["small", "small"]
+
+
+def test_nothing_found(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no run folder"):
+        results.load_results(tmp_path)
+    write_run(tmp_path / "started", returns=(), finished=False)
+    runs = results.list_runs(tmp_path)
+    assert runs["evals"].tolist() == [0] and runs["finished"].tolist() == [False]
+    with pytest.raises(FileNotFoundError, match="no evaluation yet"):
+        results.load_results(tmp_path)
+
+
+def test_final_score_table_values(tree):
+    table = results.final_score_table(results.load_results(tree))
+    assert table[["variant", "env_step", "seeds"]].values.tolist() == [["base", 1000, 2], ["dr2", 0, 1],
+                                                                     ["dr2", 1000, 1]]
+    base = table.iloc[0]
+    assert base["mean"] == 150.0 and base["std"] == pytest.approx(math.sqrt(5000))
+    assert base["seed_list"] == "1,2" and base["finished"] == 2 and base["budget"] == "small"
+    assert base["runs"] == 2
+
+    dr2_short = table.iloc[1]  # the unfinished seed stays in its own row at its own env step
+    assert dr2_short["mean"] == 7.0 and math.isnan(dr2_short["std"]) and dr2_short["finished"] == 0
+    at0 = results.final_score_table(results.load_results(tree), step=0)
+    assert at0["mean"].tolist() == [2.0, 6.0] and at0["std"].tolist() == pytest.approx([math.sqrt(2)] * 2)
+    with pytest.raises(ValueError, match="no evaluation at env_step 5"):
+        results.final_score_table(results.load_results(tree), step=5)
+
+
+def test_format_score_table(tree):
+    table = results.final_score_table(results.load_results(tree))
+    wide = results.format_score_table(table)
+    assert list(wide.columns) == ["sac+base", "sac+dr2"] and list(wide.index) == ["cartpole_swingup"]
+    assert wide.loc["cartpole_swingup", "sac+base"] == "150±71"
+    assert wide.loc["cartpole_swingup", "sac+dr2"] == "50 (1 seed)"  # the furthest of its two rows
+    short = table[~((table.variant == "dr2") & (table.env_step == 1000))]
+    mixed = results.format_score_table(short, digits=1)
+    assert mixed.loc["cartpole_swingup", "sac+base"] == "150.0±70.7 @ 1,000 env steps"
+    assert mixed.loc["cartpole_swingup", "sac+dr2"] == "7.0 (1 seed) @ 0 env steps"
+
+
+def test_atari_rows_get_hns(tmp_path):
+    t = paper.paper_table("atari100k")
+    human, random = (t[(t.game == "Alien") & (t.method == m)].score.iloc[0] for m in ("Human", "Random"))
+    write_run(tmp_path / "s1", agent="atari", task="Alien", returns=((0, random),))
+    write_run(tmp_path / "s2", agent="atari", task="Alien", seed=2, returns=((0, human),))
+    table = results.final_score_table(results.load_results(tmp_path))
+    assert table["hns_mean"].iloc[0] == pytest.approx(0.5)
+    assert table["hns_std"].iloc[0] == pytest.approx(math.sqrt(0.5))
+    assert results.format_score_table(table, value="hns", digits=2).iloc[0, 0] == "0.50±0.71"
+
+
+def test_compare_with_paper(tmp_path):
+    write_run(tmp_path / "pv", agent="playvirtual", variant="dr2", task="finger_spin",
+              returns=((20000, 600.0),), env_steps=20000)
+    write_run(tmp_path / "sac", task="finger_spin", returns=((20000, 300.0),), env_steps=20000)
+    comp = results.compare_with_paper(results.final_score_table(results.load_results(tmp_path)))
+    cell = paper.paper_table("dmc").query("benchmark == 'dmc100k' and task == 'finger_spin' and method == 'DR2'")
+    assert comp["source"].tolist() == ["here", "paper"] and set(comp["method"]) == {"DR2"}
+    here, ref = comp.iloc[0], comp.iloc[1]
+    assert (here["mean"], here["env_step"]) == (600.0, 20000)
+    assert (ref["mean"], ref["std"], ref["env_step"]) == (cell["mean"].iloc[0], cell["std"].iloc[0], 100000)
+    assert results.paper_counterpart("sac", "dr2") is None
+    assert results.paper_counterpart("playvirtual", "base") == "PlayVirtual"
+
+
+def test_existing_loaders_unchanged(tree):
+    assert len(results.load_runs(tree)) == 7
+    assert results.load_run(tree / "sac-base/cartpole_swingup/seed1")["episode_return"].tolist() == [1.0, 100.0]
+
+
+def test_repeated_seed_counts_as_runs(tmp_path):
+    write_run(tmp_path / "a", returns=((10, 4.0),))
+    write_run(tmp_path / "b", returns=((10, 6.0),))  # same identity, another folder
+    row = results.final_score_table(results.load_results(tmp_path)).iloc[0]
+    assert (row["seeds"], row["runs"], row["mean"]) == (1, 2, 5.0)
