@@ -10,6 +10,8 @@ import dataclasses
 import os
 from dataclasses import dataclass, field
 
+from .atari import ATARI_GAMES
+
 BUDGETS = ("ci", "small", "full")
 
 # Per-budget defaults for TrainConfig fields left as None. ``full`` is the paper protocol
@@ -21,6 +23,31 @@ BUDGET_DEFAULTS = {
     "small": dict(env_steps=40_000, eval_every=4000, eval_episodes=5, init_agent_steps=1000, batch_size=128),
     "full": dict(env_steps=100_000, eval_every=5000, eval_episodes=10, init_agent_steps=1000, batch_size=None),
 }
+
+# Atari-100k (``atari.py``), chosen by TrainConfig.resolved() when the task is an Atari game. Counts are
+# still ENV steps (frames): "100k" on Atari is 100k AGENT steps = 400k env steps at frame skip 4
+# (baselines.md §2). ``full`` is SPR's protocol: 2000 uniform-random agent steps first, evaluation at
+# step 0 and at the end only, over 100 episodes (mila-iqia/spr:scripts/run.py:78,119,124-128). ``small``
+# (a quarter of the run, 10 evaluation episodes) and ``ci`` are sized for this 2-core CPU.
+BUDGET_DEFAULTS_ATARI = {
+    "ci": dict(env_steps=2000, eval_every=2000, eval_episodes=1, init_agent_steps=100, batch_size=32),
+    "small": dict(env_steps=100_000, eval_every=50_000, eval_episodes=10, init_agent_steps=1600, batch_size=None),
+    "full": dict(env_steps=400_000, eval_every=400_000, eval_episodes=100, init_agent_steps=2000, batch_size=None),
+}
+# Cap on ONE Atari evaluation episode, in env steps (frames). The protocol's cap is 108k frames (27k agent
+# steps, spr:src/rlpyt_atari_env.py:76); ``ci`` cuts evaluation episodes at 2000 frames so a smoke run
+# stays short (an untrained Pong agent plays ~3-4k agent steps per game). DMC ignores it.
+ATARI_EVAL_MAX_ENV_STEPS = {"ci": 2000, "small": 108_000, "full": 108_000}
+
+
+def budget_defaults(task: str, budget_name: str) -> dict:
+    """The budget's defaults for a task: :data:`BUDGET_DEFAULTS_ATARI` for Atari games, else DMC's."""
+    return (BUDGET_DEFAULTS_ATARI if task in ATARI_GAMES else BUDGET_DEFAULTS)[budget_name]
+
+
+def eval_max_env_steps(cfg) -> int | None:
+    """The evaluation-episode cap (env steps) of a resolved TrainConfig: Atari only, else None."""
+    return ATARI_EVAL_MAX_ENV_STEPS[cfg.budget] if cfg.task in ATARI_GAMES else None
 
 
 class ConfigError(ValueError):
@@ -42,14 +69,15 @@ class TrainConfig:
     agent: str = "sac"
     """Agent name from the registry (``python -m dr2_lite agents``)."""
     task: str = "cartpole_swingup"
-    """Task name (``domain_task`` for DMC)."""
+    """Task name (``domain_task`` for DMC, a Table 1 game such as ``Pong`` for Atari)."""
     variant: str = "base"
     """``base``, ``dr2``, ``dr2_no_rr`` or ``dr2_no_mask``."""
     seed: int = 1
     budget: str = field(default_factory=budget)
     """``ci``, ``small`` or ``full``; sets the None fields below."""
     env_steps: int | None = None
-    """Training length in ENVIRONMENT steps (= agent steps x action repeat), as DMC-100k counts."""
+    """Training length in ENVIRONMENT steps (= agent steps x action repeat), as DMC-100k counts;
+    on Atari env steps are frames, so Atari-100k is 400k."""
     eval_every: int | None = None
     """Evaluate every this many environment steps (and at the end)."""
     eval_episodes: int | None = None
@@ -71,7 +99,7 @@ class TrainConfig:
         """A copy with the budget's defaults filled in, validated."""
         if self.budget not in BUDGETS:
             raise ConfigError(f"budget must be one of {', '.join(BUDGETS)}, got {self.budget!r}")
-        filled = {k: v for k, v in BUDGET_DEFAULTS[self.budget].items() if getattr(self, k) is None}
+        filled = {k: v for k, v in budget_defaults(self.task, self.budget).items() if getattr(self, k) is None}
         cfg = dataclasses.replace(self, **filled)
         for name in ("env_steps", "eval_every", "eval_episodes", "replay_size"):
             if getattr(cfg, name) <= 0:

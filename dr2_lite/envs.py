@@ -4,6 +4,7 @@ Budgets in this package are counted in **environment steps** (simulator steps): 
 (one policy decision) is ``action_repeat`` env steps. An episode is 1000 env steps, so
 ``1000 / action_repeat`` agent steps. Time-limit ends are not terminal (no MDP terminal exists in
 these tasks), so the agent bootstraps through them (CURL ``train.py``; DrQ ``train.py``).
+Atari games live in ``atari.py``; :func:`make_env` builds either from a name.
 """
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import gl
+from .atari import ATARI_GAMES, FRAME_SKIP, AtariEnv
 
 # name -> (domain, task, action repeat). Action repeats of PlaNet / CURL / PlayVirtual
 # (PlayVirtual DMControl/src/configs/<task>.yaml line 7; PLASTIC dmc/train_pixels.py:71-78).
@@ -123,9 +125,31 @@ class DMCEnv:
         self._env.physics.free()
 
 
-def make_env(task: str, seed: int = 0, **kwargs):
-    """Build the environment for a task name (DMC here; Atari games join this registry later)."""
+def make_env(task: str, seed: int = 0, mode: str = "train", eval_max_env_steps: int | None = None, **kwargs):
+    """Build the environment for a task name: a DMC task of :data:`TASKS` or an Atari game of
+    :data:`ATARI_GAMES` (``dr2_lite/atari.py``).
+
+    ``mode`` (``train``/``eval``) and ``eval_max_env_steps`` (a cap on evaluation episodes, in env
+    steps = frames; None: the protocol's 108k) matter for Atari games only: DMC's training and
+    evaluation episodes are the same, so it ignores both.
+    """
+    if task in ATARI_GAMES:
+        cap = {}
+        if mode == "eval" and eval_max_env_steps is not None:
+            cap = {"max_agent_steps": max(1, eval_max_env_steps // FRAME_SKIP)}
+        return AtariEnv(task, seed=seed, mode=mode, **cap, image_size=kwargs.get("image_size", 84))
+    if task not in TASKS:
+        raise UnknownTaskError(f"unknown DMC task or Atari game {task!r}; valid DMC tasks: {', '.join(TASKS)}; "
+                               f"valid Atari games: {', '.join(ATARI_GAMES)}")
     return DMCEnv(task, seed=seed, **kwargs)
+
+
+def task_kind(task: str) -> str:
+    """``continuous`` (DMC) or ``discrete`` (Atari) for a task name, without building the env."""
+    if task in ATARI_GAMES:
+        return "discrete"
+    check_task(task)
+    return "continuous"
 
 
 class FrameStack:

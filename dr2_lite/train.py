@@ -21,7 +21,7 @@ from tqdm.auto import tqdm
 from . import __version__
 from .agents import agent_config, agent_spec, make_agent
 from .checkpoint import checkpoint_dir, load_checkpoint, save_checkpoint
-from .config import ConfigError, TrainConfig
+from .config import ConfigError, TrainConfig, eval_max_env_steps
 from .envs import FrameStack, make_env
 from .evaluate import evaluate
 from .perf import tune_allocator
@@ -85,8 +85,9 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> Path:
         torch.set_num_threads(cfg.threads)
     tune_allocator()
 
-    env = make_env(cfg.task, seed=cfg.seed, image_size=acfg.render_size)
-    eval_env = make_env(cfg.task, seed=cfg.seed + 10_000, image_size=acfg.render_size)
+    env = make_env(cfg.task, seed=cfg.seed, image_size=acfg.render_size, mode="train")
+    eval_env = make_env(cfg.task, seed=cfg.seed + 10_000, image_size=acfg.render_size, mode="eval",
+                        eval_max_env_steps=eval_max_env_steps(cfg))
     torch.manual_seed(cfg.seed)
     agent = make_agent(cfg.agent, env, cfg.variant, acfg, cfg.dr2_args)
     _claim(out, cfg)

@@ -6,7 +6,9 @@ from dataclasses import dataclass
 from ..config import apply_overrides
 from ..plugin import VARIANTS, DR2Config
 from .curl import CURLAgent, CURLConfig
+from .der import DERAgent, DERConfig
 from .playvirtual import PlayVirtualAgent, PlayVirtualConfig
+from .playvirtual_atari import PlayVirtualAtariAgent, PlayVirtualAtariConfig, PlayVirtualAtariCPUConfig
 from .sac import TASK_OVERRIDES as SAC_TASK_OVERRIDES
 from .sac import SACAgent, SACConfig
 
@@ -31,6 +33,15 @@ AGENTS = {
     "playvirtual": AgentSpec(PlayVirtualAgent, PlayVirtualConfig, "continuous",
                              "PlayVirtual: SAC + K-step latent prediction + cycle-consistent virtual "
                              "trajectories (the paper's DMC base)", SAC_TASK_OVERRIDES),
+    "der": AgentSpec(DERAgent, DERConfig, "discrete",
+                     "DER-lite: SPR's Rainbow (dueling noisy C51, double Q, n-step 10) with shift+intensity "
+                     "augmentation, no auxiliary loss", {}),
+    "playvirtual_atari": AgentSpec(PlayVirtualAtariAgent, PlayVirtualAtariConfig, "discrete",
+                                   "PlayVirtual on SPR: K=9 latent prediction + virtual cycles, 2 updates per "
+                                   "step (the paper's Atari base)", {}),
+    "playvirtual_atari_cpu": AgentSpec(PlayVirtualAtariAgent, PlayVirtualAtariCPUConfig, "discrete",
+                                       "CPU-sized playvirtual_atari: K=5, |A|/2 virtual cycles, aux batch 16, "
+                                       "1 update per step", {}),
 }
 
 VARIANT_HELP = {
@@ -69,4 +80,5 @@ def make_agent(name: str, env, variant: str = "base", agent_cfg=None, dr2_args: 
                                 f"has {env.kind} actions")
     dr2_cfg = DR2Config.for_variant(variant, **(dr2_args or {}))
     obs_shape = (env.frame_shape[0] * env.frame_stack, *env.frame_shape[1:])
-    return spec.cls(obs_shape, env.action_shape, agent_cfg or spec.config(), dr2_cfg)
+    extra = {"num_actions": env.num_actions} if spec.kind == "discrete" else {}
+    return spec.cls(obs_shape, env.action_shape, agent_cfg or spec.config(), dr2_cfg, **extra)

@@ -1,0 +1,339 @@
+"""DER-lite: data-efficient Rainbow with augmentation, the plain Atari-100k baseline (and PlayVirtual's base).
+
+Which baseline and why: the Rainbow of the SPR codebase with SPR's loss switched off. It is the
+Q-learner that PlayVirtual-Atari and PLASTIC's Atari agent sit on (baselines.md §5, §6, §11: dueling
+noisy C51, double Q, n-step 10, batch 32, Adam 1e-4 / eps 1.5e-4, grad clip 10, shift + intensity
+augmentation also on the bootstrap input), so "der" vs "playvirtual_atari" isolates PlayVirtual's
+representation losses, and "der + DR2" is DR2 on the simplest Atari agent of that line. Plain
+DrQ(eps) (no distribution, no noisy nets, eps-greedy) would need a second Q head for the same lesson.
+
+One update, top to bottom (:meth:`DERAgent._update_once`):
+
+1. sample n-step transitions (``replay.sample``), augment ``obs`` and ``next_obs`` (random shift 4 +
+   intensity 0.05, SPR); draw fresh noisy-net noise for the online and target nets;
+2. double-DQN C51 target: ``a* = argmax_a E[Z_online(next_obs, a)]``, target distribution
+   ``Z_target(next_obs, a*)`` shifted by ``r + gamma^n z`` (0 after a terminal) and projected onto the
+   51 atoms in ``[-10, 10]``;
+3. loss = cross-entropy of the online distribution of the taken action (L_RL), + the base agent's
+   auxiliary loss (none here; SPR/PlayVirtual's in ``playvirtual_atari.py``), + ``beta * L_RR`` with
+   DR2 (Eq. 4, mask frozen); Adam step, gradient norm clipped to 10;
+4. DR2 meta step: the mask from L_RL alone (Eq. 5-6);
+5. target nets: ``target <- tau * online + (1 - tau) * target`` with tau 1 (a copy; SPR).
+
+DR2 here: the representation ``h`` is the encoder's output, the min-max renormalised 64x7x7 Nature-CNN
+map flattened to 3136 dims: exactly what the dueling C51 head reads, so the mask (3136 weights)
+multiplies it, in the online and the target net. ``z^A = projector(encoder(aug_1(obs)))``,
+``z^B = target_projector(target_encoder(aug_2(obs)))``. ``meta_scope="head"`` moves the head's weights
+in the trial step, ``"all"`` the convs too.
+
+Acting: noisy nets explore (no eps after the training loop's uniform-random warm-up, as SPR); in
+evaluation noise is off and eps = 0.001 (SPR). Departures: ``docs/implementation-details.md``.
+"""
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+from torch.func import functional_call
+
+from ..augment import intensity, random_shift
+from ..plugin import DR2, DR2Config
+
+
+@dataclass
+class DERConfig:
+    """Q-learning settings of SPR's Rainbow (baselines.md §6) unless a field says otherwise."""
+
+    batch_size: int = 32
+    """SPR/PLASTIC batch 32."""
+    lr: float = 1e-4
+    """Adam lr (SPR src/utils.py:33)."""
+    adam_eps: float = 1.5e-4
+    """Adam eps (SPR src/utils.py:38)."""
+    gamma: float = 0.99
+    n_step: int = 10
+    """n-step returns (SPR scripts/run.py:93-94; PLASTIC drq.yaml)."""
+    num_atoms: int = 51
+    """C51 atoms (SPR)."""
+    v_min: float = -10.0
+    v_max: float = 10.0
+    hidden: int = 256
+    """Width of each dueling stream (SPR: 3136 -> 256 -> out; PLASTIC 512)."""
+    noisy_std: float = 0.5
+    """sigma_0 of the factorised noisy layers (SPR 0.5; PlayVirtual 0.1)."""
+    target_tau: float = 1.0
+    """Target-net update rate after every update; 1 = copy (SPR run.py:80-81; PLASTIC uses 0.01)."""
+    grad_clip: float = 10.0
+    """Gradient-norm clip (SPR src/algos.py:137-146)."""
+    updates_per_step: int = 1
+    """Updates per agent step. DER and DrQ(eps) take 1; SPR/PlayVirtual 2 (replay ratio 64 / batch 32)."""
+    augment: bool = True
+    """Random shift (pad 4) + intensity (0.05) on obs and next_obs (SPR ``target-augmentation 1``)."""
+    eval_epsilon: float = 0.001
+    """Random-action probability when evaluating (SPR src/utils.py:52-53; PLASTIC)."""
+    render_size: int = 84
+    """Frame size the env renders (84; no crop)."""
+
+
+class NoisyLinear(nn.Module):
+    """Factorised-Gaussian noisy linear layer (Fortunato et al. 2018), as in Rainbow/SPR.
+
+    ``w = mu_w + sigma_w * (f(eps_out) f(eps_in)^T)``, ``f(x) = sign(x) sqrt|x|``; the noise is
+    redrawn by :meth:`reset_noise` and used only in training mode (or with ``noise=True``).
+    """
+
+    def __init__(self, in_dim: int, out_dim: int, std0: float):
+        super().__init__()
+        bound = 1.0 / math.sqrt(in_dim)
+        self.weight_mu = nn.Parameter(torch.empty(out_dim, in_dim).uniform_(-bound, bound))
+        self.weight_sigma = nn.Parameter(torch.full((out_dim, in_dim), std0 / math.sqrt(in_dim)))
+        self.bias_mu = nn.Parameter(torch.empty(out_dim).uniform_(-bound, bound))
+        self.bias_sigma = nn.Parameter(torch.full((out_dim,), std0 / math.sqrt(out_dim)))
+        self.register_buffer("eps_in", torch.zeros(in_dim))
+        self.register_buffer("eps_out", torch.zeros(out_dim))
+
+    @torch.no_grad()
+    def reset_noise(self) -> None:
+        for eps in (self.eps_in, self.eps_out):
+            x = torch.randn_like(eps)
+            eps.copy_(x.sign() * x.abs().sqrt())
+
+    def forward(self, x: torch.Tensor, noise: bool | None = None) -> torch.Tensor:
+        if self.training if noise is None else noise:
+            w = self.weight_mu + self.weight_sigma * torch.outer(self.eps_out, self.eps_in)
+            return F.linear(x, w, self.bias_mu + self.bias_sigma * self.eps_out)
+        return F.linear(x, self.weight_mu, self.bias_mu)
+
+
+def renormalize(x: torch.Tensor) -> torch.Tensor:
+    """SPR's per-sample min-max rescaling of a latent to ``[0, 1]`` over all non-batch dims."""
+    flat = x.flatten(1)
+    lo, hi = flat.min(1, keepdim=True).values, flat.max(1, keepdim=True).values
+    return ((flat - lo) / (hi - lo).clamp_min(1e-5)).view_as(x)
+
+
+class AtariEncoder(nn.Module):
+    """Nature CNN (32/64/64, kernels 8/4/3, strides 4/2/1): ``(B, 4, 84, 84)`` -> ``h (B, 3136)``, renormalised."""
+
+    def __init__(self, in_channels: int):
+        super().__init__()
+        self.convs = nn.Sequential(nn.Conv2d(in_channels, 32, 8, stride=4), nn.ReLU(),
+                                   nn.Conv2d(32, 64, 4, stride=2), nn.ReLU(),
+                                   nn.Conv2d(64, 64, 3, stride=1), nn.ReLU())
+        self.feature_dim, self.latent_shape = 64 * 7 * 7, (64, 7, 7)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return renormalize(self.convs(obs.float() / 255.0).flatten(1))
+
+
+class DuelingC51(nn.Module):
+    """Dueling distributional head on ``h (B, F)``: log-probabilities ``(B, A, atoms)``.
+
+    Each stream is NoisyLinear(F -> hidden) -> ReLU -> NoisyLinear(hidden -> out); the distribution
+    is ``softmax(V + A - mean_a A)`` over atoms (SPR models.py:593-653).
+    """
+
+    def __init__(self, in_dim: int, num_actions: int, num_atoms: int, hidden: int, std0: float):
+        super().__init__()
+        self.num_actions, self.num_atoms = num_actions, num_atoms
+        self.value = nn.ModuleList([NoisyLinear(in_dim, hidden, std0), NoisyLinear(hidden, num_atoms, std0)])
+        self.advantage = nn.ModuleList([NoisyLinear(in_dim, hidden, std0),
+                                        NoisyLinear(hidden, num_actions * num_atoms, std0)])
+
+    def forward(self, h: torch.Tensor) -> torch.Tensor:
+        v = self.value[1](torch.relu(self.value[0](h))).view(-1, 1, self.num_atoms)
+        a = self.advantage[1](torch.relu(self.advantage[0](h))).view(-1, self.num_actions, self.num_atoms)
+        return F.log_softmax(v + a - a.mean(1, keepdim=True), dim=-1)
+
+    def projection(self, h: torch.Tensor) -> torch.Tensor:
+        """SPR's ``q_l1`` projection: both streams' first layers, noise off, concatenated ``(B, 2*hidden)``."""
+        return torch.cat([self.value[0](h, noise=False), self.advantage[0](h, noise=False)], dim=-1)
+
+    def reset_noise(self) -> None:
+        for m in self.modules():
+            if isinstance(m, NoisyLinear):
+                m.reset_noise()
+
+
+def project_distribution(probs: torch.Tensor, reward: torch.Tensor, discount: torch.Tensor,
+                         support: torch.Tensor) -> torch.Tensor:
+    """C51's projection of ``r + discount * z`` (``probs (B, N)`` on ``support (N,)``) back onto the support.
+
+    ``reward, discount: (B, 1)``. Each shifted atom's mass is split between its two nearest atoms.
+    """
+    n, v_min, v_max = support.numel(), support[0].item(), support[-1].item()
+    dz = (v_max - v_min) / (n - 1)
+    tz = (reward + discount * support[None, :]).clamp(v_min, v_max)
+    b = (tz - v_min) / dz
+    lower, upper = b.floor().long(), b.ceil().long()
+    same = lower == upper  # landed exactly on an atom: give it all the mass
+    out = torch.zeros_like(probs)
+    out.scatter_add_(1, lower, probs * (upper.float() - b + same.float()))
+    out.scatter_add_(1, upper, probs * (b - lower.float()))
+    return out
+
+
+class EncoderHead(nn.Module):
+    """``(x, omega) -> log-probs`` through encoder, mask and head: the function of theta whose C51 loss is
+    L_RL in DR2's meta step. ``x`` is pixels, or ``h`` itself when ``from_h`` (``meta_scope='head'``)."""
+
+    def __init__(self, encoder: AtariEncoder, head: DuelingC51):
+        super().__init__()
+        self.encoder, self.head = encoder, head
+
+    def forward(self, x: torch.Tensor, omega: torch.Tensor, from_h: bool = False) -> torch.Tensor:
+        return self.head((x if from_h else self.encoder(x)) * omega)
+
+    def meta_parameters(self, scope: str) -> dict[str, torch.Tensor]:
+        return {k: v for k, v in self.named_parameters() if scope == "all" or not k.startswith("encoder.")}
+
+
+class DERAgent(nn.Module):
+    """DER-lite; ``dr2`` (a :class:`DR2Config`) turns it into DER + DR2."""
+
+    def __init__(self, obs_shape: tuple[int, int, int], action_shape: tuple[int, ...], cfg: DERConfig,
+                 dr2: DR2Config | None = None, num_actions: int | None = None):
+        super().__init__()
+        if num_actions is None:
+            raise ValueError("DERAgent needs the number of discrete actions (num_actions)")
+        self.cfg, self.num_actions = cfg, num_actions
+        self.encoder = AtariEncoder(obs_shape[0])
+        f = self.encoder.feature_dim
+        self.head = DuelingC51(f, num_actions, cfg.num_atoms, cfg.hidden, cfg.noisy_std)
+        self.target_encoder = copy.deepcopy(self.encoder).requires_grad_(False)
+        self.target_head = copy.deepcopy(self.head).requires_grad_(False)
+        self.register_buffer("support", torch.linspace(cfg.v_min, cfg.v_max, cfg.num_atoms))
+        self.dr2 = DR2(f, dr2) if dr2 is not None else None
+        self.encoder_head = EncoderHead(self.encoder, self.head)
+        self.build_auxiliary(num_actions)
+        theta = [*self.encoder.parameters(), *self.head.parameters(), *self.auxiliary_parameters()]
+        if self.dr2 is not None:
+            theta += self.dr2.theta_parameters()
+        self.theta = theta
+        self.optimizer = torch.optim.Adam(theta, lr=cfg.lr, eps=cfg.adam_eps)
+        self.eval_rng = torch.Generator().manual_seed(0)
+        self.num_updates = 0
+
+    # ------------------------------------------------------------------ what a base agent adds
+    def build_auxiliary(self, num_actions: int) -> None:
+        """Create the base agent's representation-learning modules (none for DER)."""
+
+    def auxiliary_parameters(self) -> list[nn.Parameter]:
+        return []
+
+    def auxiliary_loss(self, replay, env_step: int | None):
+        """The base agent's representation loss added to L_RL: ``(loss or None, logs)``."""
+        return None, {}
+
+    # ------------------------------------------------------------------ acting
+    def masked(self, h: torch.Tensor) -> torch.Tensor:
+        return h if self.dr2 is None else self.dr2.masked(h)
+
+    def _aug(self, x: torch.Tensor) -> torch.Tensor:
+        return intensity(random_shift(x).float()) if self.cfg.augment else x.float()
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> int:
+        """Greedy action of the mean return for one stacked uint8 observation ``(4, 84, 84)``.
+
+        ``deterministic`` (evaluation) takes a uniform action with probability ``eval_epsilon``, drawn
+        from the agent's own generator so evaluation leaves the training RNG streams alone.
+        """
+        if deterministic and torch.rand((), generator=self.eval_rng).item() < self.cfg.eval_epsilon:
+            return int(torch.randint(self.num_actions, (), generator=self.eval_rng))
+        log_p = self.head(self.masked(self.encoder(torch.from_numpy(obs)[None])))
+        return int((log_p.exp() * self.support).sum(-1).argmax(-1))
+
+    def optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        opts = {"q": self.optimizer}
+        if self.dr2 is not None and self.dr2.mask_optimizer is not None:
+            opts["mask"] = self.dr2.mask_optimizer
+        return opts
+
+    def get_extra_state(self):
+        return {"num_updates": self.num_updates, "dr2_updates": self.dr2.updates if self.dr2 else 0,
+                "eval_rng": self.eval_rng.get_state()}
+
+    def set_extra_state(self, state):
+        self.num_updates = state["num_updates"]
+        self.eval_rng.set_state(state["eval_rng"])
+        if self.dr2 is not None:
+            self.dr2.updates = state["dr2_updates"]
+
+    # ------------------------------------------------------------------ learning
+    def update(self, replay, batch_size: int | None = None, env_step: int | None = None) -> dict[str, float]:
+        """``updates_per_step`` updates; returns the last one's logs."""
+        for _ in range(self.cfg.updates_per_step):
+            logs = self._update_once(replay, batch_size or self.cfg.batch_size, env_step)
+        return logs
+
+    def _update_once(self, replay, batch_size: int, env_step: int | None) -> dict[str, float]:
+        cfg, dr2 = self.cfg, self.dr2
+        batch = replay.sample(batch_size, n_step=cfg.n_step, gamma=cfg.gamma)
+        n = batch["obs"].shape[0]
+        obs, next_obs = self._aug(batch["obs"]), self._aug(batch["next_obs"])
+        action = batch["action"].long()
+        use_rr = dr2 is not None and dr2.projector is not None
+        self.head.reset_noise()
+        self.target_head.reset_noise()
+        rows = torch.arange(n)
+
+        # Double-DQN C51 target; one target-encoder pass also encodes DR2's second view (z^B).
+        with torch.no_grad():
+            target_in = torch.cat([next_obs, self._aug(batch["obs"])]) if use_rr else next_obs
+            h_target = self.target_encoder(target_in)
+            next_mean = (self.head(self.masked(self.encoder(next_obs))).exp() * self.support).sum(-1)
+            best = next_mean.argmax(-1)
+            p_next = self.target_head(self.masked(h_target[:n]))[rows, best].exp()
+            target = project_distribution(p_next, batch["reward"], batch["discount"], self.support)
+
+        h = self.encoder(obs)
+        log_p = self.head(self.masked(h))[rows, action]
+        rl_loss = -(target * log_p).sum(-1).mean()
+        logs = {"rl_loss": rl_loss.item(), "q_mean": (log_p.detach().exp() * self.support).sum(-1).mean().item()}
+        loss = rl_loss
+        aux, aux_logs = self.auxiliary_loss(replay, env_step)
+        if aux is not None:
+            loss = loss + aux
+            logs.update(aux_logs)
+        if use_rr:
+            rr, rr_logs = dr2.rr_loss(h, h_target[n:])
+            loss = loss + rr
+            logs.update(rr_logs)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        logs["grad_norm"] = nn.utils.clip_grad_norm_(self.theta, cfg.grad_clip).item()
+        self.optimizer.step()
+
+        if dr2 is not None:
+            logs.update(self._meta_step(obs, h, action, target))
+        self.num_updates += 1
+        self.update_targets()
+        return logs
+
+    def _meta_step(self, obs, h, action, target) -> dict[str, float]:
+        """DR2's Eq. 5-6 with L_RL = the C51 cross-entropy, on the first ``meta_batch`` samples."""
+        dr2 = self.dr2
+        m = dr2.cfg.meta_batch or obs.shape[0]
+        from_h = dr2.cfg.meta_scope == "head"
+        x = h[:m].detach() if from_h else obs[:m]
+        rows, action, target = torch.arange(min(m, obs.shape[0])), action[:m], target[:m]
+
+        def rl_loss(params, logits):
+            log_p = functional_call(self.encoder_head, params, (x, dr2.mask_weights(logits), from_h))
+            return -(target * log_p[rows, action]).sum(-1).mean()
+        return dr2.meta_step(rl_loss, self.encoder_head.meta_parameters(dr2.cfg.meta_scope))
+
+    @torch.no_grad()
+    def update_targets(self) -> None:
+        """``target <- tau * online + (1 - tau) * target`` (tau 1: a copy, SPR), and DR2's target projector."""
+        tau = self.cfg.target_tau
+        for net, target in ((self.encoder, self.target_encoder), (self.head, self.target_head)):
+            torch._foreach_lerp_(list(target.parameters()), list(net.parameters()), tau)
+        if self.dr2 is not None:
+            self.dr2.update_target()

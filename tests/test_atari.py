@@ -1,0 +1,220 @@
+"""Atari-100k: the env protocol against the raw ALE, HNS against Table 1, budgets, and CLI smoke runs."""
+import math
+import os
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from dr2_lite import paper
+from dr2_lite.agents import UnknownAgentError, make_agent
+from dr2_lite.agents.der import project_distribution
+from dr2_lite.atari import ATARI_GAMES, AtariEnv, UnknownGameError
+from dr2_lite.config import TrainConfig, eval_max_env_steps
+from dr2_lite.envs import UnknownTaskError, make_env, task_kind
+
+
+def test_games_are_table_1():
+    assert list(ATARI_GAMES) == paper.atari_games() and len(ATARI_GAMES) == 26
+
+
+def test_unknown_game_lists_valid_names():
+    with pytest.raises(UnknownGameError, match="MsPacman"):
+        AtariEnv("Pacman")
+    with pytest.raises(UnknownTaskError, match="KungFuMaster"):
+        make_env("Pacman")
+
+
+def test_shapes_and_dispatch():
+    env = make_env("Pong", seed=0)
+    frame = env.reset()
+    assert isinstance(env, AtariEnv) and task_kind("Pong") == "discrete" and task_kind("cartpole_swingup") == "continuous"
+    assert frame.shape == (1, 84, 84) and frame.dtype == np.uint8
+    assert (env.kind, env.action_repeat, env.frame_stack, env.action_shape, env.num_actions) == ("discrete", 4, 4, (), 6)
+    with pytest.raises(ValueError, match="integer action"):
+        env.step(6)
+    env.close()
+
+
+def test_frame_skip_and_max_pool_match_raw_ale():
+    """4 raw frames per step, rewards summed, max of the last two grayscale screens, INTER_LINEAR 84x84."""
+    import ale_py
+    import gymnasium as gym
+
+    gym.register_envs(ale_py)
+    raw = gym.make("ALE/Pong-v5", frameskip=1, repeat_action_probability=0.0, full_action_space=False,
+                   obs_type="grayscale", max_num_frames_per_episode=0)
+    first, _ = raw.reset(seed=4)
+    env = AtariEnv("Pong", seed=4, mode="eval", noop_max=0)
+    np.testing.assert_array_equal(env.reset()[0], cv2.resize(first, (84, 84), interpolation=cv2.INTER_LINEAR))
+    actions = np.random.default_rng(0).integers(6, size=60)
+    for a in actions:
+        total, screens = 0.0, []
+        for _ in range(4):
+            obs, r, *_ = raw.step(int(a))
+            total += r
+            screens.append(obs)
+        expected = cv2.resize(np.maximum(screens[2], screens[3]), (84, 84), interpolation=cv2.INTER_LINEAR)
+        step = env.step(a)
+        np.testing.assert_array_equal(step.frame[0], expected)
+        assert step.raw_reward == total
+    raw.close()
+    env.close()
+
+
+def test_noop_starts():
+    frames = set()
+    for seed in range(6):
+        env = AtariEnv("Pong", seed=seed)
+        env.reset()
+        n = env._ale.getEpisodeFrameNumber()
+        assert 1 <= n <= 30
+        frames.add(n)
+        env.close()
+    assert len(frames) > 1
+    env = AtariEnv("Pong", seed=0, noop_max=0)
+    env.reset()
+    assert env._ale.getEpisodeFrameNumber() == 0
+
+
+def _play_to_life_loss(env, seed=0, limit=2000):
+    rng = np.random.default_rng(seed)
+    for _ in range(limit):
+        step = env.step(int(rng.integers(env.num_actions)))
+        if step.life_lost or step.last:
+            return step
+    raise AssertionError("no life lost")
+
+
+def test_life_loss_is_terminal_in_training_only():
+    train, evaluation = AtariEnv("Breakout", seed=2, mode="train"), AtariEnv("Breakout", seed=2, mode="eval")
+    train.reset(), evaluation.reset()
+    s_train, s_eval = _play_to_life_loss(train), _play_to_life_loss(evaluation)
+    assert s_train.life_lost and s_train.terminal and s_train.last
+    assert s_eval.life_lost and not s_eval.terminal and not s_eval.last
+    lives = train._ale.lives()
+    train.reset()  # carries on with the same game: no lives restored
+    assert train._ale.lives() == lives < 5
+
+
+def test_reward_clipping_in_training_only():
+    train, evaluation = AtariEnv("Asterix", seed=1, mode="train"), AtariEnv("Asterix", seed=1, mode="eval")
+    train.reset(), evaluation.reset()
+    rng = np.random.default_rng(1)
+    for _ in range(1000):
+        a = int(rng.integers(train.num_actions))
+        st, se = train.step(a), evaluation.step(a)
+        assert st.raw_reward == se.raw_reward == se.reward and st.reward == np.sign(se.raw_reward)
+        if se.raw_reward > 1:
+            break
+        assert not st.life_lost
+    assert se.raw_reward == 50 and st.reward == 1.0
+
+
+def test_episode_cap_is_not_terminal():
+    env = AtariEnv("Pong", seed=0, max_agent_steps=10)
+    env.reset()
+    steps = [env.step(0) for _ in range(10)]
+    assert [s.last for s in steps] == [False] * 9 + [True] and not steps[-1].terminal
+    env.reset()  # a new game
+    assert env._ale.getEpisodeFrameNumber() <= 30
+    capped = make_env("Pong", mode="eval", eval_max_env_steps=2000)
+    assert capped.max_agent_steps == 500 and make_env("Pong", mode="train").max_agent_steps == 27_000
+
+
+def test_state_resumes_after_a_lost_life():
+    a = AtariEnv("Breakout", seed=3)
+    a.reset()
+    _play_to_life_loss(a)
+    state = a.get_state()
+    assert state["continue"] and state["ale"] is not None
+    b = AtariEnv("Breakout", seed=99)
+    b.set_state(state)
+    np.testing.assert_array_equal(a.reset(), b.reset())
+    for action in (1, 2, 3, 1, 0):
+        np.testing.assert_array_equal(a.step(action).frame, b.step(action).frame)
+
+
+def test_seeding_reproduces_episodes():
+    a, b = AtariEnv("MsPacman", seed=5), AtariEnv("MsPacman", seed=5)
+    np.testing.assert_array_equal(a.reset(), b.reset())
+    for action in (1, 2, 3, 4):
+        np.testing.assert_array_equal(a.step(action).frame, b.step(action).frame)
+
+
+def test_hns_against_table_1():
+    # Table 1: Pong Human 14.6, Random -20.7; Breakout Human 30.5, Random 1.7.
+    assert math.isclose(paper.human_normalized_score(0.0, "Pong"), 20.7 / 35.3)
+    assert math.isclose(paper.human_normalized_score(14.6, "Pong"), 1.0)
+    assert math.isclose(paper.human_normalized_score(1.7, "Breakout"), 0.0)
+    assert math.isclose(paper.human_normalized_score(16.1, "Breakout"), 14.4 / 28.8)
+
+
+def test_atari_budgets():
+    full = TrainConfig(task="Pong", budget="full").resolved()
+    assert (full.env_steps, full.eval_every, full.eval_episodes, full.init_agent_steps) == (400_000, 400_000, 100, 2000)
+    assert TrainConfig(task="cartpole_swingup", budget="full").resolved().env_steps == 100_000
+    assert eval_max_env_steps(TrainConfig(task="Pong", budget="ci").resolved()) == 2000
+    assert eval_max_env_steps(TrainConfig(task="cartpole_swingup", budget="ci").resolved()) is None
+
+
+def test_c51_projection_exact():
+    support = torch.tensor([-1.0, 0.0, 1.0])
+    probs = torch.tensor([[0.0, 1.0, 0.0], [0.2, 0.3, 0.5]])
+    out = project_distribution(probs, torch.tensor([[0.5], [0.0]]), torch.tensor([[0.0], [1.0]]), support)
+    torch.testing.assert_close(out, torch.tensor([[0.0, 0.5, 0.5], [0.2, 0.3, 0.5]]))
+    # r = 1, discount 0.5: atoms -> 0.5, 1, 1.5 (clipped to 1): mass 0.2 split 0.1/0.1, the rest on 1.
+    out = project_distribution(probs[1:], torch.tensor([[1.0]]), torch.tensor([[0.5]]), support)
+    torch.testing.assert_close(out, torch.tensor([[0.0, 0.1, 0.9]]))
+
+
+def test_continuous_agent_on_atari_is_refused():
+    with pytest.raises(UnknownAgentError, match="continuous actions but task 'Pong' has discrete"):
+        make_agent("sac", make_env("Pong"))
+
+
+# ---------------------------------------------------------------- CLI smoke runs
+def cli(*args):
+    result = subprocess.run([sys.executable, "-m", "dr2_lite", "train", *args], capture_output=True, text=True,
+                            env={**os.environ, "OMP_NUM_THREADS": "1"}, timeout=600)
+    assert result.returncode == 0, f"exit {result.returncode}\n{result.stdout}\n{result.stderr}"
+
+
+def _finite(path):
+    """Rows written; no inf anywhere, and the last row (after updates began) finite in every column."""
+    frame = pd.read_csv(path)
+    numbers = frame.select_dtypes("number").to_numpy()
+    assert len(frame) and not np.isinf(numbers).any() and np.isfinite(numbers[-1]).all(), path
+    return frame
+
+
+def test_der_pong_smoke(tmp_path):
+    """The issue's command: 500 agent steps of Pong, evaluation at 0 and 2000 capped at 2000 frames."""
+    cli("--agent", "der", "--task", "Pong", "--budget", "ci", "--env-steps", "2000", "--eval-every", "2000",
+        "--eval-episodes", "1", "--init-agent-steps", "100", "--batch-size", "16", "--threads", "1",
+        "--no-progress", "--out", str(tmp_path))
+    evals = _finite(tmp_path / "eval.csv")
+    assert list(evals.env_step) == [0, 2000] and (evals.episode_return >= -21).all()
+
+
+# Breakout loses lives every few dozen random steps, so train.csv gets rows with losses in 400 agent steps (updates from 300).
+@pytest.mark.parametrize("agent, flags", [
+    ("der", ["--dr2"]), ("der", ["--dr2-no-rr"]), ("der", ["--dr2-no-mask"]),
+    ("playvirtual_atari_cpu", []), ("playvirtual_atari_cpu", ["--dr2"]),
+    ("playvirtual_atari", ["--set", "jumps=2"]),
+])
+def test_agent_smoke(tmp_path, agent, flags):
+    cli("--agent", agent, "--task", "Breakout", "--budget", "ci", "--env-steps", "1600", "--eval-every", "1600",
+        "--eval-episodes", "1", "--init-agent-steps", "300", "--batch-size", "8", "--threads", "1",
+        "--no-progress", "--out", str(tmp_path), *flags)
+    _finite(tmp_path / "eval.csv")
+    train = _finite(tmp_path / "train.csv")
+    assert "rl_loss" in train
+    if "--dr2" in flags:
+        assert {"rr_loss", "mask_mean"} <= set(train)
+    if agent.startswith("playvirtual"):
+        assert {"fp_loss", "vc_loss"} <= set(train)
