@@ -1,0 +1,542 @@
+"""Sweeps: agents x variants x tasks x seeds at one budget, one submitit job per run, here or on Slurm.
+
+A sweep is given by CLI flags (no sweep file: ``sweep.json`` records the flags, and rerunning with
+only ``--out`` continues the sweep it describes)::
+
+    python -m dr2_lite sweep --agents sac,playvirtual --variants base,dr2,dr2_no_rr,dr2_no_mask \\
+        --tasks cartpole_swingup,finger_spin --seeds 1-5 --budget small --out runs/NAME \\
+        [--executor local --jobs N --threads-per-job N]                       # this machine
+        [--executor slurm --partition P --time MIN --cpus-per-task N --mem-gb G \\
+         --array-parallelism N --slurm KEY=VALUE ... --wait]                  # a Slurm cluster
+        [--env-steps N --eval-every N --eval-episodes N --init-agent-steps N --batch-size N \\
+         --set KEY=VALUE --dr2-set KEY=VALUE]                                 # as for `train`, every run
+    python -m dr2_lite sweep-status runs/NAME
+
+``--seeds`` takes ``1-5``, ``1,3,7`` or ``1-3,10``. ``--slurm KEY=VALUE`` sets any other submitit Slurm
+parameter (``qos=high``, ``account=lab``) or, if submitit has none of that name, a raw
+``#SBATCH --KEY=VALUE`` line (``mail-type=END``).
+
+The sweep folder ``runs/NAME`` holds::
+
+    sweep.json                              the grid, budget, overrides; executor of the last launch
+    jobs.json                               every submission of every run: job id, executor, log folder
+    sweep.lock                              held while a sweep process works here (one at a time)
+    <agent>-<variant>/<task>/seed<N>/       the run folders train() writes (load_runs reads them)
+    logs/<agent>-<variant>/<task>/seed<N>/  submitit's files of that run's local jobs
+    logs/slurm/<array>_<index>/             submitit's files of Slurm array tasks (jobs.json maps them)
+
+Rerunning a sweep is idempotent: finished runs (``status.json``) are skipped, runs whose job still
+runs or queues are left alone, and every other run (never started, interrupted, failed) is submitted
+again; the training loop resumes an interrupted run from its checkpoint. A failing run never stops
+the others. Slurm jobs are submitit ``Checkpointable``: a job that hits its time limit is requeued
+and resumes. The local executor keeps ``jobs x threads_per_job <= CPUs``: submitit's LocalExecutor
+starts every submitted job at once (it has no array parallelism), so this module submits a new job
+only when one of at most ``jobs`` running ones ends.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import fcntl
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import submitit
+from submitit.core.utils import JobPaths, pickle_load
+
+from . import __version__
+from .config import BUDGETS, TrainConfig, budget
+
+# Test hook: the run whose key (``agent-variant/task/seedN``) equals this fails at start. Never set it otherwise.
+_FAIL_ENV = "DR2_TEST_SWEEP_FAIL_RUN"
+GRID = ("agents", "variants", "tasks", "seeds")
+IDENTITY = GRID + ("budget", "overrides")  # what a rerun in the same folder must repeat
+GRID_FIELDS = ("agent", "variant", "task", "seed", "budget", "threads")  # not overridable
+SLURM_TIME_MIN = {"ci": 30, "small": 8 * 60, "full": 48 * 60}  # default --time, generous for playvirtual
+LOCAL_TIMEOUT_MIN = 30 * 24 * 60  # submitit's local default is 2 minutes; a run must never time out here
+STATES = ("done", "running", "failed", "pending")
+
+
+def cpu_count() -> int:
+    """CPUs this process may use (the affinity mask, which containers and taskset shrink)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"1-5"`` -> [1, 2, 3, 4, 5]; ``"1,3,7"``; ``"1-3,10"``."""
+    seeds = []
+    try:
+        for part in str(text).split(","):
+            low, _, high = part.strip().partition("-")
+            seeds += range(int(low), int(high or low) + 1)
+    except ValueError:
+        seeds = []
+    if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
+        raise ValueError(f"bad seeds {text!r}: use e.g. 1-5, 1,3,7 or 1-3,10 (non-negative, no repeats)")
+    return seeds
+
+
+def _names(value, valid, what: str) -> list[str]:
+    names = [n.strip() for n in value.split(",")] if isinstance(value, str) else list(value)
+    unknown = [n for n in names if n not in valid]
+    if unknown or not names:
+        raise ValueError(f"unknown {what}(s) {', '.join(map(repr, unknown)) or '(none given)'}; "
+                         f"valid {what}s: {', '.join(valid)}")
+    return list(dict.fromkeys(names))
+
+
+def make_grid(agents, variants, tasks, seeds, budget_name: str, overrides: dict | None = None) -> dict:
+    """Check the grid (names, seeds, budget, TrainConfig overrides) and return it as ``sweep.json`` holds it."""
+    from .agents import AGENTS
+    from .atari import ATARI_GAMES
+    from .envs import TASKS, task_kind
+    from .plugin import VARIANTS
+    from .train import check_config
+
+    if budget_name not in BUDGETS:
+        raise ValueError(f"unknown budget {budget_name!r}; valid budgets: {', '.join(BUDGETS)}")
+    overrides = dict(overrides or {})
+    fixed = sorted(set(overrides) & set(GRID_FIELDS))
+    if fixed:
+        raise ValueError(f"{', '.join(fixed)} are set by the sweep grid, not by overrides")
+    fields = [f.name for f in dataclasses.fields(TrainConfig) if f.name not in GRID_FIELDS]
+    unknown = sorted(set(overrides) - set(fields))
+    if unknown:
+        raise ValueError(f"unknown TrainConfig override(s) {', '.join(unknown)}; valid: {', '.join(fields)}")
+    grid = dict(agents=_names(agents, AGENTS, "agent"), variants=_names(variants, VARIANTS, "variant"),
+                tasks=_names(tasks, list(TASKS) + list(ATARI_GAMES), "task"),
+                seeds=parse_seeds(seeds) if isinstance(seeds, str) else parse_seeds(",".join(map(str, seeds))),
+                budget=budget_name, overrides=overrides)
+    for agent in grid["agents"]:  # bad pairs and overrides fail here, not in every job
+        for task in grid["tasks"]:
+            if AGENTS[agent].kind != task_kind(task):
+                raise ValueError(f"agent {agent!r} is for {AGENTS[agent].kind} actions but task {task!r} has "
+                                 f"{task_kind(task)} ones; sweep agents and tasks of one kind")
+            check_config(TrainConfig(agent=agent, task=task, budget=budget_name, **overrides))
+    return grid
+
+
+def run_key(agent: str, variant: str, task: str, seed: int) -> str:
+    """A run's folder inside the sweep, ``agent-variant/task/seedN`` (the `train` command's default layout)."""
+    return f"{agent}-{variant}/{task}/seed{seed}"
+
+
+def grid_runs(grid: dict, threads: int | None = None) -> dict[str, TrainConfig]:
+    """Every run of the grid: key -> TrainConfig, in agent, variant, task, seed order."""
+    return {run_key(a, v, t, s): TrainConfig(agent=a, variant=v, task=t, seed=s, budget=grid["budget"],
+                                             threads=threads, **grid["overrides"])
+            for a in grid["agents"] for v in grid["variants"] for t in grid["tasks"] for s in grid["seeds"]}
+
+
+class TrainJob(submitit.helpers.Checkpointable):
+    """What one submitit job runs: train, resume or skip one run (:func:`dr2_lite.train.train`).
+
+    Checkpointable: on a time limit submitit requeues the same call, and the loop resumes.
+    """
+
+    def __call__(self, config: dict, run_dir: str, key: str) -> str:
+        if os.environ.get(_FAIL_ENV) == key:
+            raise RuntimeError(f"{_FAIL_ENV}={key}: this run was asked to fail (test hook)")
+        from .train import train
+
+        train(TrainConfig.from_dict(config), run_dir, progress=False)
+        return run_dir
+
+
+# ---------------------------------------------------------------------------------------- files
+
+
+def _read_json(path: Path, default):
+    return json.loads(path.read_text()) if path.exists() else default
+
+
+def _write_json(path: Path, data) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(data, indent=2))
+    os.replace(tmp, path)
+
+
+def _claim(out: Path, grid: dict, launch: dict) -> None:
+    """Write ``sweep.json``, or check that the one there is this same grid; record the launch."""
+    path = out / "sweep.json"
+    old = _read_json(path, None)
+    if old is not None:
+        diff = [k for k in IDENTITY if old.get(k) != grid[k]]
+        if diff:
+            raise ValueError(f"{out} holds a different sweep (differs in: {', '.join(diff)}); "
+                             f"choose another --out, or rerun with only --out to continue it")
+    out.mkdir(parents=True, exist_ok=True)
+    _write_json(path, {"dr2_lite": __version__, **grid, **launch})
+
+
+class _Lock:
+    """An flock on ``sweep.lock``: one sweep process per folder; the OS drops it if the process dies."""
+
+    def __init__(self, out: Path):
+        self.path = out / "sweep.lock"
+
+    def __enter__(self):
+        self.file = open(self.path, "a+")
+        try:
+            fcntl.flock(self.file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self.file.close()
+            raise ValueError(f"another sweep process is working in {self.path.parent}; wait for it "
+                             f"(see `sweep-status {self.path.parent}`)") from None
+        self.file.truncate(0)
+        self.file.write(str(os.getpid()))
+        self.file.flush()
+        return self
+
+    def __exit__(self, *exc):
+        fcntl.flock(self.file, fcntl.LOCK_UN)
+        self.file.close()
+
+
+# ---------------------------------------------------------------------------------------- state
+
+
+def _pid_is_local_job(pid: str) -> bool:
+    """Is ``pid`` a live (not zombie) submitit local controller? Guards against reused pids."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z" and b"submitit" in cmdline
+
+
+def _squeue(job_ids: list[str]) -> dict[str, str] | None:
+    """Slurm state of each queued/running job id (``12_3`` for array tasks); None if squeue is missing."""
+    if not job_ids:
+        return {}
+    try:
+        text = subprocess.run(["squeue", "-h", "-r", "-o", "%i %T", "-j", ",".join(job_ids)],
+                              capture_output=True, text=True, timeout=60).stdout
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return dict(line.split()[:2] for line in text.splitlines() if len(line.split()) >= 2)
+
+
+def _tail(path: Path, lines: int = 8) -> str:
+    if not path.exists():
+        return ""
+    text = [line for line in path.read_text(errors="replace").splitlines() if line.strip()]
+    return "\n".join(text[-lines:])
+
+
+def _job_paths(out: Path, job: dict) -> JobPaths:
+    """submitit's file names of a recorded job (``jobs.json`` keeps folders relative to the sweep)."""
+    return JobPaths(out / job["folder"], job_id=job["job_id"], task_id=0)
+
+
+def _state(out: Path, key: str, job: dict | None, queue: dict | None) -> tuple[str, str]:
+    """``(state, detail)`` of one run from its folder and its latest submission."""
+    if (out / key / "status.json").exists():
+        return "done", ""
+    if job is None:
+        return "pending", "not submitted yet"
+    paths = _job_paths(out, job)
+    if paths.result_pickle.exists():
+        try:
+            outcome, value = pickle_load(paths.result_pickle)
+        except Exception as err:  # a torn pickle: the job died while writing it
+            outcome, value = "error", f"unreadable result pickle: {err}"
+        if outcome == "error":
+            return "failed", str(value).strip().splitlines()[-1]
+        return "failed", "job returned but the run has no status.json"
+    if job["executor"] == "local":
+        if _pid_is_local_job(job["job_id"]):
+            return "running", ""
+    elif queue is None:
+        return "running", "cannot check: squeue not found"
+    elif job["job_id"] in queue:
+        slurm_state = queue[job["job_id"]]
+        return ("pending" if slurm_state == "PENDING" else "running"), f"slurm {slurm_state.lower()}"
+    return "failed", "job ended without a result (killed, out of memory, timed out or cancelled)"
+
+
+def _progress(run_dir: Path, cfg: TrainConfig) -> str:
+    total = cfg.resolved().env_steps
+    path = run_dir / "eval.csv"
+    try:
+        done = int(pd.read_csv(path, usecols=["env_step"])["env_step"].max()) if path.exists() else 0
+    except (ValueError, KeyError, pd.errors.EmptyDataError):
+        done = 0
+    return f"{done}/{total}"
+
+
+def sweep_status(out: str | Path) -> pd.DataFrame:
+    """One row per run of the sweep in ``out``: ``run, agent, variant, task, seed, state, progress
+    (env steps evaluated / total), attempts, job, detail, log, log_tail``. ``state`` is one of
+    :data:`STATES`; ``log_tail`` holds a failed run's last log lines."""
+    out = Path(out)
+    manifest = _read_json(out / "sweep.json", None)
+    if manifest is None:
+        raise FileNotFoundError(f"{out / 'sweep.json'} does not exist; is {out} a sweep folder?")
+    runs = grid_runs(manifest)
+    history = _read_json(out / "jobs.json", {})
+    slurm_ids = [h[-1]["job_id"] for h in history.values() if h and h[-1]["executor"] == "slurm"]
+    queue = _squeue(slurm_ids) if slurm_ids else {}
+    rows = []
+    for key, cfg in runs.items():
+        job = history.get(key, [None])[-1]
+        state, detail = _state(out, key, job, queue)
+        log = _job_paths(out, job).stderr if job else None
+        rows.append(dict(run=key, agent=cfg.agent, variant=cfg.variant, task=cfg.task, seed=cfg.seed,
+                         state=state, progress=_progress(out / key, cfg), attempts=len(history.get(key, [])),
+                         job=job["job_id"] if job else "", detail=detail,
+                         log=str(log) if log else "", log_tail=_tail(log) if state == "failed" else ""))
+    return pd.DataFrame(rows)
+
+
+# ---------------------------------------------------------------------------------------- launch
+
+
+def _thread_setup(threads: int) -> list[str]:
+    """Shell lines run before each job: BLAS/OpenMP pools as small as torch's (set by TrainConfig.threads)."""
+    return [f"export {v}={threads}" for v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")]
+
+
+def slurm_executor(folder: str | Path, budget_name: str, threads_per_job: int = 1, partition: str | None = None,
+                   time_min: int | None = None, cpus_per_task: int | None = None, mem_gb: float | None = None,
+                   array_parallelism: int | None = None, extra: dict | None = None) -> submitit.AutoExecutor:
+    """The submitit Slurm executor for a sweep; ``extra`` are submitit Slurm parameters
+    (``qos``, ``account``, ...) or, under other names, raw ``#SBATCH --KEY=VALUE`` lines."""
+    from submitit.slurm.slurm import _get_default_parameters
+
+    known = _get_default_parameters()
+    params, raw = {}, {}
+    for key, value in (extra or {}).items():
+        name = key.replace("-", "_")
+        if name in known:
+            params[f"slurm_{name}"] = value
+        else:
+            raw[key] = value
+    executor = submitit.AutoExecutor(folder=folder, cluster="slurm")
+    executor.update_parameters(
+        name="dr2_lite", timeout_min=int(time_min or SLURM_TIME_MIN[budget_name]),
+        cpus_per_task=int(cpus_per_task or threads_per_job), mem_gb=mem_gb, slurm_partition=partition,
+        slurm_array_parallelism=array_parallelism or 256, slurm_setup=_thread_setup(threads_per_job),
+        slurm_additional_parameters=raw or None, **params)
+    return executor
+
+
+def _local_submit(out: Path, key: str, cfg: TrainConfig, threads: int):
+    executor = submitit.AutoExecutor(folder=out / "logs" / key, cluster="local")
+    executor.update_parameters(timeout_min=LOCAL_TIMEOUT_MIN, local_setup=_thread_setup(threads))
+    job = executor.submit(TrainJob(), cfg.to_dict(), str((out / key).resolve()), key)
+    return job, {"executor": "local", "job_id": job.job_id, "folder": f"logs/{key}"}
+
+
+def _record(out: Path, history: dict, key: str, job: dict) -> None:
+    history.setdefault(key, []).append({**job, "submitted": time.strftime("%Y-%m-%d %H:%M:%S")})
+    _write_json(out / "jobs.json", history)
+
+
+def _say(text: str) -> None:
+    print(text, flush=True)
+
+
+def sweep(out: str | Path, agents="sac", variants="base,dr2", tasks="cartpole_swingup", seeds="1-3",
+          budget_name: str | None = None, overrides: dict | None = None, executor: str = "local",
+          jobs: int | None = None, threads_per_job: int = 1, slurm: dict | None = None, wait: bool = True,
+          poll_s: float = 1.0) -> pd.DataFrame:
+    """Run (or continue) the sweep in ``out``; returns :func:`sweep_status` at the end.
+
+    ``agents``/``variants``/``tasks`` are lists or comma-separated names, ``seeds`` a list or ``"1-5"``;
+    ``overrides`` are TrainConfig fields for every run (``env_steps``, ``agent_args``, ...).
+    ``executor="local"``: at most ``jobs`` runs at a time (default CPUs // threads_per_job), waits for all.
+    ``executor="slurm"``: one job array of the runs to do, options in ``slurm`` (keyword arguments of
+    :func:`slurm_executor`); waits only if ``wait``.
+    """
+    out = Path(out)
+    if executor not in ("local", "slurm"):
+        raise ValueError(f"unknown executor {executor!r}; valid executors: local, slurm")
+    if threads_per_job < 1:
+        raise ValueError(f"threads_per_job must be >= 1, got {threads_per_job}")
+    cpus = cpu_count()
+    jobs = jobs or max(1, cpus // threads_per_job)
+    if executor == "local" and jobs * threads_per_job > cpus:
+        raise ValueError(f"{jobs} jobs x {threads_per_job} threads would oversubscribe this machine's {cpus} "
+                         f"CPUs (which slows torch several-fold); use --jobs {max(1, cpus // threads_per_job)}")
+    grid = make_grid(agents, variants, tasks, seeds, budget_name or budget(), overrides)
+    launch = dict(executor=executor, jobs=jobs, threads_per_job=threads_per_job, slurm=slurm or {})
+    out.mkdir(parents=True, exist_ok=True)
+    with _Lock(out):
+        _claim(out, grid, launch)
+        status = sweep_status(out)
+        state, tried = status["state"], status["attempts"] > 0
+        todo = list(status.loc[(state == "failed") | ((state == "pending") & ~tried), "run"])
+        busy = list(status.loc[state.isin(["running", "pending"]) & tried, "run"])  # a live or queued job
+        _say(f"sweep {out}: {len(status)} runs, {int((status['state'] == 'done').sum())} done, "
+             f"{len(busy)} still running or queued, {len(todo)} to submit ({executor})")
+        runs = grid_runs(grid, threads=threads_per_job)
+        if executor == "local":
+            _run_local(out, runs, todo, busy, jobs, threads_per_job, poll_s)
+        elif todo:
+            _submit_slurm(out, runs, todo, grid["budget"], threads_per_job, slurm or {})
+    if executor == "slurm" and wait:
+        while sweep_status(out)["state"].isin(["running", "pending"]).any():
+            time.sleep(max(poll_s, 2.0))
+    return sweep_status(out)
+
+
+def _run_local(out: Path, runs: dict, todo: list[str], busy: list[str], jobs: int, threads: int,
+               poll_s: float) -> None:
+    """Keep at most ``jobs`` local submitit jobs alive (jobs left by a killed sweep process count)."""
+    history = _read_json(out / "jobs.json", {})
+    orphans = {k: history[k][-1]["job_id"] for k in busy if history[k][-1]["executor"] == "local"}
+    active, queue, n_done = {}, list(todo), 0
+    try:
+        while queue or active or orphans:
+            orphans = {k: pid for k, pid in orphans.items() if _pid_is_local_job(pid)}
+            while queue and len(active) + len(orphans) < jobs:
+                key = queue.pop(0)
+                job, record = _local_submit(out, key, runs[key], threads)
+                _record(out, history, key, record)
+                active[key] = (job, time.time())
+                _say(f"  started  {key} (job {job.job_id})")
+            for key, (job, started) in list(active.items()):
+                if job.done():
+                    del active[key]
+                    n_done += 1
+                    ok = (out / key / "status.json").exists()
+                    _say(f"  {'finished' if ok else 'FAILED  '} {key} in {time.time() - started:.0f} s "
+                         f"[{n_done}/{len(todo)}]" + ("" if ok else f"; log: {job.paths.stderr}"))
+            time.sleep(poll_s)
+    except KeyboardInterrupt:
+        for job, _ in active.values():  # the runs keep their checkpoints; rerunning the sweep resumes them
+            job.cancel(check=False)
+        raise
+
+
+def _submit_slurm(out: Path, runs: dict, todo: list[str], budget_name: str, threads: int, options: dict) -> None:
+    options = dict(options)
+    executor = slurm_executor(out / "logs" / "slurm" / "%j", budget_name, threads,
+                              extra=options.pop("extra", None), **options)
+    with executor.batch():  # one job array
+        submitted = [executor.submit(TrainJob(), runs[k].to_dict(), str((out / k).resolve()), k) for k in todo]
+    history = _read_json(out / "jobs.json", {})
+    for key, job in zip(todo, submitted):
+        _record(out, history, key, {"executor": "slurm", "job_id": job.job_id,
+                                    "folder": "logs/slurm/%j"})
+    _say(f"  submitted {len(todo)} runs as Slurm array {submitted[0].job_id.split('_')[0]}")
+
+
+# ---------------------------------------------------------------------------------------- CLI
+
+
+def _pairs(items: list[str] | None, flag: str) -> dict:
+    out = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"{flag} takes KEY=VALUE, got {item!r}")
+        try:
+            out[key] = json.loads(value)
+        except ValueError:
+            out[key] = value
+    return out
+
+
+def _time_min(text: str) -> int:
+    """Minutes from ``90``, ``1:30`` or ``1:30:00`` (H:MM[:SS])."""
+    parts = [int(p) for p in text.split(":")]
+    if len(parts) == 1:
+        return parts[0]
+    hours, minutes, seconds = (parts + [0])[:3]
+    return hours * 60 + minutes + (1 if seconds else 0)
+
+
+def add_parsers(subparsers) -> None:
+    """Add the ``sweep`` and ``sweep-status`` subcommands to ``subparsers`` (an argparse subparsers
+    action); each parser's default ``handler`` is :func:`main_sweep` or :func:`main_status`."""
+    s = subparsers.add_parser("sweep", help="agents x variants x tasks x seeds through submitit (local or Slurm)",
+                              description=__doc__.split("\n\n")[0])
+    s.add_argument("--out", required=True, help="sweep folder, e.g. runs/NAME (rerun with only --out to continue)")
+    s.add_argument("--agents", help="comma-separated agents (default: sac)")
+    s.add_argument("--variants", help="comma-separated variants (default: base,dr2)")
+    s.add_argument("--tasks", help="comma-separated tasks (default: cartpole_swingup)")
+    s.add_argument("--seeds", help="1-5, 1,3,7 or 1-3,10 (default: 1-3)")
+    s.add_argument("--budget", choices=BUDGETS, help="default: $DR2_BUDGET, else small")
+    s.add_argument("--executor", choices=("local", "slurm"), default="local")
+    s.add_argument("--jobs", type=int, help="local: runs at a time (default: CPUs // threads-per-job)")
+    s.add_argument("--threads-per-job", type=int, default=1, help="torch threads of each run (default 1)")
+    for flag in ("--env-steps", "--eval-every", "--eval-episodes", "--init-agent-steps", "--batch-size"):
+        s.add_argument(flag, type=int, help="as for `train`, for every run")
+    s.add_argument("--set", action="append", metavar="KEY=VALUE", help="agent config override, every run")
+    s.add_argument("--dr2-set", action="append", metavar="KEY=VALUE", help="DR2Config override, every run")
+    g = s.add_argument_group("slurm (with --executor slurm)")
+    g.add_argument("--partition")
+    g.add_argument("--time", type=_time_min, help="per-run time limit, minutes or H:MM[:SS] "
+                   f"(default by budget: {SLURM_TIME_MIN})")
+    g.add_argument("--cpus-per-task", type=int, help="default: --threads-per-job")
+    g.add_argument("--mem-gb", type=float)
+    g.add_argument("--array-parallelism", type=int, help="array tasks running at once (default 256)")
+    g.add_argument("--slurm", action="append", metavar="KEY=VALUE",
+                   help="other submitit Slurm parameter (qos=high) or raw sbatch flag (mail-type=END)")
+    g.add_argument("--wait", action="store_true", help="wait until every Slurm job has ended")
+    s.set_defaults(handler=main_sweep)
+
+    st = subparsers.add_parser("sweep-status", help="state of every run of a sweep: done/running/failed/pending")
+    st.add_argument("out", help="sweep folder")
+    st.set_defaults(handler=main_status)
+
+
+def _sweep_kwargs(args) -> dict:
+    """Keyword arguments of :func:`sweep` from parsed flags; flags left out come from ``sweep.json``."""
+    manifest = _read_json(Path(args.out) / "sweep.json", {})
+    overrides = {k: getattr(args, k) for k in ("env_steps", "eval_every", "eval_episodes", "init_agent_steps",
+                                               "batch_size") if getattr(args, k) is not None}
+    if args.set:
+        overrides["agent_args"] = _pairs(args.set, "--set")
+    if args.dr2_set:
+        overrides["dr2_args"] = _pairs(args.dr2_set, "--dr2-set")
+    kwargs = {k: getattr(args, k) or manifest.get(k) or default
+              for k, default in dict(agents="sac", variants="base,dr2", tasks="cartpole_swingup",
+                                     seeds="1-3").items()}
+    kwargs["budget_name"] = args.budget or manifest.get("budget") or budget()
+    kwargs["overrides"] = overrides or manifest.get("overrides", {})
+    slurm = {k: v for k, v in dict(partition=args.partition, time_min=args.time, cpus_per_task=args.cpus_per_task,
+                                   mem_gb=args.mem_gb, array_parallelism=args.array_parallelism).items()
+             if v is not None}
+    if args.slurm:
+        slurm["extra"] = _pairs(args.slurm, "--slurm")
+    return dict(**kwargs, executor=args.executor, jobs=args.jobs, threads_per_job=args.threads_per_job,
+                slurm=slurm, wait=args.wait)
+
+
+def _print_status(table: pd.DataFrame) -> None:
+    counts = table["state"].value_counts()
+    _say(table.drop(columns=["agent", "variant", "task", "seed", "log", "log_tail"]).to_string(index=False))
+    _say(", ".join(f"{counts.get(s, 0)} {s}" for s in STATES))
+    for _, row in table[table["state"] == "failed"].iterrows():
+        _say(f"\n--- {row['run']} failed: {row['detail']}\n    log: {row['log']}")
+        if row["log_tail"]:
+            _say("    " + row["log_tail"].replace("\n", "\n    "))
+
+
+def main_sweep(args: argparse.Namespace) -> int:
+    """``sweep``: run or continue a sweep, print its status; 1 if any run failed, else 0."""
+    table = sweep(args.out, **_sweep_kwargs(args))
+    _print_status(table)
+    return int((table["state"] == "failed").any())
+
+
+def main_status(args: argparse.Namespace) -> int:
+    """``sweep-status``: print every run's state and the last log lines of failed runs; always 0."""
+    _print_status(sweep_status(args.out))
+    return 0
+
+
+if __name__ == "__main__":  # python -m dr2_lite.sweep, until cli.py carries the subcommands
+    root = argparse.ArgumentParser(prog="python -m dr2_lite.sweep")
+    add_parsers(root.add_subparsers(dest="command", required=True))
+    parsed = root.parse_args()
+    sys.exit(parsed.handler(parsed))

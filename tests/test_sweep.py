@@ -1,0 +1,131 @@
+"""Sweeps through submitit: a tiny local sweep run three times, bad input, the Slurm script, a real Slurm."""
+import shutil
+import subprocess
+
+import pytest
+
+from dr2_lite import sweep as sw
+from dr2_lite.results import load_runs
+
+# The cheapest real runs: cartpole (action repeat 8) and reacher (4) render the fewest frames per
+# evaluation episode; 400 env steps with updates after 40 agent steps; evaluations at 0 and 400.
+TINY = dict(env_steps=400, eval_every=400, eval_episodes=1, init_agent_steps=40, batch_size=16)
+GRID = dict(agents="sac", variants="base,dr2", tasks="cartpole_swingup,reacher_easy", seeds="1-2", budget_name="ci")
+BROKEN = "sac-dr2/cartpole_swingup/seed2"
+
+
+def _mtimes(root):
+    return {p: p.stat().st_mtime_ns for p in sorted(root.rglob("*")) if p.is_file() and "logs" not in p.parts
+            and p.name not in ("jobs.json", "sweep.json", "sweep.lock")}
+
+
+def test_local_sweep_is_idempotent_and_survives_a_failing_run(tmp_path, monkeypatch):
+    out = tmp_path / "sweep"
+    jobs = min(2, sw.cpu_count())
+    monkeypatch.setenv(sw._FAIL_ENV, BROKEN)
+    first = sw.sweep(out, **GRID, overrides=TINY, jobs=jobs, poll_s=0.2).set_index("run")
+    assert len(first) == 8
+    assert first.loc[BROKEN, "state"] == "failed"
+    assert "asked to fail" in first.loc[BROKEN, "detail"] and "asked to fail" in first.loc[BROKEN, "log_tail"]
+    assert (first.drop(BROKEN)["state"] == "done").all()
+    assert (first.drop(BROKEN)["progress"] == "400/400").all()
+    assert sw.sweep_status(out).equals(first.reset_index())  # the status of a finished sweep is stable
+
+    # Rerun, still broken: the seven finished runs are not touched, the failed one is tried once more.
+    before = _mtimes(out)
+    second = sw.sweep(out, **GRID, overrides=TINY, jobs=jobs, poll_s=0.2).set_index("run")
+    assert _mtimes(out) == before
+    assert second["attempts"].to_dict() == {k: 2 if k == BROKEN else 1 for k in first.index}
+    assert second.loc[BROKEN, "state"] == "failed"
+
+    # Fixed: only the failed run trains; every eval.csv is there for load_runs.
+    monkeypatch.delenv(sw._FAIL_ENV)
+    third = sw.sweep(out, **GRID, overrides=TINY, jobs=jobs, poll_s=0.2).set_index("run")
+    assert (third["state"] == "done").all()
+    assert {p: t for p, t in _mtimes(out).items() if BROKEN not in str(p)} == before
+    evals = load_runs(out)
+    assert len(evals) == 16 and set(evals["env_step"]) == {0, 400}
+    assert evals.groupby(["variant", "task", "seed"]).size().eq(2).all()
+
+
+def test_bad_input_names_the_valid_values(tmp_path):
+    for kwargs, words in [(dict(agents="sac,nope"), "valid agents: sac"),
+                          (dict(variants="dr3"), "valid variants: base, dr2, dr2_no_rr, dr2_no_mask"),
+                          (dict(tasks="pong"), "valid tasks: cartpole_swingup"),
+                          (dict(tasks="cartpole_swingup,Pong"), "for continuous actions but task 'Pong'"),
+                          (dict(seeds="3-1"), "use e.g. 1-5"), (dict(seeds="a"), "use e.g. 1-5"),
+                          (dict(budget_name="huge"), "valid budgets: ci, small, full"),
+                          (dict(executor="k8s"), "valid executors: local, slurm"),
+                          (dict(overrides={"seed": 3}), "set by the sweep grid"),
+                          (dict(overrides={"steps": 3}), "valid: env_steps, eval_every"),
+                          (dict(overrides={"agent_args": {"no_field": 1}}), "no_field"),
+                          (dict(jobs=sw.cpu_count() + 1), "oversubscribe")]:
+        with pytest.raises(ValueError, match=words) as err:
+            sw.sweep(tmp_path / "bad", **{**dict(budget_name="ci"), **kwargs})
+        assert "\n" not in str(err.value)
+    assert sw.parse_seeds("1-3,10") == [1, 2, 3, 10] and sw.parse_seeds("0") == [0]
+
+
+def test_a_different_grid_in_the_same_folder_is_refused(tmp_path):
+    out = tmp_path / "s"
+    sw._claim(out, sw.make_grid("sac", "base", "cartpole_swingup", "1", "ci"), {})
+    with pytest.raises(ValueError, match="differs in: seeds"):
+        sw._claim(out, sw.make_grid("sac", "base", "cartpole_swingup", "1-2", "ci"), {})
+    assert sw.sweep_status(out)["state"].tolist() == ["pending"]
+
+
+def test_cli_flags_fall_back_to_sweep_json(tmp_path):
+    import argparse
+
+    root = argparse.ArgumentParser()
+    sw.add_parsers(root.add_subparsers(dest="command"))
+    out = tmp_path / "s"
+    sw._claim(out, sw.make_grid("sac", "dr2", "reacher_easy", "4-5", "ci", {"env_steps": 400}), {})
+    args = root.parse_args(["sweep", "--out", str(out), "--executor", "slurm", "--time", "1:30",
+                            "--slurm", "qos=high"])
+    assert args.handler is sw.main_sweep
+    kwargs = sw._sweep_kwargs(args)
+    assert (kwargs["agents"], kwargs["tasks"], kwargs["seeds"], kwargs["overrides"]) == (
+        ["sac"], ["reacher_easy"], [4, 5], {"env_steps": 400})
+    assert kwargs["slurm"] == {"time_min": 90, "extra": {"qos": "high"}}
+    assert root.parse_args(["sweep-status", str(out)]).handler is sw.main_status
+
+
+def test_slurm_script_carries_the_options(tmp_path, monkeypatch):
+    """What sbatch would receive, rendered by submitit itself (no Slurm needed)."""
+    from submitit.slurm import slurm
+
+    monkeypatch.setattr(slurm.SlurmExecutor, "affinity", classmethod(lambda cls: 2))  # pretend srun exists
+    executor = sw.slurm_executor(tmp_path / "%j", "small", threads_per_job=2, partition="cpu", time_min=90,
+                                 mem_gb=4, array_parallelism=3,
+                                 extra={"qos": "high", "account": "lab", "mail-type": "END"})
+    text = slurm._make_sbatch_string(command="python -m x", folder=executor.folder, map_count=8,
+                                     **executor._executor.parameters)
+    for line in ("#SBATCH --partition=cpu", "#SBATCH --time=90", "#SBATCH --cpus-per-task=2", "#SBATCH --mem=4GB",
+                 "#SBATCH --array=0-7%3", "#SBATCH --qos=high", "#SBATCH --account=lab",
+                 "#SBATCH --mail-type=END", "#SBATCH --job-name=dr2_lite", "export OMP_NUM_THREADS=2"):
+        assert line in text, line
+    default = sw.slurm_executor(tmp_path / "%j", "small")._executor.parameters
+    assert default["time"] == sw.SLURM_TIME_MIN["small"] and default["cpus_per_task"] == 1
+
+
+def _slurm_up() -> bool:
+    if shutil.which("sbatch") is None or shutil.which("sinfo") is None:
+        return False
+    result = subprocess.run(["sinfo", "-h", "-o", "%T"], capture_output=True, text=True, timeout=30)
+    return result.returncode == 0 and any(s in result.stdout for s in ("idle", "mixed", "allocated"))
+
+
+@pytest.mark.skipif(not _slurm_up(), reason="no Slurm here (no sbatch, or no idle node): run "
+                    "`sudo scripts/slurm_ci.sh` for a one-node test cluster")
+def test_slurm_sweep(tmp_path):
+    out = tmp_path / "slurm"
+    grid = dict(GRID, variants="base", tasks="cartpole_swingup")
+    table = sw.sweep(out, **grid, overrides=TINY, executor="slurm", slurm=dict(time_min=20, mem_gb=2), poll_s=2)
+    assert (table["state"] == "done").all(), table.to_string()
+    assert table["job"].str.match(r"^\d+_\d$").all()  # one array, one task per run
+    history = sw._read_json(out / "jobs.json", {})
+    assert {h[-1]["executor"] for h in history.values()} == {"slurm"}
+    again = sw.sweep(out, **grid, overrides=TINY, executor="slurm", poll_s=2)
+    assert again["attempts"].eq(1).all()  # nothing resubmitted
+    assert len(load_runs(out)) == 4
