@@ -91,6 +91,16 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--quick", action="store_true", help="a reduced set, under a minute")
     b.add_argument("--json", default=None, help="also write the report (JSON) here")
 
+    r = sub.add_parser("report", help="write report.md + figures from a runs tree: ours beside the paper's "
+                                      "(partial results are fine)")
+    r.add_argument("runs", help="a run folder or a tree of them, e.g. runs/small")
+    r.add_argument("--out", default="report", help="output folder (default: report)")
+    r.add_argument("--reps", type=int, default=2000, help="bootstrap replicates for the aggregate intervals")
+    r.add_argument("--seed", type=int, default=0, help="bootstrap seed")
+
+    from .sweep import add_parsers as add_sweep_parsers
+    add_sweep_parsers(sub)
+
     m = sub.add_parser("summarize", help="collect run folders: eval_all.csv, final_scores.csv, learning_curve.png")
     m.add_argument("runs", help="folder holding run folders (any depth)")
     m.add_argument("--out", default=None, help="where to write (default: the runs folder)")
@@ -132,10 +142,16 @@ def cmd_agents(_args) -> int:
 
 
 def cmd_tasks(_args) -> int:
+    from .atari import ATARI_GAMES, FRAME_SKIP
     from .envs import TASKS
 
+    print("DMC (continuous actions; env steps = agent steps x action repeat):")
     for name, (_domain, _task, repeat) in TASKS.items():
-        print(f"{name:<20} action repeat {repeat}  ({1000 // repeat} agent steps per 1000-env-step episode)")
+        print(f"  {name:<20} action repeat {repeat}  ({1000 // repeat} agent steps per 1000-env-step episode)")
+    print(f"\nAtari-100k (discrete actions; frame skip {FRAME_SKIP}: env steps are frames, Atari-100k = "
+          f"100k agent steps = {100_000 * FRAME_SKIP} env steps; episodes capped at 108k frames):")
+    for i in range(0, len(ATARI_GAMES), 6):
+        print("  " + "  ".join(f"{g:<15}" for g in ATARI_GAMES[i:i + 6]).rstrip())
     return 0
 
 
@@ -154,6 +170,12 @@ def cmd_summarize(args) -> int:
     summarize(Path(args.runs), out, title=args.title, random_episodes=args.random_episodes)
     print(f"wrote {out}/eval_all.csv, final_scores.csv, random_policy.csv, learning_curve.png")
     return 0
+
+
+def cmd_report(args) -> int:
+    from .report import main as report_main
+
+    return report_main(args)
 
 
 def cmd_bench(args) -> int:
@@ -180,7 +202,10 @@ def main(argv=None) -> int:
     from .train import RunConflict, TrainingDiverged
 
     handlers = {"train": cmd_train, "agents": cmd_agents, "tasks": cmd_tasks, "demo": cmd_demo,
-                "summarize": cmd_summarize, "bench": cmd_bench}
+                "summarize": cmd_summarize, "bench": cmd_bench,
+                "report": cmd_report}
+    from .sweep import main_status, main_sweep
+    handlers.update({"sweep": main_sweep, "sweep-status": main_status})
     try:
         return handlers[args.command](args)
     except (ConfigError, UnknownAgentError, UnknownTaskError, RunConflict, CheckpointError,

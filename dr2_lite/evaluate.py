@@ -53,7 +53,7 @@ def random_policy_returns(task: str, episodes: int, seed: int = 0) -> np.ndarray
     """Returns of a uniform random policy on ``task`` over ``episodes`` seeded episodes."""
     from .envs import make_env
 
-    env = make_env(task, seed=seed)
+    env = make_env(task, seed=seed, mode="eval")  # Atari: full games, raw score
     try:
         return evaluate(RandomPolicy(env, seed), env, episodes, seed=seed)
     finally:

@@ -61,13 +61,17 @@ class Encoder(nn.Module):
         self.apply(weight_init)
         self.to(memory_format=torch.channels_last)
 
+    bf16 = False
+    """Run the convs under bf16 autocast (AMX on recent Xeons); weights, trunk and losses stay fp32."""
+
     def conv_maps(self, obs: torch.Tensor) -> torch.Tensor:
         """The last conv layer's activations ``(B, filters, 35, 35)`` (what Grad-CAM looks at)."""
         x = torch.addcmul(torch.tensor(-0.5), obs.float(), torch.tensor(1.0 / 255.0))
         x = x.contiguous(memory_format=torch.channels_last)
-        for conv in self.convs:
-            x = torch.relu(conv(x))
-        return x
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
+            for conv in self.convs:
+                x = torch.relu(conv(x))
+        return x.float()
 
     def forward_conv(self, obs: torch.Tensor) -> torch.Tensor:
         return self.conv_maps(obs).flatten(1)

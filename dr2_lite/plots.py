@@ -1,24 +1,58 @@
-"""Plot functions: each takes data and returns ``(fig, ax)``; notebooks show them, scripts save them."""
+"""Plot functions: each takes data and returns ``(fig, ax)``; notebooks show them, scripts save them.
+
+- :func:`learning_curves`: evaluation return against env steps, mean over seeds with a seed band;
+- :func:`aggregate_intervals`: rliable-style IQM / mean / median / optimality gap with bootstrap
+  intervals (the output of :func:`dr2_lite.stats.interval_estimates`);
+- :func:`paper_vs_here`: our final scores beside the paper's (the output of
+  :func:`dr2_lite.results.compare_with_paper`), env steps named in the legend.
+"""
 from __future__ import annotations
 
 import matplotlib.pyplot as plt
+import numpy as np
 import pandas as pd
 import seaborn as sns
 
+BANDS = ("minmax", "std", "sem", None)
 
-def learning_curves(evals: pd.DataFrame, hue: str = "variant", ax=None, title: str | None = None):
-    """Evaluation return against environment steps, mean over seeds with a min-max band.
 
-    ``evals``: long format with at least ``env_step``, ``episode_return`` and the ``hue`` column.
-    """
+def _theme():
     sns.set_theme(style="whitegrid", context="notebook")
+
+
+def learning_curves(evals: pd.DataFrame, hue: str = "variant", ax=None, title: str | None = None,
+                    band: str | None = "minmax", show_seeds: bool = False):
+    """Evaluation return against environment steps, mean over seeds with a seed band.
+
+    ``evals``: long format with at least ``env_step``, ``episode_return`` and the ``hue`` column
+    (``seed`` for bands). ``band``: ``"minmax"`` (range over seeds), ``"std"`` (mean ± std over
+    seeds), ``"sem"`` (mean ± standard error) or None; drawn where a step has more than one seed.
+    ``show_seeds`` adds each seed's own curve, thin. The legend counts the seeds of each curve.
+    """
+    if band not in BANDS:
+        raise ValueError(f"band must be one of {BANDS}, got {band!r}")
+    _theme()
     fig, ax = (ax.figure, ax) if ax is not None else plt.subplots(figsize=(6, 4))
     for name, group in evals.groupby(hue, sort=True):
         by_step = group.groupby("env_step")["episode_return"]
         mean = by_step.mean()
-        ax.plot(mean.index, mean.values, marker="o", ms=3, label=str(name))
-        if "seed" in group and group["seed"].nunique() > 1:
-            ax.fill_between(mean.index, by_step.min().values, by_step.max().values, alpha=0.2)
+        seeds = group["seed"].nunique() if "seed" in group else 1
+        line, = ax.plot(mean.index, mean.values, marker="o", ms=3,
+                        label=f"{name} ({seeds} seed{'s' if seeds != 1 else ''})")
+        if show_seeds and "seed" in group:
+            for _, run in group.groupby("seed"):
+                run = run.sort_values("env_step")
+                ax.plot(run["env_step"], run["episode_return"], color=line.get_color(), lw=0.7, alpha=0.4)
+        if band is None or seeds < 2:
+            continue
+        if band == "minmax":
+            low, high = by_step.min(), by_step.max()
+        else:
+            spread = by_step.std() if band == "std" else by_step.sem()
+            low, high = mean - spread, mean + spread
+        several = by_step.count() > 1
+        ax.fill_between(mean.index[several], low[several].values, high[several].values,
+                        color=line.get_color(), alpha=0.2)
     ax.set_xlabel("environment steps")
     ax.set_ylabel("evaluation return")
     if title:
@@ -26,3 +60,186 @@ def learning_curves(evals: pd.DataFrame, hue: str = "variant", ax=None, title: s
     ax.legend(title=hue)
     fig.tight_layout()
     return fig, ax
+
+
+def aggregate_intervals(point_estimates: dict, interval_estimates: dict, metric_names,
+                        xlabel: str = "normalized score"):
+    """One panel per metric, one bar per method: bootstrap interval as a bar, point estimate as a tick.
+
+    ``point_estimates[method]``: ``(K,)``; ``interval_estimates[method]``: ``(2, K)`` (lower, upper),
+    as returned by :func:`dr2_lite.stats.interval_estimates`; ``metric_names``: the ``K`` titles.
+    Returns ``(fig, axes)`` with ``axes`` an array of ``K`` Axes.
+    """
+    _theme()
+    methods = list(point_estimates)
+    colors = dict(zip(methods, sns.color_palette("colorblind", n_colors=len(methods))))
+    fig, axes = plt.subplots(1, len(metric_names), figsize=(3.2 * len(metric_names), 1.2 + 0.45 * len(methods)),
+                             squeeze=False)
+    axes = axes[0]
+    for k, (ax, metric) in enumerate(zip(axes, metric_names)):
+        for i, method in enumerate(methods):
+            low, high = np.asarray(interval_estimates[method])[:, k]
+            ax.barh(i, high - low, left=low, height=0.6, color=colors[method], alpha=0.75)
+            ax.vlines(np.asarray(point_estimates[method])[k], i - 0.3, i + 0.3, color="k", alpha=0.6)
+        ax.set_yticks(range(len(methods)))
+        ax.set_yticklabels(methods if k == 0 else [])
+        ax.set_title(metric)
+        ax.xaxis.set_major_locator(plt.MaxNLocator(4))
+        ax.grid(True, axis="x", alpha=0.3)
+        ax.grid(False, axis="y")
+    fig.supxlabel(xlabel)
+    fig.tight_layout()
+    return fig, axes
+
+
+def paper_vs_here(df: pd.DataFrame, ax=None, title: str | None = None):
+    """Grouped bars per task: our final return and the paper's, with std as error bars.
+
+    ``df``: from :func:`dr2_lite.results.compare_with_paper` (``task, method, source, mean, std,
+    env_step``). Each bar's legend entry names its source and env steps (``DR2, here @ 20,000 env
+    steps`` beside ``DR2, paper @ 100,000 env steps``), so unequal budgets show on the plot itself.
+    """
+    _theme()
+    fig, ax = (ax.figure, ax) if ax is not None else plt.subplots(figsize=(7, 4))
+    if df.empty:
+        ax.text(0.5, 0.5, "no method with a paper counterpart", ha="center", va="center", transform=ax.transAxes)
+        return fig, ax
+    d = df.assign(bar=[f"{m}, {s} @ {e:,} env steps" for m, s, e in zip(df["method"], df["source"], df["env_step"])])
+    tasks, bars = list(dict.fromkeys(d["task"])), list(dict.fromkeys(d.sort_values(["method", "source"])["bar"]))
+    width = 0.8 / len(bars)
+    colors = sns.color_palette("colorblind", n_colors=len(bars))
+    for j, bar in enumerate(bars):
+        sub = d[d["bar"] == bar].set_index("task").reindex(tasks)
+        x = np.arange(len(tasks)) - 0.4 + width * (j + 0.5)
+        ax.bar(x, sub["mean"], width, yerr=sub["std"].fillna(0), capsize=3, color=colors[j], label=bar)
+    ax.set_xticks(np.arange(len(tasks)))
+    ax.set_xticklabels(tasks, rotation=15)
+    ax.set_ylabel("final evaluation return")
+    if title:
+        ax.set_title(title)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig, ax
+
+
+# ---- looking inside a representation (notebooks 01-05, 09) ----
+
+def _panels(n: int, width: float = 3.6, height: float = 3.4):
+    _theme()
+    fig, axes = plt.subplots(1, n, figsize=(width * n, height), squeeze=False)
+    return fig, axes[0]
+
+
+def embedding_images(images: dict, max_rows: int = 200):
+    """Fig. 1: each ``(N, D/3, 3)`` image of :func:`analysis.embedding_image` side by side."""
+    fig, axes = _panels(len(images), 3.0, 4.2)
+    for ax, (name, img) in zip(axes, images.items()):
+        ax.imshow(img[:max_rows], aspect="auto", interpolation="nearest")
+        ax.set_title(name)
+        ax.set_xlabel("dimension triple (R,G,B)")
+        ax.set_ylabel("observation")
+        ax.grid(False)
+    fig.tight_layout()
+    return fig, axes
+
+
+def correlation_heatmaps(matrices: dict):
+    """Correlation / cross-correlation matrices ``(D, D)`` as heat maps on a shared [-1, 1] scale."""
+    fig, axes = _panels(len(matrices))
+    for ax, (name, c) in zip(axes, matrices.items()):
+        sns.heatmap(np.asarray(c), ax=ax, vmin=-1, vmax=1, cmap="vlag", square=True, cbar=ax is axes[-1],
+                    xticklabels=False, yticklabels=False)
+        ax.set_title(name)
+    fig.tight_layout()
+    return fig, axes
+
+
+def masked_evaluation_scatter(df: pd.DataFrame, ax=None):
+    """Fig. 2: return of each randomly masked agent against its mask ratio, unmasked return dashed.
+
+    ``df``: rows of :func:`analysis.masked_evaluation` with an ``agent`` column.
+    """
+    _theme()
+    fig, ax = (ax.figure, ax) if ax is not None else plt.subplots(figsize=(6, 4))
+    palette = sns.color_palette(n_colors=df["agent"].nunique())
+    for color, (name, group) in zip(palette, df.groupby("agent")):
+        jitter = np.random.default_rng(0).uniform(-0.01, 0.01, len(group))
+        ax.scatter(group["ratio"] + jitter, group["episode_return"], color=color, alpha=0.7, label=name)
+        unmasked = group.loc[group["ratio"] == 0, "episode_return"]
+        if len(unmasked):
+            ax.axhline(unmasked.iloc[0], color=color, ls="--", lw=1)
+    ax.set_xlabel("share of representation dimensions zeroed at test time")
+    ax.set_ylabel("evaluation return")
+    ax.legend()
+    fig.tight_layout()
+    return fig, ax
+
+
+def training_logs(logs: pd.DataFrame, columns: list[str], x: str = "env_step"):
+    """Per-episode training logs (``train.csv``) against env steps, one small panel per column."""
+    present = [c for c in columns if c in logs]
+    fig, axes = _panels(len(present), 3.0, 2.6)
+    for ax, column in zip(axes, present):
+        ax.plot(logs[x], logs[column], marker=".", ms=3)
+        ax.set_title(column, fontsize=10)
+        ax.set_xlabel("environment steps", fontsize=9)
+    fig.tight_layout()
+    return fig, axes
+
+
+def mask_weights_bar(omega, ax=None, title: str | None = None):
+    """DR2's mask weights ``omega (D,)`` sorted, with the half-of-max line."""
+    _theme()
+    omega = np.asarray(omega)
+    fig, ax = (ax.figure, ax) if ax is not None else plt.subplots(figsize=(7, 3))
+    order = np.argsort(omega)
+    ax.bar(np.arange(len(omega)), omega[order], color=sns.color_palette()[0])
+    ax.axhline(0.5 * omega.max(), color="grey", ls="--", lw=1, label="half of max")
+    ax.set_xticks(np.arange(len(omega)), [str(i) for i in order], fontsize=6, rotation=90)
+    ax.set_xlabel("dimension (sorted by weight)")
+    ax.set_ylabel("mask weight")
+    ax.legend(loc="upper left")
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    return fig, ax
+
+
+def mask_trajectories(trace, groups: dict, ax=None):
+    """Mask weights over meta steps, ``trace: (steps, D)``, coloured by named groups of dimensions."""
+    _theme()
+    trace = np.asarray(trace)
+    fig, ax = (ax.figure, ax) if ax is not None else plt.subplots(figsize=(6, 3.5))
+    for color, (name, dims) in zip(sns.color_palette(n_colors=len(groups)), groups.items()):
+        for i, d in enumerate(dims):
+            ax.plot(trace[:, d], color=color, lw=1.2, label=name if i == 0 else None)
+    ax.set_xlabel("meta step")
+    ax.set_ylabel("mask weight")
+    ax.legend()
+    fig.tight_layout()
+    return fig, ax
+
+
+def grad_cam_grid(frames, maps: dict):
+    """Fig. 6: the newest RGB frame of each stacked observation ``(k*3, H, W)`` (top row) and, for each
+    named agent, its Grad-CAM maps over them."""
+    _theme()
+    frames = np.asarray(frames)
+    rows, cols = 1 + len(maps), len(frames)
+    fig, axes = plt.subplots(rows, cols, figsize=(2.4 * cols, 2.4 * rows), squeeze=False)
+    c, h, w = frames.shape[1:]
+    start = (h - 84) // 2
+    rgb = [f[-3:].transpose(1, 2, 0)[start:start + 84, start:start + 84] for f in frames]
+    for j, img in enumerate(rgb):
+        axes[0, j].imshow(img)
+        for i, (name, cams) in enumerate(maps.items(), start=1):
+            axes[i, j].imshow(img)
+            axes[i, j].imshow(cams[j], cmap="jet", alpha=0.45, vmin=0, vmax=1)
+            if j == 0:
+                axes[i, j].set_ylabel(name)
+    axes[0, 0].set_ylabel("observation")
+    for ax in axes.flat:
+        ax.set_xticks([]), ax.set_yticks([])
+        ax.grid(False)
+    fig.tight_layout()
+    return fig, axes

@@ -805,10 +805,31 @@ if spread < 0.05:
 ]
 
 
+CHECK = "# NBVAL_CHECK_OUTPUT"
+
+
+def keep_checked_outputs(nb: nbf.NotebookNode, cwd: Path) -> nbf.NotebookNode:
+    """Execute ``nb`` at the ``ci`` budget and keep only the outputs of ``# NBVAL_CHECK_OUTPUT`` cells:
+    those stored outputs are what nbval compares against, so they are tests of the lesson."""
+    import os
+
+    from nbclient import NotebookClient
+
+    os.environ["DR2_BUDGET"], os.environ["MPLBACKEND"] = "ci", "Agg"
+    NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(cwd)}}).execute()
+    for cell in nb.cells:  # nbval wants an execution count on a reference cell with outputs
+        if cell.cell_type == "code" and not cell.source.startswith(CHECK):
+            cell.execution_count, cell.outputs = None, []
+    return nb
+
+
 def main(names: list[str]) -> None:
     out = Path(__file__).resolve().parent.parent / "notebooks"
     for name in names or NOTEBOOKS:
-        nbf.write(notebook(NOTEBOOKS[name]), out / f"{name}.ipynb")
+        nb = notebook(NOTEBOOKS[name])
+        if any(c.cell_type == "code" and c.source.startswith(CHECK) for c in nb.cells):
+            nb = keep_checked_outputs(nb, out)
+        nbf.write(nb, out / f"{name}.ipynb")
         print(f"wrote notebooks/{name}.ipynb")
 
 

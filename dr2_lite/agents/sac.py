@@ -61,6 +61,8 @@ class SACConfig:
     """``shift`` (DrQ/RAD, 84 px renders) or ``crop`` (CURL, 100 px renders cropped to 84)."""
     n_step: int = 1
     """n-step TD targets (1 in CURL/PlayVirtual; DrQ-v2 uses 3)."""
+    bf16_convs: bool = False
+    """Run the encoder convs in bf16 autocast: faster on CPUs with AMX, different numerics (see docs)."""
 
     @property
     def render_size(self) -> int:
@@ -112,6 +114,7 @@ class SACAgent(nn.Module):
         self.encoder = Encoder((obs_shape[0], 84, 84), cfg.feature_dim, cfg.num_filters, tanh=cfg.tanh_feature)
         self.critic = Critic(cfg.feature_dim, action_dim, cfg.hidden_dim)
         self.actor = Actor(cfg.feature_dim, action_dim, cfg.hidden_dim)
+        self.encoder.bf16 = cfg.bf16_convs
         self.target_encoder = copy.deepcopy(self.encoder).requires_grad_(False)
         self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
         self.log_alpha = nn.Parameter(torch.tensor(float(np.log(cfg.init_temperature))))
