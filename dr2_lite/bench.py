@@ -17,7 +17,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import platform
-import resource
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -152,23 +152,31 @@ def iteration_breakdown(task: str, agent: str, batch: int, replays: dict, n: int
 
 
 def replay_memory(transitions: int, frame_shape: tuple[int, ...], action_shape, action_dtype) -> dict:
-    """Frame-array size and the process's peak-RSS increase while filling a replay buffer."""
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    buf = filled_replay(transitions, frame_shape, action_shape=action_shape, action_dtype=action_dtype)
-    after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    out = {"transitions": transitions, "frames_MB": round(buf.frames.nbytes / 2 ** 20, 1),
-           "peak_rss_increase_MB": round((after - before) / 1024, 1)}
-    del buf
-    return out
+    """Frame-array size and peak resident memory of a fresh process that fills a replay buffer
+    (a subprocess, so that what this process already holds does not hide the peak)."""
+    code = (f"import resource, numpy as np; from dr2_lite.bench import filled_replay; "
+            f"r0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss; "
+            f"b = filled_replay({transitions}, {tuple(frame_shape)!r}, action_shape={tuple(action_shape)!r}, "
+            f"action_dtype=np.{np.dtype(action_dtype).name}); "
+            f"print(b.frames.nbytes, r0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    frames, before, after = (int(x) for x in out[-3:])
+    return {"transitions": transitions, "frames_MB": round(frames / 2 ** 20, 1),
+            "peak_rss_MB": round(after / 1024, 1), "peak_rss_increase_MB": round((after - before) / 1024, 1)}
 
 
-def bench(quick: bool = False, log=print) -> dict:
-    """Run every measurement; returns the report dict (see the module docstring)."""
+def bench(quick: bool = False, threads: int | None = None, log=print) -> dict:
+    """Run every measurement; returns the report dict (see the module docstring).
+
+    Every DR2 setting is timed at the CPU preset's batch (128); at the paper's batch (512) only base
+    and DR2, to keep the full run near 10 minutes. ``quick``: batch 32, sac only, under a minute.
+    """
     tune_allocator()
-    n_upd = 3 if quick else 8
+    if threads:
+        torch.set_num_threads(threads)
+    n_upd = 3 if quick else 5
     batches = [32] if quick else [128, 512]
     agents = ["sac"] if quick else [a for a, s in AGENTS.items() if s.kind == "continuous"]
-    settings = ["base", "dr2"] if quick else list(DR2_SETTINGS)
     report = {"machine": platform.processor() or platform.machine(), "python": sys.version.split()[0],
               "torch": torch.__version__, "torch_threads": torch.get_num_threads(), "quick": quick}
 
@@ -181,7 +189,7 @@ def bench(quick: bool = False, log=print) -> dict:
     for k, v in report["memory"].items():
         if isinstance(v, dict):
             log(f"replay {k:<24} {v['transitions']:>7} transitions: frames {v['frames_MB']} MB, "
-                f"peak RSS +{v['peak_rss_increase_MB']} MB")
+                f"process peak RSS {v['peak_rss_MB']} MB (+{v['peak_rss_increase_MB']} MB for the buffer)")
 
     peak = matmul_peak(1024 if quick else 2048)
     report["matmul_peak_gflops"] = round(peak, 1)
@@ -190,6 +198,7 @@ def bench(quick: bool = False, log=print) -> dict:
     replays = {84: filled_replay(600), 100: filled_replay(600, (3, 100, 100))}
     report["updates"] = {}
     for batch in batches:
+        settings = ["base", "dr2"] if quick or batch > 128 else list(DR2_SETTINGS)
         ref_a, ref_flop = reference_speed(batch, n_upd)
         rows = {}
         for agent in agents:
@@ -246,7 +255,7 @@ def _atari_speed(quick: bool, log) -> dict:
 
 def main(args) -> int:
     """``python -m dr2_lite bench [--quick] [--json FILE]`` (parser in ``cli.py``)."""
-    report = bench(quick=args.quick)
+    report = bench(quick=args.quick, threads=args.threads)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(report, indent=2))

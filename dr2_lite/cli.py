@@ -90,6 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="measure update, env and replay speeds here, as ratios to a reference update")
     b.add_argument("--quick", action="store_true", help="a reduced set, under a minute")
     b.add_argument("--json", default=None, help="also write the report (JSON) here")
+    b.add_argument("--threads", type=_positive, default=None, help="torch threads (default: torch's)")
 
     r = sub.add_parser("report", help="write report.md + figures from a runs tree: ours beside the paper's "
                                       "(partial results are fine)")

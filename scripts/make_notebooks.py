@@ -804,6 +804,110 @@ if spread < 0.05:
 """),
 ]
 
+# --------------------------------------------------------------------------------------------- 08
+NOTEBOOKS["08_atari_100k"] = [
+    md(r"""
+# 08 · Atari-100k in small: a data-efficient base vs base + DR2, human-normalised
+
+**You will learn** the Atari-100k protocol (frame skip 4 with max-pooling, 84×84 grayscale, a 4-frame
+stack, no sticky actions, up to 30 no-ops, life loss ends an episode and rewards are clipped *in
+training only*), that "100k" means 100k **agent** steps = 400k frames, and how the human-normalised
+score (HNS) of Table 1 is computed from the paper's own Human and Random rows.
+
+**How long:** `ci` about 3 minutes (two runs of 1000 frames on Breakout: a pipeline check); `small`
+100k frames (25k agent steps) per run on two of the paper's ablation games, about 4 hours; `full` the
+protocol (400k frames, 26 games): a cluster job (`python -m dr2_lite sweep`).
+"""),
+    md(r"""
+## The human-normalised score, derived
+
+$\mathrm{HNS} = (\text{score} - \text{Random}) / (\text{Human} - \text{Random})$ with Human and Random
+from Table 1 (`data/paper/atari100k.csv`). 0 is a random policy, 1 a human tester.
+"""),
+    code("""
+table1 = dr2.paper_table('atari100k')
+ref = table1.pivot(index='game', columns='method', values='score')
+alien = ref.loc['Alien']
+by_hand = (alien['DR2'] - alien['Random']) / (alien['Human'] - alien['Random'])
+assert abs(by_hand - dr2.human_normalized_score(alien['DR2'], 'Alien')) < 1e-12
+print(f"Alien: DR2 {alien['DR2']}, Human {alien['Human']}, Random {alien['Random']} -> HNS {by_hand:.3f}")
+""", check=True),
+    code("""
+from dr2_lite.experiments import run_grid
+
+games = {'ci': ['Breakout'], 'small': ['Frostbite', 'KungFuMaster'], 'full': list(ref.index)}[BUDGET]
+seeds = {'ci': [1], 'small': [1], 'full': [1, 2, 3, 4, 5]}[BUDGET]
+steps = {'ci': 1000, 'small': None, 'full': None}[BUDGET]
+evals = run_grid(['der'], ['base', 'dr2'], games, seeds, BUDGET, f'../runs/nb08-{BUDGET}', env_steps=steps)
+evals['hns'] = [dr2.human_normalized_score(r, g) for r, g in zip(evals['episode_return'], evals['task'])]
+evals.groupby(['task', 'variant', 'env_step'])[['episode_return', 'hns']].mean()
+"""),
+    code("""
+from dr2_lite.plots import learning_curves
+
+fig, ax = learning_curves(evals, title=f"der vs der+DR2, {', '.join(games)}, budget {BUDGET} (env steps = frames)")
+"""),
+    md("## Summary"),
+    code("""
+last = evals[evals['env_step'] == evals['env_step'].max()]
+frames = int(last['env_step'].max())
+print(f'budget {BUDGET!r}: {frames} frames = {frames // 4} agent steps per run (Atari-100k is 100k agent steps)')
+for row in last.groupby(['task', 'variant'])[['episode_return', 'hns']].mean().itertuples():
+    print(f'  {row.Index[0]} der/{row.Index[1]}: raw score {row.episode_return:.1f}, HNS {row.hns:.3f}')
+for game in games:
+    print(f"  paper, {game}: PlayVirtual {ref.loc[game, 'PlayVirtual']}, DR2 {ref.loc[game, 'DR2']} at 100k agent steps")
+print('Our runs are far shorter than the paper\\'s and use the simpler der base: compare trends, not numbers.')
+"""),
+]
+
+# --------------------------------------------------------------------------------------------- 10
+NOTEBOOKS["10_reproduction_report"] = [
+    md(r"""
+# 10 · Reproduction report: our committed results beside the paper's Tables 1-2
+
+**You will learn** how to put "paper" beside "here" honestly: every number of ours carries its budget
+and env steps, every paper number comes from `data/paper/`, and nothing is typed into this notebook.
+
+**How long:** under a minute at every budget: it reads the committed results in `data/results/` (their
+`README.md` gives the command and budget of each). Point `RUNS` at your own runs or sweep to report
+on those.
+"""),
+    code("""
+from pathlib import Path
+
+RUNS = Path('../data/results/cartpole_small/runs')
+dmc = dr2.paper_table('dmc')
+dmc[(dmc.task == 'cartpole_swingup')].pivot(index='method', columns='benchmark', values='mean')
+"""),
+    code("""
+from dr2_lite import results
+
+ours = results.load_results(RUNS)
+table = results.final_score_table(ours)
+table
+"""),
+    code("""
+from dr2_lite.report import write_report
+
+report = write_report(RUNS, f'../runs/report-{BUDGET}', reps={'ci': 200, 'small': 2000, 'full': 2000}[BUDGET])
+print(Path(report).read_text()[:1500])
+"""),
+    code("""
+from dr2_lite.plots import learning_curves
+
+fig, ax = learning_curves(ours, title='committed: sac vs sac+DR2, cartpole_swingup (small budget)')
+"""),
+    md("## Summary"),
+    code("""
+paper = dmc[(dmc.task == 'cartpole_swingup') & (dmc.benchmark == 'dmc100k')].set_index('method')['mean']
+for row in table.itertuples():
+    print(f'here: {row.agent}/{row.variant} on {row.task}: {row.mean:.1f} ± {row.std:.1f} over {row.seeds} seed(s) '
+          f'at {int(row.env_step)} env steps (budget {row.budget!r})')
+print(f"paper (Table 2, DMC-100k, 100k env steps, 5 seeds): PlayVirtual {paper['PlayVirtual']:.0f}, DR2 {paper['DR2']:.0f}")
+print('Ours is SAC, not PlayVirtual, at under half the paper\\'s steps: a trend check, not a reproduction of Table 2.')
+"""),
+]
+
 
 CHECK = "# NBVAL_CHECK_OUTPUT"
 
@@ -816,6 +920,7 @@ def keep_checked_outputs(nb: nbf.NotebookNode, cwd: Path) -> nbf.NotebookNode:
     from nbclient import NotebookClient
 
     os.environ["DR2_BUDGET"], os.environ["MPLBACKEND"] = "ci", "Agg"
+    os.environ.setdefault("OMP_NUM_THREADS", "1")  # never oversubscribe a shared 2-core machine
     NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(cwd)}}).execute()
     for cell in nb.cells:  # nbval wants an execution count on a reference cell with outputs
         if cell.cell_type == "code" and not cell.source.startswith(CHECK):
