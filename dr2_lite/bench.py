@@ -101,10 +101,11 @@ def reference_speed(batch: int, n: int) -> tuple[float, float]:
     return _rate(lambda: model.update(*data), n), _flops(lambda: model.update(*data)) / 1e9
 
 
-def agent_speed(name: str, dr2: dict | None, batch: int, replays: dict, n: int) -> tuple[float, float]:
+def agent_speed(name: str, dr2: dict | None, batch: int, replays: dict, n: int,
+                **agent_args) -> tuple[float, float]:
     """(updates/s, GFLOP per update) of agent ``name`` (with DR2 settings ``dr2``, None = base)."""
     spec = AGENTS[name]
-    cfg = spec.config(batch_size=batch)
+    cfg = spec.config(batch_size=batch, **agent_args)
     torch.manual_seed(0)
     agent = spec.cls((9, 84, 84), (1,), cfg, None if dr2 is None else DR2Config(**dr2))
     replay = replays[cfg.render_size]
@@ -165,6 +166,18 @@ def replay_memory(transitions: int, frame_shape: tuple[int, ...], action_shape, 
             "peak_rss_MB": round(after / 1024, 1), "peak_rss_increase_MB": round((after - before) / 1024, 1)}
 
 
+def _cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                flags = Path("/proc/cpuinfo").read_text().split("flags", 1)[1].split("\n", 1)[0]
+                isa = [f for f in ("avx2", "avx512f", "avx512_bf16", "amx_bf16") if f" {f}" in flags]
+                return f"{line.split(':', 1)[1].strip()} ({', '.join(isa)})"
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def bench(quick: bool = False, threads: int | None = None, log=print) -> dict:
     """Run every measurement; returns the report dict (see the module docstring).
 
@@ -177,7 +190,7 @@ def bench(quick: bool = False, threads: int | None = None, log=print) -> dict:
     n_upd = 3 if quick else 5
     batches = [32] if quick else [128, 512]
     agents = ["sac"] if quick else [a for a, s in AGENTS.items() if s.kind == "continuous"]
-    report = {"machine": platform.processor() or platform.machine(), "python": sys.version.split()[0],
+    report = {"machine": _cpu_name(), "python": sys.version.split()[0],
               "torch": torch.__version__, "torch_threads": torch.get_num_threads(), "quick": quick}
 
     # Memory first, while the process is small.
@@ -209,6 +222,12 @@ def bench(quick: bool = False, threads: int | None = None, log=print) -> dict:
                 rows[f"{agent} {setting}"] = {"updates_per_s": round(rate, 3), "gflop_per_update": round(flop, 2),
                                               "achieved_gflops": round(rate * flop, 1),
                                               "dr2_cost_ratio": round(base_rate / rate, 3)}
+        if batch <= 128:  # bf16 autocast of the convs: only worth it on CPUs with AMX / AVX512-BF16
+            rate, flop = agent_speed("sac", None, batch, replays, n_upd, bf16_convs=True)
+            base = rows["sac base"]["updates_per_s"]
+            rows["sac base bf16_convs"] = {"updates_per_s": round(rate, 3), "gflop_per_update": round(flop, 2),
+                                           "achieved_gflops": round(rate * flop, 1),
+                                           "dr2_cost_ratio": 1.0, "bf16_speedup": round(rate / base, 3)}
         ref_b, _ = reference_speed(batch, n_upd)  # again at the end: the mean of both brackets the agents
         ref = (ref_a + ref_b) / 2
         for name, row in rows.items():

@@ -1,17 +1,42 @@
 #!/usr/bin/env bash
 # The first real result (issue 4): sac vs sac --dr2 on cartpole_swingup at the `small` budget
 # (40k env steps = 5k agent steps at action repeat 8, batch 128, 5 evaluation episodes every 4k env steps).
-# Two one-thread jobs at a time (2 cores; more threads per job oversubscribes them). Resumable: rerun it.
-#   SEEDS="1 2 3" scripts/cartpole_small_curve.sh
-# then: .venv/bin/python -m dr2_lite summarize runs/cartpole_small --out data/results/cartpole_small
+#
+#   SEEDS="1 2" scripts/cartpole_small_curve.sh           # train (two 1-thread runs at a time; resumable)
+#   SEEDS="1 2" scripts/cartpole_small_curve.sh collect   # copy the finished runs' CSVs into data/results,
+#                                                         # summarize them, export seed 1's policies
+# More threads per run oversubscribe a 2-core machine. `python -m dr2_lite sweep` does the same on submitit.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-SEEDS=${SEEDS:-"1 2 3"}
+SEEDS=${SEEDS:-"1 2"}
 OUT=${OUT:-runs/cartpole_small}
+DEST=data/results/cartpole_small
+PY=.venv/bin/python
+
+if [ "${1:-train}" = train ]; then
+  for seed in $SEEDS; do
+    for variant in base dr2; do
+      flag=$([ "$variant" = dr2 ] && echo --dr2 || true)
+      echo "--seed $seed $flag --out $OUT/sac-$variant/seed$seed"
+    done
+  done | xargs -P 2 -L 1 sh -c "$PY"' -m dr2_lite train --agent sac --task cartpole_swingup \
+    --budget small --threads 1 --no-progress "$@" > /dev/null' _
+  exit 0
+fi
+
 for seed in $SEEDS; do
   for variant in base dr2; do
-    flag=$([ "$variant" = dr2 ] && echo --dr2 || true)
-    echo "--seed $seed $flag --out $OUT/sac-$variant/seed$seed"
+    run=$OUT/sac-$variant/seed$seed
+    [ -f "$run/status.json" ] || { echo "$run is not finished; not collected" >&2; continue; }
+    mkdir -p "$DEST/runs/sac-$variant/seed$seed"
+    cp "$run"/{config.json,eval.csv,train.csv,status.json} "$DEST/runs/sac-$variant/seed$seed/"
   done
-done | xargs -P 2 -L 1 sh -c '.venv/bin/python -m dr2_lite train --agent sac --task cartpole_swingup \
-  --budget small --threads 1 --no-progress "$@" > /dev/null' _
+done
+$PY -m dr2_lite summarize "$DEST/runs" --out "$DEST" \
+  --title "sac vs sac+DR2, cartpole_swingup, small budget (40k env steps)"
+for variant in base dr2; do
+  run=$OUT/sac-$variant/seed1
+  [ -f "$run/status.json" ] && $PY -c "from dr2_lite.pretrained import export_policy; export_policy('$run', \
+'data/checkpoints/cartpole_swingup-sac-$variant-seed1.pt', command='scripts/cartpole_small_curve.sh (seed 1)')"
+done
+ls -la "$DEST" data/checkpoints
