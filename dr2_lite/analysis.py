@@ -137,12 +137,12 @@ def masked_evaluation(agent, env, ratios=(0.0, 0.1, 0.2, 0.3, 0.5), masks_per_ra
     return df
 
 
-def grad_cam(agent, obs: np.ndarray, target: str = "q") -> np.ndarray:
+def grad_cam(agent, obs: np.ndarray, target: str = "actor") -> np.ndarray:
     """Fig. 6: Grad-CAM (Selvaraju et al. 2017) of the agent's last conv layer for one stacked
     observation ``obs: (k*C, H, W)`` uint8; returns a ``(84, 84)`` heat map in [0, 1].
 
-    ``target="q"``: the critic's min-Q of the deterministic policy action; ``"actor"``: the norm of
-    the actor's mean action. Channel weights are the spatially averaged gradients of the target
+    ``target="actor"`` (default): the norm of the actor's mean action; ``"q"``: the critic's min-Q of
+    that action (needs a trained critic: shipped policies have none). Channel weights are the spatially averaged gradients of the target
     with respect to the last conv activations; the map is ``relu(sum_c w_c A_c)``, upsampled.
     """
     from .augment import center_crop

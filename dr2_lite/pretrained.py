@@ -1,8 +1,9 @@
 """Small shipped policies: a trained run's acting networks in fp16, for notebooks that study a trained
 agent (01, 02, 09) without training one at the ``ci`` budget.
 
-``export_policy(run_dir, path)`` keeps what acting and analysis need (encoder, actor, critic, DR2's
-mask) and drops targets, projector, optimisers and replay; ``load_policy(path)`` rebuilds the agent.
+``export_policy(run_dir, path)`` keeps what acting and analysis need (encoder, actor, DR2's mask:
+about 6 MB for a DMC sac agent) and drops critic, targets, projector, optimisers and replay, so a
+loaded policy acts and can be studied (Grad-CAM of the actor) but its critic is untrained; ``load_policy(path)`` rebuilds the agent.
 A JSON provenance file beside each export records the run's config, its final evaluation and the
 command that trained it.
 """
@@ -17,7 +18,7 @@ from .agents import agent_config, make_agent
 from .config import TrainConfig
 from .envs import make_env
 
-KEEP = ("encoder.", "actor.", "critic.", "dr2.mask.")
+KEEP = ("encoder.", "actor.", "dr2.mask.")
 CHECKPOINT_DIR = Path(__file__).resolve().parent.parent / "data" / "checkpoints"
 
 
@@ -43,7 +44,7 @@ def export_policy(run_dir: str | Path, path: str | Path, command: str = "") -> P
     provenance = {"config": cfg.to_dict(), "trained_env_steps": int(last["env_step"]),
                   "final_eval_return": float(last["episode_return"]),
                   "eval_episodes": int(last["eval_episodes"]), "command": command,
-                  "stored": "encoder, actor, critic and DR2 mask weights in fp16"}
+                  "stored": "encoder, actor and DR2 mask weights in fp16 (no critic)"}
     Path(f"{path}.json").write_text(json.dumps(provenance, indent=2))
     return path
 

@@ -737,8 +737,8 @@ DR2's attention over the same frames compare, and which representation dimension
     md(r"""
 ## Grad-CAM, derived
 
-For the last conv layer's activations $A \in \mathbb{R}^{C\times H\times W}$ and a scalar output $y$ (the
-critic's value of the policy's action), channel $c$ gets weight $\alpha_c = \frac{1}{HW}\sum_{u,v}
+For the last conv layer's activations $A \in \mathbb{R}^{C\times H\times W}$ and a scalar output $y$ (here
+the size of the policy's mean action, $\lVert \mu(o) \rVert$: what drives the decision), channel $c$ gets weight $\alpha_c = \frac{1}{HW}\sum_{u,v}
 \partial y / \partial A_{c,u,v}$, and the map is $\mathrm{ReLU}(\sum_c \alpha_c A_c)$, upsampled to 84×84.
 """),
     code("""
@@ -755,7 +755,7 @@ x = torch.from_numpy(frames[:1])
 A = agent.encoder.conv_maps(x).detach().requires_grad_(True)
 h = agent.masked(agent.encoder.forward_head(A.flatten(1)))
 a, _ = agent.actor(h, deterministic=True)
-y = torch.min(*agent.critic(h, a)).sum()
+y = a.norm()
 alpha = torch.autograd.grad(y, A)[0].mean(dim=(2, 3), keepdim=True)
 cam = torch.relu((alpha * A).sum(1, keepdim=True))
 cam = torch.nn.functional.interpolate(cam, size=(84, 84), mode='bilinear', align_corners=False)[0, 0]

@@ -110,3 +110,21 @@ def test_help_and_listings():
     assert cli("--version").stdout.strip()
     result = cli("fly", check=False)
     assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1
+
+
+def test_exported_policy_acts_like_the_checkpoint(base_run, tmp_path):
+    import numpy as np
+    import torch
+
+    from dr2_lite.pretrained import export_policy, load_policy
+
+    path = export_policy(base_run, tmp_path / "policy.pt", command="test")
+    assert json.loads((tmp_path / "policy.pt.json").read_text())["trained_env_steps"] == 2000
+    policy = load_policy(path)
+    blob = torch.load(base_run / "checkpoint" / "agent.pt", weights_only=True)["agent"]
+    full = load_policy(path)
+    full.load_state_dict(blob)  # the fp32 weights of the same run
+    obs = np.random.default_rng(0).integers(0, 255, (9, 84, 84), dtype=np.uint8)
+    np.testing.assert_allclose(policy.act(obs, deterministic=True), full.act(obs, deterministic=True), atol=2e-2)
+    with pytest.raises(FileNotFoundError, match="not found"):
+        load_policy(tmp_path / "missing.pt")
