@@ -26,7 +26,14 @@ if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
 fi
 [ -x .venv/bin/python ] || python3 -m venv .venv
 echo "setup: installing environment.txt into .venv (about 2 minutes the first time)"
-.venv/bin/python -m pip install -q --disable-pip-version-check -r environment.txt 2>&1 | grep -v "^WARNING: Location" || true
-.venv/bin/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e . 2>&1 | grep -v "^WARNING: Location" || true
+pip_install() {  # quiet on success; on failure show pip's output and stop
+  if ! .venv/bin/python -m pip install -q --disable-pip-version-check "$@" > .venv/pip.log 2>&1; then
+    cat .venv/pip.log >&2
+    echo "setup: pip install $* failed" >&2
+    exit 1
+  fi
+}
+pip_install -r environment.txt
+pip_install --no-deps --no-build-isolation -e .
 .venv/bin/python -c "import torch, dr2_lite; assert torch.__version__.startswith('2.13.0'), torch.__version__"
 echo "$want" > "$stamp"
