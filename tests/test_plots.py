@@ -1,0 +1,38 @@
+"""Every plot function draws from tiny data and returns (fig, ax-or-axes) without error."""
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+import pytest  # noqa: E402
+
+from dr2_lite import analysis, plots  # noqa: E402
+
+
+@pytest.fixture(autouse=True)
+def close_figures():
+    yield
+    plt.close("all")
+
+
+def test_analysis_plots_return_figure_and_axes():
+    rng = np.random.default_rng(0)
+    z = rng.normal(size=(20, 7))
+    fig, axes = plots.embedding_images({"a": analysis.embedding_image(z), "b": analysis.embedding_image(z * 2)})
+    assert len(axes) == 2 and axes[0].get_title() == "a"
+    fig, axes = plots.correlation_heatmaps({"c": analysis.correlation_matrix(z)})
+    assert len(axes) == 1
+    df = pd.DataFrame({"agent": ["x"] * 3, "ratio": [0.0, 0.5, 0.5], "episode_return": [1.0, 2.0, 0.5]})
+    fig, ax = plots.masked_evaluation_scatter(df)
+    assert len(ax.collections) == 1 and len(ax.lines) == 1  # the points and the unmasked line
+    logs = pd.DataFrame({"env_step": [1, 2], "critic_loss": [1.0, 0.5], "mask_mean": [0.5, 0.4]})
+    fig, axes = plots.training_logs(logs, ["critic_loss", "mask_mean", "not_logged"])
+    assert len(axes) == 2
+    fig, ax = plots.mask_weights_bar(np.array([0.2, 0.9, 0.5]), title="m")
+    assert [p.get_height() for p in ax.patches] == pytest.approx([0.2, 0.5, 0.9])
+    fig, ax = plots.mask_trajectories(rng.random((5, 4)), {"good": [0, 1], "bad": [2, 3]})
+    assert len(ax.lines) == 4
+    frames = rng.integers(0, 255, (2, 9, 84, 84), dtype=np.uint8)
+    fig, axes = plots.grad_cam_grid(frames, {"sac": [np.zeros((84, 84)), np.ones((84, 84))]})
+    assert axes.shape == (2, 2)
