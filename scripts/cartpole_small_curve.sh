@@ -37,6 +37,6 @@ $PY -m dr2_lite summarize "$DEST/runs" --out "$DEST" \
 for variant in base dr2; do
   run=$OUT/sac-$variant/seed1
   [ -f "$run/status.json" ] && $PY -c "from dr2_lite.pretrained import export_policy; export_policy('$run', \
-'data/checkpoints/cartpole_swingup-sac-$variant-seed1.pt', command='scripts/cartpole_small_curve.sh (seed 1)')"
+'data/checkpoints/cartpole_swingup-sac-$variant-seed1.pt', command='python -m dr2_lite train --agent sac $([ $variant = dr2 ] && echo --dr2) --task cartpole_swingup --budget small --threads 1 --no-progress --seed 1 --out $run')"
 done
 ls -la "$DEST" data/checkpoints

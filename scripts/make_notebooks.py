@@ -427,7 +427,7 @@ of notebook 03 with $z^A = z^B = z$. The effective rank is $\\exp(H(p))$ with $p
 singular values of the centred embeddings.
 """),
     code("""
-z = embeddings['base']
+z = embeddings['base'].astype(np.float64)
 centred = z - z.mean(0)
 norms = np.sqrt((centred ** 2).sum(0))
 corr = (centred / np.where(norms > 0, norms, 1)).T @ (centred / np.where(norms > 0, norms, 1))
@@ -759,7 +759,7 @@ y = a.norm()
 alpha = torch.autograd.grad(y, A)[0].mean(dim=(2, 3), keepdim=True)
 cam = torch.relu((alpha * A).sum(1, keepdim=True))
 cam = torch.nn.functional.interpolate(cam, size=(84, 84), mode='bilinear', align_corners=False)[0, 0]
-cam = (cam / cam.max()).detach().numpy()
+cam = (cam / cam.max() if cam.max() > 0 else cam).detach().numpy()  # an all-zero map stays zero
 np.testing.assert_allclose(cam, analysis.grad_cam(agent, frames[0]), atol=1e-5)
 """),
     code("""
