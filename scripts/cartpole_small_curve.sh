@@ -33,7 +33,7 @@ for seed in $SEEDS; do
   done
 done
 $PY -m dr2_lite summarize "$DEST/runs" --out "$DEST" \
-  --title "sac vs sac+DR2, cartpole_swingup, small budget (40k env steps)"
+  --title "sac vs sac+DR2, cartpole_swingup, small (40k env steps)"
 for variant in base dr2; do
   run=$OUT/sac-$variant/seed1
   [ -f "$run/status.json" ] && $PY -c "from dr2_lite.pretrained import export_policy; export_policy('$run', \
