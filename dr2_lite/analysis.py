@@ -142,7 +142,7 @@ def grad_cam(agent, obs: np.ndarray, target: str = "actor") -> np.ndarray:
     observation ``obs: (k*C, H, W)`` uint8; returns a ``(84, 84)`` heat map in [0, 1].
 
     ``target="actor"`` (default): the norm of the actor's mean action; ``"q"``: the critic's min-Q of
-    that action (needs a trained critic: shipped policies have none). Channel weights are the spatially averaged gradients of the target
+    that action (needs a trained critic: exported policies have none). Channel weights are the spatially averaged gradients of the target
     with respect to the last conv activations; the map is ``relu(sum_c w_c A_c)``, upsampled.
     """
     from .augment import center_crop

@@ -99,7 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--reps", type=int, default=2000, help="bootstrap replicates for the aggregate intervals")
     r.add_argument("--seed", type=int, default=0, help="bootstrap seed")
 
-    from .sweep import add_parsers as add_sweep_parsers
+    from .sweep_cli import add_parsers as add_sweep_parsers
     add_sweep_parsers(sub)
 
     m = sub.add_parser("summarize", help="collect run folders: eval_all.csv, final_scores.csv, learning_curve.png")
@@ -205,7 +205,7 @@ def main(argv=None) -> int:
     handlers = {"train": cmd_train, "agents": cmd_agents, "tasks": cmd_tasks, "demo": cmd_demo,
                 "summarize": cmd_summarize, "bench": cmd_bench,
                 "report": cmd_report}
-    from .sweep import main_status, main_sweep
+    from .sweep_cli import main_status, main_sweep
     handlers.update({"sweep": main_sweep, "sweep-status": main_status})
     try:
         return handlers[args.command](args)

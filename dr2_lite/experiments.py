@@ -10,7 +10,7 @@ from .config import BUDGET_DEFAULTS, TrainConfig
 from .plots import learning_curves
 from .results import load_runs
 from .evaluate import random_policy_returns
-from .pretrained import CHECKPOINT_DIR, export_policy, load_policy
+from .pretrained import export_policy, load_policy
 from .train import train
 
 
@@ -70,22 +70,19 @@ def run_grid(agents, variants, tasks, seeds, budget: str, out: str | Path, progr
 
 def trained_agents(budget: str, task: str = "cartpole_swingup", seed: int = 1, variants=("base", "dr2"),
                    runs: str | Path = "runs/trained", progress: bool = False) -> dict:
-    """``{variant: trained sac agent}`` for notebooks that study a trained agent.
+    """``{variant: trained sac agent}`` for notebooks that study a trained agent (01, 02, 09).
 
-    At the ``ci`` budget these are the fp16 policies shipped in ``data/checkpoints/`` (trained at the
-    ``small`` budget; see their ``.json`` provenance). At ``small``/``full`` the agents are trained
-    here (resumable) and exported the same way.
+    Each agent is trained here at ``budget`` into ``runs/<budget>/sac-<variant>/<task>/seed<N>``
+    (resumable, so the notebooks share one training: the first trains, the others load), exported
+    as an fp16 policy and loaded back. At ``ci`` these agents have seen 2000 env steps: enough to
+    exercise every analysis, not to show what a trained agent's representation looks like.
     """
     agents = {}
     for variant in variants:
-        if budget == "ci":
-            path = CHECKPOINT_DIR / f"{task}-sac-{variant}-seed{seed}.pt"
-        else:
-            run = Path(runs) / budget / f"sac-{variant}" / task / f"seed{seed}"
-            train(TrainConfig(agent="sac", task=task, variant=variant, seed=seed, budget=budget), run,
-                  progress=progress)
-            path = export_policy(run, run / "policy.pt")
-        agents[variant] = load_policy(path)
+        run = Path(runs) / budget / f"sac-{variant}" / task / f"seed{seed}"
+        train(TrainConfig(agent="sac", task=task, variant=variant, seed=seed, budget=budget), run,
+              progress=progress)
+        agents[variant] = load_policy(export_policy(run, run / "policy.pt"))
     return agents
 
 

@@ -1,5 +1,5 @@
-"""Small shipped policies: a trained run's acting networks in fp16, for notebooks that study a trained
-agent (01, 02, 09) without training one at the ``ci`` budget.
+"""Small policies: a trained run's acting networks in fp16, for notebooks that study a trained agent
+(01, 02, 09) and for sharing a trained agent without its replay buffer.
 
 ``export_policy(run_dir, path)`` keeps what acting and analysis need (encoder, actor, DR2's mask:
 about 6 MB for a DMC sac agent) and drops critic, targets, projector, optimisers and replay, so a
@@ -19,7 +19,6 @@ from .config import TrainConfig
 from .envs import make_env
 
 KEEP = ("encoder.", "actor.", "dr2.mask.")
-CHECKPOINT_DIR = Path(__file__).resolve().parent.parent / "data" / "checkpoints"
 
 
 def _build(cfg: TrainConfig):
@@ -53,7 +52,7 @@ def load_policy(path: str | Path):
     """The agent stored by :func:`export_policy`, weights back in fp32, in eval mode."""
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"{path} not found (shipped policies live in {CHECKPOINT_DIR})")
+        raise FileNotFoundError(f"{path} not found (export one with export_policy(run_dir, path))")
     blob = torch.load(path, map_location="cpu", weights_only=True)
     cfg = TrainConfig.from_dict(blob["config"])
     agent, _ = _build(cfg)

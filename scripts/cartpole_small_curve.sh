@@ -4,7 +4,7 @@
 #
 #   SEEDS="1 2" scripts/cartpole_small_curve.sh           # train (two 1-thread runs at a time; resumable)
 #   SEEDS="1 2" scripts/cartpole_small_curve.sh collect   # copy the finished runs' CSVs into data/results,
-#                                                         # summarize them, export seed 1's policies
+#                                                         # and summarize them
 # More threads per run oversubscribe a 2-core machine. `python -m dr2_lite sweep` does the same on submitit.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -34,9 +34,4 @@ for seed in $SEEDS; do
 done
 $PY -m dr2_lite summarize "$DEST/runs" --out "$DEST" \
   --title "sac vs sac+DR2, cartpole_swingup, small (40k env steps)"
-for variant in base dr2; do
-  run=$OUT/sac-$variant/seed1
-  [ -f "$run/status.json" ] && $PY -c "from dr2_lite.pretrained import export_policy; export_policy('$run', \
-'data/checkpoints/cartpole_swingup-sac-$variant-seed1.pt', command='python -m dr2_lite train --agent sac $([ $variant = dr2 ] && echo --dr2) --task cartpole_swingup --budget small --threads 1 --no-progress --seed 1 --out $run')"
-done
-ls -la "$DEST" data/checkpoints
+ls -la "$DEST"

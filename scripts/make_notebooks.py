@@ -24,7 +24,9 @@ def md(text: str):
 
 def code(src: str, check: bool = False):
     src = src.strip("\n")
-    return nbf.v4.new_code_cell(("# NBVAL_CHECK_OUTPUT\n" + src) if check else src)
+    return nbf.v4.new_code_cell(("# NBVAL_CHECK_OUTPUT\n" + src) if check else src)  # compared by nbval
+    # only where a notebook carries outputs; committed notebooks are cleared, so the cell's assertions
+    # are what tests it
 
 
 def notebook(cells) -> nbf.NotebookNode:
@@ -387,9 +389,10 @@ NOTEBOOKS["01_dimensional_redundancy"] = [
 Fig. 1 picture (samples × dimensions as an RGB image), the correlation matrix, and two statistics
 (mean |off-diagonal correlation| and effective rank), for a pixel SAC agent and the same agent with DR2.
 
-**How long:** `ci` about a minute: it loads two fp16 policies shipped in `data/checkpoints/`, trained at
-the `small` budget (their `.json` files say how). `small`/`full` train both agents here first (about
-1-2 hours at `small`).
+**How long:** `ci` about 3 minutes: it trains both agents for 2000 env steps first (shared with
+notebooks 02 and 09: whichever runs first trains, the others load), far too little to show what a
+trained representation looks like, enough to run every step. `small`/`full` train them at that budget
+(about 1-2 hours each at `small`).
 
 A representation $h \in \mathbb{R}^{50}$ is *redundant* when several dimensions carry the same
 information: their values move together over observations, so the correlation matrix has large
@@ -400,7 +403,7 @@ from dr2_lite import analysis
 from dr2_lite.envs import make_env
 from dr2_lite.experiments import trained_agents
 
-agents = trained_agents(BUDGET)
+agents = trained_agents(BUDGET, runs='../runs/trained')
 env = make_env('cartpole_swingup', seed=SEED)
 n_obs = {'ci': 200, 'small': 1000, 'full': 1000}[BUDGET]
 frames = analysis.collect_observations(agents['base'], env, n_obs, seed=SEED)
@@ -473,8 +476,8 @@ worse), how to plant one in a toy problem and detect it by zeroing dimensions, a
 Fig. 2 experiment: a trained agent evaluated with random subsets of its representation zeroed at test
 time. Some masked agents beating the unmasked one is the paper's evidence for confounders.
 
-**How long:** `ci` about 2 minutes (shipped policies, 1 episode per mask); `small` about 30 minutes on
-top of training the agents (more masks and episodes); `full` longer.
+**How long:** `ci` about 2 minutes (the agents of notebook 01, trained for 2000 env steps; 1 episode per
+mask); `small` about 30 minutes on top of training the agents (more masks and episodes); `full` longer.
 """),
     md("""
 ## A toy with a planted confounder
@@ -530,7 +533,7 @@ import pandas as pd
 from dr2_lite.envs import make_env
 from dr2_lite.experiments import trained_agents
 
-agents = trained_agents(BUDGET)
+agents = trained_agents(BUDGET, runs='../runs/trained')
 settings = {'ci': dict(ratios=(0.0, 0.1, 0.3), masks_per_ratio=3, episodes=1),
             'small': dict(ratios=(0.0, 0.1, 0.2, 0.3, 0.5), masks_per_ratio=8, episodes=2),
             'full': dict(ratios=(0.0, 0.1, 0.2, 0.3, 0.4, 0.5), masks_per_ratio=10, episodes=5)}[BUDGET]
@@ -732,7 +735,8 @@ NOTEBOOKS["09_what_the_mask_sees"] = [
 **You will learn** how Grad-CAM turns gradients into a heat map over the input, how the baseline's and
 DR2's attention over the same frames compare, and which representation dimensions DR2's mask keeps.
 
-**How long:** `ci` under a minute with the shipped policies; `small`/`full` train the agents first.
+**How long:** `ci` about a minute with the agents of notebook 01 (trained for 2000 env steps, so the
+mask has barely moved); `small`/`full` train the agents at that budget first.
 """),
     md(r"""
 ## Grad-CAM, derived
@@ -746,7 +750,7 @@ from dr2_lite import analysis
 from dr2_lite.envs import make_env
 from dr2_lite.experiments import trained_agents
 
-agents = trained_agents(BUDGET)
+agents = trained_agents(BUDGET, runs='../runs/trained')
 env = make_env('cartpole_swingup', seed=SEED)
 frames = analysis.collect_observations(agents['dr2'], env, 60, seed=SEED)[[10, 30, 50]]
 
@@ -909,32 +913,10 @@ print('Ours is SAC, not PlayVirtual, at under half the paper\\'s steps: a trend 
 ]
 
 
-CHECK = "# NBVAL_CHECK_OUTPUT"
-
-
-def keep_checked_outputs(nb: nbf.NotebookNode, cwd: Path) -> nbf.NotebookNode:
-    """Execute ``nb`` at the ``ci`` budget and keep only the outputs of ``# NBVAL_CHECK_OUTPUT`` cells:
-    those stored outputs are what nbval compares against, so they are tests of the lesson."""
-    import os
-
-    from nbclient import NotebookClient
-
-    os.environ["DR2_BUDGET"], os.environ["MPLBACKEND"] = "ci", "Agg"
-    os.environ.setdefault("OMP_NUM_THREADS", "1")  # never oversubscribe a shared 2-core machine
-    NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(cwd)}}).execute()
-    for cell in nb.cells:  # nbval wants an execution count on a reference cell with outputs
-        if cell.cell_type == "code" and not cell.source.startswith(CHECK):
-            cell.execution_count, cell.outputs = None, []
-    return nb
-
-
 def main(names: list[str]) -> None:
     out = Path(__file__).resolve().parent.parent / "notebooks"
     for name in names or NOTEBOOKS:
-        nb = notebook(NOTEBOOKS[name])
-        if any(c.cell_type == "code" and c.source.startswith(CHECK) for c in nb.cells):
-            nb = keep_checked_outputs(nb, out)
-        nbf.write(nb, out / f"{name}.ipynb")
+        nbf.write(notebook(NOTEBOOKS[name]), out / f"{name}.ipynb")  # outputs cleared, as committed
         print(f"wrote notebooks/{name}.ipynb")
 
 

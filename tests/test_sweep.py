@@ -5,6 +5,7 @@ import subprocess
 import pytest
 
 from dr2_lite import sweep as sw
+from dr2_lite import sweep_cli as swcli
 from dr2_lite.results import load_runs
 
 # The cheapest real runs: cartpole (action repeat 8) and reacher (4) render the fewest frames per
@@ -78,17 +79,17 @@ def test_cli_flags_fall_back_to_sweep_json(tmp_path):
     import argparse
 
     root = argparse.ArgumentParser()
-    sw.add_parsers(root.add_subparsers(dest="command"))
+    swcli.add_parsers(root.add_subparsers(dest="command"))
     out = tmp_path / "s"
     sw._claim(out, sw.make_grid("sac", "dr2", "reacher_easy", "4-5", "ci", {"env_steps": 400}), {})
     args = root.parse_args(["sweep", "--out", str(out), "--executor", "slurm", "--time", "1:30",
                             "--slurm", "qos=high"])
-    assert args.handler is sw.main_sweep
-    kwargs = sw._sweep_kwargs(args)
+    assert args.handler is swcli.main_sweep
+    kwargs = swcli._sweep_kwargs(args)
     assert (kwargs["agents"], kwargs["tasks"], kwargs["seeds"], kwargs["overrides"]) == (
         ["sac"], ["reacher_easy"], [4, 5], {"env_steps": 400})
     assert kwargs["slurm"] == {"time_min": 90, "extra": {"qos": "high"}}
-    assert root.parse_args(["sweep-status", str(out)]).handler is sw.main_status
+    assert root.parse_args(["sweep-status", str(out)]).handler is swcli.main_status
 
 
 def test_slurm_script_carries_the_options(tmp_path, monkeypatch):

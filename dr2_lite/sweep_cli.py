@@ -1,0 +1,116 @@
+"""The ``sweep`` and ``sweep-status`` subcommands: flags to :func:`dr2_lite.sweep.sweep` and the status
+table printed (the sweep format itself is documented in ``sweep.py``)."""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import pandas as pd
+
+from .config import BUDGETS, budget
+from .sweep import SLURM_TIME_MIN, STATES, _read_json, _say, sweep, sweep_status
+
+
+def _pairs(items: list[str] | None, flag: str) -> dict:
+    out = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"{flag} takes KEY=VALUE, got {item!r}")
+        try:
+            out[key] = json.loads(value)
+        except ValueError:
+            out[key] = value
+    return out
+
+
+def _time_min(text: str) -> int:
+    """Minutes from ``90``, ``1:30`` or ``1:30:00`` (H:MM[:SS])."""
+    parts = [int(p) for p in text.split(":")]
+    if len(parts) == 1:
+        return parts[0]
+    hours, minutes, seconds = (parts + [0])[:3]
+    return hours * 60 + minutes + (1 if seconds else 0)
+
+
+def add_parsers(subparsers) -> None:
+    """Add the ``sweep`` and ``sweep-status`` subcommands to ``subparsers`` (an argparse subparsers
+    action); each parser's default ``handler`` is :func:`main_sweep` or :func:`main_status`."""
+    s = subparsers.add_parser("sweep", help="agents x variants x tasks x seeds through submitit (local or Slurm)",
+                              description=__doc__.split("\n\n")[0])
+    s.add_argument("--out", required=True, help="sweep folder, e.g. runs/NAME (rerun with only --out to continue)")
+    s.add_argument("--agents", help="comma-separated agents (default: sac)")
+    s.add_argument("--variants", help="comma-separated variants (default: base,dr2)")
+    s.add_argument("--tasks", help="comma-separated tasks (default: cartpole_swingup)")
+    s.add_argument("--seeds", help="1-5, 1,3,7 or 1-3,10 (default: 1-3)")
+    s.add_argument("--budget", choices=BUDGETS, help="default: $DR2_BUDGET, else small")
+    s.add_argument("--executor", choices=("local", "slurm"), default="local")
+    s.add_argument("--jobs", type=int, help="local: runs at a time (default: CPUs // threads-per-job)")
+    s.add_argument("--threads-per-job", type=int, default=1, help="torch threads of each run (default 1)")
+    for flag in ("--env-steps", "--eval-every", "--eval-episodes", "--init-agent-steps", "--batch-size"):
+        s.add_argument(flag, type=int, help="as for `train`, for every run")
+    s.add_argument("--set", action="append", metavar="KEY=VALUE", help="agent config override, every run")
+    s.add_argument("--dr2-set", action="append", metavar="KEY=VALUE", help="DR2Config override, every run")
+    g = s.add_argument_group("slurm (with --executor slurm)")
+    g.add_argument("--partition")
+    g.add_argument("--time", type=_time_min, help="per-run time limit, minutes or H:MM[:SS] "
+                   f"(default by budget: {SLURM_TIME_MIN})")
+    g.add_argument("--cpus-per-task", type=int, help="default: --threads-per-job")
+    g.add_argument("--mem-gb", type=float)
+    g.add_argument("--array-parallelism", type=int, help="array tasks running at once (default 256)")
+    g.add_argument("--slurm", action="append", metavar="KEY=VALUE",
+                   help="other submitit Slurm parameter (qos=high) or raw sbatch flag (mail-type=END)")
+    g.add_argument("--wait", action="store_true", help="wait until every Slurm job has ended")
+    s.set_defaults(handler=main_sweep)
+
+    st = subparsers.add_parser("sweep-status", help="state of every run of a sweep: done/running/failed/pending")
+    st.add_argument("out", help="sweep folder")
+    st.set_defaults(handler=main_status)
+
+
+def _sweep_kwargs(args) -> dict:
+    """Keyword arguments of :func:`sweep` from parsed flags; flags left out come from ``sweep.json``."""
+    manifest = _read_json(Path(args.out) / "sweep.json", {})
+    overrides = {k: getattr(args, k) for k in ("env_steps", "eval_every", "eval_episodes", "init_agent_steps",
+                                               "batch_size") if getattr(args, k) is not None}
+    if args.set:
+        overrides["agent_args"] = _pairs(args.set, "--set")
+    if args.dr2_set:
+        overrides["dr2_args"] = _pairs(args.dr2_set, "--dr2-set")
+    kwargs = {k: getattr(args, k) or manifest.get(k) or default
+              for k, default in dict(agents="sac", variants="base,dr2", tasks="cartpole_swingup",
+                                     seeds="1-3").items()}
+    kwargs["budget_name"] = args.budget or manifest.get("budget") or budget()
+    kwargs["overrides"] = overrides or manifest.get("overrides", {})
+    slurm = {k: v for k, v in dict(partition=args.partition, time_min=args.time, cpus_per_task=args.cpus_per_task,
+                                   mem_gb=args.mem_gb, array_parallelism=args.array_parallelism).items()
+             if v is not None}
+    if args.slurm:
+        slurm["extra"] = _pairs(args.slurm, "--slurm")
+    return dict(**kwargs, executor=args.executor, jobs=args.jobs, threads_per_job=args.threads_per_job,
+                slurm=slurm, wait=args.wait)
+
+
+def _print_status(table: pd.DataFrame) -> None:
+    counts = table["state"].value_counts()
+    _say(table.drop(columns=["agent", "variant", "task", "seed", "log", "log_tail"]).to_string(index=False))
+    _say(", ".join(f"{counts.get(s, 0)} {s}" for s in STATES))
+    for _, row in table[table["state"] == "failed"].iterrows():
+        _say(f"\n--- {row['run']} failed: {row['detail']}\n    log: {row['log']}")
+        if row["log_tail"]:
+            _say("    " + row["log_tail"].replace("\n", "\n    "))
+
+
+def main_sweep(args: argparse.Namespace) -> int:
+    """``sweep``: run or continue a sweep, print its status; 1 if any run failed, else 0."""
+    table = sweep(args.out, **_sweep_kwargs(args))
+    _print_status(table)
+    return int((table["state"] == "failed").any())
+
+
+def main_status(args: argparse.Namespace) -> int:
+    """``sweep-status``: print every run's state and the last log lines of failed runs; always 0."""
+    _print_status(sweep_status(args.out))
+    return 0
+
