@@ -58,8 +58,13 @@ TINY = ["train", "--budget", "ci", "--task", "cartpole_swingup", "--seed", "2", 
         "--set", "hidden_dim=64", "--no-progress"]
 VARIANT_FLAGS = {"base": [], "dr2": ["--dr2"], "dr2_no_rr": ["--dr2-no-rr"], "dr2_no_mask": ["--dr2-no-mask"]}
 OWN_LOGS = {"sac": [], "curl": ["curl_loss"], "playvirtual": ["fp_loss", "vc_loss"]}
-MATRIX = [(a, v) for a in AGENTS for v in VARIANT_FLAGS if (a, v) not in {("sac", "base"), ("sac", "dr2")}]
-# (sac base and sac dr2 run in test_cli.py)
+MATRIX = [(a, v) for a, spec in AGENTS.items() if spec.kind == "continuous" for v in VARIANT_FLAGS
+          if (a, v) not in {("sac", "base"), ("sac", "dr2")}]
+# (sac base and sac dr2 run in test_cli.py; the Atari agents and their variants in test_atari.py)
+
+
+def test_matrix_covers_every_continuous_agent():
+    assert {a for a, _ in MATRIX} == {a for a, spec in AGENTS.items() if spec.kind == "continuous"} != set()
 
 
 @pytest.mark.parametrize("name,variant", MATRIX)

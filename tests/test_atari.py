@@ -205,6 +205,7 @@ def test_der_pong_smoke(tmp_path):
 @pytest.mark.parametrize("agent, flags", [
     ("der", ["--dr2"]), ("der", ["--dr2-no-rr"]), ("der", ["--dr2-no-mask"]),
     ("playvirtual_atari_cpu", []), ("playvirtual_atari_cpu", ["--dr2"]),
+    ("playvirtual_atari_cpu", ["--dr2-no-rr"]), ("playvirtual_atari_cpu", ["--dr2-no-mask"]),
     ("playvirtual_atari", ["--set", "jumps=2"]),
 ])
 def test_agent_smoke(tmp_path, agent, flags):
