@@ -106,6 +106,9 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("runs", help="folder holding run folders (any depth)")
     m.add_argument("--out", default=None, help="where to write (default: the runs folder)")
     m.add_argument("--title", default=None)
+    m.add_argument("--copy-runs", action="store_true",
+                   help="first copy the finished runs' CSVs and configs (no checkpoints) to OUT/runs, and "
+                        "summarize those copies: what to commit under data/results/")
     m.add_argument("--random-episodes", type=_positive, default=10,
                    help="episodes of the uniform-random policy drawn as the floor")
     return parser
@@ -167,9 +170,16 @@ def cmd_demo(args) -> int:
 def cmd_summarize(args) -> int:
     from .experiments import summarize
 
+    from .experiments import collect_runs
+
     out = Path(args.out or args.runs)
-    summarize(Path(args.runs), out, title=args.title, random_episodes=args.random_episodes)
-    print(f"wrote {out}/eval_all.csv, final_scores.csv, random_policy.csv, learning_curve.png")
+    runs = Path(args.runs)
+    if args.copy_runs:
+        copied = collect_runs(runs, out / "runs")
+        print(f"copied {len(copied)} finished run(s) to {out / 'runs'}")
+        runs = out / "runs"
+    summarize(runs, out, title=args.title, random_episodes=args.random_episodes)
+    print(f"wrote {out}/eval_all.csv, final_scores.csv, wall_time.csv, random_policy.csv, learning_curve.png")
     return 0
 
 

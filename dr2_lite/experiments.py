@@ -8,7 +8,7 @@ import pandas as pd
 
 from .config import BUDGET_DEFAULTS, TrainConfig
 from .plots import learning_curves
-from .results import load_runs
+from .results import load_runs, run_dirs, run_wall_time
 from .evaluate import random_policy_returns
 from .pretrained import export_policy, load_policy
 from .train import train
@@ -23,10 +23,41 @@ def final_scores(evals: pd.DataFrame) -> pd.DataFrame:
     return table.reset_index()
 
 
+def _run_ident(run_dir: Path) -> tuple:
+    first = pd.read_csv(run_dir / "eval.csv", nrows=1).iloc[0]
+    return first["agent"], first["variant"], first["task"], int(first["seed"])
+
+
+RUN_FILES = ("config.json", "eval.csv", "train.csv", "status.json")
+
+
+def collect_runs(src: str | Path, dest: str | Path) -> list[Path]:
+    """Copy every *finished* run folder under ``src`` (its CSVs, config and status; no checkpoint) to
+    the same relative place under ``dest``, so results can be committed and re-summarized from the
+    copies alone. Unfinished runs are listed on stderr and left out. Returns the copies."""
+    import shutil
+    import sys
+
+    src, dest = Path(src).resolve(), Path(dest)
+    copied = []
+    for d in run_dirs(src):
+        if not (d / "status.json").is_file():
+            print(f"{d}: not finished; not collected", file=sys.stderr)
+            continue
+        target = dest / d.relative_to(src)
+        target.mkdir(parents=True, exist_ok=True)
+        for name in RUN_FILES:
+            if (d / name).is_file():
+                shutil.copy2(d / name, target / name)
+        copied.append(target)
+    return copied
+
+
 def summarize(root: Path, out: Path | None = None, title: str | None = None,
               random_episodes: int = 10) -> pd.DataFrame:
     """Collect every run under ``root`` into ``out`` (default ``root``): ``eval_all.csv``,
-    ``final_scores.csv`` and ``learning_curve.png`` with a uniform-random policy's mean return as a
+    ``final_scores.csv``, ``wall_time.csv`` (measured seconds per run, :func:`run_wall_time`) and
+    ``learning_curve.png`` with a uniform-random policy's mean return as a
     dashed floor (``random_policy.csv``). Prints and returns the final-score table."""
     root = Path(root)
     out = Path(out) if out is not None else root
@@ -39,6 +70,11 @@ def summarize(root: Path, out: Path | None = None, title: str | None = None,
                             "mean_return": float(random_policy_returns(task, random_episodes).mean())}
                            for task in sorted(evals["task"].unique())])
     floors.to_csv(out / "random_policy.csv", index=False)
+    timing = pd.DataFrame([{**dict(zip(["agent", "variant", "task", "seed"], _run_ident(d))), **run_wall_time(d)}
+                           for d in run_dirs(root) if (d / "train.csv").is_file()])
+    if len(timing):
+        timing["run_dir"] = [str(Path(d).relative_to(root.resolve())) for d in timing["run_dir"]]
+        timing.to_csv(out / "wall_time.csv", index=False)
     fig, ax = learning_curves(evals, title=title)
     for row in floors.itertuples():
         ax.axhline(row.mean_return, ls="--", color="grey", lw=1)

@@ -96,6 +96,20 @@ def load_runs(root: str | Path, kind: str = "eval") -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True)
 
 
+def run_wall_time(run_dir: str | Path) -> dict:
+    """Measured wall-clock time of one run folder, from its CSVs: ``total_s`` (every training
+    episode's ``wall_s``, which includes the evaluations run during it, plus the evaluation at step 0),
+    ``eval_s`` (every evaluation's ``eval_s``), ``eval_fraction`` and ``updates``. A resumed run adds up
+    the time of each of its pieces. Runs written before ``eval_s`` existed give NaN for the eval figures."""
+    train, evals = load_run(run_dir, "train"), load_run(run_dir, "eval")
+    has_eval_s = "eval_s" in evals and evals["eval_s"].notna().all()
+    eval_s = float(evals["eval_s"].sum()) if has_eval_s else np.nan
+    at_start = float(evals.loc[evals["env_step"] == 0, "eval_s"].sum()) if has_eval_s else 0.0
+    total = float(train["wall_s"].sum()) + at_start
+    return {"run_dir": str(run_dir), "env_steps": int(train["env_step"].max()), "updates": int(train["updates"].sum()),
+            "total_s": round(total, 1), "eval_s": round(eval_s, 1), "eval_fraction": round(eval_s / total, 4)}
+
+
 #: Columns that identify one run.
 RUN_KEY = ["agent", "variant", "task", "budget", "seed"]
 #: (agent, variant) here -> the paper's method name. Plain SAC (and any other pair) has no

@@ -113,10 +113,11 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> Path:
     crash_at = int(os.environ.get(_CRASH_ENV, "0")) or None
 
     def run_eval(env_step: int) -> None:
+        t0 = time.time()
         returns = evaluate(agent, eval_env, cfg.eval_episodes, seed=cfg.seed * 100_000 + env_step)
         eval_log.append({**ident, "env_step": env_step, "episode_return": float(returns.mean()),
                          "return_std": float(returns.std()), "eval_episodes": cfg.eval_episodes,
-                         "budget": cfg.budget})
+                         "budget": cfg.budget, "eval_s": round(time.time() - t0, 2)})
         bar.set_postfix_str(f"eval {returns.mean():.1f}", refresh=False)
 
     bar = tqdm(total=total_agent_steps * repeat, initial=resumed_at, unit=" env step", disable=not progress,

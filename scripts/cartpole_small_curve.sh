@@ -3,7 +3,7 @@
 # (40k env steps = 5k agent steps at action repeat 8, batch 128, 5 evaluation episodes every 4k env steps).
 #
 #   SEEDS="1 2" scripts/cartpole_small_curve.sh           # train (two 1-thread runs at a time; resumable)
-#   SEEDS="1 2" scripts/cartpole_small_curve.sh collect   # copy the finished runs' CSVs into data/results,
+#   scripts/cartpole_small_curve.sh collect               # copy every finished run's CSVs into data/results,
 #                                                         # and summarize them
 # More threads per run oversubscribe a 2-core machine. `python -m dr2_lite sweep` does the same on submitit.
 set -euo pipefail
@@ -24,14 +24,6 @@ if [ "${1:-train}" = train ]; then
   exit 0
 fi
 
-for seed in $SEEDS; do
-  for variant in base dr2; do
-    run=$OUT/sac-$variant/seed$seed
-    [ -f "$run/status.json" ] || { echo "$run is not finished; not collected" >&2; continue; }
-    mkdir -p "$DEST/runs/sac-$variant/seed$seed"
-    cp "$run"/{config.json,eval.csv,train.csv,status.json} "$DEST/runs/sac-$variant/seed$seed/"
-  done
-done
-$PY -m dr2_lite summarize "$DEST/runs" --out "$DEST" \
+$PY -m dr2_lite summarize "$OUT" --out "$DEST" --copy-runs \
   --title "sac vs sac+DR2, cartpole_swingup, small (40k env steps)"
 ls -la "$DEST"

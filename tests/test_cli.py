@@ -52,7 +52,10 @@ def test_resume_after_kill_equals_uninterrupted(base_run, tmp_path):
     assert crashed.returncode == 3  # died like kill -9, after the checkpoint at the 1000-step episode end
     assert not (out / "status.json").exists()
     cli(*TRAIN, "--out", str(out))
-    pd.testing.assert_frame_equal(pd.read_csv(out / "eval.csv"), pd.read_csv(base_run / "eval.csv"))
+    timing = ["eval_s"]  # wall-clock seconds: the only columns allowed to differ
+    resumed_eval, whole_eval = pd.read_csv(out / "eval.csv"), pd.read_csv(base_run / "eval.csv")
+    assert (resumed_eval[timing] >= 0).all().all()
+    pd.testing.assert_frame_equal(resumed_eval.drop(columns=timing), whole_eval.drop(columns=timing))
     cols = ["env_step", "episode_return", "critic_loss"]
     pd.testing.assert_frame_equal(pd.read_csv(out / "train.csv")[cols], pd.read_csv(base_run / "train.csv")[cols])
 
@@ -128,3 +131,19 @@ def test_exported_policy_acts_like_the_checkpoint(base_run, tmp_path):
     np.testing.assert_allclose(policy.act(obs, deterministic=True), full.act(obs, deterministic=True), atol=2e-2)
     with pytest.raises(FileNotFoundError, match="not found"):
         load_policy(tmp_path / "missing.pt")
+
+
+def test_summarize_copies_finished_runs_and_measures_their_time(base_run, tmp_path):
+    unfinished = base_run.parent / "sac-dr2-unfinished"
+    unfinished.mkdir(exist_ok=True)
+    (unfinished / "eval.csv").write_text((base_run / "eval.csv").read_text().splitlines()[0] + "\n")
+    out = tmp_path / "collected"
+    result = cli("summarize", str(base_run.parent), "--out", str(out), "--copy-runs", "--random-episodes", "1")
+    assert "copied 1 finished run(s)" in result.stdout and "not finished" in result.stderr
+    copy = out / "runs" / "sac-base"
+    assert sorted(p.name for p in copy.iterdir()) == ["config.json", "eval.csv", "status.json", "train.csv"]
+    timing = pd.read_csv(out / "wall_time.csv")
+    assert list(timing["run_dir"]) == ["sac-base"] and (timing["updates"] > 0).all()
+    assert ((timing["eval_fraction"] > 0) & (timing["eval_fraction"] < 1)).all()
+    scores = pd.read_csv(out / "final_scores.csv")
+    assert list(scores["env_step"]) == [2000] and (out / "learning_curve.png").stat().st_size > 0

@@ -130,3 +130,18 @@ def test_repeated_seed_counts_as_runs(tmp_path):
     write_run(tmp_path / "b", returns=((10, 6.0),))  # same identity, another folder
     row = results.final_score_table(results.load_results(tmp_path)).iloc[0]
     assert (row["seeds"], row["runs"], row["mean"]) == (1, 2, 5.0)
+
+
+def test_run_wall_time_adds_episodes_and_the_first_evaluation(tmp_path):
+    run = write_run(tmp_path / "run", returns=((0, 1.0), (1000, 2.0), (2000, 3.0)))
+    evals = pd.read_csv(run / "eval.csv").assign(eval_s=[4.0, 6.0, 10.0])
+    evals.to_csv(run / "eval.csv", index=False)
+    pd.DataFrame({"env_step": [1000, 2000], "updates": [100, 125], "wall_s": [30.0, 66.0]}).to_csv(
+        run / "train.csv", index=False)
+    t = results.run_wall_time(run)
+    # episodes 30 + 66 s already hold the evaluations at 1000 and 2000; the one at step 0 comes before them
+    assert (t["total_s"], t["eval_s"], t["updates"], t["env_steps"]) == (100.0, 20.0, 225, 2000)
+    assert t["eval_fraction"] == pytest.approx(0.2)
+    evals.drop(columns="eval_s").to_csv(run / "eval.csv", index=False)  # a run from before eval_s
+    old = results.run_wall_time(run)
+    assert old["total_s"] == 96.0 and math.isnan(old["eval_fraction"])
