@@ -101,17 +101,85 @@ def reference_speed(batch: int, n: int) -> tuple[float, float]:
     return _rate(lambda: model.update(*data), n), _flops(lambda: model.update(*data)) / 1e9
 
 
-def agent_speed(name: str, dr2: dict | None, batch: int, replays: dict, n: int,
-                **agent_args) -> tuple[float, float]:
-    """(updates/s, GFLOP per update) of agent ``name`` (with DR2 settings ``dr2``, None = base)."""
+ATARI_BENCH_ACTIONS = 6  # a mid-sized action set (Pong, Seaquest-like games have 6-18)
+
+
+def build_agent(name: str, dr2: dict | None, batch: int, **agent_args):
+    """Agent ``name`` on DMC-shaped (9x84x84, 1 action dim) or Atari-shaped (4x84x84, 6 actions) input."""
     spec = AGENTS[name]
     cfg = spec.config(batch_size=batch, **agent_args)
     torch.manual_seed(0)
-    agent = spec.cls((9, 84, 84), (1,), cfg, None if dr2 is None else DR2Config(**dr2))
-    replay = replays[cfg.render_size]
+    dr2_cfg = None if dr2 is None else DR2Config(**dr2)
+    if spec.kind == "discrete":
+        return spec.cls((4, 84, 84), (), cfg, dr2_cfg, num_actions=ATARI_BENCH_ACTIONS)
+    return spec.cls((9, 84, 84), (1,), cfg, dr2_cfg)
+
+
+def agent_speed(name: str, dr2: dict | None, batch: int, replays: dict, n: int, agent=None,
+                **agent_args) -> tuple[float, float]:
+    """(updates/s, GFLOP per update) of agent ``name`` (with DR2 settings ``dr2``, None = base).
+    ``replays`` maps a render size (DMC) or ``"atari"`` to a filled buffer; ``agent`` an already built one."""
+    agent = agent if agent is not None else build_agent(name, dr2, batch, **agent_args)
+    replay = replays["atari" if AGENTS[name].kind == "discrete" else agent.cfg.render_size]
     step = iter(range(10 ** 9))
-    update = lambda: agent.update(replay, env_step=60_000 + next(step))  # noqa: E731 (after PlayVirtual's warm-up)
+    update = lambda: agent.update(replay, batch, env_step=60_000 + next(step))  # noqa: E731 (after PlayVirtual's warm-up)
     return _rate(update, n), _flops(update) / 1e9
+
+
+def compile_speed(batch: int, n: int) -> dict:
+    """``sac`` base updates/s eager vs with ``torch.compile`` on the conv stacks (online and target
+    encoder), the part that holds ~all the FLOPs; compilation time excluded, then reported."""
+    eager, _ = agent_speed("sac", None, batch, _dmc_replays(), n)
+    agent = build_agent("sac", None, batch)
+    try:
+        for enc in (agent.encoder, agent.target_encoder):
+            enc.conv_maps = torch.compile(enc.conv_maps)
+        replay = _dmc_replays()[84]
+        start = time.perf_counter()
+        for _ in range(2):  # forward with and without grad, and the backward: every graph compiles here
+            agent.update(replay, batch, env_step=60_000)
+        compile_s = time.perf_counter() - start
+        compiled = _rate(lambda: agent.update(replay, batch, env_step=60_000), n, warmup=1)
+    except Exception as exc:  # no C++ compiler, unsupported op: report instead of failing the bench
+        return {"batch": batch, "eager_updates_per_s": round(eager, 3), "error": f"{type(exc).__name__}: {exc}"[:300]}
+    return {"batch": batch, "eager_updates_per_s": round(eager, 3), "compiled_updates_per_s": round(compiled, 3),
+            "compile_speedup": round(compiled / eager, 3), "compile_s": round(compile_s, 1)}
+
+
+_REPLAYS: dict = {}
+
+
+def _dmc_replays() -> dict:
+    if not _REPLAYS:
+        _REPLAYS.update({84: filled_replay(600), 100: filled_replay(600, (3, 100, 100)),
+                         "atari": filled_replay(600, (1, 84, 84), action_shape=(), action_dtype=np.int64)})
+    return _REPLAYS
+
+
+_ALLOCATOR_SNIPPET = """
+import sys, torch
+from dr2_lite.bench import reference_speed
+from dr2_lite.perf import tune_allocator
+if sys.argv[1] == "on":
+    tune_allocator()
+torch.set_num_threads(int(sys.argv[3]))
+print(reference_speed(int(sys.argv[2]), 5)[0])
+"""
+
+
+def allocator_effect(batch: int, threads: int, rounds: int = 2) -> dict:
+    """The reference update in fresh processes with and without :func:`perf.tune_allocator`
+    (alternating, ``rounds`` each): the allocator settings' own effect, which in-process rows cannot
+    show (they are process-wide and cannot be undone)."""
+    rates = {"off": [], "on": []}
+    for _ in range(rounds):
+        for mode in ("off", "on"):
+            out = subprocess.run([sys.executable, "-c", _ALLOCATOR_SNIPPET, mode, str(batch), str(threads)],
+                                 capture_output=True, text=True, check=True)
+            rates[mode].append(float(out.stdout.strip().splitlines()[-1]))
+    off, on = float(np.mean(rates["off"])), float(np.mean(rates["on"]))
+    return {"batch": batch, "reference_updates_per_s_default_malloc": round(off, 3),
+            "reference_updates_per_s_tuned_malloc": round(on, 3), "allocator_speedup": round(on / off, 3)}
 
 
 def agent_steps_per_s(env, agent_steps: int) -> float:
@@ -208,7 +276,7 @@ def bench(quick: bool = False, threads: int | None = None, log=print) -> dict:
     report["matmul_peak_gflops"] = round(peak, 1)
     log(f"dense fp32 matmul: {peak:.1f} GFLOP/s")
 
-    replays = {84: filled_replay(600), 100: filled_replay(600, (3, 100, 100))}
+    replays = _dmc_replays()
     report["updates"] = {}
     for batch in batches:
         settings = ["base", "dr2"] if quick or batch > 128 else list(DR2_SETTINGS)
@@ -242,6 +310,13 @@ def bench(quick: bool = False, threads: int | None = None, log=print) -> dict:
             log(f"  {name:<34} {row['updates_per_s']:6.2f} upd/s  {row['update_ratio']:5.2f}x reference  "
                 f"{row['achieved_gflops']:6.1f} GFLOP/s  DR2 cost {row['dr2_cost_ratio']:.2f}x base")
 
+    if not quick:
+        report["atari_updates"] = atari_updates(replays, n_upd, log)
+        report["torch_compile"] = compile_speed(128, n_upd)
+        log(f"\ntorch.compile (sac base, batch 128): {report['torch_compile']}")
+        report["allocator"] = allocator_effect(128, torch.get_num_threads())
+        log(f"glibc malloc thresholds (reference, batch 128, fresh processes): {report['allocator']}")
+
     report["env_steps_per_s"] = {}
     tasks = ["cartpole_swingup"] if quick else [t for t in TASKS if t != "walker_stand"]
     for task in tasks:
@@ -255,6 +330,30 @@ def bench(quick: bool = False, threads: int | None = None, log=print) -> dict:
     log(f"\ntraining iteration (cartpole_swingup, sac, batch {batch}): "
         + ", ".join(f"{k} {v:.0%}" for k, v in report["iteration_breakdown"]["fraction"].items()))
     return report
+
+
+def atari_updates(replays: dict, n: int, log) -> dict:
+    """Updates/s of every Atari agent, base and DR2, at its own batch, relative to the DMC reference
+    update at batch 32 measured around them. One "update" here is one agent step's learning, i.e.
+    ``updates_per_step`` gradient steps (2 for ``playvirtual_atari``, as in SPR/PlayVirtual)."""
+    ref_a, _ = reference_speed(32, n)
+    rows = {}
+    for agent in [a for a, spec in AGENTS.items() if spec.kind == "discrete"]:
+        batch = AGENTS[agent].config().batch_size
+        for setting in ("base", "dr2", "dr2 meta_every=4"):
+            rate, flop = agent_speed(agent, DR2_SETTINGS[setting], batch, replays, n)
+            rows[f"{agent} {setting}"] = {"batch": batch, "updates_per_step": AGENTS[agent].config().updates_per_step,
+                                          "updates_per_s": round(rate, 3), "gflop_per_update": round(flop, 2)}
+        base = rows[f"{agent} base"]["updates_per_s"]
+        for setting in ("base", "dr2", "dr2 meta_every=4"):
+            rows[f"{agent} {setting}"]["dr2_cost_ratio"] = round(base / rows[f"{agent} {setting}"]["updates_per_s"], 3)
+    ref = (ref_a + reference_speed(32, n)[0]) / 2
+    log(f"\nAtari agents (reference at batch 32: {ref:.2f} upd/s)")
+    for name, row in rows.items():
+        row["update_ratio"] = round(row["updates_per_s"] / ref, 3)
+        log(f"  {name:<40} batch {row['batch']:>3} {row['updates_per_s']:6.2f} upd/s  "
+            f"DR2 cost {row['dr2_cost_ratio']:.2f}x base")
+    return {"reference_batch32_updates_per_s": round(ref, 3), **rows}
 
 
 def _atari_speed(quick: bool, log) -> dict:

@@ -125,10 +125,11 @@ def run_key(agent: str, variant: str, task: str, seed: int) -> str:
 
 
 def grid_runs(grid: dict, threads: int | None = None) -> dict[str, TrainConfig]:
-    """Every run of the grid: key -> TrainConfig, in agent, variant, task, seed order."""
+    """Every run of the grid: key -> TrainConfig, in task, seed, agent, variant order, so that the runs
+    compared with each other (the variants of one task and seed) are submitted, and finish, together."""
     return {run_key(a, v, t, s): TrainConfig(agent=a, variant=v, task=t, seed=s, budget=grid["budget"],
                                              threads=threads, **grid["overrides"])
-            for a in grid["agents"] for v in grid["variants"] for t in grid["tasks"] for s in grid["seeds"]}
+            for t in grid["tasks"] for s in grid["seeds"] for a in grid["agents"] for v in grid["variants"]}
 
 
 class TrainJob(submitit.helpers.Checkpointable):

@@ -645,20 +645,26 @@ NOTEBOOKS["06_ablations"] = [
 The paper ablates on PlayVirtual (finger_spin, reacher_easy, ball_in_cup_catch, 5 seeds, 100k steps);
 the same grid runs here on any agent through `dr2.experiments.run_grid`.
 
-**How long:** `ci` about 3 minutes (4 runs of 1000 env steps: a pipeline check); `small` one task,
-4 variants, 2 seeds at 40k env steps: about 6-8 hours on 2 cores (use `python -m dr2_lite sweep` to
-run it in the background); `full` the paper's grid, a cluster job.
+**How long:** `ci` about 3 minutes (4 sac runs of 1000 env steps: a pipeline check); `small`
+playvirtual on cartpole_swingup, 4 variants x 2 seeds at 40k env steps: about 20 CPU-hours, so train it
+in the background first with the sweep below (same folder; this notebook then only reads the finished
+runs); `full` the paper's grid, a cluster job.
+
+```
+python -m dr2_lite sweep --out runs/ablations-small --agents playvirtual \
+    --variants base,dr2,dr2_no_rr,dr2_no_mask --tasks cartpole_swingup --seeds 1-2 --budget small
+```
 """),
     code("""
 from dr2_lite.experiments import final_scores, run_grid
 
 grid = {'ci': dict(agents=['sac'], tasks=['cartpole_swingup'], seeds=[1], env_steps=1000),
-        'small': dict(agents=['sac'], tasks=['cartpole_swingup'], seeds=[1, 2], env_steps=None),
+        'small': dict(agents=['playvirtual'], tasks=['cartpole_swingup'], seeds=[1, 2], env_steps=None),
         'full': dict(agents=['playvirtual'], tasks=['finger_spin', 'reacher_easy', 'ball_in_cup_catch'],
                      seeds=[1, 2, 3, 4, 5], env_steps=None)}[BUDGET]
 variants = ['base', 'dr2', 'dr2_no_rr', 'dr2_no_mask']
-evals = run_grid(grid['agents'], variants, grid['tasks'], grid['seeds'], BUDGET, f'../runs/nb06-{BUDGET}',
-                 env_steps=grid['env_steps'])
+out = '../runs/nb06-ci' if BUDGET == 'ci' else f'../runs/ablations-{BUDGET}'  # small/full: the sweep's folder
+evals = run_grid(grid['agents'], variants, grid['tasks'], grid['seeds'], BUDGET, out, env_steps=grid['env_steps'])
 table = final_scores(evals)
 table
 """),
@@ -687,7 +693,8 @@ NOTEBOOKS["07_plug_and_play"] = [
 representation to, and how to compare each base with and without it.
 
 **How long:** `ci` about 3 minutes (4 runs of 1000 env steps); `small` 2 bases × 2 variants × 1 seed on
-cartpole_swingup at 40k env steps, about 5-6 hours on 2 cores; `full` a cluster job.
+cartpole_swingup at 40k env steps, about 8 CPU-hours; the playvirtual runs are those of notebook 06's
+sweep (`runs/ablations-small`), so only CURL's two are trained here; `full` a cluster job.
 """),
     md("""
 What each base hands to DR2 (see `docs/implementation-details.md`): the 50-d encoder output `h` that
@@ -706,8 +713,14 @@ from dr2_lite.experiments import final_scores, run_grid
 
 steps = {'ci': 1000, 'small': None, 'full': None}[BUDGET]
 seeds = {'ci': [1], 'small': [1], 'full': [1, 2, 3, 4, 5]}[BUDGET]
-evals = run_grid(['curl', 'playvirtual'], ['base', 'dr2'], ['cartpole_swingup'], seeds, BUDGET,
-                 f'../runs/nb07-{BUDGET}', env_steps=steps)
+import pandas as pd
+
+pv_out = '../runs/nb07-ci-playvirtual' if BUDGET == 'ci' else f'../runs/ablations-{BUDGET}'  # shared with notebook 06
+evals = pd.concat([run_grid(['curl'], ['base', 'dr2'], ['cartpole_swingup'], seeds, BUDGET,
+                            f'../runs/nb07-{BUDGET}', env_steps=steps),
+                   run_grid(['playvirtual'], ['base', 'dr2'], ['cartpole_swingup'], seeds, BUDGET,
+                            pv_out, env_steps=steps)], ignore_index=True)
+evals = evals[evals['seed'].isin(seeds) & evals['variant'].isin(['base', 'dr2'])]
 table = final_scores(evals)
 table
 """),

@@ -130,3 +130,13 @@ def test_slurm_sweep(tmp_path):
     again = sw.sweep(out, **grid, overrides=TINY, executor="slurm", poll_s=2)
     assert again["attempts"].eq(1).all()  # nothing resubmitted
     assert len(load_runs(out)) == 4
+
+
+def test_runs_compared_with_each_other_are_submitted_together():
+    grid = sw.make_grid("sac,curl", "base,dr2", "cartpole_swingup,reacher_easy", "1-2", "ci")
+    keys = list(sw.grid_runs(grid))
+    assert len(keys) == 16 and len(set(keys)) == 16
+    # the four (agent, variant) runs of one task and seed come first, then the next seed, then the next task
+    assert keys[:4] == [sw.run_key(a, v, "cartpole_swingup", 1) for a in ("sac", "curl") for v in ("base", "dr2")]
+    assert keys[4] == sw.run_key("sac", "base", "cartpole_swingup", 2)
+    assert keys[8] == sw.run_key("sac", "base", "reacher_easy", 1)
