@@ -46,7 +46,9 @@ NOTEBOOKS["00_quickstart"] = [
 them from Python.
 
 **How long:** `ci` about 3 minutes on 2 CPU cores (a pipeline check, not a result); `small` (40k
-environment steps per run, two runs) roughly 1.5-2 hours; `full` (the paper's 100k) longer still.
+environment steps per run, two runs) roughly 1.5-2 hours; `full` (the paper's 100k) longer still. The two
+runs land in `runs/trained/<budget>/`, where notebooks 01, 02, 05 and 09 find them: whichever notebook
+runs first trains, the others load.
 
 DR2 adds two things to any pixel agent whose encoder produces a representation $h$:
 
@@ -84,13 +86,13 @@ Runs are resumable: rerunning this cell skips finished runs.
     code("""
 from dr2_lite.experiments import demo
 
-table = demo(budget=BUDGET, seeds=1, out=f'../runs/quickstart-{BUDGET}', progress=False)
+table = demo(budget=BUDGET, seeds=1, out=f'../runs/trained/{BUDGET}', progress=False)  # shared with 01, 02, 05, 09
 """),
     code("""
 from dr2_lite.plots import learning_curves
 from dr2_lite.results import load_runs
 
-evals = load_runs(f'../runs/quickstart-{BUDGET}')
+evals = load_runs(f'../runs/trained/{BUDGET}')
 fig, ax = learning_curves(evals, title=f'cartpole_swingup, budget {BUDGET}')
 """),
     md("## Summary"),
@@ -389,8 +391,8 @@ NOTEBOOKS["01_dimensional_redundancy"] = [
 Fig. 1 picture (samples × dimensions as an RGB image), the correlation matrix, and two statistics
 (mean |off-diagonal correlation| and effective rank), for a pixel SAC agent and the same agent with DR2.
 
-**How long:** `ci` about 3 minutes: it trains both agents for 2000 env steps first (shared with
-notebooks 02 and 09: whichever runs first trains, the others load), far too little to show what a
+**How long:** `ci` about 3 minutes: it trains both agents for 2000 env steps first unless notebook 00
+already did (shared with notebooks 00, 02, 05 and 09: whichever runs first trains, the others load), far too little to show what a
 trained representation looks like, enough to run every step. `small`/`full` train them at that budget
 (about 1-2 hours each at `small`).
 
@@ -574,8 +576,9 @@ NOTEBOOKS["05_dr2_on_dmc"] = [
 Eq. 5-6 on $\omega$), and how to read what DR2 does during training: the two RR terms, the mean
 |off-diagonal C|, and the mask weights, all logged per episode in `train.csv`.
 
-**How long:** `ci` about 1 minute (a pipeline check); `small` about 1 hour (one 40k-env-step run of
-each); `full` several hours.
+**How long:** `ci` about 1 minute (a pipeline check); `small` about 2 hours (one 40k-env-step run), or
+seconds if notebook 00 or 01 already trained it (the run is shared: `runs/trained/<budget>/`); `full`
+several hours.
 """),
     md("""
 ## One update, in order (`dr2_lite/agents/sac.py`)
@@ -593,7 +596,7 @@ The same code runs from the command line: `python -m dr2_lite train --agent sac 
 from dr2_lite.config import TrainConfig
 from dr2_lite.train import train
 
-run = f'../runs/nb05-{BUDGET}/sac-dr2/cartpole_swingup/seed{SEED}'
+run = f'../runs/trained/{BUDGET}/sac-dr2/cartpole_swingup/seed{SEED}'  # the run notebooks 00, 01, 02, 09 share
 cfg = TrainConfig(agent='sac', variant='dr2', task='cartpole_swingup', seed=SEED, budget=BUDGET)
 train(cfg, run, progress=False)
 print(cfg.resolved())
@@ -625,9 +628,11 @@ fig, ax = mask_weights_bar(omega.numpy(), title=f'DR2 mask after {int(logs.env_s
 """),
     md("## Summary"),
     code("""
-first, last = logs.iloc[0], logs.iloc[-1]
+updating = logs.dropna(subset=['rr_invariance'])  # episodes before the first update log no losses
+first, last = updating.iloc[0], logs.iloc[-1]
 print(f"budget {BUDGET!r}: {int(last['env_step'])} env steps, {int(evals['env_step'].max())} at the last evaluation")
-print(f"RR invariance {first['rr_invariance']:.2f} -> {last['rr_invariance']:.2f}; "
+print(f"from the first episode with updates (env step {int(first['env_step'])}) to the last: "
+      f"RR invariance {first['rr_invariance']:.2f} -> {last['rr_invariance']:.2f}; "
       f"mean |off-diag C| {first['rr_mean_abs_offdiag']:.3f} -> {last['rr_mean_abs_offdiag']:.3f}")
 print(f"mask weights now in [{omega.min():.3f}, {omega.max():.3f}], mean {omega.mean():.3f}")
 print(f"final evaluation return {evals['episode_return'].iloc[-1]:.1f} (random policy: see notebook 00's floor)")
@@ -832,8 +837,14 @@ training only*), that "100k" means 100k **agent** steps = 400k frames, and how t
 score (HNS) of Table 1 is computed from the paper's own Human and Random rows.
 
 **How long:** `ci` about 3 minutes (two runs of 1000 frames on Breakout: a pipeline check); `small`
-100k frames (25k agent steps) per run on two of the paper's ablation games, about 4 hours; `full` the
-protocol (400k frames, 26 games): a cluster job (`python -m dr2_lite sweep`).
+100k frames (25k agent steps) per run, `der` and `der --dr2` on three of the paper's ablation games,
+about 3 hours on 2 cores: train them in the background first with the sweep below (same folder; this
+notebook then only reads them); `full` the protocol (400k frames, 26 games): a cluster job.
+
+```
+python -m dr2_lite sweep --out runs/atari-small --agents der --variants base,dr2 \
+    --tasks KungFuMaster,Frostbite,RoadRunner --seeds 1 --budget small
+```
 """),
     md(r"""
 ## The human-normalised score, derived
@@ -852,10 +863,11 @@ print(f"Alien: DR2 {alien['DR2']}, Human {alien['Human']}, Random {alien['Random
     code("""
 from dr2_lite.experiments import run_grid
 
-games = {'ci': ['Breakout'], 'small': ['Frostbite', 'KungFuMaster'], 'full': list(ref.index)}[BUDGET]
+games = {'ci': ['Breakout'], 'small': ['KungFuMaster', 'Frostbite', 'RoadRunner'], 'full': list(ref.index)}[BUDGET]
 seeds = {'ci': [1], 'small': [1], 'full': [1, 2, 3, 4, 5]}[BUDGET]
 steps = {'ci': 1000, 'small': None, 'full': None}[BUDGET]
-evals = run_grid(['der'], ['base', 'dr2'], games, seeds, BUDGET, f'../runs/nb08-{BUDGET}', env_steps=steps)
+out = '../runs/nb08-ci' if BUDGET == 'ci' else f'../runs/atari-{BUDGET}'  # small/full: the sweep's folder
+evals = run_grid(['der'], ['base', 'dr2'], games, seeds, BUDGET, out, env_steps=steps)
 evals['hns'] = [dr2.human_normalized_score(r, g) for r, g in zip(evals['episode_return'], evals['task'])]
 evals.groupby(['task', 'variant', 'env_step'])[['episode_return', 'hns']].mean()
 """),
@@ -929,7 +941,10 @@ print('Ours is SAC, not PlayVirtual, at under half the paper\\'s steps: a trend 
 def main(names: list[str]) -> None:
     out = Path(__file__).resolve().parent.parent / "notebooks"
     for name in names or NOTEBOOKS:
-        nbf.write(notebook(NOTEBOOKS[name]), out / f"{name}.ipynb")  # outputs cleared, as committed
+        nb = notebook(NOTEBOOKS[name])
+        for i, cell in enumerate(nb.cells):  # stable ids: regenerating a notebook changes only what changed
+            cell["id"] = f"{name[:2]}-{i:02d}"
+        nbf.write(nb, out / f"{name}.ipynb")  # outputs cleared, as committed
         print(f"wrote notebooks/{name}.ipynb")
 
 
