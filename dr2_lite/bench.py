@@ -115,11 +115,11 @@ def build_agent(name: str, dr2: dict | None, batch: int, **agent_args):
     return spec.cls((9, 84, 84), (1,), cfg, dr2_cfg)
 
 
-def agent_speed(name: str, dr2: dict | None, batch: int, replays: dict, n: int, agent=None,
+def agent_speed(name: str, dr2: dict | None, batch: int, replays: dict, n: int,
                 **agent_args) -> tuple[float, float]:
     """(updates/s, GFLOP per update) of agent ``name`` (with DR2 settings ``dr2``, None = base).
-    ``replays`` maps a render size (DMC) or ``"atari"`` to a filled buffer; ``agent`` an already built one."""
-    agent = agent if agent is not None else build_agent(name, dr2, batch, **agent_args)
+    ``replays`` maps a render size (DMC) or ``"atari"`` to a filled buffer (:func:`_bench_replays`)."""
+    agent = build_agent(name, dr2, batch, **agent_args)
     replay = replays["atari" if AGENTS[name].kind == "discrete" else agent.cfg.render_size]
     step = iter(range(10 ** 9))
     update = lambda: agent.update(replay, batch, env_step=60_000 + next(step))  # noqa: E731 (after PlayVirtual's warm-up)
@@ -129,12 +129,13 @@ def agent_speed(name: str, dr2: dict | None, batch: int, replays: dict, n: int, 
 def compile_speed(batch: int, n: int) -> dict:
     """``sac`` base updates/s eager vs with ``torch.compile`` on the conv stacks (online and target
     encoder), the part that holds ~all the FLOPs; compilation time excluded, then reported."""
-    eager, _ = agent_speed("sac", None, batch, _dmc_replays(), n)
+    replays = _bench_replays()
+    eager, _ = agent_speed("sac", None, batch, replays, n)
     agent = build_agent("sac", None, batch)
     try:
         for enc in (agent.encoder, agent.target_encoder):
             enc.conv_maps = torch.compile(enc.conv_maps)
-        replay = _dmc_replays()[84]
+        replay = replays[84]
         start = time.perf_counter()
         for _ in range(2):  # forward with and without grad, and the backward: every graph compiles here
             agent.update(replay, batch, env_step=60_000)
@@ -149,7 +150,8 @@ def compile_speed(batch: int, n: int) -> dict:
 _REPLAYS: dict = {}
 
 
-def _dmc_replays() -> dict:
+def _bench_replays() -> dict:
+    """Filled replay buffers, built once: DMC at render size 84 and 100 (CURL's crop), and Atari."""
     if not _REPLAYS:
         _REPLAYS.update({84: filled_replay(600), 100: filled_replay(600, (3, 100, 100)),
                          "atari": filled_replay(600, (1, 84, 84), action_shape=(), action_dtype=np.int64)})
@@ -276,7 +278,7 @@ def bench(quick: bool = False, threads: int | None = None, log=print) -> dict:
     report["matmul_peak_gflops"] = round(peak, 1)
     log(f"dense fp32 matmul: {peak:.1f} GFLOP/s")
 
-    replays = _dmc_replays()
+    replays = _bench_replays()
     report["updates"] = {}
     for batch in batches:
         settings = ["base", "dr2"] if quick or batch > 128 else list(DR2_SETTINGS)
@@ -339,14 +341,14 @@ def atari_updates(replays: dict, n: int, log) -> dict:
     ref_a, _ = reference_speed(32, n)
     rows = {}
     for agent in [a for a, spec in AGENTS.items() if spec.kind == "discrete"]:
-        batch = AGENTS[agent].config().batch_size
-        for setting in ("base", "dr2", "dr2 meta_every=4"):
-            rate, flop = agent_speed(agent, DR2_SETTINGS[setting], batch, replays, n)
-            rows[f"{agent} {setting}"] = {"batch": batch, "updates_per_step": AGENTS[agent].config().updates_per_step,
-                                          "updates_per_s": round(rate, 3), "gflop_per_update": round(flop, 2)}
-        base = rows[f"{agent} base"]["updates_per_s"]
-        for setting in ("base", "dr2", "dr2 meta_every=4"):
-            rows[f"{agent} {setting}"]["dr2_cost_ratio"] = round(base / rows[f"{agent} {setting}"]["updates_per_s"], 3)
+        cfg = AGENTS[agent].config()
+        base_rate = None
+        for setting in ("base", "dr2", "dr2 meta_every=4"):  # base first: the others are relative to it
+            rate, flop = agent_speed(agent, DR2_SETTINGS[setting], cfg.batch_size, replays, n)
+            base_rate = base_rate or rate
+            rows[f"{agent} {setting}"] = {"batch": cfg.batch_size, "updates_per_step": cfg.updates_per_step,
+                                          "updates_per_s": round(rate, 3), "gflop_per_update": round(flop, 2),
+                                          "dr2_cost_ratio": round(base_rate / rate, 3)}
     ref = (ref_a + reference_speed(32, n)[0]) / 2
     log(f"\nAtari agents (reference at batch 32: {ref:.2f} upd/s)")
     for name, row in rows.items():

@@ -168,9 +168,7 @@ def cmd_demo(args) -> int:
 
 
 def cmd_summarize(args) -> int:
-    from .experiments import summarize
-
-    from .experiments import collect_runs
+    from .experiments import collect_runs, summarize
 
     out = Path(args.out or args.runs)
     runs = Path(args.runs)

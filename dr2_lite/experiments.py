@@ -1,14 +1,16 @@
 """Ready-made experiments built on :func:`dr2_lite.train.train`: the demo of ``make demo``, the
-in-process grids the notebooks run, and the trained agents notebooks 01, 02 and 09 study."""
+in-process grids the notebooks run, and the trained agents notebooks 00, 01, 02, 05 and 09 share."""
 from __future__ import annotations
 
+import shutil
+import sys
 from pathlib import Path
 
 import pandas as pd
 
 from .config import BUDGET_DEFAULTS, TrainConfig
 from .plots import learning_curves
-from .results import load_runs, run_dirs, run_wall_time
+from .results import list_runs, load_runs, run_dirs, run_wall_time
 from .evaluate import random_policy_returns
 from .pretrained import export_policy, load_policy
 from .train import train
@@ -23,11 +25,6 @@ def final_scores(evals: pd.DataFrame) -> pd.DataFrame:
     return table.reset_index()
 
 
-def _run_ident(run_dir: Path) -> tuple:
-    first = pd.read_csv(run_dir / "eval.csv", nrows=1).iloc[0]
-    return first["agent"], first["variant"], first["task"], int(first["seed"])
-
-
 RUN_FILES = ("config.json", "eval.csv", "train.csv", "status.json")
 
 
@@ -35,9 +32,6 @@ def collect_runs(src: str | Path, dest: str | Path) -> list[Path]:
     """Copy every *finished* run folder under ``src`` (its CSVs, config and status; no checkpoint) to
     the same relative place under ``dest``, so results can be committed and re-summarized from the
     copies alone. Unfinished runs are listed on stderr and left out. Returns the copies."""
-    import shutil
-    import sys
-
     src, dest = Path(src).resolve(), Path(dest)
     copied = []
     for d in run_dirs(src):
@@ -70,10 +64,11 @@ def summarize(root: Path, out: Path | None = None, title: str | None = None,
                             "mean_return": float(random_policy_returns(task, random_episodes).mean())}
                            for task in sorted(evals["task"].unique())])
     floors.to_csv(out / "random_policy.csv", index=False)
-    timing = pd.DataFrame([{**dict(zip(["agent", "variant", "task", "seed"], _run_ident(d))), **run_wall_time(d)}
-                           for d in run_dirs(root) if (d / "train.csv").is_file()])
+    runs = list_runs(root)
+    timing = pd.DataFrame([{**run[["agent", "variant", "task", "seed"]], **run_wall_time(run.run_dir),
+                            "run_dir": str(Path(run.run_dir).relative_to(root.resolve()))}
+                           for _, run in runs.iterrows() if (Path(run.run_dir) / "train.csv").is_file()])
     if len(timing):
-        timing["run_dir"] = [str(Path(d).relative_to(root.resolve())) for d in timing["run_dir"]]
         timing.to_csv(out / "wall_time.csv", index=False)
     fig, ax = learning_curves(evals, title=title)
     for row in floors.itertuples():
@@ -107,6 +102,8 @@ def run_grid(agents, variants, tasks, seeds, budget: str, out: str | Path, progr
 def trained_agents(budget: str, task: str = "cartpole_swingup", seed: int = 1, variants=("base", "dr2"),
                    runs: str | Path = "runs/trained", progress: bool = False) -> dict:
     """``{variant: trained sac agent}`` for notebooks that study a trained agent (01, 02, 09).
+
+    The runs are the ones ``demo`` (notebook 00) and notebook 05 train at the same path and config.
 
     Each agent is trained here at ``budget`` into ``runs/<budget>/sac-<variant>/<task>/seed<N>``
     (resumable, so the notebooks share one training: the first trains, the others load), exported
