@@ -11,11 +11,12 @@ import pytest
 import torch
 
 from dr2_lite import paper
-from dr2_lite.agents import UnknownAgentError, make_agent
+from dr2_lite.agents import UnknownAgentError, agent_config, make_agent
 from dr2_lite.agents.der import project_distribution
 from dr2_lite.atari import ATARI_GAMES, AtariEnv, UnknownGameError
 from dr2_lite.config import TrainConfig, eval_max_env_steps
-from dr2_lite.envs import UnknownTaskError, make_env, task_kind
+from dr2_lite.envs import FrameStack, UnknownTaskError, make_env, task_kind
+from dr2_lite.replay import ReplayBuffer
 
 
 def test_games_are_table_1():
@@ -170,6 +171,52 @@ def test_c51_projection_exact():
     # r = 1, discount 0.5: atoms -> 0.5, 1, 1.5 (clipped to 1): mass 0.2 split 0.1/0.1, the rest on 1.
     out = project_distribution(probs[1:], torch.tensor([[1.0]]), torch.tensor([[0.5]]), support)
     torch.testing.assert_close(out, torch.tensor([[0.0, 0.1, 0.9]]))
+
+
+class DelayedCue:
+    """A two-step pixel task: the first frame lights the left or the right half; the action taken on it
+    is rewarded (1 for the lit side's action, else 0) one step later, whatever the second action, so
+    the value has to travel through the n-step return. Q(cue, right action) = gamma, the other 0."""
+
+    kind, name, frame_shape, frame_stack, action_shape, num_actions = "discrete", "cue", (1, 84, 84), 4, (), 2
+
+    @staticmethod
+    def frame(cue=None):
+        f = np.full((1, 84, 84), 128, np.uint8)
+        if cue is not None:
+            f[:] = 0
+            f[:, :, cue * 42:(cue + 1) * 42] = 255
+        return f
+
+
+@pytest.mark.parametrize("variant", ["base", "dr2"])
+def test_der_learns_a_delayed_pixel_cue(variant):
+    """An agent that runs is not an agent that learns: from 300 episodes of random actions, 80 updates
+    of the real DER config (with and without DR2) must rank the rewarded action first and value it near
+    gamma. Fails on a broken target, n-step sum, action alignment in the replay, or mask."""
+    torch.manual_seed(0)
+    env, rng = DelayedCue(), np.random.default_rng(0)
+    agent = make_agent("der", env, variant, agent_config("der", "cue"))
+    replay = ReplayBuffer(1000, env.frame_shape, (), 4, np.int64, seed=0)
+    for _ in range(300):
+        cue, first = int(rng.integers(2)), int(rng.integers(2))
+        replay.start_episode(env.frame(cue))
+        replay.add(first, 0.0, env.frame())
+        replay.add(int(rng.integers(2)), float(first == cue), env.frame(), terminal=True, episode_end=True)
+
+    def q_values(cue):
+        with torch.no_grad():
+            obs = torch.from_numpy(FrameStack(4).reset(env.frame(cue)))[None]
+            return (agent.head(agent.masked(agent.encoder(obs))).exp() * agent.support).sum(-1)[0]
+
+    for _ in range(80):
+        agent.update(replay, 32)
+    agent.eval()
+    gamma = agent.cfg.gamma
+    for cue in (0, 1):
+        q = q_values(cue)
+        assert agent.act(FrameStack(4).reset(env.frame(cue)), deterministic=True) == cue
+        assert abs(q[cue] - gamma) < 0.3 and abs(q[1 - cue]) < 0.25, (cue, q)
 
 
 def test_continuous_agent_on_atari_is_refused():
