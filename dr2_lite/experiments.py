@@ -9,7 +9,7 @@ from pathlib import Path
 import pandas as pd
 
 from .config import BUDGET_DEFAULTS, TrainConfig
-from .plots import learning_curves
+from .plots import learning_curves_by_task
 from .results import list_runs, load_runs, run_dirs, run_wall_time
 from .evaluate import random_policy_returns
 from .pretrained import export_policy, load_policy
@@ -51,7 +51,7 @@ def summarize(root: Path, out: Path | None = None, title: str | None = None,
               random_episodes: int = 10) -> pd.DataFrame:
     """Collect every run under ``root`` into ``out`` (default ``root``): ``eval_all.csv``,
     ``final_scores.csv``, ``wall_time.csv`` (measured seconds per run, :func:`run_wall_time`) and
-    ``learning_curve.png`` with a uniform-random policy's mean return as a
+    ``learning_curve.png`` (a panel per task) with a uniform-random policy's mean return as a
     dashed floor (``random_policy.csv``). Prints and returns the final-score table."""
     root = Path(root)
     out = Path(out) if out is not None else root
@@ -70,11 +70,7 @@ def summarize(root: Path, out: Path | None = None, title: str | None = None,
                            for _, run in runs.iterrows() if (Path(run.run_dir) / "train.csv").is_file()])
     if len(timing):
         timing.to_csv(out / "wall_time.csv", index=False)
-    fig, ax = learning_curves(evals, title=title)
-    for row in floors.itertuples():
-        ax.axhline(row.mean_return, ls="--", color="grey", lw=1)
-        ax.annotate(f"random policy ({row.task})", (0, row.mean_return), textcoords="offset points",
-                    xytext=(2, 3), fontsize=8, color="grey")
+    fig, _ = learning_curves_by_task(evals, title=title, floors=dict(zip(floors["task"], floors["mean_return"])))
     fig.savefig(out / "learning_curve.png", dpi=120)
     steps = ", ".join(sorted({f"{t}: {int(s)}" for t, s in table[["task", "env_step"]].itertuples(index=False)}))
     print(f"\nFinal evaluation return (env steps = agent steps x action repeat; {steps}):")

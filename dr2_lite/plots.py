@@ -1,6 +1,8 @@
 """Plot functions: each takes data and returns ``(fig, ax)``; notebooks show them, scripts save them.
 
-- :func:`learning_curves`: evaluation return against env steps, mean over seeds with a seed band;
+- :func:`learning_curves`: evaluation return against env steps, mean over seeds with a seed band,
+  for one task; :func:`learning_curves_by_task`: one such panel per task (returns differ in scale
+  between tasks, so they are never averaged across tasks);
 - :func:`aggregate_intervals`: rliable-style IQM / mean / median / optimality gap with bootstrap
   intervals (the output of :func:`dr2_lite.stats.interval_estimates`);
 - :func:`paper_vs_here`: our final scores beside the paper's (the output of
@@ -31,6 +33,9 @@ def learning_curves(evals: pd.DataFrame, hue: str = "variant", ax=None, title: s
     """
     if band not in BANDS:
         raise ValueError(f"band must be one of {BANDS}, got {band!r}")
+    if "task" in evals and evals["task"].nunique() > 1:
+        raise ValueError(f"evals hold {evals['task'].nunique()} tasks, whose returns cannot be averaged; "
+                         "plot them with learning_curves_by_task")
     _theme()
     fig, ax = (ax.figure, ax) if ax is not None else plt.subplots(figsize=(6, 4))
     for name, group in evals.groupby(hue, sort=True):
@@ -60,6 +65,26 @@ def learning_curves(evals: pd.DataFrame, hue: str = "variant", ax=None, title: s
     ax.legend(title=hue)
     fig.tight_layout()
     return fig, ax
+
+
+def learning_curves_by_task(evals: pd.DataFrame, hue: str = "variant", title: str | None = None,
+                            floors: dict | None = None, **kwargs):
+    """One :func:`learning_curves` panel per task, side by side; returns ``(fig, axes)`` (one axis per
+    task, in sorted task order). ``floors``: optional ``{task: return}`` drawn as a dashed line (e.g.
+    a random policy's mean return). Other keyword arguments go to :func:`learning_curves`."""
+    tasks = sorted(evals["task"].unique())
+    _theme()
+    fig, axes = plt.subplots(1, len(tasks), figsize=(4.5 * len(tasks) + 1.5, 4), squeeze=False)
+    for task, ax in zip(tasks, axes[0]):
+        learning_curves(evals[evals["task"] == task], hue=hue, ax=ax, title=task, **kwargs)
+        if floors and task in floors:
+            ax.axhline(floors[task], ls="--", color="grey", lw=1)
+            ax.annotate("random policy", (0, floors[task]), textcoords="offset points", xytext=(2, 3),
+                        fontsize=8, color="grey")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return fig, axes[0]
 
 
 def aggregate_intervals(point_estimates: dict, interval_estimates: dict, metric_names,

@@ -36,3 +36,15 @@ def test_analysis_plots_return_figure_and_axes():
     frames = rng.integers(0, 255, (2, 9, 84, 84), dtype=np.uint8)
     fig, axes = plots.grad_cam_grid(frames, {"sac": [np.zeros((84, 84)), np.ones((84, 84))]})
     assert axes.shape == (2, 2)
+
+
+def test_learning_curves_never_average_across_tasks():
+    evals = pd.DataFrame({"task": ["a"] * 4 + ["b"] * 4, "variant": ["base", "dr2"] * 4, "seed": 1,
+                          "env_step": [0, 0, 10, 10] * 2, "episode_return": [1.0, 2.0, 3.0, 4.0, 100, 200, 300, 400]})
+    with pytest.raises(ValueError, match="learning_curves_by_task"):
+        plots.learning_curves(evals)
+    fig, axes = plots.learning_curves_by_task(evals, floors={"b": 50.0})
+    assert [ax.get_title() for ax in axes] == ["a", "b"]
+    # panel b: the two variants' curves (its own returns, not a mean with a) and the floor
+    ys = [tuple(line.get_ydata()) for line in axes[1].lines]
+    assert (100, 300) in ys and (200, 400) in ys and (50.0, 50.0) in [tuple(y) for y in ys]
