@@ -674,9 +674,9 @@ table = final_scores(evals)
 table
 """),
     code("""
-from dr2_lite.plots import learning_curves
+from dr2_lite.plots import learning_curves_by_task
 
-fig, ax = learning_curves(evals, title=f"ablations, {', '.join(grid['tasks'])}, budget {BUDGET}")
+fig, axes = learning_curves_by_task(evals, title=f"ablations, budget {BUDGET}")
 """),
     md("## Summary"),
     code("""
@@ -838,7 +838,7 @@ score (HNS) of Table 1 is computed from the paper's own Human and Random rows.
 
 **How long:** `ci` about 3 minutes (two runs of 1000 frames on Breakout: a pipeline check); `small`
 100k frames (25k agent steps) per run, `der` and `der --dr2` on three of the paper's ablation games,
-about 3 hours on 2 cores: train them in the background first with the sweep below (same folder; this
+about 2.5 hours on 2 cores (measured: `data/results/atari_small/wall_time.csv`): train them in the background first with the sweep below (same folder; this
 notebook then only reads them); `full` the protocol (400k frames, 26 games): a cluster job.
 
 ```
@@ -872,9 +872,9 @@ evals['hns'] = [dr2.human_normalized_score(r, g) for r, g in zip(evals['episode_
 evals.groupby(['task', 'variant', 'env_step'])[['episode_return', 'hns']].mean()
 """),
     code("""
-from dr2_lite.plots import learning_curves
+from dr2_lite.plots import learning_curves_by_task
 
-fig, ax = learning_curves(evals, title=f"der vs der+DR2, {', '.join(games)}, budget {BUDGET} (env steps = frames)")
+fig, axes = learning_curves_by_task(evals, title=f"der vs der+DR2, budget {BUDGET} (env steps = frames)")
 """),
     md("## Summary"),
     code("""
@@ -926,6 +926,24 @@ from dr2_lite.plots import learning_curves
 
 fig, ax = learning_curves(ours, title='committed: sac vs sac+DR2, cartpole_swingup (small budget)')
 """),
+    md(r"""
+## Atari beside Table 1
+
+The committed `small` Atari runs (`der` and `der + DR2`, 25k agent steps = 100k frames, a quarter of
+Atari-100k) in raw game score and human-normalised score, beside the paper's Table 1 rows for the
+same games (PlayVirtual and DR2 at 100k agent steps, and the Human and Random references).
+"""),
+    code("""
+ATARI_RUNS = Path('../data/results/atari_small/runs')
+atari_ours = results.final_score_table(results.load_results(ATARI_RUNS))
+games = sorted(atari_ours.task.unique())
+table1 = dr2.paper_table('atari100k')
+paper_rows = table1[table1.game.isin(games)].pivot(index='game', columns='method', values='score')
+paper_rows[['Random', 'Human', 'PlayVirtual', 'DR2']]
+"""),
+    code("""
+results.format_score_table(atari_ours, value='hns', digits=3)
+"""),
     md("## Summary"),
     code("""
 paper = dmc[(dmc.task == 'cartpole_swingup') & (dmc.benchmark == 'dmc100k')].set_index('method')['mean']
@@ -934,6 +952,13 @@ for row in table.itertuples():
           f'at {int(row.env_step)} env steps (budget {row.budget!r})')
 print(f"paper (Table 2, DMC-100k, 100k env steps, 5 seeds): PlayVirtual {paper['PlayVirtual']:.0f}, DR2 {paper['DR2']:.0f}")
 print('Ours is SAC, not PlayVirtual, at under half the paper\\'s steps: a trend check, not a reproduction of Table 2.')
+for row in atari_ours.itertuples():
+    print(f'here: {row.agent}/{row.variant} on {row.task}: score {row.mean:.1f}, HNS {row.hns_mean:.3f} '
+          f'({row.seeds} seed(s), {int(row.env_step)} frames = {int(row.env_step) // 4} agent steps, budget {row.budget!r})')
+for game in games:
+    print(f"paper (Table 1, 100k agent steps), {game}: PlayVirtual {paper_rows.loc[game, 'PlayVirtual']}, "
+          f"DR2 {paper_rows.loc[game, 'DR2']}, HNS of DR2 {dr2.human_normalized_score(paper_rows.loc[game, 'DR2'], game):.3f}")
+print('Ours is the simpler der base at a quarter of the paper\\'s agent steps, one seed: a pipeline and trend check.')
 """),
 ]
 
