@@ -838,8 +838,9 @@ score (HNS) of Table 1 is computed from the paper's own Human and Random rows.
 
 **How long:** `ci` about 3 minutes (two runs of 1000 frames on Breakout: a pipeline check); `small`
 100k frames (25k agent steps) per run, `der` and `der --dr2` on three of the paper's ablation games,
-about 2.5 hours on 2 cores (measured: `data/results/atari_small/wall_time.csv`): train them in the background first with the sweep below (same folder; this
-notebook then only reads them); `full` the protocol (400k frames, 26 games): a cluster job.
+about 2.5 hours on 2 cores (measured: `data/results/atari_small/wall_time.csv`): train them in the
+background first with the sweep below (same folder; this notebook then only reads them); `full` the
+protocol (400k frames, 26 games): a cluster job.
 
 ```
 python -m dr2_lite sweep --out runs/atari-small --agents der --variants base,dr2 \
@@ -876,6 +877,22 @@ from dr2_lite.plots import learning_curves_by_task
 
 fig, axes = learning_curves_by_task(evals, title=f"der vs der+DR2, budget {BUDGET} (env steps = frames)")
 """),
+    md(r"""
+## What training saw
+
+Evaluation is the greedy policy; training acts with noisy nets and counts clipped rewards per life.
+The training logs (`train.csv`) show whether an agent met rewards at all, and where DR2's mask ended.
+"""),
+    code("""
+from dr2_lite import results
+
+logs = results.load_runs(out, kind='train')
+late = logs[logs['agent_step'] >= 0.9 * logs.groupby(['task', 'variant'])['agent_step'].transform('max')]
+training = late.groupby(['task', 'variant'])['episode_return'].mean()  # clipped reward per life
+mask_cols = [c for c in ('mask_min', 'mask_mean', 'mask_max') if c in logs]
+final_mask = logs[logs['variant'] == 'dr2'].groupby('task')[mask_cols].last()
+display(training.to_frame('late training return'), final_mask)
+"""),
     md("## Summary"),
     code("""
 last = evals[evals['env_step'] == evals['env_step'].max()]
@@ -885,6 +902,10 @@ for row in last.groupby(['task', 'variant'])[['episode_return', 'hns']].mean().i
     print(f'  {row.Index[0]} der/{row.Index[1]}: raw score {row.episode_return:.1f}, HNS {row.hns:.3f}')
 for game in games:
     print(f"  paper, {game}: PlayVirtual {ref.loc[game, 'PlayVirtual']}, DR2 {ref.loc[game, 'DR2']} at 100k agent steps")
+for (task, variant), r in training.items():
+    print(f'  {task} der/{variant}: clipped training reward per life, last 10% of agent steps: {r:.2f}')
+for task, m in final_mask.iterrows():
+    print(f'  {task} der/dr2 mask at the end: ' + ', '.join(f'{c[5:]} {m[c]:.2f}' for c in mask_cols))
 print('Our runs are far shorter than the paper\\'s and use the simpler der base: compare trends, not numbers.')
 """),
 ]

@@ -47,4 +47,4 @@ def test_learning_curves_never_average_across_tasks():
     assert [ax.get_title() for ax in axes] == ["a", "b"]
     # panel b: the two variants' curves (its own returns, not a mean with a) and the floor
     ys = [tuple(line.get_ydata()) for line in axes[1].lines]
-    assert (100, 300) in ys and (200, 400) in ys and (50.0, 50.0) in [tuple(y) for y in ys]
+    assert (100, 300) in ys and (200, 400) in ys and (50.0, 50.0) in ys
