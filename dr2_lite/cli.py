@@ -72,6 +72,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--init-agent-steps", type=int, help="random-action AGENT steps before updates")
     t.add_argument("--batch-size", type=_positive)
     t.add_argument("--threads", type=_positive, help="torch threads")
+    t.add_argument("--shadow-size", type=_positive, dest="render_shadow_size",
+                   help="DMC: MuJoCo shadow-map size (default 2048 = the paper's pixels; 256 renders 1.6-2x faster)")
     t.add_argument("--set", action="append", metavar="KEY=VALUE", help="override an agent config field")
     t.add_argument("--dr2-set", action="append", metavar="KEY=VALUE",
                    help="override a DR2Config field, e.g. meta_every=4")
@@ -121,7 +123,8 @@ def _train_config(args):
                        budget=args.budget or budget(), env_steps=args.env_steps, eval_every=args.eval_every,
                        eval_episodes=args.eval_episodes, init_agent_steps=args.init_agent_steps,
                        batch_size=args.batch_size, agent_args=_pairs(args.set, "--set"),
-                       dr2_args=_pairs(args.dr2_set, "--dr2-set"), threads=args.threads)
+                       dr2_args=_pairs(args.dr2_set, "--dr2-set"), threads=args.threads,
+                       render_shadow_size=args.render_shadow_size)
 
 
 def cmd_train(args) -> int:

@@ -94,6 +94,10 @@ class TrainConfig:
     """Overrides of DR2Config fields (beta_rr, meta_every, meta_mode, ...)."""
     threads: int | None = None
     """torch intra-op threads; None keeps torch's default."""
+    render_shadow_size: int | None = None
+    """DMC only: MuJoCo's shadow-map size for training and evaluation frames. None keeps dm_control's
+    2048 (the paper's pixels); 256 makes an agent step (mostly rendering) 1.6-2x faster for under 0.1
+    intensity levels of difference on average (docs/implementation-details.md)."""
 
     def resolved(self) -> TrainConfig:
         """A copy with the budget's defaults filled in, validated."""
@@ -106,6 +110,11 @@ class TrainConfig:
                 raise ConfigError(f"{name} must be positive, got {getattr(cfg, name)}")
         if cfg.init_agent_steps < 0:
             raise ConfigError(f"init_agent_steps must be >= 0, got {cfg.init_agent_steps}")
+        if cfg.render_shadow_size is not None:
+            if cfg.task in ATARI_GAMES:
+                raise ConfigError(f"render_shadow_size is a MuJoCo rendering option; {cfg.task} is an Atari game")
+            if cfg.render_shadow_size <= 0:
+                raise ConfigError(f"render_shadow_size must be positive, got {cfg.render_shadow_size}")
         if cfg.batch_size is not None and cfg.batch_size < 2:
             raise ConfigError(f"batch_size must be >= 2, got {cfg.batch_size}")
         return cfg

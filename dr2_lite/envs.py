@@ -60,13 +60,18 @@ class DMCEnv:
         seed: seeds the task's random initial states; the same seed gives the same episodes.
         image_size: render size (84; 100 for CURL/PlayVirtual-style 100 -> 84 random crops).
         action_repeat: override the benchmark's per-task value.
+        shadow_size: MuJoCo's shadow-map size for rendering; None keeps dm_control's 2048 (the paper's
+            pixels). 256 makes an agent step 1.6-2x faster; frames differ by under 0.1 intensity levels on
+            average, more at shadow edges (``benchmarks/render_quality.py``, docs/implementation-details.md).
     """
 
     kind = "continuous"
 
     def __init__(self, task: str, seed: int = 0, image_size: int = 84, action_repeat: int | None = None,
-                 camera_id: int = 0):
+                 camera_id: int = 0, shadow_size: int | None = None):
         domain, task_name, default_repeat = check_task(task)
+        if shadow_size is not None and shadow_size <= 0:
+            raise ValueError(f"shadow_size must be a positive number of texels, got {shadow_size}")
         gl.ensure_backend()
         from dm_control import suite  # after the GL backend is chosen
 
@@ -74,6 +79,8 @@ class DMCEnv:
         self.action_repeat = action_repeat or default_repeat
         self.image_size, self.camera_id = image_size, camera_id
         self._env = suite.load(domain, task_name, task_kwargs={"random": seed})
+        if shadow_size is not None:  # read when the rendering context is made, at the first render
+            self._env.physics.model.vis.quality.shadowsize = shadow_size
         spec = self._env.action_spec()
         self._low, self._high = spec.minimum.astype(np.float32), spec.maximum.astype(np.float32)
         self.action_shape = spec.shape

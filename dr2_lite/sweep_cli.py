@@ -50,6 +50,7 @@ def add_parsers(subparsers) -> None:
     s.add_argument("--threads-per-job", type=int, default=1, help="torch threads of each run (default 1)")
     for flag in ("--env-steps", "--eval-every", "--eval-episodes", "--init-agent-steps", "--batch-size"):
         s.add_argument(flag, type=int, help="as for `train`, for every run")
+    s.add_argument("--shadow-size", type=int, dest="render_shadow_size", help="as for `train`, for every run")
     s.add_argument("--set", action="append", metavar="KEY=VALUE", help="agent config override, every run")
     s.add_argument("--dr2-set", action="append", metavar="KEY=VALUE", help="DR2Config override, every run")
     g = s.add_argument_group("slurm (with --executor slurm)")
@@ -73,7 +74,7 @@ def _sweep_kwargs(args) -> dict:
     """Keyword arguments of :func:`sweep` from parsed flags; flags left out come from ``sweep.json``."""
     manifest = _read_json(Path(args.out) / "sweep.json", {})
     overrides = {k: getattr(args, k) for k in ("env_steps", "eval_every", "eval_episodes", "init_agent_steps",
-                                               "batch_size") if getattr(args, k) is not None}
+                                               "batch_size", "render_shadow_size") if getattr(args, k) is not None}
     if args.set:
         overrides["agent_args"] = _pairs(args.set, "--set")
     if args.dr2_set:

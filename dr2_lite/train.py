@@ -40,8 +40,12 @@ class RunConflict(ValueError):
     """The output folder holds a different run."""
 
 
+# TrainConfig fields added after runs were written: an older config.json lacks them and means the default.
+_ADDED_FIELDS = {"render_shadow_size": None}
+
+
 def _comparable(cfg: dict) -> dict:
-    return {k: v for k, v in cfg.items() if k not in ("threads",)}
+    return {**_ADDED_FIELDS, **{k: v for k, v in cfg.items() if k not in ("threads",)}}
 
 
 def _claim(out: Path, cfg: TrainConfig) -> None:
@@ -85,9 +89,10 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> Path:
         torch.set_num_threads(cfg.threads)
     tune_allocator()
 
-    env = make_env(cfg.task, seed=cfg.seed, image_size=acfg.render_size, mode="train")
+    render = {"shadow_size": cfg.render_shadow_size} if cfg.render_shadow_size else {}
+    env = make_env(cfg.task, seed=cfg.seed, image_size=acfg.render_size, mode="train", **render)
     eval_env = make_env(cfg.task, seed=cfg.seed + 10_000, image_size=acfg.render_size, mode="eval",
-                        eval_max_env_steps=eval_max_env_steps(cfg))
+                        eval_max_env_steps=eval_max_env_steps(cfg), **render)
     torch.manual_seed(cfg.seed)
     agent = make_agent(cfg.agent, env, cfg.variant, acfg, cfg.dr2_args)
     _claim(out, cfg)

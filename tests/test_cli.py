@@ -1,6 +1,7 @@
 """The real CLI at the ci budget: smoke runs, resume == uninterrupted, and bad input."""
 import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -67,6 +68,17 @@ def test_finished_run_is_not_redone(base_run):
     assert (base_run / "eval.csv").read_text() == before
 
 
+def test_a_config_written_before_a_field_existed_is_the_same_run(base_run, tmp_path):
+    old = tmp_path / "old"
+    shutil.copytree(base_run, old)
+    blob = json.loads((old / "config.json").read_text())
+    del blob["config"]["render_shadow_size"]  # as written before the field was added
+    (old / "config.json").write_text(json.dumps(blob))
+    assert "already finished" in cli(*TRAIN, "--out", str(old)).stdout
+    result = cli(*TRAIN, "--shadow-size", "256", "--out", str(old), check=False)
+    assert result.returncode == 1 and "render_shadow_size" in result.stderr
+
+
 @pytest.mark.parametrize("args, message", [
     (["--agent", "dqn"], "unknown agent"),
     (["--task", "cartpole_balance"], "unknown DMC task"),
@@ -76,6 +88,7 @@ def test_finished_run_is_not_redone(base_run):
     (["--set", "lr"], "KEY=VALUE"),
     (["--set", "learning_rate=1"], "unknown SACConfig field"),
     (["--dr2", "--dr2-set", "meta_mode=exact"], "meta_mode"),
+    (["--shadow-size", "0"], "positive"),
 ])
 def test_bad_input_one_line_error(tmp_path, args, message):
     result = cli(*TRAIN, "--out", str(tmp_path / "x"), *args, check=False)

@@ -68,3 +68,27 @@ def test_frame_stack():
     obs = fs.push(f1)
     np.testing.assert_array_equal(obs[:6], 0)
     np.testing.assert_array_equal(obs[6:], 1)
+
+
+def test_a_smaller_shadow_map_is_opt_in_and_changes_few_pixels():
+    default, small = make_env("cartpole_swingup", seed=2), make_env("cartpole_swingup", seed=2, shadow_size=256)
+    frames = [(default.reset(), small.reset())]
+    for _ in range(4):
+        action = np.array([0.5], np.float32)
+        frames.append((default.step(action).frame, small.step(action).frame))
+    diff = np.abs(np.stack([a for a, _ in frames]).astype(int) - np.stack([b for _, b in frames]))
+    assert diff.max() > 0  # the option reaches the renderer
+    assert diff.mean() < 1.0  # shadow edges move; the picture stays
+    for env in (default, small):
+        env.close()
+    with pytest.raises(ValueError, match="shadow_size"):
+        DMCEnv("cartpole_swingup", shadow_size=0)
+
+
+def test_shadow_size_is_refused_where_it_means_nothing():
+    from dr2_lite.config import ConfigError, TrainConfig
+
+    with pytest.raises(ConfigError, match="Atari"):
+        TrainConfig(agent="der", task="Pong", budget="ci", render_shadow_size=256).resolved()
+    with pytest.raises(ConfigError, match="positive"):
+        TrainConfig(budget="ci", render_shadow_size=-1).resolved()
