@@ -89,10 +89,10 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> Path:
         torch.set_num_threads(cfg.threads)
     tune_allocator()
 
-    render = {"shadow_size": cfg.render_shadow_size} if cfg.render_shadow_size else {}
-    env = make_env(cfg.task, seed=cfg.seed, image_size=acfg.render_size, mode="train", **render)
+    env = make_env(cfg.task, seed=cfg.seed, image_size=acfg.render_size, mode="train",
+                   shadow_size=cfg.render_shadow_size)
     eval_env = make_env(cfg.task, seed=cfg.seed + 10_000, image_size=acfg.render_size, mode="eval",
-                        eval_max_env_steps=eval_max_env_steps(cfg), **render)
+                        eval_max_env_steps=eval_max_env_steps(cfg), shadow_size=cfg.render_shadow_size)
     torch.manual_seed(cfg.seed)
     agent = make_agent(cfg.agent, env, cfg.variant, acfg, cfg.dr2_args)
     _claim(out, cfg)

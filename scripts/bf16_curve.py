@@ -31,6 +31,8 @@ def train(seeds: list[str]) -> None:
 
 
 def collect() -> None:
+    import pandas as pd
+
     from dr2_lite import plots, results
     from dr2_lite.experiments import collect_runs
 
@@ -40,8 +42,6 @@ def collect() -> None:
         df = results.load_runs(root)
         df["precision"] = precision
         evals.append(df)
-    import pandas as pd
-
     evals = pd.concat(evals, ignore_index=True)
     fig, ax = plots.learning_curves(evals, hue="precision", show_seeds=True,
                                     title="sac, cartpole_swingup, small: fp32 vs bf16 convs")
