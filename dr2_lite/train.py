@@ -28,6 +28,9 @@ from .perf import tune_allocator
 from .replay import ReplayBuffer
 from .results import CsvLog
 
+EVAL_SEED_OFFSET = 10_000
+"""The evaluation env of a run with seed ``s`` is seeded ``s + EVAL_SEED_OFFSET`` (apart from training's)."""
+
 # Test hook: exit abruptly (like kill -9) once this env step is reached. Never set it otherwise.
 _CRASH_ENV = "DR2_TEST_CRASH_AT_ENV_STEP"
 
@@ -91,7 +94,7 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> Path:
 
     env = make_env(cfg.task, seed=cfg.seed, image_size=acfg.render_size, mode="train",
                    shadow_size=cfg.render_shadow_size)
-    eval_env = make_env(cfg.task, seed=cfg.seed + 10_000, image_size=acfg.render_size, mode="eval",
+    eval_env = make_env(cfg.task, seed=cfg.seed + EVAL_SEED_OFFSET, image_size=acfg.render_size, mode="eval",
                         eval_max_env_steps=eval_max_env_steps(cfg), shadow_size=cfg.render_shadow_size)
     torch.manual_seed(cfg.seed)
     agent = make_agent(cfg.agent, env, cfg.variant, acfg, cfg.dr2_args)
