@@ -59,17 +59,16 @@ def compare_rendering(task: str, shadow_size: int, steps: int, seed: int = 0) ->
 
 def compare_returns(run_dir: Path, shadow_size: int, episodes: int) -> dict:
     from dr2_lite.config import TrainConfig
-    from dr2_lite.envs import make_env
     from dr2_lite.evaluate import evaluate
     from dr2_lite.pretrained import export_policy, load_policy
-    from dr2_lite.train import EVAL_SEED_OFFSET
+    from dr2_lite.train import make_eval_env
 
     cfg = TrainConfig.from_dict(json.loads((run_dir / "config.json").read_text())["config"])
     with tempfile.TemporaryDirectory() as tmp:
         agent = load_policy(export_policy(run_dir, Path(tmp) / "policy.pt"))
     out = {"run": str(run_dir), "task": cfg.task, "episodes": episodes}
-    for name, extra in (("default", {}), ("small", {"shadow_size": shadow_size})):
-        env = make_env(cfg.task, seed=cfg.seed + EVAL_SEED_OFFSET, **extra)
+    for name, size in (("default", None), ("small", shadow_size)):
+        env = make_eval_env(cfg, agent.cfg.render_size, shadow_size=size)  # the run's own evaluation env
         start = time.perf_counter()
         returns = evaluate(agent, env, episodes, seed=cfg.seed)
         out[f"eval_s_{name}"] = round(time.perf_counter() - start, 1)

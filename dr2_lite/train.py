@@ -47,6 +47,15 @@ class RunConflict(ValueError):
 _ADDED_FIELDS = {"render_shadow_size": None}
 
 
+def make_eval_env(cfg: TrainConfig, render_size: int, **overrides):
+    """The evaluation env of the resolved run ``cfg``: seeded apart from training's env, at the agent's
+    ``render_size``, with the run's shadow map and (Atari) evaluation cap; ``overrides`` replace
+    :func:`make_env` arguments (e.g. ``shadow_size``)."""
+    kwargs = dict(image_size=render_size, mode="eval", eval_max_env_steps=eval_max_env_steps(cfg),
+                  shadow_size=cfg.render_shadow_size)
+    return make_env(cfg.task, seed=cfg.seed + EVAL_SEED_OFFSET, **{**kwargs, **overrides})
+
+
 def _comparable(cfg: dict) -> dict:
     return {**_ADDED_FIELDS, **{k: v for k, v in cfg.items() if k not in ("threads",)}}
 
@@ -94,8 +103,7 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> Path:
 
     env = make_env(cfg.task, seed=cfg.seed, image_size=acfg.render_size, mode="train",
                    shadow_size=cfg.render_shadow_size)
-    eval_env = make_env(cfg.task, seed=cfg.seed + EVAL_SEED_OFFSET, image_size=acfg.render_size, mode="eval",
-                        eval_max_env_steps=eval_max_env_steps(cfg), shadow_size=cfg.render_shadow_size)
+    eval_env = make_eval_env(cfg, acfg.render_size)
     torch.manual_seed(cfg.seed)
     agent = make_agent(cfg.agent, env, cfg.variant, acfg, cfg.dr2_args)
     _claim(out, cfg)
