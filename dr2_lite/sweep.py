@@ -1,7 +1,8 @@
 """Sweeps: agents x variants x tasks x seeds at one budget, one submitit job per run, here or on Slurm.
 
 A sweep is given by CLI flags (no sweep file: ``sweep.json`` records the flags, and rerunning with
-only ``--out`` continues the sweep it describes)::
+only ``--out`` continues the sweep it describes; rerunning with lists that hold the folder's and more,
+e.g. ``--seeds 1-5`` on a ``1-3`` sweep, grows it)::
 
     python -m dr2_lite sweep --agents sac,playvirtual --variants base,dr2,dr2_no_rr,dr2_no_mask \\
         --tasks cartpole_swingup,finger_spin --seeds 1-5 --budget small --out runs/NAME \\
@@ -160,17 +161,30 @@ def _write_json(path: Path, data) -> None:
     os.replace(tmp, path)
 
 
-def _claim(out: Path, grid: dict, launch: dict) -> None:
-    """Write ``sweep.json``, or check that the one there is this same grid; record the launch."""
+def _claim(out: Path, grid: dict, launch: dict) -> dict:
+    """Write ``sweep.json``, or check the grid against the one there; record the launch; return the grid.
+
+    A rerun may grow the sweep: agents, variants, tasks and seeds that list everything the folder has
+    plus more add the new runs (the folder's order first). Anything else (a dropped name or seed, another
+    budget or overrides) is refused: the folder's runs would no longer be one comparison.
+    """
     path = out / "sweep.json"
     old = _read_json(path, None)
     if old is not None:
-        diff = [k for k in IDENTITY if old.get(k) != grid[k]]
+        diff = [k for k in IDENTITY if k not in GRID and old.get(k) != grid[k]]
+        diff += [k for k in GRID if not set(old.get(k, [])) <= set(grid[k])]
         if diff:
-            raise ValueError(f"{out} holds a different sweep (differs in: {', '.join(diff)}); "
-                             f"choose another --out, or rerun with only --out to continue it")
+            raise ValueError(f"{out} holds a different sweep (differs in: {', '.join(diff)}); choose another "
+                             f"--out, rerun with only --out to continue it, or list all of its "
+                             f"{'/'.join(GRID)} and more to grow it")
+        grown = {k: old[k] + [x for x in grid[k] if x not in old[k]] for k in GRID}
+        added = [f"{k} {', '.join(map(str, grown[k][len(old[k]):]))}" for k in GRID if grown[k] != old[k]]
+        if added:
+            _say(f"sweep {out}: adding {'; '.join(added)}")
+        grid = {**grid, **grown}
     out.mkdir(parents=True, exist_ok=True)
     _write_json(path, {"dr2_lite": __version__, **grid, **launch})
+    return grid
 
 
 class _Lock:
@@ -368,7 +382,7 @@ def sweep(out: str | Path, agents="sac", variants="base,dr2", tasks="cartpole_sw
     launch = dict(executor=executor, jobs=jobs, threads_per_job=threads_per_job, slurm=slurm or {})
     out.mkdir(parents=True, exist_ok=True)
     with _Lock(out):
-        _claim(out, grid, launch)
+        grid = _claim(out, grid, launch)
         status = sweep_status(out)
         state, tried = status["state"], status["attempts"] > 0
         todo = list(status.loc[(state == "failed") | ((state == "pending") & ~tried), "run"])

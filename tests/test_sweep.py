@@ -67,12 +67,21 @@ def test_bad_input_names_the_valid_values(tmp_path):
     assert sw.parse_seeds("1-3,10") == [1, 2, 3, 10] and sw.parse_seeds("0") == [0]
 
 
-def test_a_different_grid_in_the_same_folder_is_refused(tmp_path):
+def test_a_rerun_may_grow_the_grid_but_not_change_it(tmp_path, capsys):
     out = tmp_path / "s"
     sw._claim(out, sw.make_grid("sac", "base", "cartpole_swingup", "1", "ci"), {})
-    with pytest.raises(ValueError, match="differs in: seeds"):
-        sw._claim(out, sw.make_grid("sac", "base", "cartpole_swingup", "1-2", "ci"), {})
+    for grid, words in [(("sac", "dr2", "cartpole_swingup", "1"), "differs in: variants"),  # base dropped
+                        (("sac", "base", "cartpole_swingup", "2"), "differs in: seeds"),
+                        (("sac", "base", "cartpole_swingup", "1", "small"), "differs in: budget"),
+                        (("sac", "base", "cartpole_swingup", "1", "ci", {"env_steps": 400}), "overrides")]:
+        with pytest.raises(ValueError, match=words):
+            sw._claim(out, sw.make_grid(*grid, *(() if len(grid) > 4 else ("ci",))), {})
     assert sw.sweep_status(out)["state"].tolist() == ["pending"]
+    grown = sw._claim(out, sw.make_grid("sac", "dr2,base", "cartpole_swingup", "2,1", "ci"), {})
+    assert (grown["variants"], grown["seeds"]) == (["base", "dr2"], [1, 2])  # the folder's order first
+    assert "adding variants dr2; seeds 2" in capsys.readouterr().out
+    assert sw.sweep_status(out)["run"].tolist() == [sw.run_key("sac", v, "cartpole_swingup", s)
+                                                    for s in (1, 2) for v in ("base", "dr2")]
 
 
 def test_cli_flags_fall_back_to_sweep_json(tmp_path):
