@@ -360,7 +360,7 @@ def sweep(out: str | Path, agents="sac", variants="base,dr2", tasks="cartpole_sw
           budget_name: str | None = None, overrides: dict | None = None, executor: str = "local",
           jobs: int | None = None, threads_per_job: int = 1, slurm: dict | None = None, wait: bool = True,
           poll_s: float = 1.0) -> pd.DataFrame:
-    """Run (or continue) the sweep in ``out``; returns :func:`sweep_status` at the end.
+    """Run, continue or grow the sweep in ``out`` (see :func:`_claim`); returns :func:`sweep_status` at the end.
 
     ``agents``/``variants``/``tasks`` are lists or comma-separated names, ``seeds`` a list or ``"1-5"``;
     ``overrides`` are TrainConfig fields for every run (``env_steps``, ``agent_args``, ...).
