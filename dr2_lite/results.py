@@ -96,12 +96,20 @@ def load_runs(root: str | Path, kind: str = "eval") -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True)
 
 
-def run_wall_time(run_dir: str | Path) -> dict:
+def run_wall_time(run_dir: str | Path, upto_env_step: int | None = None) -> dict:
     """Measured wall-clock time of one run folder, from its CSVs: ``total_s`` (every training
     episode's ``wall_s``, which includes the evaluations run during it, plus the evaluation at step 0),
     ``eval_s`` (every evaluation's ``eval_s``), ``eval_fraction`` and ``updates``. A resumed run adds up
-    the time of each of its pieces. Runs written before ``eval_s`` existed give NaN for the eval figures."""
+    the time of each of its pieces. Runs written before ``eval_s`` existed give NaN for the eval figures.
+
+    ``upto_env_step``: count only the episodes and evaluations up to that env step, so that an unfinished
+    run and a finished one can be compared over the same stretch (``env_steps`` is then where it stops).
+    """
     train, evals = load_run(run_dir, "train"), load_run(run_dir, "eval")
+    if upto_env_step is not None:
+        train, evals = train[train["env_step"] <= upto_env_step], evals[evals["env_step"] <= upto_env_step]
+        if train.empty:
+            raise ValueError(f"{run_dir} has no training episode up to env step {upto_env_step}")
     has_eval_s = "eval_s" in evals and evals["eval_s"].notna().all()
     eval_s = float(evals["eval_s"].sum()) if has_eval_s else np.nan
     at_start = float(evals.loc[evals["env_step"] == 0, "eval_s"].sum()) if has_eval_s else 0.0

@@ -142,6 +142,32 @@ def test_run_wall_time_adds_episodes_and_the_first_evaluation(tmp_path):
     # episodes 30 + 66 s already hold the evaluations at 1000 and 2000; the one at step 0 comes before them
     assert (t["total_s"], t["eval_s"], t["updates"], t["env_steps"]) == (100.0, 20.0, 225, 2000)
     assert t["eval_fraction"] == pytest.approx(0.2)
+    first = results.run_wall_time(run, upto_env_step=1500)  # the first episode and the evaluations it holds
+    assert (first["total_s"], first["eval_s"], first["env_steps"]) == (34.0, 10.0, 1000)
+    with pytest.raises(ValueError, match="no training episode up to env step 500"):
+        results.run_wall_time(run, upto_env_step=500)
     evals.drop(columns="eval_s").to_csv(run / "eval.csv", index=False)  # a run from before eval_s
     old = results.run_wall_time(run)
     assert old["total_s"] == 96.0 and math.isnan(old["eval_fraction"])
+
+
+def test_eval_share_script_cuts_runs_where_all_have_reached(tmp_path, capsys):
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("eval_share", Path(results.__file__).parents[1] / "benchmarks"
+                                                  / "eval_share.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    runs = []
+    for name, steps in (("done", (1000, 2000)), ("half", (1000,))):
+        run = write_run(tmp_path / name, returns=tuple((s, float(s)) for s in (0, *steps)))
+        pd.read_csv(run / "eval.csv").assign(eval_s=4.0).to_csv(run / "eval.csv", index=False)
+        pd.DataFrame({"env_step": list(steps), "updates": 100, "wall_s": 36.0}).to_csv(run / "train.csv", index=False)
+        runs.append(str(run))
+    rows = script.eval_shares(runs)  # the unfinished run has reached env step 1000 only
+    assert [(r["upto_env_step"], r["evaluations"], r["total_s"], r["eval_fraction"], r["eval_return"])
+            for r in rows] == [(1000, 2, 40.0, 0.2, 1000.0)] * 2
+    assert script.main([runs[0], "--upto", "2000", "--json", str(tmp_path / "s.json")]) == 0
+    assert "evaluation 12 s = 15.8 %" in capsys.readouterr().out
+    assert json.loads((tmp_path / "s.json").read_text())[0]["evaluations"] == 3
