@@ -54,7 +54,7 @@ from .config import BUDGETS, TrainConfig, budget
 # Test hook: the run whose key (``agent-variant/task/seedN``) equals this fails at start. Never set it otherwise.
 _FAIL_ENV = "DR2_TEST_SWEEP_FAIL_RUN"
 GRID = ("agents", "variants", "tasks", "seeds")
-IDENTITY = GRID + ("budget", "overrides")  # what a rerun in the same folder must repeat
+FIXED = ("budget", "overrides")  # what a rerun in the same folder must repeat (GRID lists may only grow)
 GRID_FIELDS = ("agent", "variant", "task", "seed", "budget", "threads")  # not overridable
 SLURM_TIME_MIN = {"ci": 30, "small": 8 * 60, "full": 48 * 60}  # default --time, generous for playvirtual
 LOCAL_TIMEOUT_MIN = 30 * 24 * 60  # submitit's local default is 2 minutes; a run must never time out here
@@ -171,8 +171,7 @@ def _claim(out: Path, grid: dict, launch: dict) -> dict:
     path = out / "sweep.json"
     old = _read_json(path, None)
     if old is not None:
-        diff = [k for k in IDENTITY if k not in GRID and old.get(k) != grid[k]]
-        diff += [k for k in GRID if not set(old.get(k, [])) <= set(grid[k])]
+        diff = [k for k in FIXED if old.get(k) != grid[k]] + [k for k in GRID if not set(old[k]) <= set(grid[k])]
         if diff:
             raise ValueError(f"{out} holds a different sweep (differs in: {', '.join(diff)}); choose another "
                              f"--out, rerun with only --out to continue it, or list all of its "

@@ -70,12 +70,12 @@ def test_bad_input_names_the_valid_values(tmp_path):
 def test_a_rerun_may_grow_the_grid_but_not_change_it(tmp_path, capsys):
     out = tmp_path / "s"
     sw._claim(out, sw.make_grid("sac", "base", "cartpole_swingup", "1", "ci"), {})
-    for grid, words in [(("sac", "dr2", "cartpole_swingup", "1"), "differs in: variants"),  # base dropped
-                        (("sac", "base", "cartpole_swingup", "2"), "differs in: seeds"),
+    for grid, words in [(("sac", "dr2", "cartpole_swingup", "1", "ci"), "differs in: variants"),  # base dropped
+                        (("sac", "base", "cartpole_swingup", "2", "ci"), "differs in: seeds"),
                         (("sac", "base", "cartpole_swingup", "1", "small"), "differs in: budget"),
                         (("sac", "base", "cartpole_swingup", "1", "ci", {"env_steps": 400}), "overrides")]:
         with pytest.raises(ValueError, match=words):
-            sw._claim(out, sw.make_grid(*grid, *(() if len(grid) > 4 else ("ci",))), {})
+            sw._claim(out, sw.make_grid(*grid), {})
     assert sw.sweep_status(out)["state"].tolist() == ["pending"]
     grown = sw._claim(out, sw.make_grid("sac", "dr2,base", "cartpole_swingup", "2,1", "ci"), {})
     assert (grown["variants"], grown["seeds"]) == (["base", "dr2"], [1, 2])  # the folder's order first
