@@ -1,6 +1,10 @@
 """Sweeps through submitit: a tiny local sweep run three times, bad input, the Slurm script, a real Slurm."""
+import json
+import os
 import shutil
 import subprocess
+import sys
+import time
 
 import pytest
 
@@ -13,6 +17,10 @@ from dr2_lite.results import load_runs
 TINY = dict(env_steps=400, eval_every=400, eval_episodes=1, init_agent_steps=40, batch_size=16)
 GRID = dict(agents="sac", variants="base,dr2", tasks="cartpole_swingup,reacher_easy", seeds="1-2", budget_name="ci")
 BROKEN = "sac-dr2/cartpole_swingup/seed2"
+
+
+def _read(out):
+    return json.loads((out / "jobs.json").read_text())
 
 
 def _mtimes(root):
@@ -82,6 +90,26 @@ def test_a_rerun_may_grow_the_grid_but_not_change_it(tmp_path, capsys):
     assert "adding variants dr2; seeds 2" in capsys.readouterr().out
     assert sw.sweep_status(out)["run"].tolist() == [sw.run_key("sac", v, "cartpole_swingup", s)
                                                     for s in (1, 2) for v in ("base", "dr2")]
+
+
+def test_a_job_left_by_a_killed_driver_is_waited_for_not_resubmitted(tmp_path):
+    # A sweep driver killed with SIGTERM leaves its local jobs running; the next driver must count them
+    # against --jobs, wait for them and not start the same run twice. A sleeping process stands in for
+    # the job (its command line names submitit, as a real local job's does).
+    out, key = tmp_path / "s", sw.run_key("sac", "base", "cartpole_swingup", 1)
+    grid = dict(agents="sac", variants="base", tasks="cartpole_swingup", seeds="1", budget_name="ci")
+    sw._claim(out, sw.make_grid(*grid.values()), {})
+    job = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(2)", "submitit"])
+    sw._record(out, {}, key, {"executor": "local", "job_id": str(job.pid), "folder": f"logs/{key}"})
+    assert sw.sweep_status(out)["state"].tolist() == ["running"]
+    started = time.time()
+    status = sw.sweep(out, **grid, jobs=1, poll_s=0.1).set_index("run")
+    assert time.time() - started >= 1.5 and job.poll() is not None  # it waited for the job to end
+    assert status.loc[key, "attempts"] == 1  # and did not submit the run again
+    assert status.loc[key, "state"] == "failed" and "killed" in status.loc[key, "detail"]  # no result left
+    # A live process that is not a submitit job (a reused pid) does not pass for one.
+    sw._record(out, _read(out), key, {"executor": "local", "job_id": str(os.getpid()), "folder": f"logs/{key}"})
+    assert sw.sweep_status(out)["state"].tolist() == ["failed"]
 
 
 def test_cli_flags_fall_back_to_sweep_json(tmp_path):
