@@ -2,9 +2,11 @@
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -21,6 +23,18 @@ BROKEN = "sac-dr2/cartpole_swingup/seed2"
 
 def _read(out):
     return json.loads((out / "jobs.json").read_text())
+
+
+def _processes_naming(path):
+    """Live processes whose command line names ``path`` (a sweep's submitit processes name its logs)."""
+    found = []
+    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+        try:
+            if str(path).encode() in cmdline.read_bytes() and sw._pid_is_local_job(cmdline.parent.name):
+                found.append(cmdline.parent.name)
+        except OSError:
+            pass
+    return found
 
 
 def _mtimes(root):
@@ -110,6 +124,29 @@ def test_a_job_left_by_a_killed_driver_is_waited_for_not_resubmitted(tmp_path):
     # A live process that is not a submitit job (a reused pid) does not pass for one.
     sw._record(out, _read(out), key, {"executor": "local", "job_id": str(os.getpid()), "folder": f"logs/{key}"})
     assert sw.sweep_status(out)["state"].tolist() == ["failed"]
+
+
+def test_ctrl_c_stops_the_sweeps_jobs_and_none_escapes_jobs_json(tmp_path, monkeypatch):
+    # Ctrl-C the moment a job has started, before the driver has written jobs.json: the job must still be
+    # recorded (else a rerun would start the run twice) and its processes, training included, must end.
+    out, key = tmp_path / "s", sw.run_key("sac", "base", "cartpole_swingup", 1)
+    submit = sw._local_submit
+
+    def submit_then_ctrl_c(*args):
+        started = submit(*args)
+        os.kill(os.getpid(), signal.SIGINT)
+        return started
+
+    monkeypatch.setattr(sw, "_local_submit", submit_then_ctrl_c)
+    with pytest.raises(KeyboardInterrupt):
+        sw.sweep(out, agents="sac", variants="base", tasks="cartpole_swingup", seeds="1", budget_name="ci",
+                 overrides=TINY, jobs=1, poll_s=0.1)
+    (job,) = _read(out)[key]
+    deadline = time.time() + 60
+    while _processes_naming(out) and time.time() < deadline:
+        time.sleep(0.2)
+    assert not _processes_naming(out)
+    assert sw.sweep_status(out)["state"].tolist() == ["failed"] and not sw._pid_is_local_job(job["job_id"])
 
 
 def test_cli_flags_fall_back_to_sweep_json(tmp_path):
