@@ -138,9 +138,13 @@ def test_ctrl_c_stops_the_sweeps_jobs_and_none_escapes_jobs_json(tmp_path, monke
         return started
 
     monkeypatch.setattr(sw, "_local_submit", submit_then_ctrl_c)
-    with pytest.raises(KeyboardInterrupt):
-        sw.sweep(out, agents="sac", variants="base", tasks="cartpole_swingup", seeds="1", budget_name="ci",
-                 overrides=TINY, jobs=1, poll_s=0.1)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # as in a terminal, even if CI ignores it
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            sw.sweep(out, agents="sac", variants="base", tasks="cartpole_swingup", seeds="1", budget_name="ci",
+                     overrides=TINY, jobs=1, poll_s=0.1)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     (job,) = _read(out)[key]
     deadline = time.time() + 60
     while _processes_naming(out) and time.time() < deadline:
