@@ -32,8 +32,9 @@ again; the training loop resumes an interrupted run from its checkpoint. A faili
 the others. Slurm jobs are submitit ``Checkpointable``: a job that hits its time limit is requeued
 and resumes. The local executor keeps ``jobs x threads_per_job <= CPUs``: submitit's LocalExecutor
 starts every submitted job at once (it has no array parallelism), so this module submits a new job
-only when one of at most ``jobs`` running ones ends. Ctrl-C on a local sweep stops its jobs; killing
-its process leaves them running, and the next sweep in the folder waits for them.
+only when one of at most ``jobs`` running ones ends. Ctrl-C on a local sweep stops its jobs
+(:mod:`dr2_lite.local_jobs`); killing its process leaves them running, and the next sweep in the
+folder waits for them.
 """
 from __future__ import annotations
 
@@ -41,11 +42,8 @@ import dataclasses
 import fcntl
 import json
 import os
-import signal
 import subprocess
-import threading
 import time
-from contextlib import contextmanager
 from pathlib import Path
 
 import pandas as pd
@@ -53,6 +51,7 @@ import submitit
 from submitit.core.utils import JobPaths, pickle_load
 
 from . import __version__
+from .local_jobs import holding_ctrl_c, is_live_job, stop_jobs
 from .config import BUDGETS, TrainConfig, budget
 
 # Test hook: the run whose key (``agent-variant/task/seedN``) equals this fails at start. Never set it otherwise.
@@ -217,63 +216,6 @@ class _Lock:
 # ---------------------------------------------------------------------------------------- state
 
 
-def _pid_is_local_job(pid: str) -> bool:
-    """Is ``pid`` a live (not zombie) submitit local controller? Guards against reused pids."""
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-        cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
-    except OSError:
-        return False
-    return stat.rsplit(")", 1)[1].split()[0] != "Z" and b"submitit" in cmdline
-
-
-def _process_tree(pid: int) -> list[int]:
-    """``pid`` and every live descendant of it, parents first (from ``/proc/*/stat``)."""
-    children: dict[int, list[int]] = {}
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        children.setdefault(int(fields[1]), []).append(int(stat.parent.name))
-    tree = [pid]
-    for p in tree:
-        tree += children.get(p, [])
-    return tree
-
-
-def _stop_local_job(pid: str) -> None:
-    """Stop a local job as Ctrl-C in its terminal would: SIGINT to its whole process tree, so submitit's
-    controller stops the training task (which resumes from its checkpoint when the sweep is rerun).
-    ``LocalJob.cancel`` signals only the ``sh -c`` wrapper that ``local_setup`` adds, which then waits
-    for its child: it stops nothing."""
-    if not _pid_is_local_job(pid):
-        return
-    for p in _process_tree(int(pid)):
-        try:
-            os.kill(p, signal.SIGINT)
-        except ProcessLookupError:
-            pass
-
-
-@contextmanager
-def _holding_ctrl_c():
-    """Hold a Ctrl-C (SIGINT) that arrives inside the block until its end, so that a job is never started
-    without being recorded in ``jobs.json`` and in the list the interrupt handler stops."""
-    held = []
-    if threading.current_thread() is not threading.main_thread() or signal.getsignal(signal.SIGINT) in (
-            signal.SIG_IGN, None):
-        yield
-        return
-    previous = signal.signal(signal.SIGINT, lambda *_: held.append(True))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-    if held:
-        raise KeyboardInterrupt
-
-
 def _squeue(job_ids: list[str]) -> dict[str, str] | None:
     """Slurm state of each queued/running job id (``12_3`` for array tasks); None if squeue is missing."""
     if not job_ids:
@@ -314,7 +256,7 @@ def _state(out: Path, key: str, job: dict | None, queue: dict | None) -> tuple[s
             return "failed", str(value).strip().splitlines()[-1]
         return "failed", "job returned but the run has no status.json"
     if job["executor"] == "local":
-        if _pid_is_local_job(job["job_id"]):
+        if is_live_job(job["job_id"]):
             return "running", ""
     elif queue is None:
         return "running", "cannot check: squeue not found"
@@ -458,10 +400,10 @@ def _run_local(out: Path, runs: dict, todo: list[str], busy: list[str], jobs: in
     active, queue, n_done = {}, list(todo), 0
     try:
         while queue or active or orphans:
-            orphans = {k: pid for k, pid in orphans.items() if _pid_is_local_job(pid)}
+            orphans = {k: pid for k, pid in orphans.items() if is_live_job(pid)}
             while queue and len(active) + len(orphans) < jobs:
                 key = queue.pop(0)
-                with _holding_ctrl_c():
+                with holding_ctrl_c():
                     job, record = _local_submit(out, key, runs[key], threads)
                     _record(out, history, key, record)
                     active[key] = (job, time.time())
@@ -475,8 +417,10 @@ def _run_local(out: Path, runs: dict, todo: list[str], busy: list[str], jobs: in
                          f"[{n_done}/{len(todo)}]" + ("" if ok else f"; log: {job.paths.stderr}"))
             time.sleep(poll_s)
     except KeyboardInterrupt:  # stop this sweep's jobs; their runs keep their checkpoints for a rerun
-        for pid in [job.job_id for job, _ in active.values()] + list(orphans.values()):
-            _stop_local_job(pid)
+        pids = {**{key: job.job_id for key, (job, _) in active.items()}, **orphans}
+        if pids:
+            _say(f"  stopping {len(pids)} job(s); rerun the sweep to resume their runs from their checkpoints")
+        stop_jobs([(pid, out / "logs" / key) for key, pid in pids.items()])
         raise
 
 

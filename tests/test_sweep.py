@@ -1,5 +1,4 @@
 """Sweeps through submitit: a tiny local sweep run three times, bad input, the Slurm script, a real Slurm."""
-import json
 import os
 import shutil
 import signal
@@ -12,6 +11,7 @@ import pytest
 
 from dr2_lite import sweep as sw
 from dr2_lite import sweep_cli as swcli
+from dr2_lite.local_jobs import is_live_job
 from dr2_lite.results import load_runs
 
 # The cheapest real runs: cartpole (action repeat 8) and reacher (4) render the fewest frames per
@@ -21,16 +21,12 @@ GRID = dict(agents="sac", variants="base,dr2", tasks="cartpole_swingup,reacher_e
 BROKEN = "sac-dr2/cartpole_swingup/seed2"
 
 
-def _read(out):
-    return json.loads((out / "jobs.json").read_text())
-
-
 def _processes_naming(path):
     """Live processes whose command line names ``path`` (a sweep's submitit processes name its logs)."""
     found = []
     for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
         try:
-            if str(path).encode() in cmdline.read_bytes() and sw._pid_is_local_job(cmdline.parent.name):
+            if str(path).encode() in cmdline.read_bytes() and is_live_job(cmdline.parent.name):
                 found.append(cmdline.parent.name)
         except OSError:
             pass
@@ -122,7 +118,8 @@ def test_a_job_left_by_a_killed_driver_is_waited_for_not_resubmitted(tmp_path):
     assert status.loc[key, "attempts"] == 1  # and did not submit the run again
     assert status.loc[key, "state"] == "failed" and "killed" in status.loc[key, "detail"]  # no result left
     # A live process that is not a submitit job (a reused pid) does not pass for one.
-    sw._record(out, _read(out), key, {"executor": "local", "job_id": str(os.getpid()), "folder": f"logs/{key}"})
+    history = sw._read_json(out / "jobs.json", {})
+    sw._record(out, history, key, {"executor": "local", "job_id": str(os.getpid()), "folder": f"logs/{key}"})
     assert sw.sweep_status(out)["state"].tolist() == ["failed"]
 
 
@@ -145,12 +142,12 @@ def test_ctrl_c_stops_the_sweeps_jobs_and_none_escapes_jobs_json(tmp_path, monke
                      overrides=TINY, jobs=1, poll_s=0.1)
     finally:
         signal.signal(signal.SIGINT, previous)
-    (job,) = _read(out)[key]
+    (job,) = sw._read_json(out / "jobs.json", {})[key]
     deadline = time.time() + 60
     while _processes_naming(out) and time.time() < deadline:
         time.sleep(0.2)
     assert not _processes_naming(out)
-    assert sw.sweep_status(out)["state"].tolist() == ["failed"] and not sw._pid_is_local_job(job["job_id"])
+    assert sw.sweep_status(out)["state"].tolist() == ["failed"] and not is_live_job(job["job_id"])
 
 
 def test_cli_flags_fall_back_to_sweep_json(tmp_path):
