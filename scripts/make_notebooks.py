@@ -651,9 +651,10 @@ The paper ablates on PlayVirtual (finger_spin, reacher_easy, ball_in_cup_catch, 
 the same grid runs here on any agent through `dr2.experiments.run_grid`.
 
 **How long:** `ci` about 3 minutes (4 sac runs of 1000 env steps: a pipeline check); `small`
-playvirtual on cartpole_swingup, 4 variants x 2 seeds at 40k env steps: about 20 CPU-hours, so train it
-in the background first with the sweep below (same folder; this notebook then only reads the finished
-runs); `full` the paper's grid, a cluster job.
+playvirtual on cartpole_swingup, 4 variants x 2 seeds at 40k env steps: about 11 CPU-hours (73-91 min
+per run on one core of an Intel Xeon, `data/results/ablations_small/wall_time.csv`; 5-6 hours with two
+runs at a time on 2 cores), so train it in the background first with the sweep below (same folder; this
+notebook then only reads the finished runs); `full` the paper's grid, a cluster job.
 
 ```
 python -m dr2_lite sweep --out runs/ablations-small --agents playvirtual \
@@ -678,6 +679,21 @@ from dr2_lite.plots import learning_curves_by_task
 
 fig, axes = learning_curves_by_task(evals, title=f"ablations, budget {BUDGET}")
 """),
+    md("""
+## What the DR2 terms did to the representation
+
+Each update logs the RR loss's mean |off-diagonal C| (0 is a fully decorrelated projector output) and the
+mask's min/mean/max (`train.csv`). Their last logged values per run show how far each variant moved: the
+variant without RR logs no C, the one without the mask no mask weights, the base neither.
+"""),
+    code("""
+from dr2_lite.results import load_runs
+
+logs = load_runs(out, kind='train')
+dr2_cols = [c for c in ('rr_mean_abs_offdiag', 'mask_min', 'mask_mean', 'mask_max') if c in logs]
+at_end = logs.groupby(['agent', 'variant', 'task', 'seed'])[dr2_cols].last().dropna(how='all')  # last logged
+at_end
+"""),
     md("## Summary"),
     code("""
 print(f"budget {BUDGET!r}, {len(grid['seeds'])} seed(s), final env step {int(table['env_step'].max())}:")
@@ -686,6 +702,15 @@ for row in table.itertuples():
     print(f'  {row.agent}/{row.variant} on {row.task}: {row.mean:.1f}{std}')
 if len(grid['seeds']) < 5:
     print('Fewer than 5 seeds: differences between variants here are not evidence of an effect.')
+for (agent, variant), runs in at_end.groupby(level=['agent', 'variant']):
+    parts = []
+    logged = [c for c in dr2_cols if runs[c].notna().any()]
+    if 'rr_mean_abs_offdiag' in logged:
+        parts.append(f"mean |off-diagonal C| {runs['rr_mean_abs_offdiag'].mean():.2f}")
+    if 'mask_mean' in logged:
+        parts.append(f"mask weights in [{runs['mask_min'].min():.2f}, {runs['mask_max'].max():.2f}], "
+                     f"mean {runs['mask_mean'].mean():.2f}")
+    print(f'  {agent}/{variant} at the end ({len(runs)} run(s)): ' + '; '.join(parts))
 """),
 ]
 
