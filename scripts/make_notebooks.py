@@ -973,6 +973,19 @@ from dr2_lite.plots import learning_curves
 fig, ax = learning_curves(ours, title='committed: sac vs sac+DR2, cartpole_swingup (small budget)')
 """),
     md(r"""
+## PlayVirtual and its DR2 ablations beside Table 2
+
+The committed `small` ablation sweep (`playvirtual`: base, +DR2, DR2 w/o RR, DR2 w/o mask on
+cartpole_swingup, the runs notebook 06 reads) is the paper's own base on a Table 2 task, so its base
+and +DR2 rows stand beside Table 2's PlayVirtual and DR2 there. The paper's ablation figure (Fig. 4)
+uses other tasks and is not tabulated in `data/paper/`, so nothing of it is set beside the ablations.
+"""),
+    code("""
+ABLATION_RUNS = Path('../data/results/ablations_small/runs')
+ablations = results.final_score_table(results.load_results(ABLATION_RUNS))
+ablations
+"""),
+    md(r"""
 ## Atari beside Table 1
 
 The committed `small` Atari runs (`der` and `der + DR2`, 25k agent steps = 100k frames, a quarter of
@@ -998,6 +1011,11 @@ for row in table.itertuples():
           f'at {int(row.env_step)} env steps (budget {row.budget!r})')
 print(f"paper (Table 2, DMC-100k, 100k env steps, 5 seeds): PlayVirtual {paper['PlayVirtual']:.0f}, DR2 {paper['DR2']:.0f}")
 print('Ours is SAC, not PlayVirtual, at under half the paper\\'s steps: a trend check, not a reproduction of Table 2.')
+for row in ablations.itertuples():
+    print(f'here: {row.agent}/{row.variant} on {row.task}: {row.mean:.1f} ± {row.std:.1f} over {row.seeds} seed(s) '
+          f'at {int(row.env_step)} env steps (budget {row.budget!r})')
+print(f'This is the paper\\'s base at {int(ablations.env_step.max()) / 100_000:.0%} of DMC-100k\\'s env steps with '
+      f'{int(ablations.seeds.min())} seeds: it shows the variants train, not Table 2\\'s numbers or ordering.')
 for row in atari_ours.itertuples():
     print(f'here: {row.agent}/{row.variant} on {row.task}: score {row.mean:.1f}, HNS {row.hns_mean:.3f} '
           f'({row.seeds} seed(s), {int(row.env_step)} frames = {int(row.env_step) // 4} agent steps, budget {row.budget!r})')
