@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
+from dr2_lite import local_jobs
 from dr2_lite import sweep as sw
 from dr2_lite import sweep_cli as swcli
-from dr2_lite.local_jobs import is_live_job
 from dr2_lite.results import load_runs
 
 # The cheapest real runs: cartpole (action repeat 8) and reacher (4) render the fewest frames per
@@ -26,7 +26,7 @@ def _processes_naming(path):
     found = []
     for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
         try:
-            if str(path).encode() in cmdline.read_bytes() and is_live_job(cmdline.parent.name):
+            if str(path).encode() in cmdline.read_bytes() and local_jobs.is_live_job(cmdline.parent.name):
                 found.append(cmdline.parent.name)
         except OSError:
             pass
@@ -147,7 +147,29 @@ def test_ctrl_c_stops_the_sweeps_jobs_and_none_escapes_jobs_json(tmp_path, monke
     while _processes_naming(out) and time.time() < deadline:
         time.sleep(0.2)
     assert not _processes_naming(out)
-    assert sw.sweep_status(out)["state"].tolist() == ["failed"] and not is_live_job(job["job_id"])
+    assert sw.sweep_status(out)["state"].tolist() == ["failed"] and not local_jobs.is_live_job(job["job_id"])
+
+
+def test_stopping_a_job_reaches_a_reparented_task_and_spares_its_neighbours(tmp_path):
+    # Stand-ins for two runs' training tasks whose controllers are gone (the job's pid is dead): only the
+    # process given exactly the stopped job's folder is stopped, not the one of seed10 beside seed1.
+    folders = [tmp_path / "logs" / "sac-base" / "cartpole_swingup" / s for s in ("seed1", "seed10")]
+    tasks = [subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)", "submitit", str(f)])
+             for f in folders]
+    try:
+        deadline = time.time() + 10
+        while not all(local_jobs.processes_of(f) for f in folders) and time.time() < deadline:
+            time.sleep(0.05)
+        assert [local_jobs.processes_of(f) for f in folders] == [[t.pid] for t in tasks]
+        dead = subprocess.Popen(["true"])
+        dead.wait()
+        local_jobs.stop_jobs([(str(dead.pid), folders[0])], grace_s=5)
+        assert tasks[0].wait(timeout=5) == -signal.SIGINT  # it got Ctrl-C's signal, not SIGKILL
+        assert tasks[1].poll() is None and local_jobs.processes_of(folders[1]) == [tasks[1].pid]
+    finally:
+        for t in tasks:
+            t.kill()
+            t.wait()
 
 
 def test_cli_flags_fall_back_to_sweep_json(tmp_path):
