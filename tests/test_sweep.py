@@ -164,7 +164,8 @@ def test_stopping_a_job_reaches_a_reparented_task_and_spares_its_neighbours(tmp_
         dead = subprocess.Popen(["true"])
         dead.wait()
         local_jobs.stop_jobs([(str(dead.pid), folders[0])], grace_s=5)
-        assert tasks[0].wait(timeout=5) == -signal.SIGINT  # it got Ctrl-C's signal, not SIGKILL
+        # stopped by Ctrl-C's signal, not SIGKILL: -SIGINT, or 1 where Python was still starting up
+        assert tasks[0].wait(timeout=5) in (-signal.SIGINT, 1)
         assert tasks[1].poll() is None and local_jobs.processes_of(folders[1]) == [tasks[1].pid]
     finally:
         for t in tasks:
