@@ -51,8 +51,8 @@ import submitit
 from submitit.core.utils import JobPaths, pickle_load
 
 from . import __version__
-from .local_jobs import holding_ctrl_c, is_live_job, stop_jobs
 from .config import BUDGETS, TrainConfig, budget
+from .local_jobs import holding_ctrl_c, is_live_job, stop_jobs
 
 # Test hook: the run whose key (``agent-variant/task/seedN``) equals this fails at start. Never set it otherwise.
 _FAIL_ENV = "DR2_TEST_SWEEP_FAIL_RUN"
