@@ -138,9 +138,35 @@ def _is_run_dir(d: Path) -> bool:
 
 def _read_json(path: Path) -> dict:
     try:
-        return json.loads(path.read_text())
+        data = json.loads(path.read_text())
     except (OSError, ValueError):
         return {}
+    return data if isinstance(data, dict) else {}
+
+
+def write_json_atomic(path: str | Path, data) -> None:
+    """Write ``data`` as JSON to ``path`` through a fsynced temporary file and a rename, so a reader
+    sees the old file or the whole new one, never an empty or torn one."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        with open(tmp, "w") as f:
+            json.dump(data, f, indent=2)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def run_finished(run_dir: str | Path) -> bool:
+    """Whether the run in ``run_dir`` finished: its ``status.json`` parses and says ``finished``.
+
+    The one test of "finished" for ``train``, ``sweep``, ``summarize`` and :func:`list_runs`: an empty
+    or torn ``status.json`` (a crash while it was written) means unfinished, so the run resumes from
+    its last checkpoint and writes it again."""
+    return _read_json(Path(run_dir) / "status.json").get("finished") is True
 
 
 def run_dirs(paths) -> list[Path]:
@@ -168,7 +194,7 @@ def list_runs(paths) -> pd.DataFrame:
         first = evals.iloc[0] if len(evals) else {}
         row = {k: cfg.get(k, first.get(k, None) if len(evals) else None) for k in RUN_KEY}
         row.update(env_steps=cfg.get("env_steps"),
-                   finished=bool(_read_json(d / "status.json").get("finished", False)),
+                   finished=run_finished(d),
                    last_env_step=float(evals["env_step"].max()) if len(evals) else np.nan,
                    evals=len(evals), run_dir=str(d))
         rows.append(row)
