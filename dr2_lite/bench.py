@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import importlib.util
 import json
-import platform
 import subprocess
 import sys
 import time
@@ -32,6 +31,7 @@ from .envs import TASKS, make_env
 from .perf import tune_allocator
 from .plugin import DR2Config
 from .replay import ReplayBuffer
+from .runfolder import cpu_name
 
 REFERENCE = Path(__file__).resolve().parent.parent / "benchmarks" / "reference_update.py"
 
@@ -236,18 +236,6 @@ def replay_memory(transitions: int, frame_shape: tuple[int, ...], action_shape, 
             "peak_rss_MB": round(after / 1024, 1), "peak_rss_increase_MB": round((after - before) / 1024, 1)}
 
 
-def _cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                flags = Path("/proc/cpuinfo").read_text().split("flags", 1)[1].split("\n", 1)[0]
-                isa = [f for f in ("avx2", "avx512f", "avx512_bf16", "amx_bf16") if f" {f}" in flags]
-                return f"{line.split(':', 1)[1].strip()} ({', '.join(isa)})"
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def bench(quick: bool = False, threads: int | None = None, log=print) -> dict:
     """Run every measurement; returns the report dict (see the module docstring).
 
@@ -260,7 +248,7 @@ def bench(quick: bool = False, threads: int | None = None, log=print) -> dict:
     n_upd = 3 if quick else 5
     batches = [32] if quick else [128, 512]
     agents = ["sac"] if quick else [a for a, s in AGENTS.items() if s.kind == "continuous"]
-    report = {"machine": _cpu_name(), "python": sys.version.split()[0],
+    report = {"machine": cpu_name(), "python": sys.version.split()[0],
               "torch": torch.__version__, "torch_threads": torch.get_num_threads(), "quick": quick}
 
     # Memory first, while the process is small.

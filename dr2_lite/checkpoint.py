@@ -6,6 +6,7 @@ place, so an interruption at any moment leaves either the old or the new checkpo
 """
 from __future__ import annotations
 
+import errno
 import json
 import os
 import shutil
@@ -26,24 +27,42 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
+def _write_synced(path: Path, write) -> None:
+    """``write(f)`` into a new file at ``path``, flushed and fsynced before it returns."""
+    with open(path, "wb") as f:
+        write(f)
+        f.flush()
+        os.fsync(f.fileno())
+
+
+# Below this much free space a failed write is taken for a full disk: torch.save reports one as a
+# RuntimeError ("unexpected pos ..."), not as ENOSPC.
+_FULL_DISK_BYTES = 64 * 2**20
+
+
 def save_checkpoint(run_dir: Path, agent, replay, state: dict) -> None:
-    """Write ``agent`` (modules + optimisers), ``replay`` and the JSON-able ``state`` atomically."""
+    """Write ``agent`` (modules + optimisers), ``replay`` and the JSON-able ``state`` atomically.
+
+    A write that fails (a full disk above all) removes the half-written ``checkpoint.tmp/`` and keeps the
+    previous checkpoint; a full disk is raised as ``OSError(ENOSPC)`` saying so."""
     final, tmp, old = run_dir / "checkpoint", run_dir / "checkpoint.tmp", run_dir / "checkpoint.old"
     shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
     blob = {"agent": agent.state_dict(),
             "optimizers": {k: o.state_dict() for k, o in agent.optimizers().items()},
             "torch_rng": torch.get_rng_state()}
-    with open(tmp / "agent.pt", "wb") as f:
-        torch.save(blob, f)
-        f.flush()
-        os.fsync(f.fileno())
-    replay.save(tmp / "replay.npz")
-    with open(tmp / "state.json", "w") as f:
-        json.dump(state, f)
-        f.flush()
-        os.fsync(f.fileno())
-    _fsync_dir(tmp)
+    try:
+        tmp.mkdir(parents=True)
+        _write_synced(tmp / "agent.pt", lambda f: torch.save(blob, f))
+        _write_synced(tmp / "replay.npz", replay.save)
+        _write_synced(tmp / "state.json", lambda f: f.write(json.dumps(state).encode()))
+        _fsync_dir(tmp)
+    except (OSError, RuntimeError) as err:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if getattr(err, "errno", None) == errno.ENOSPC or shutil.disk_usage(run_dir).free < _FULL_DISK_BYTES:
+            raise OSError(errno.ENOSPC, f"disk full while writing a checkpoint in {run_dir} (the half-written one "
+                                        f"was removed; the previous checkpoint is kept): free some space and rerun "
+                                        f"the same command to resume") from err
+        raise
     if final.exists():
         shutil.rmtree(old, ignore_errors=True)
         final.rename(old)
@@ -75,6 +94,6 @@ def load_checkpoint(path: Path, agent, replay) -> dict:
         replay.load(path / "replay.npz")
         torch.set_rng_state(blob["torch_rng"])
     except Exception as err:  # any failure to read means the checkpoint cannot be trusted
-        raise CheckpointError(f"checkpoint {path} is unreadable ({type(err).__name__}: {err}); "
-                              f"move the run folder away or delete {path} to start over") from err
+        raise CheckpointError(f"checkpoint {path} is unreadable ({type(err).__name__}: {err}); move the run "
+                              f"folder away to start over (its rows cannot be resumed without it)") from err
     return state

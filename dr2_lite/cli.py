@@ -1,10 +1,12 @@
 """``python -m dr2_lite``: train, list agents and tasks, run the demo.
 
-Every bad input ends in one line on stderr and a non-zero exit, never a traceback.
+Every bad input, and every fault of the file system (a full disk, a read-only folder, ``--out`` under a
+file), ends in one line on stderr and a non-zero exit, never a traceback (docs/reliability.md).
 """
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import sys
 from pathlib import Path
@@ -44,11 +46,35 @@ def _variant(args) -> str:
     return chosen[0] if chosen else "base"
 
 
-def _positive(text: str) -> int:
-    value = int(text)
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
+def _integer(text: str, low: int, what: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}") from None
+    if value < low:
+        raise argparse.ArgumentTypeError(f"must be {what}, got {value}")
     return value
+
+
+def _positive(text: str) -> int:
+    return _integer(text, 1, "a positive integer")
+
+
+def _non_negative(text: str) -> int:
+    return _integer(text, 0, "a non-negative integer")
+
+
+def _os_error(err: OSError) -> str:
+    """One line for a file-system fault, a full disk named as such."""
+    where = f" ({err.filename})" if getattr(err, "filename", None) else ""
+    text = err.strerror or str(err)
+    if err.errno == errno.ENOSPC:
+        return text if "disk full" in text else f"disk full{where}: {text}"
+    if err.errno == errno.EROFS:
+        return f"read-only file system{where}: choose a writable --out"
+    if err.errno in (errno.ENOTDIR, errno.EEXIST) and where:
+        return f"{err.strerror}{where}: a path in --out is a file, not a folder"
+    return f"{text}{where}"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -60,7 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
     t = sub.add_parser("train", help="train one agent on one task (resumes if interrupted)", epilog=STEP_NOTE)
     t.add_argument("--agent", default="sac", help="agent name (see `agents`)")
     t.add_argument("--task", default="cartpole_swingup", help="task name (see `tasks`)")
-    t.add_argument("--seed", type=int, default=1)
+    t.add_argument("--seed", type=_non_negative, default=1, help="run seed (>= 0; default 1)")
     t.add_argument("--dr2", action="store_true", help="add DR2 (RR loss + meta-learned mask)")
     t.add_argument("--dr2-no-rr", action="store_true", help="DR2 without the RR loss (ablation)")
     t.add_argument("--dr2-no-mask", action="store_true", help="DR2 without the mask (ablation)")
@@ -69,7 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--env-steps", type=_positive, help="training length in ENVIRONMENT steps")
     t.add_argument("--eval-every", type=_positive, help="evaluate every N ENVIRONMENT steps")
     t.add_argument("--eval-episodes", type=_positive, help="episodes per evaluation (paper: 10)")
-    t.add_argument("--init-agent-steps", type=int, help="random-action AGENT steps before updates")
+    t.add_argument("--init-agent-steps", type=_non_negative, help="random-action AGENT steps before updates")
     t.add_argument("--batch-size", type=_positive)
     t.add_argument("--threads", type=_positive, help="torch threads")
     t.add_argument("--shadow-size", type=_positive, dest="render_shadow_size",
@@ -98,8 +124,8 @@ def build_parser() -> argparse.ArgumentParser:
                                       "(partial results are fine)")
     r.add_argument("runs", help="a run folder or a tree of them, e.g. runs/small")
     r.add_argument("--out", default="report", help="output folder (default: report)")
-    r.add_argument("--reps", type=int, default=2000, help="bootstrap replicates for the aggregate intervals")
-    r.add_argument("--seed", type=int, default=0, help="bootstrap seed")
+    r.add_argument("--reps", type=_positive, default=2000, help="bootstrap replicates for the aggregate intervals")
+    r.add_argument("--seed", type=_non_negative, default=0, help="bootstrap seed")
 
     from .sweep_cli import add_parsers as add_sweep_parsers
     add_sweep_parsers(sub)
@@ -223,6 +249,9 @@ def main(argv=None) -> int:
     except (ConfigError, UnknownAgentError, UnknownTaskError, RunConflict, CheckpointError,
             TrainingDiverged, RenderBackendError, ValueError, FileNotFoundError) as err:
         print(f"dr2_lite: error: {err}", file=sys.stderr)
+        return 1
+    except OSError as err:
+        print(f"dr2_lite: error: {_os_error(err)}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("dr2_lite: interrupted; rerun the same command to resume from the last checkpoint", file=sys.stderr)

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import types
+import typing
 from dataclasses import dataclass, field
 
 from .atari import ATARI_GAMES
@@ -105,6 +107,8 @@ class TrainConfig:
             raise ConfigError(f"budget must be one of {', '.join(BUDGETS)}, got {self.budget!r}")
         filled = {k: v for k, v in budget_defaults(self.task, self.budget).items() if getattr(self, k) is None}
         cfg = dataclasses.replace(self, **filled)
+        if isinstance(cfg.seed, bool) or not isinstance(cfg.seed, int) or cfg.seed < 0:
+            raise ConfigError(f"seed must be a non-negative integer, got {cfg.seed!r}")
         for name in ("env_steps", "eval_every", "eval_episodes", "replay_size"):
             if getattr(cfg, name) <= 0:
                 raise ConfigError(f"{name} must be positive, got {getattr(cfg, name)}")
@@ -131,11 +135,78 @@ class TrainConfig:
         return cls(**d)
 
 
-def apply_overrides(cfg, overrides: dict):
-    """``dataclasses.replace`` that names the valid fields when an override key is wrong."""
-    names = {f.name for f in dataclasses.fields(cfg)}
-    unknown = set(overrides) - names
+_TRUE, _FALSE = ("true", "yes", "on", "1"), ("false", "no", "off", "0")
+
+
+def _type_name(hint) -> str:
+    return getattr(hint, "__name__", None) or str(hint).replace("typing.", "")
+
+
+def _coerce(value, hint):
+    """``value`` as type ``hint`` (bool, int, float, str, ``X | None``, ``tuple[X, ...]``); ValueError if it
+    is not one. Strings come from the command line (``--set lr=1e-3``), so they are parsed too."""
+    args = typing.get_args(hint)
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        if value is None or (isinstance(value, str) and value.strip().lower() in ("none", "null")):
+            if type(None) in args:
+                return None
+        for arm in (a for a in args if a is not type(None)):
+            try:
+                return _coerce(value, arm)
+            except ValueError:
+                pass
+        raise ValueError
+    if typing.get_origin(hint) is tuple or hint is tuple:
+        items = value.split(",") if isinstance(value, str) else value
+        if not isinstance(items, (list, tuple)):
+            raise ValueError
+        arm = args[0] if args else None
+        return tuple(items if arm in (None, typing.Any) else (_coerce(v, arm) for v in items))
+    if hint is bool:
+        if isinstance(value, bool):
+            return value
+        text = str(value).strip().lower()
+        if isinstance(value, (str, int)) and text in _TRUE + _FALSE:
+            return text in _TRUE
+        raise ValueError
+    if hint is int:
+        if isinstance(value, bool):
+            raise ValueError
+        number = float(value) if isinstance(value, str) else value
+        if isinstance(number, (int, float)) and float(number).is_integer():
+            return int(number)
+        raise ValueError
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+            raise ValueError
+        return float(value)
+    if hint is str:
+        if isinstance(value, str):
+            return value
+        raise ValueError
+    return value  # a field of another type (dict, ...): taken as given
+
+
+def typed_overrides(cls, overrides: dict | None) -> dict:
+    """``overrides`` of dataclass ``cls``'s fields, each converted to its field's type (``"False"`` ->
+    False, ``"1e-3"`` -> 0.001, ``"none"`` -> None for an optional field). A wrong name or a value that is
+    not of the field's type raises :class:`ConfigError` naming the field and the valid names or type."""
+    overrides = dict(overrides or {})
+    names = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(overrides) - set(names))
     if unknown:
-        raise ConfigError(f"unknown {type(cfg).__name__} field(s) {', '.join(sorted(unknown))}; "
-                          f"valid: {', '.join(sorted(names))}")
-    return dataclasses.replace(cfg, **overrides)
+        raise ConfigError(f"unknown {cls.__name__} field(s) {', '.join(unknown)}; valid: {', '.join(sorted(names))}")
+    hints = typing.get_type_hints(cls)
+    out = {}
+    for name, value in overrides.items():
+        try:
+            out[name] = _coerce(value, hints[name])
+        except (ValueError, TypeError):
+            raise ConfigError(f"{cls.__name__}.{name} takes {_type_name(hints[name])}, got {value!r}") from None
+    return out
+
+
+def apply_overrides(cfg, overrides: dict):
+    """``dataclasses.replace`` with :func:`typed_overrides`: values converted to the fields' types, a wrong
+    field name or value named in the error."""
+    return dataclasses.replace(cfg, **typed_overrides(type(cfg), overrides))

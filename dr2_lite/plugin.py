@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from .config import typed_overrides
 from .mask import META_MODES, DimensionalMask, mask_meta_grad
 from .redundancy import cross_correlation, mean_abs_offdiag, rr_terms_from_c
 
@@ -83,11 +84,12 @@ class DR2Config:
 
     @classmethod
     def for_variant(cls, variant: str, **overrides) -> DR2Config | None:
-        """The config of a named variant (``base`` gives None), with field overrides."""
+        """The config of a named variant (``base`` gives None), with field overrides (converted to the
+        fields' types, :func:`dr2_lite.config.typed_overrides`)."""
         if variant not in VARIANTS:
             raise ValueError(f"unknown variant {variant!r}; choose one of {', '.join(VARIANTS)}")
         switches = VARIANTS[variant]
-        return None if switches is None else cls(**{**overrides, **switches})
+        return None if switches is None else cls(**{**typed_overrides(cls, overrides), **switches})
 
 
 class Projector(nn.Module):

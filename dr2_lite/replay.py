@@ -166,13 +166,13 @@ class ReplayBuffer:
     # ---------------------------------------------------------------- persistence
     _ARRAYS = ("frames", "actions", "rewards", "terminal", "step", "episode_end")
 
-    def save(self, path: Path) -> None:
-        """Write the filled part of the buffer and the sampler state to ``path`` (an ``.npz``)."""
+    def save(self, file) -> None:
+        """Write the filled part of the buffer and the sampler state as an ``.npz`` to ``file`` (a path or
+        a binary file object: the checkpoint passes one it flushes and fsyncs)."""
         n = min(self.count, self.capacity)
         meta = np.array([self.count, -1 if self._episode_start is None else self._episode_start], np.int64)
-        with open(path, "wb") as f:
-            np.savez(f, meta=meta, rng=np.array(json.dumps(self.rng.bit_generator.state)),
-                     **{k: getattr(self, k)[:n] for k in self._ARRAYS})
+        np.savez(file, meta=meta, rng=np.array(json.dumps(self.rng.bit_generator.state)),
+                 **{k: getattr(self, k)[:n] for k in self._ARRAYS})
 
     def load(self, path: Path) -> None:
         """Restore a buffer written by :meth:`save` into this (same-shaped) buffer."""

@@ -51,6 +51,10 @@ class CsvLog:
         header, body = rows[0], rows[1:]
         return header, [dict(zip(header, r)) for r in body if len(r) == len(header)]
 
+    def rows(self) -> list[dict]:
+        """The file's complete rows (a torn last line left out), as dicts of strings."""
+        return self._read()[1]
+
     def _rewrite(self, columns: list[str], rows: list[dict]) -> None:
         tmp = self.path.with_suffix(".tmp")
         with open(tmp, "w", newline="") as f:

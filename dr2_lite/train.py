@@ -1,12 +1,16 @@
 """The one training loop, for every agent and task. ``python -m dr2_lite train`` and notebooks call :func:`train`.
 
-A run folder holds ``config.json``, ``train.csv``, ``eval.csv``, ``checkpoint/`` and, once done,
-``status.json``. Rerunning the same command resumes from the last checkpoint (taken at the first
+A run folder holds ``config.json`` (the run's TrainConfig, the resolved agent and DR2 configs, and the
+code and machine that wrote it), ``train.csv``, ``eval.csv``, ``checkpoint/``, ``run.lock`` and, once
+done, ``status.json``. Rerunning the same command resumes from the last checkpoint (taken at the first
 episode end after each evaluation) and gives exactly the rows an uninterrupted run would; a finished
-run is not redone; a folder holding a different run's config is refused.
+run is not redone. Refused, with the folder left as it was: a folder holding a different run (or the
+same run under other agent/DR2 defaults), a folder another process is training in, and a folder whose
+rows have no checkpoint to resume them from (starting over would delete them).
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -21,12 +25,14 @@ from tqdm.auto import tqdm
 from . import __version__
 from .agents import agent_config, agent_spec, make_agent
 from .checkpoint import checkpoint_dir, load_checkpoint, save_checkpoint
-from .config import ConfigError, TrainConfig, eval_max_env_steps
+from .config import ConfigError, TrainConfig, eval_max_env_steps, typed_overrides
 from .envs import FrameStack, make_env
 from .evaluate import evaluate
 from .perf import tune_allocator
+from .plugin import DR2Config
 from .replay import ReplayBuffer
-from .results import CsvLog
+from .results import CsvLog, run_finished, write_json_atomic
+from .runfolder import FolderLock, provenance
 
 EVAL_SEED_OFFSET = 10_000
 """The evaluation env of a run with seed ``s`` is seeded ``s + EVAL_SEED_OFFSET`` (apart from training's)."""
@@ -60,24 +66,56 @@ def _comparable(cfg: dict) -> dict:
     return {**_ADDED_FIELDS, **{k: v for k, v in cfg.items() if k not in ("threads",)}}
 
 
-def _claim(out: Path, cfg: TrainConfig) -> None:
-    """Write ``config.json``, or check that the one already there describes this same run."""
+def run_record(cfg: TrainConfig, acfg) -> dict:
+    """What ``config.json`` holds for the resolved run ``cfg`` with agent config ``acfg``: the TrainConfig
+    (``config``), every agent and DR2 hyper-parameter in force (``agent_config``, ``dr2_config``: None
+    for the base), and the code and machine that started it (``provenance``)."""
+    dr2 = DR2Config.for_variant(cfg.variant, **cfg.dr2_args)
+    resolved = json.loads(json.dumps({"agent_config": dataclasses.asdict(acfg),
+                                      "dr2_config": dataclasses.asdict(dr2) if dr2 else None}))
+    return {"dr2_lite": __version__, "config": cfg.to_dict(), **resolved, "provenance": provenance(__version__)}
+
+
+def _differences(theirs: dict, mine: dict, prefix: str = "") -> list[str]:
+    return [prefix + k for k in sorted(set(theirs) | set(mine)) if theirs.get(k) != mine.get(k)]
+
+
+def check_same_run(out: Path, record: dict) -> None:
+    """Refuse (:class:`RunConflict`) when ``out/config.json`` describes another run than ``record``
+    (:func:`run_record`): another TrainConfig, or the same one under other agent or DR2 settings (a default
+    changed since the folder was written). A ``config.json`` written before the resolved configs were
+    recorded is compared on its TrainConfig alone."""
     path = out / "config.json"
-    mine = cfg.to_dict()
-    if path.exists():
-        try:
-            theirs = json.loads(path.read_text())["config"]
-        except (ValueError, KeyError) as err:
-            raise RunConflict(f"{path} is not a dr2_lite run config ({err}); choose another --out") from err
-        if _comparable(theirs) != _comparable(mine):
-            diff = sorted(k for k in set(theirs) | set(mine) if theirs.get(k) != mine.get(k) and k != "threads")
-            raise RunConflict(f"{out} holds a different run (differs in: {', '.join(diff)}); "
-                              f"choose another --out or delete it")
-        return
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps({"dr2_lite": __version__, "config": mine}, indent=2))
-    os.replace(tmp, path)
+    try:
+        theirs = json.loads(path.read_text())
+        diff = _differences(_comparable(theirs["config"]), _comparable(record["config"]))
+    except (ValueError, KeyError, TypeError, AttributeError) as err:
+        raise RunConflict(f"{path} is not a dr2_lite run config ({type(err).__name__}: {err}); "
+                          f"choose another --out") from err
+    for block in ("agent_config", "dr2_config"):
+        if block in theirs and theirs[block] != record[block]:
+            diff += _differences(theirs[block] or {}, record[block] or {}, f"{block}.") or [block]
+    if diff:
+        raise RunConflict(f"{out} holds a different run (differs in: {', '.join(diff)}); "
+                          f"choose another --out, or move that folder away")
+
+
+def _rows_without_checkpoint(out: Path, cfg: TrainConfig) -> str | None:
+    """Why ``out`` cannot start from zero although it has no checkpoint, or None if it can.
+
+    A run writes rows before its first checkpoint (at the first episode end at or after ``eval_every``)
+    only up to that point, and a rerun writes the same rows again. Rows past it belong to a checkpoint
+    that is gone (deleted, or the folder copied without it): starting over would delete them."""
+    late = []
+    for name, limit in (("eval.csv", cfg.eval_every), ("train.csv", cfg.eval_every - 1)):
+        log = CsvLog(out / name)
+        steps = [int(float(r["env_step"])) for r in log.rows() if r.get("env_step", "") != ""]
+        if steps and max(steps) > limit:
+            late.append(f"{name} has {len(steps)} rows up to env step {max(steps)}")
+    if not late:
+        return None
+    return (f"{out} holds rows of a run but no checkpoint to resume them from ({'; '.join(late)}); starting "
+            f"over would delete them. Move the folder away (e.g. mv {out} {out}.old) or choose another --out")
 
 
 def _check_finite(logs: dict, env_step: int, out: Path) -> None:
@@ -87,15 +125,24 @@ def _check_finite(logs: dict, env_step: int, out: Path) -> None:
                                    f"checkpoint in {out / 'checkpoint'} is kept")
 
 
+def _finished(out: Path, record: dict) -> bool:
+    """Whether ``out`` holds this run, finished (refuses another run's folder)."""
+    if not (out / "config.json").exists():
+        return False
+    check_same_run(out, record)
+    if run_finished(out):
+        print(f"{out}: run already finished; nothing to do")
+        return True
+    return False
+
+
 def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> Path:
     """Train (or resume, or skip if finished) the run ``cfg`` in folder ``out``; returns ``out``."""
-    cfg = cfg.resolved()
-    agent_spec(cfg.agent)  # unknown agent: fail before touching the folder
+    cfg = check_config(cfg)
     acfg = agent_config(cfg.agent, cfg.task, cfg.agent_args, cfg.batch_size)
+    record = run_record(cfg, acfg)
     out = Path(out)
-    if (out / "status.json").exists() and (out / "config.json").exists():
-        _claim(out, cfg)
-        print(f"{out}: run already finished; nothing to do")
+    if _finished(out, record):
         return out
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
@@ -104,10 +151,28 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> Path:
     env = make_env(cfg.task, seed=cfg.seed, image_size=acfg.render_size, mode="train",
                    shadow_size=cfg.render_shadow_size)
     eval_env = make_eval_env(cfg, acfg.render_size)
-    torch.manual_seed(cfg.seed)
-    agent = make_agent(cfg.agent, env, cfg.variant, acfg, cfg.dr2_args)
-    _claim(out, cfg)
+    try:
+        torch.manual_seed(cfg.seed)
+        agent = make_agent(cfg.agent, env, cfg.variant, acfg, cfg.dr2_args)  # fails before the folder is touched
+        out.mkdir(parents=True, exist_ok=True)
+        with FolderLock(out / "run.lock", "training"):
+            if _finished(out, record):  # again: another process may have finished it meanwhile
+                return out
+            ckpt = checkpoint_dir(out)
+            reason = None if ckpt else _rows_without_checkpoint(out, cfg)
+            if reason:
+                raise RunConflict(reason)
+            if not (out / "config.json").exists():
+                write_json_atomic(out / "config.json", record)
+            _train(cfg, out, env, eval_env, agent, ckpt, progress)
+    finally:
+        env.close()
+        eval_env.close()
+    return out
 
+
+def _train(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None, progress: bool) -> None:
+    """The loop itself, in a folder this process holds (:func:`train`), from checkpoint ``ckpt`` if not None."""
     repeat = env.action_repeat
     total_agent_steps = math.ceil(cfg.env_steps / repeat)
     transitions = min(cfg.replay_size, total_agent_steps)
@@ -118,7 +183,6 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> Path:
     ident = dict(agent=cfg.agent, variant=cfg.variant, task=cfg.task, seed=cfg.seed)
 
     state = dict(agent_step=0, episode=0, next_eval=0, next_checkpoint=cfg.eval_every)
-    ckpt = checkpoint_dir(out)
     if ckpt is not None:
         state = load_checkpoint(ckpt, agent, replay)
         rng.bit_generator.state = state.pop("rng")
@@ -188,18 +252,23 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> Path:
         if crash_at is not None and env_step >= crash_at:
             os._exit(3)
     bar.close()
-    (out / "status.json").write_text(json.dumps({"finished": True, "env_steps": state["agent_step"] * repeat}))
-    env.close()
-    eval_env.close()
-    return out
+    write_json_atomic(out / "status.json", {"finished": True, "env_steps": state["agent_step"] * repeat,
+                                            "provenance": provenance(__version__)})
 
 
 def check_config(cfg: TrainConfig) -> TrainConfig:
-    """Validate a config without building anything (fast errors for the CLI)."""
+    """Validate a config without building anything (fast errors for the CLI); returns it resolved, its
+    ``agent_args`` and ``dr2_args`` converted to their fields' types (``"False"`` -> False)."""
     cfg = cfg.resolved()
-    agent_spec(cfg.agent)
+    spec = agent_spec(cfg.agent)
+    if cfg.variant == "base" and cfg.dr2_args:
+        raise ConfigError(f"DR2 settings ({', '.join(sorted(cfg.dr2_args))}) given for the base agent, which has no "
+                          f"DR2: add --dr2, --dr2-no-rr or --dr2-no-mask, or drop --dr2-set")
+    cfg = dataclasses.replace(cfg, agent_args=typed_overrides(spec.config, cfg.agent_args),
+                              dr2_args=typed_overrides(DR2Config, cfg.dr2_args))
     try:
         agent_config(cfg.agent, cfg.task, cfg.agent_args, cfg.batch_size)
-    except TypeError as err:
+        DR2Config.for_variant(cfg.variant, **cfg.dr2_args)
+    except (TypeError, ValueError) as err:
         raise ConfigError(str(err)) from err
     return cfg
