@@ -80,19 +80,37 @@ class CsvLog:
         self._rewrite(columns, keep)
 
 
+def read_csv(path: str | Path) -> pd.DataFrame:
+    """A run's CSV as a DataFrame; an empty file (no row written yet) is an empty frame.
+
+    The one reader of ``eval.csv``/``train.csv`` for every loader here and for ``sweep-status``, so
+    that a file cut short before its header reads as "nothing yet" and a corrupt one is named."""
+    path = Path(path)
+    try:
+        return pd.read_csv(path)
+    except pd.errors.EmptyDataError:  # 0 bytes (or blank lines): the run was stopped before writing a row
+        return pd.DataFrame()
+    except (pd.errors.ParserError, UnicodeDecodeError) as err:
+        reason = str(err).strip().splitlines()[-1] if str(err).strip() else type(err).__name__
+        raise ValueError(f"{path} is not a readable CSV ({reason}); move it away or delete it") from None
+
+
 def load_run(run_dir: str | Path, kind: str = "eval") -> pd.DataFrame:
-    """``eval.csv`` (or ``train.csv``) of one run folder as a DataFrame."""
+    """``eval.csv`` (or ``train.csv``) of one run folder as a DataFrame (empty if no row yet)."""
     path = Path(run_dir) / f"{kind}.csv"
     if not path.exists():
         raise FileNotFoundError(f"{path} does not exist; is {run_dir} a run folder?")
-    return pd.read_csv(path)
+    return read_csv(path)
 
 
 def load_runs(root: str | Path, kind: str = "eval") -> pd.DataFrame:
     """All run folders under ``root`` (any depth) concatenated into one long DataFrame."""
-    frames = [load_run(p.parent, kind) for p in sorted(Path(root).rglob(f"{kind}.csv"))]
-    if not frames:
+    paths = sorted(Path(root).rglob(f"{kind}.csv"))
+    if not paths:
         raise FileNotFoundError(f"no {kind}.csv under {root}")
+    frames = [f for f in (load_run(p.parent, kind) for p in paths) if len(f)]
+    if not frames:
+        raise FileNotFoundError(f"{len(paths)} {kind}.csv file(s) under {root} but no row yet (every one is empty)")
     return pd.concat(frames, ignore_index=True)
 
 
@@ -190,7 +208,7 @@ def list_runs(paths) -> pd.DataFrame:
     rows = []
     for d in run_dirs(paths):
         cfg = _read_json(d / "config.json").get("config", {})
-        evals = pd.read_csv(d / "eval.csv") if (d / "eval.csv").is_file() else pd.DataFrame()
+        evals = read_csv(d / "eval.csv") if (d / "eval.csv").is_file() else pd.DataFrame()
         first = evals.iloc[0] if len(evals) else {}
         row = {k: cfg.get(k, first.get(k, None) if len(evals) else None) for k in RUN_KEY}
         row.update(env_steps=cfg.get("env_steps"),
@@ -218,7 +236,9 @@ def load_results(paths) -> pd.DataFrame:
         path = Path(run.run_dir) / "eval.csv"
         if not path.is_file():
             continue
-        evals = pd.read_csv(path)
+        evals = read_csv(path)
+        if evals.empty:
+            continue
         for k in RUN_KEY:
             if k not in evals.columns:
                 evals[k] = getattr(run, k)

@@ -171,3 +171,19 @@ def test_eval_share_script_cuts_runs_where_all_have_reached(tmp_path, capsys):
     assert script.main([runs[0], "--upto", "2000", "--json", str(tmp_path / "s.json")]) == 0
     assert "evaluation 12 s = 15.8 %" in capsys.readouterr().out
     assert json.loads((tmp_path / "s.json").read_text())[0]["evaluations"] == 3
+
+
+def test_an_empty_eval_csv_is_no_evaluation_yet_and_a_corrupt_one_is_named(tree):
+    # A run stopped before its first row leaves a 0-byte eval.csv: every reader lists it as unfinished
+    # with no evaluation, and the others' results load as before.
+    empty = write_run(tree / "sac-base/cartpole_swingup/seed3", seed=3, finished=False)
+    (empty / "eval.csv").write_text("")
+    runs = results.list_runs(tree).set_index("seed")
+    assert len(runs) == 5 and runs.loc[3, "evals"] == 0 and not runs.loc[3, "finished"]
+    assert len(results.load_results(tree)) == 7 and len(results.load_runs(tree)) == 7
+    assert results.load_run(empty).empty
+    (empty / "eval.csv").write_text('agent,env_step\nsac,0\n"sac,1,2\n')  # an unclosed quote: corrupt
+    for reader in (results.list_runs, results.load_results, results.load_runs):
+        with pytest.raises(ValueError, match="seed3/eval.csv is not a readable CSV") as err:
+            reader(tree)
+        assert "\n" not in str(err.value)
