@@ -10,7 +10,7 @@ import pandas as pd
 
 from .config import BUDGET_DEFAULTS, TrainConfig
 from .plots import learning_curves_by_task
-from .results import list_runs, load_runs, run_dirs, run_wall_time
+from .results import list_runs, load_runs, run_dirs, run_finished, run_wall_time
 from .evaluate import random_policy_returns
 from .pretrained import export_policy, load_policy
 from .train import train
@@ -35,7 +35,7 @@ def collect_runs(src: str | Path, dest: str | Path) -> list[Path]:
     src, dest = Path(src).resolve(), Path(dest)
     copied = []
     for d in run_dirs(src):
-        if not (d / "status.json").is_file():
+        if not run_finished(d):
             print(f"{d}: not finished; not collected", file=sys.stderr)
             continue
         target = dest / d.relative_to(src)

@@ -26,8 +26,8 @@ The sweep folder ``runs/NAME`` holds::
     logs/<agent>-<variant>/<task>/seed<N>/  submitit's files of that run's local jobs
     logs/slurm/<array>_<index>/             submitit's files of Slurm array tasks (jobs.json maps them)
 
-Rerunning a sweep is idempotent: finished runs (``status.json``) are skipped, runs whose job still
-runs or queues are left alone, and every other run (never started, interrupted, failed) is submitted
+Rerunning a sweep is idempotent: finished runs (a ``status.json`` that says so) are skipped, runs whose
+job still runs or queues are left alone, and every other run (never started, interrupted, failed) is submitted
 again; the training loop resumes an interrupted run from its checkpoint. A failing run never stops
 the others. Slurm jobs are submitit ``Checkpointable``: a job that hits its time limit is requeued
 and resumes. The local executor keeps ``jobs x threads_per_job <= CPUs``: submitit's LocalExecutor
@@ -53,6 +53,7 @@ from submitit.core.utils import JobPaths, pickle_load
 from . import __version__
 from .config import BUDGETS, TrainConfig, budget
 from .local_jobs import holding_ctrl_c, is_live_job, stop_jobs
+from .results import read_csv, run_finished, write_json_atomic
 
 # Test hook: the run whose key (``agent-variant/task/seedN``) equals this fails at start. Never set it otherwise.
 _FAIL_ENV = "DR2_TEST_SWEEP_FAIL_RUN"
@@ -155,13 +156,14 @@ class TrainJob(submitit.helpers.Checkpointable):
 
 
 def _read_json(path: Path, default):
-    return json.loads(path.read_text()) if path.exists() else default
-
-
-def _write_json(path: Path, data) -> None:
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(data, indent=2))
-    os.replace(tmp, path)
+    """``sweep.json``/``jobs.json``, or ``default`` if absent. Unlike a run's files these are never
+    guessed at: a corrupt one (edited by hand) would lose the sweep's grid or its job ids."""
+    if not path.exists():
+        return default
+    try:
+        return json.loads(path.read_text())
+    except ValueError as err:
+        raise ValueError(f"{path} is not valid JSON ({err}); restore it or move the sweep folder away") from None
 
 
 def _claim(out: Path, grid: dict, launch: dict) -> dict:
@@ -185,7 +187,7 @@ def _claim(out: Path, grid: dict, launch: dict) -> dict:
             _say(f"sweep {out}: adding {'; '.join(added)}")
         grid = {**grid, **grown}
     out.mkdir(parents=True, exist_ok=True)
-    _write_json(path, {"dr2_lite": __version__, **grid, **launch})
+    write_json_atomic(path, {"dr2_lite": __version__, **grid, **launch})
     return grid
 
 
@@ -242,7 +244,7 @@ def _job_paths(out: Path, job: dict) -> JobPaths:
 
 def _state(out: Path, key: str, job: dict | None, queue: dict | None) -> tuple[str, str]:
     """``(state, detail)`` of one run from its folder and its latest submission."""
-    if (out / key / "status.json").exists():
+    if run_finished(out / key):
         return "done", ""
     if job is None:
         return "pending", "not submitted yet"
@@ -270,9 +272,10 @@ def _progress(run_dir: Path, cfg: TrainConfig) -> str:
     total = cfg.resolved().env_steps
     path = run_dir / "eval.csv"
     try:
-        done = int(pd.read_csv(path, usecols=["env_step"])["env_step"].max()) if path.exists() else 0
-    except (ValueError, KeyError, pd.errors.EmptyDataError):
-        done = 0
+        evals = read_csv(path) if path.exists() else pd.DataFrame()
+    except ValueError:  # a corrupt eval.csv: the status table still shows every other run; report names it
+        return f"?/{total}"
+    done = int(evals["env_step"].max()) if "env_step" in evals and evals["env_step"].notna().any() else 0
     return f"{done}/{total}"
 
 
@@ -341,7 +344,7 @@ def _local_submit(out: Path, key: str, cfg: TrainConfig, threads: int):
 
 def _record(out: Path, history: dict, key: str, job: dict) -> None:
     history.setdefault(key, []).append({**job, "submitted": time.strftime("%Y-%m-%d %H:%M:%S")})
-    _write_json(out / "jobs.json", history)
+    write_json_atomic(out / "jobs.json", history)
 
 
 def _say(text: str) -> None:
@@ -412,7 +415,7 @@ def _run_local(out: Path, runs: dict, todo: list[str], busy: list[str], jobs: in
                 if job.done():
                     del active[key]
                     n_done += 1
-                    ok = (out / key / "status.json").exists()
+                    ok = run_finished(out / key)
                     _say(f"  {'finished' if ok else 'FAILED  '} {key} in {time.time() - started:.0f} s "
                          f"[{n_done}/{len(todo)}]" + ("" if ok else f"; log: {job.paths.stderr}"))
             time.sleep(poll_s)

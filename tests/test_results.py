@@ -187,3 +187,13 @@ def test_an_empty_eval_csv_is_no_evaluation_yet_and_a_corrupt_one_is_named(tree)
         with pytest.raises(ValueError, match="seed3/eval.csv is not a readable CSV") as err:
             reader(tree)
         assert "\n" not in str(err.value)
+
+
+def test_collect_runs_leaves_out_a_run_whose_status_json_is_empty(tree, tmp_path, capsys):
+    from dr2_lite.experiments import collect_runs
+
+    (tree / "sac-base/cartpole_swingup/seed2/status.json").write_text("")  # torn by a crash: unfinished
+    copied = collect_runs(tree, tmp_path / "copy")
+    assert sorted(p.relative_to(tmp_path / "copy").as_posix() for p in copied) == [
+        "sac-base/cartpole_swingup/seed1", "sac-dr2/cartpole_swingup/seed1"]
+    assert "seed2: not finished; not collected" in capsys.readouterr().err

@@ -238,3 +238,43 @@ def test_runs_compared_with_each_other_are_submitted_together():
     assert keys[:4] == [sw.run_key(a, v, "cartpole_swingup", 1) for a in ("sac", "curl") for v in ("base", "dr2")]
     assert keys[4] == sw.run_key("sac", "base", "cartpole_swingup", 2)
     assert keys[8] == sw.run_key("sac", "base", "reacher_easy", 1)
+
+
+ONE = dict(agents="sac", variants="base", tasks="cartpole_swingup", seeds="1", budget_name="ci")
+ONE_KEY = sw.run_key("sac", "base", "cartpole_swingup", 1)
+
+
+class _EndedJob:
+    """A local job that has already ended without a result (its pid is no live process)."""
+    job_id, paths = "999999999", type("Paths", (), {"stderr": "job.err"})
+
+    def done(self):
+        return True
+
+
+def test_an_empty_status_json_is_an_unfinished_run(tmp_path, monkeypatch, capsys):
+    # A crash while status.json was written leaves it empty: the run is not done, so sweep-status says
+    # pending and the sweep submits it again (here to a stand-in job that ends at once, leaving it failed).
+    out = tmp_path / "s"
+    sw._claim(out, sw.make_grid(*ONE.values()), {})
+    (out / ONE_KEY).mkdir(parents=True)
+    (out / ONE_KEY / "status.json").write_text("")
+    assert sw.sweep_status(out)["state"].tolist() == ["pending"]
+    monkeypatch.setattr(sw, "_local_submit", lambda out, key, cfg, threads: (
+        _EndedJob(), {"executor": "local", "job_id": _EndedJob.job_id, "folder": f"logs/{key}"}))
+    status = sw.sweep(out, **ONE, jobs=1, poll_s=0.01)
+    assert f"FAILED   {ONE_KEY}" in capsys.readouterr().out
+    assert status["state"].tolist() == ["failed"] and status["attempts"].tolist() == [1]
+
+
+def test_a_corrupt_sweep_or_jobs_json_is_one_line_naming_it(tmp_path):
+    out = tmp_path / "s"
+    sw._claim(out, sw.make_grid(*ONE.values()), {})
+    (out / "jobs.json").write_text('{"sac-base')  # torn
+    for name in ("jobs.json", "sweep.json"):
+        with pytest.raises(ValueError, match=f"{name} is not valid JSON") as err:
+            sw.sweep_status(out)
+        assert "\n" not in str(err.value) and str(out) in str(err.value)
+        (out / "sweep.json").write_text("")
+    with pytest.raises(ValueError, match="sweep.json is not valid JSON"):
+        sw.sweep(out, **ONE, jobs=1)
