@@ -72,13 +72,18 @@ def cpu_count() -> int:
 
 def parse_seeds(text: str) -> list[int]:
     """``"1-5"`` -> [1, 2, 3, 4, 5]; ``"1,3,7"``; ``"1-3,10"``."""
-    seeds = []
+    seeds, down = [], []
     try:
         for part in str(text).split(","):
             low, _, high = part.strip().partition("-")
-            seeds += range(int(low), int(high or low) + 1)
+            low, high = int(low), int(high or low)
+            down += [part.strip()] if high < low else []  # range() would drop it without a word
+            seeds += range(low, high + 1)
     except ValueError:
         seeds = []
+    if down:
+        raise ValueError(f"bad seeds {text!r}: {', '.join(map(repr, down))} counts down; "
+                         f"use e.g. 1-5, 1,3,7 or 1-3,10")
     if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
         raise ValueError(f"bad seeds {text!r}: use e.g. 1-5, 1,3,7 or 1-3,10 (non-negative, no repeats)")
     return seeds
@@ -368,8 +373,10 @@ def sweep(out: str | Path, agents="sac", variants="base,dr2", tasks="cartpole_sw
         raise ValueError(f"unknown executor {executor!r}; valid executors: local, slurm")
     if threads_per_job < 1:
         raise ValueError(f"threads_per_job must be >= 1, got {threads_per_job}")
+    if jobs is not None and jobs < 1:  # 0 is no default: a sweep of no job slots would wait forever
+        raise ValueError(f"jobs must be >= 1, got {jobs}")
     cpus = cpu_count()
-    jobs = jobs or max(1, cpus // threads_per_job)
+    jobs = max(1, cpus // threads_per_job) if jobs is None else jobs
     if executor == "local" and jobs * threads_per_job > cpus:
         raise ValueError(f"{jobs} jobs x {threads_per_job} threads would oversubscribe this machine's {cpus} "
                          f"CPUs (which slows torch several-fold); use --jobs {max(1, cpus // threads_per_job)}")

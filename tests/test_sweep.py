@@ -278,3 +278,26 @@ def test_a_corrupt_sweep_or_jobs_json_is_one_line_naming_it(tmp_path):
         (out / "sweep.json").write_text("")
     with pytest.raises(ValueError, match="sweep.json is not valid JSON"):
         sw.sweep(out, **ONE, jobs=1)
+
+
+def test_a_descending_seed_range_is_an_error_naming_it():
+    with pytest.raises(ValueError, match="'5-4' counts down") as err:
+        sw.parse_seeds("1-2,5-4")
+    assert "\n" not in str(err.value)
+    assert sw.parse_seeds("1-2,4-5") == [1, 2, 4, 5] and sw.parse_seeds("3-3") == [3]
+
+
+@pytest.mark.parametrize("flag", ["--jobs", "--threads-per-job"])
+@pytest.mark.parametrize("value", ["0", "-1", "x"])
+def test_jobs_and_threads_per_job_must_be_positive(tmp_path, capsys, flag, value):
+    from dr2_lite import cli
+
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["sweep", "--out", str(tmp_path / "s"), flag, value])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exit_.value.code == 2 and f"{flag}: must be a positive integer, got {value!r}" in err[-1]
+    assert not (tmp_path / "s").exists()
+    if flag == "--jobs" and value != "x":
+        with pytest.raises(ValueError, match=f"jobs must be >= 1, got {value}"):
+            sw.sweep(tmp_path / "s", **ONE, jobs=int(value))
+        assert not (tmp_path / "s").exists()
