@@ -42,6 +42,7 @@ import dataclasses
 import fcntl
 import json
 import os
+import shutil
 import subprocess
 import time
 from pathlib import Path
@@ -373,6 +374,11 @@ def sweep(out: str | Path, agents="sac", variants="base,dr2", tasks="cartpole_sw
         raise ValueError(f"unknown executor {executor!r}; valid executors: local, slurm")
     if threads_per_job < 1:
         raise ValueError(f"threads_per_job must be >= 1, got {threads_per_job}")
+    if executor == "slurm":  # before anything is written: a folder claimed for a sweep that cannot start
+        missing = [tool for tool in ("sbatch", "squeue", "srun") if shutil.which(tool) is None]  # submitit needs srun
+        if missing:
+            raise ValueError(f"--executor slurm needs Slurm's sbatch on PATH; none found here: "
+                             f"{', '.join(missing)} missing; use --executor local to run on this machine")
     if jobs is not None and jobs < 1:  # 0 is no default: a sweep of no job slots would wait forever
         raise ValueError(f"jobs must be >= 1, got {jobs}")
     cpus = cpu_count()
@@ -384,22 +390,49 @@ def sweep(out: str | Path, agents="sac", variants="base,dr2", tasks="cartpole_sw
     launch = dict(executor=executor, jobs=jobs, threads_per_job=threads_per_job, slurm=slurm or {})
     out.mkdir(parents=True, exist_ok=True)
     with _Lock(out):
+        claimed = not (out / "sweep.json").exists()
         grid = _claim(out, grid, launch)
-        status = sweep_status(out)
-        state, tried = status["state"], status["attempts"] > 0
-        todo = list(status.loc[(state == "failed") | ((state == "pending") & ~tried), "run"])
-        busy = list(status.loc[state.isin(["running", "pending"]) & tried, "run"])  # a live or queued job
-        _say(f"sweep {out}: {len(status)} runs, {int((status['state'] == 'done').sum())} done, "
-             f"{len(busy)} still running or queued, {len(todo)} to submit ({executor})")
-        runs = grid_runs(grid, threads=threads_per_job)
-        if executor == "local":
-            _run_local(out, runs, todo, busy, jobs, threads_per_job, poll_s)
-        elif todo:
-            _submit_slurm(out, runs, todo, grid["budget"], threads_per_job, slurm or {})
+        try:
+            _launch(out, grid, executor, jobs, threads_per_job, slurm or {}, poll_s)
+        except BaseException:
+            if claimed and executor == "slurm" and not (out / "jobs.json").exists():  # none submitted
+                _unclaim(out)
+            raise
     if executor == "slurm" and wait:
         while sweep_status(out)["state"].isin(["running", "pending"]).any():
             time.sleep(max(poll_s, 2.0))
     return sweep_status(out)
+
+
+def _launch(out: Path, grid: dict, executor: str, jobs: int, threads_per_job: int, slurm: dict,
+            poll_s: float) -> None:
+    """Submit what the sweep in ``out`` still needs (the caller holds its lock)."""
+    status = sweep_status(out)
+    state, tried = status["state"], status["attempts"] > 0
+    todo = list(status.loc[(state == "failed") | ((state == "pending") & ~tried), "run"])
+    busy = list(status.loc[state.isin(["running", "pending"]) & tried, "run"])  # a live or queued job
+    _say(f"sweep {out}: {len(status)} runs, {int((status['state'] == 'done').sum())} done, "
+         f"{len(busy)} still running or queued, {len(todo)} to submit ({executor})")
+    runs = grid_runs(grid, threads=threads_per_job)
+    if executor == "local":
+        _run_local(out, runs, todo, busy, jobs, threads_per_job, poll_s)
+    elif todo:
+        _submit_slurm(out, runs, todo, grid["budget"], threads_per_job, slurm)
+
+
+def _unclaim(out: Path) -> None:
+    """Undo :func:`_claim` and a failed Slurm submission on a folder this call claimed: ``sweep.json``,
+    ``sweep.lock``, submitit's submission script and pickles, then empty folders under ``logs/`` and
+    ``out`` itself if then empty. Never a run folder or a log of a job that ran."""
+    staged = [*(out / "logs" / "slurm").glob(".submission_file_*.sh"), *(out / "logs" / "slurm").glob("*.pkl")]
+    for path in [out / "sweep.json", out / "sweep.lock", *staged]:
+        path.unlink(missing_ok=True)
+    logs = out / "logs"
+    for folder in sorted((p for p in [logs, *logs.rglob("*")] if p.is_dir()), key=lambda p: -len(p.parts)):
+        if not any(folder.iterdir()):
+            folder.rmdir()
+    if out.is_dir() and not any(out.iterdir()):
+        out.rmdir()
 
 
 def _run_local(out: Path, runs: dict, todo: list[str], busy: list[str], jobs: int, threads: int,

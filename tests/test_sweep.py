@@ -301,3 +301,38 @@ def test_jobs_and_threads_per_job_must_be_positive(tmp_path, capsys, flag, value
         with pytest.raises(ValueError, match=f"jobs must be >= 1, got {value}"):
             sw.sweep(tmp_path / "s", **ONE, jobs=int(value))
         assert not (tmp_path / "s").exists()
+
+
+def test_slurm_without_sbatch_is_one_line_and_writes_nothing(tmp_path, monkeypatch):
+    out, bare = tmp_path / "s", tmp_path / "bin"
+    bare.mkdir()
+    cli = subprocess.run([sys.executable, "-m", "dr2_lite", "sweep", "--out", str(out), "--executor", "slurm",
+                          "--budget", "ci"], capture_output=True, text=True, timeout=300,
+                         env={**os.environ, "PATH": str(bare)})
+    assert cli.returncode == 1 and cli.stderr.count("\n") == 1, cli.stderr
+    assert cli.stderr.startswith("dr2_lite: error: --executor slurm needs Slurm's sbatch on PATH")
+    assert "use --executor local" in cli.stderr and not out.exists()
+    monkeypatch.setenv("PATH", str(bare))
+    with pytest.raises(ValueError, match="sbatch, squeue, srun missing"):
+        sw.sweep(out, **ONE, executor="slurm")
+    assert not out.exists()
+
+
+def test_a_failed_slurm_submission_removes_what_it_wrote(tmp_path, monkeypatch):
+    # sbatch that refuses the job (a bad partition, an account over its limit): the folder this call
+    # claimed is removed again; a folder that held a sweep before keeps its sweep.json.
+    bin_ = tmp_path / "bin"
+    bin_.mkdir()
+    for tool, body in (("sbatch", "echo 'sbatch: error: invalid partition specified' >&2; exit 1"),
+                       ("squeue", "exit 0"), ("srun", "exit 0")):
+        (bin_ / tool).write_text(f"#!/bin/sh\n{body}\n")
+        (bin_ / tool).chmod(0o755)
+    monkeypatch.setenv("PATH", f"{bin_}{os.pathsep}{os.environ['PATH']}")
+    out = tmp_path / "s"
+    with pytest.raises(Exception, match="invalid partition"):
+        sw.sweep(out, **ONE, executor="slurm", wait=False)
+    assert not out.exists()
+    sw._claim(out, sw.make_grid(*ONE.values()), {})
+    with pytest.raises(Exception, match="invalid partition"):
+        sw.sweep(out, **ONE, executor="slurm", wait=False)
+    assert (out / "sweep.json").is_file()
