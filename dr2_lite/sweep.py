@@ -198,7 +198,8 @@ def _claim(out: Path, grid: dict, launch: dict) -> dict:
 
 
 class _Lock:
-    """An flock on ``sweep.lock``: one sweep process per folder; the OS drops it if the process dies."""
+    """An flock on ``sweep.lock``: one sweep process per folder; the OS drops it if the process dies,
+    so a killed sweep's lock is simply taken. The file holds the holder's pid, for the refusal."""
 
     def __init__(self, out: Path):
         self.path = out / "sweep.lock"
@@ -208,9 +209,11 @@ class _Lock:
         try:
             fcntl.flock(self.file, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
+            self.file.seek(0)
+            holder = self.file.read().strip() or "unknown: it has not written it yet"
             self.file.close()
-            raise ValueError(f"another sweep process is working in {self.path.parent}; wait for it "
-                             f"(see `sweep-status {self.path.parent}`)") from None
+            raise ValueError(f"another sweep process (pid {holder}) is working in {self.path.parent}; wait "
+                             f"for it (see `sweep-status {self.path.parent}`)") from None
         self.file.truncate(0)
         self.file.write(str(os.getpid()))
         self.file.flush()
