@@ -126,8 +126,16 @@ def make_grid(agents, variants, tasks, seeds, budget_name: str, overrides: dict 
             if AGENTS[agent].kind != task_kind(task):
                 raise ValueError(f"agent {agent!r} is for {AGENTS[agent].kind} actions but task {task!r} has "
                                  f"{task_kind(task)} ones; sweep agents and tasks of one kind")
-            check_config(TrainConfig(agent=agent, task=task, budget=budget_name, **overrides))
+            for variant in grid["variants"]:
+                check_config(TrainConfig(agent=agent, task=task, variant=variant, budget=budget_name,
+                                         **run_overrides(overrides, variant)))
     return grid
+
+
+def run_overrides(overrides: dict, variant: str) -> dict:
+    """The sweep's overrides as one run of ``variant`` takes them: a base run has no DR2, so it gets
+    no ``dr2_args`` (``--dr2-set`` configures the DR2 variants only)."""
+    return {k: v for k, v in overrides.items() if not (variant == "base" and k == "dr2_args")}
 
 
 def run_key(agent: str, variant: str, task: str, seed: int) -> str:
@@ -139,7 +147,7 @@ def grid_runs(grid: dict, threads: int | None = None) -> dict[str, TrainConfig]:
     """Every run of the grid: key -> TrainConfig, in task, seed, agent, variant order, so that the runs
     compared with each other (the variants of one task and seed) are submitted, and finish, together."""
     return {run_key(a, v, t, s): TrainConfig(agent=a, variant=v, task=t, seed=s, budget=grid["budget"],
-                                             threads=threads, **grid["overrides"])
+                                             threads=threads, **run_overrides(grid["overrides"], v))
             for t in grid["tasks"] for s in grid["seeds"] for a in grid["agents"] for v in grid["variants"]}
 
 

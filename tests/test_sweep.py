@@ -355,3 +355,14 @@ def test_the_lock_names_its_holder_and_a_killed_holders_lock_is_taken_over(tmp_p
         holder.wait()
     with sw._Lock(out):
         assert (out / "sweep.lock").read_text() == str(os.getpid())
+
+
+def test_base_runs_get_no_dr2_args():
+    # --dr2-set configures DR2; a base run has none, and train refuses dr2_args on it.
+    grid = sw.make_grid("sac", "base,dr2", "cartpole_swingup", "1-2", "ci",
+                        {"dr2_args": {"meta_every": 4}, "env_steps": 400})
+    runs = sw.grid_runs(grid)
+    assert {k: (c.dr2_args, c.env_steps) for k, c in runs.items()} == {
+        sw.run_key("sac", v, "cartpole_swingup", s): ({"meta_every": 4} if v == "dr2" else {}, 400)
+        for s in (1, 2) for v in ("base", "dr2")}
+    assert grid["overrides"]["dr2_args"] == {"meta_every": 4}  # sweep.json keeps what was asked
