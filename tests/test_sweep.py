@@ -33,6 +33,12 @@ def _processes_naming(path):
     return found
 
 
+def _sigint_as_in_a_terminal():
+    """preexec_fn of stand-in tasks: SIGINT at its default, as under a terminal. A suite started with
+    ``&`` from a script inherits SIGINT ignored, and the stand-in would then outlive Ctrl-C's signal."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _mtimes(root):
     return {p: p.stat().st_mtime_ns for p in sorted(root.rglob("*")) if p.is_file() and "logs" not in p.parts
             and p.name not in ("jobs.json", "sweep.json", "sweep.lock")}
@@ -154,8 +160,8 @@ def test_stopping_a_job_reaches_a_reparented_task_and_spares_its_neighbours(tmp_
     # Stand-ins for two runs' training tasks whose controllers are gone (the job's pid is dead): only the
     # process given exactly the stopped job's folder is stopped, not the one of seed10 beside seed1.
     folders = [tmp_path / "logs" / "sac-base" / "cartpole_swingup" / s for s in ("seed1", "seed10")]
-    tasks = [subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)", "submitit", str(f)])
-             for f in folders]
+    tasks = [subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)", "submitit", str(f)],
+                              preexec_fn=_sigint_as_in_a_terminal) for f in folders]
     try:
         deadline = time.time() + 10
         while not all(local_jobs.processes_of(f) for f in folders) and time.time() < deadline:
