@@ -6,6 +6,8 @@ Derived in ``notebooks/01_dimensional_redundancy``, ``02_dimensional_confounders
 """
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import numpy as np
 import pandas as pd
 import torch
@@ -72,6 +74,18 @@ def redundancy_stats(z) -> dict:
             "effective_rank_ratio": rank / d, "dead_dims": int((z.std(axis=0) == 0).sum())}
 
 
+@contextmanager
+def _keeping_mode(agent):
+    """Give the agent back in the mode it came in: ``evaluate`` and ``agent.eval()`` switch it, and a
+    DER agent left in eval mode trains on with its noisy nets off."""
+    training = getattr(agent, "training", None)
+    try:
+        yield
+    finally:
+        if training is not None:
+            agent.train(training)
+
+
 @torch.no_grad()
 def encode(agent, frames: np.ndarray, batch: int = 64) -> np.ndarray:
     """The representation the agent's policy reads (DR2's mask applied) for stacked observations
@@ -92,11 +106,12 @@ def collect_observations(agent, env, n: int, seed: int = 0) -> np.ndarray:
     env.seed(seed)
     stack = FrameStack(env.frame_stack)
     obs, frames = stack.reset(env.reset()), []
-    agent.eval()
-    while len(frames) < n:
-        frames.append(obs)
-        step = env.step(agent.act(obs, deterministic=True))
-        obs = stack.reset(env.reset()) if step.last else stack.push(step.frame)
+    with _keeping_mode(agent):
+        agent.eval()
+        while len(frames) < n:
+            frames.append(obs)
+            step = env.step(agent.act(obs, deterministic=True))
+            obs = stack.reset(env.reset()) if step.last else stack.push(step.frame)
     return np.stack(frames)
 
 
@@ -123,12 +138,15 @@ def masked_evaluation(agent, env, ratios=(0.0, 0.1, 0.2, 0.3, 0.5), masks_per_ra
     dim = agent.cfg.feature_dim
     rows = []
     try:
-        for ratio in ratios:
-            masks = random_masks(dim, ratio, 1 if ratio == 0 else masks_per_ratio, seed=seed + int(ratio * 1000))
-            for i, mask in enumerate(masks):
-                agent.test_mask = torch.from_numpy(mask)
-                ret = float(evaluate(agent, env, episodes, seed=seed).mean())
-                rows.append({"ratio": ratio, "mask": i, "dims_zeroed": int((mask == 0).sum()), "episode_return": ret})
+        with _keeping_mode(agent):  # evaluate() leaves the agent in train mode
+            for ratio in ratios:
+                masks = random_masks(dim, ratio, 1 if ratio == 0 else masks_per_ratio,
+                                     seed=seed + int(ratio * 1000))
+                for i, mask in enumerate(masks):
+                    agent.test_mask = torch.from_numpy(mask)
+                    ret = float(evaluate(agent, env, episodes, seed=seed).mean())
+                    rows.append({"ratio": ratio, "mask": i, "dims_zeroed": int((mask == 0).sum()),
+                                 "episode_return": ret})
     finally:
         agent.test_mask = None
     df = pd.DataFrame(rows)

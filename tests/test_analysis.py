@@ -79,3 +79,17 @@ def test_masked_evaluation_rows_and_restores_the_agent():
     assert list(df["ratio"]) == [0.0, 0.5, 0.5, 0.5] and list(df["dims_zeroed"]) == [0, 25, 25, 25]
     assert agent.test_mask is None
     assert df["episode_return"].nunique() > 1  # different masks, different actions
+
+
+@pytest.mark.parametrize("training", [True, False])
+def test_analysis_functions_leave_the_agents_mode_as_it_was(training):
+    # A DER agent in eval mode turns its noisy nets off: an analysis between training steps must not.
+    agent = tiny_agent()
+    agent.train(training)
+    frames = analysis.collect_observations(agent, _Env(), 2)
+    assert agent.training is training and frames.shape == (2, 9, 84, 84)
+    analysis.masked_evaluation(agent, _Env(), ratios=(0.0,), episodes=1)
+    assert agent.training is training
+    analysis.encode(agent, frames)
+    analysis.grad_cam(agent, frames[0])
+    assert agent.training is training and all(m.training is training for m in agent.modules())
