@@ -133,51 +133,72 @@ def _paper_section(table: pd.DataFrame, out: Path) -> list[str]:
     return lines + [_md_table(pd.DataFrame(rows)), "", "![paper vs here](paper_vs_here.png)", ""]
 
 
+def _steps_list(steps) -> str:
+    """``[16000, 40000]`` -> ``"16,000 and 40,000"``."""
+    words = [f"{int(e):,}" for e in sorted(steps)]
+    return ", ".join(words[:-1]) + " and " + words[-1] if len(words) > 1 else words[0]
+
+
 def _aggregates_section(runs_df: pd.DataFrame, out: Path, reps: int, seed: int) -> list[str]:
     lines = ["## Aggregates over tasks (rliable)", "",
              "IQM, mean, median and optimality gap (gamma = 1) of normalised final scores (DMC: return / "
              "1000; Atari: human-normalised score) over finished runs, with 95% stratified-bootstrap "
-             f"percentile intervals ({reps} replicates, seed {seed}). Methods with fewer than 2 finished "
-             "seeds on every task, or missing a task, are left out.", ""]
+             f"percentile intervals ({reps} replicates, seed {seed}). Only runs that end at the same env step "
+             "are aggregated together. Methods with fewer than 2 finished seeds on every task, or missing a "
+             "task, are left out.", ""]
     finished = runs_df[runs_df["finished"]]
     if finished.empty:
         return lines + ["No finished run yet.", ""]
     final = results.final_returns(finished)
     final["method"] = [results.method_label(a, v) for a, v in zip(final["agent"], final["variant"])]
-    rows, any_plot = [], False
+    rows = []
     for budget, b in final.groupby("budget", sort=True):
-        seeds = b.groupby(["method", "task"])["seed"].nunique()
-        ok = [m for m in sorted(b["method"].unique()) if seeds[m].min() >= 2]
-        if not ok:
-            lines.append(f"Budget {budget}: no method has >= 2 finished seeds on every task; no aggregates.")
-            continue
-        tasks = sorted(set.intersection(*(set(b.loc[b["method"] == m, "task"]) for m in ok)))
-        dropped = sorted(set(b.loc[b["method"].isin(ok), "task"]) - set(tasks))
-        sub = b[b["method"].isin(ok) & b["task"].isin(tasks)]
-        matrices = stats.score_matrix(sub, method_cols="method", score_col="normalized",
-                                      drop_incomplete=True, tasks=tasks)
-        points, intervals = stats.interval_estimates(matrices, reps=reps, seed=seed)
-        steps = ", ".join(f"{e:,}" for e in sorted(sub["env_step"].unique()))
-        for m in matrices:
-            for k, metric in enumerate(stats.METRIC_NAMES):
-                rows.append({"budget": budget, "method": m, "metric": metric, "value": points[m][k],
-                             "ci_low": intervals[m][0, k], "ci_high": intervals[m][1, k],
-                             "runs": matrices[m].shape[0], "tasks": len(tasks), "env_steps": steps})
-        fig, _ = plots.aggregate_intervals(points, intervals, stats.METRIC_NAMES,
-                                           xlabel=f"normalised score, budget {budget} at {steps} env steps")
-        fig.savefig(out / f"aggregates_{budget}.png", dpi=120, bbox_inches="tight")
-        plt.close(fig)
-        any_plot = True
-        lines += [f"Budget {budget}, {len(tasks)} task(s) ({', '.join(tasks)}) at {steps} env steps"
-                  + (f"; left out task(s) not run by every method: {', '.join(dropped)}" if dropped else "")
-                  + ".", "", f"![aggregates {budget}](aggregates_{budget}.png)", ""]
+        several = b["env_step"].nunique() > 1
+        if several:  # a run stopped early (or run shorter) would drag an average over longer ones
+            lines += [f"Runs of budget {budget} end at {_steps_list(b['env_step'].unique())} env steps; "
+                      "aggregated separately.", ""]
+        for step, g in b.groupby("env_step", sort=True):
+            rows += _aggregate_group(g, budget, int(step), several, out, reps, seed, lines)
     if rows:
         agg = pd.DataFrame(rows)
         agg.to_csv(out / "aggregates.csv", index=False)
         shown = agg.assign(**{"value [95% CI]": [f"{v:.3f} [{lo:.3f}, {hi:.3f}]" for v, lo, hi in
                                                  zip(agg["value"], agg["ci_low"], agg["ci_high"])]})
         lines += [_md_table(shown[["budget", "method", "metric", "value [95% CI]", "runs", "tasks", "env_steps"]]), ""]
-    return lines if any_plot or rows else lines + [""]
+    return lines
+
+
+def _aggregate_group(g: pd.DataFrame, budget: str, step: int, several: bool, out: Path, reps: int, seed: int,
+                     lines: list[str]) -> list[dict]:
+    """Aggregates of one budget's final returns ``g``, all at env step ``step``: rows of ``aggregates.csv``;
+    appends its figure and sentence to ``lines``."""
+    where = f"Budget {budget}" + (f" at {step:,} env steps" if several else "")
+    seeds = g.groupby(["method", "task"])["seed"].nunique()
+    ok = [m for m in sorted(g["method"].unique()) if seeds[m].min() >= 2]
+    if not ok:
+        lines += [f"{where}: no method has >= 2 finished seeds on every task; no aggregates.", ""]
+        return []
+    few = sorted(set(g["method"]) - set(ok))
+    tasks = sorted(set.intersection(*(set(g.loc[g["method"] == m, "task"]) for m in ok)))
+    dropped = sorted(set(g.loc[g["method"].isin(ok), "task"]) - set(tasks))
+    sub = g[g["method"].isin(ok) & g["task"].isin(tasks)]
+    matrices = stats.score_matrix(sub, method_cols="method", score_col="normalized", drop_incomplete=True,
+                                  tasks=tasks)
+    points, intervals = stats.interval_estimates(matrices, reps=reps, seed=seed)
+    rows = [{"budget": budget, "method": m, "metric": metric, "value": points[m][k],
+             "ci_low": intervals[m][0, k], "ci_high": intervals[m][1, k], "runs": matrices[m].shape[0],
+             "tasks": len(tasks), "env_steps": step}
+            for m in matrices for k, metric in enumerate(stats.METRIC_NAMES)]
+    name = f"aggregates_{budget}_{step}" if several else f"aggregates_{budget}"
+    fig, _ = plots.aggregate_intervals(points, intervals, stats.METRIC_NAMES,
+                                       xlabel=f"normalised score, budget {budget} at {step:,} env steps")
+    fig.savefig(out / f"{name}.png", dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    lines += [f"Budget {budget}, {len(tasks)} task(s) ({', '.join(tasks)}) at {step:,} env steps"
+              + (f"; left out task(s) not run by every method: {', '.join(dropped)}" if dropped else "")
+              + (f"; left out with fewer than 2 finished seeds on a task: {', '.join(few)}" if few else "")
+              + ".", "", f"![aggregates {budget}]({name}.png)", ""]
+    return rows
 
 
 def _curves_section(df: pd.DataFrame, out: Path) -> list[str]:
@@ -199,6 +220,8 @@ def write_report(runs_dir, out_dir, reps: int = 2000, seed: int = 0) -> Path:
     ``reps``/``seed``: bootstrap replicates and seed of the aggregate intervals. Raises
     FileNotFoundError when ``runs_dir`` holds no run folder or no evaluation.
     """
+    if reps < 1:  # the bootstrap of no replicate has no interval
+        raise ValueError(f"--reps must be at least 1, got {reps}")
     root, out = Path(runs_dir), Path(out_dir)
     runs = results.list_runs(root)
     df = results.load_results(root)

@@ -385,4 +385,5 @@ steps = 400k env steps at frame skip 4; Table 1 prints no std). Columns
         rows.append(dict(common, source="here", mean=r.mean, std=r.std, env_step=int(r.env_step), seeds=r.seeds))
         rows.append(dict(common, source="paper", mean=float(p_mean), std=float(p_std), env_step=steps, seeds=np.nan))
     cols = ["task", "method", "source", "mean", "std", "env_step", "seeds", "benchmark", "agent", "variant", "budget"]
-    return pd.DataFrame(rows, columns=cols)
+    # A method whose runs end at two env steps has two rows of ours, but one paper number to match.
+    return pd.DataFrame(rows, columns=cols).drop_duplicates(ignore_index=True)

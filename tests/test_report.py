@@ -78,3 +78,23 @@ def test_cli_hooks(runs, tmp_path, capsys):
     assert args.command == "report" and args.runs == str(runs)
     assert report.main(args) == 0
     assert (tmp_path / "r" / "report.md").exists() and "report.md" in capsys.readouterr().out
+
+
+def test_aggregates_never_average_runs_at_different_env_steps(runs, tmp_path):
+    # A finished run of 10,000 env steps (run with --env-steps 10000) beside the 20,000 ones.
+    write_run(runs / "playvirtual-base/finger_spin/seed4", "playvirtual", "base", "finger_spin", 4,
+              [(0, 1.0), (10000, 900.0)], env_steps=10000)
+    text = report.write_report(runs, tmp_path / "r", reps=20, seed=0).read_text()
+    agg = pd.read_csv(tmp_path / "r" / "aggregates.csv")
+    assert set(agg["env_steps"].astype(str)) == {"20000"}  # the 10k run is in no aggregate
+    base = agg[(agg.method == "playvirtual+base")].set_index("metric")
+    assert base.loc["Mean", "runs"] == 3 and base.loc["Mean", "value"] == pytest.approx(0.2)
+    assert "Runs of budget small end at 10,000 and 20,000 env steps; aggregated separately." in text
+    assert "Budget small at 10,000 env steps: no method has >= 2 finished seeds on every task" in text
+
+
+@pytest.mark.parametrize("reps", [0, -5])
+def test_report_needs_at_least_one_bootstrap_replicate(runs, tmp_path, reps):
+    with pytest.raises(ValueError, match=f"--reps must be at least 1, got {reps}") as err:
+        report.write_report(runs, tmp_path / "r", reps=reps)
+    assert "\n" not in str(err.value) and not (tmp_path / "r").exists()
