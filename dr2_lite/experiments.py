@@ -10,19 +10,26 @@ import pandas as pd
 
 from .config import BUDGET_DEFAULTS, TrainConfig
 from .plots import learning_curves_by_task
-from .results import list_runs, load_runs, run_dirs, run_finished, run_wall_time
+from .results import (final_score_table, list_runs, load_runs, method_label, run_dirs, run_finished,
+                      run_wall_time)
 from .evaluate import random_policy_returns
 from .pretrained import export_policy, load_policy
 from .train import train
 
 
 def final_scores(evals: pd.DataFrame) -> pd.DataFrame:
-    """Final evaluation return per (agent, variant, task): mean and std over seeds, with the budget."""
-    last = evals.loc[evals.groupby(["agent", "variant", "task", "seed"])["env_step"].idxmax()]
-    table = last.groupby(["agent", "variant", "task", "budget"]).agg(
-        env_step=("env_step", "max"), seeds=("seed", "nunique"),
-        mean=("episode_return", "mean"), std=("episode_return", "std"))
-    return table.reset_index()
+    """Final evaluation return per (agent, variant, task, budget, env_step): mean and std over seeds
+    (:func:`dr2_lite.results.final_score_table`). Runs of one method that stopped at different env steps
+    are separate rows, never averaged; a note on stderr says so, since the table alone reads as two methods."""
+    table = final_score_table(evals)
+    for (agent, variant, task, budget), g in table.groupby(["agent", "variant", "task", "budget"], sort=True):
+        if len(g) > 1:
+            several = table["budget"].nunique() > 1
+            steps = [str(e) for e in g["env_step"]]
+            print(f"note: {method_label(agent, variant)} on {task}" + (f" (budget {budget})" if several else "")
+                  + f": runs end at {', '.join(steps[:-1])} and {steps[-1]} env steps; shown as separate rows, "
+                  "not averaged", file=sys.stderr)
+    return table
 
 
 RUN_FILES = ("config.json", "eval.csv", "train.csv", "status.json")

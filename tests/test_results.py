@@ -197,3 +197,17 @@ def test_collect_runs_leaves_out_a_run_whose_status_json_is_empty(tree, tmp_path
     assert sorted(p.relative_to(tmp_path / "copy").as_posix() for p in copied) == [
         "sac-base/cartpole_swingup/seed1", "sac-dr2/cartpole_swingup/seed1"]
     assert "seed2: not finished; not collected" in capsys.readouterr().err
+
+
+def test_final_scores_never_averages_runs_that_stopped_at_different_steps(tmp_path, capsys):
+    from dr2_lite.experiments import final_scores
+
+    write_run(tmp_path / "sac-base/cartpole_swingup/seed1", seed=1, returns=((0, 1.0), (16000, 100.0)))
+    write_run(tmp_path / "sac-base/cartpole_swingup/seed2", seed=2, returns=((0, 1.0), (40000, 300.0)))
+    write_run(tmp_path / "sac-dr2/cartpole_swingup/seed1", variant="dr2", returns=((0, 1.0), (40000, 50.0)))
+    table = final_scores(results.load_runs(tmp_path))
+    assert table[["variant", "env_step", "seeds", "mean"]].values.tolist() == [
+        ["base", 16000, 1, 100.0], ["base", 40000, 1, 300.0], ["dr2", 40000, 1, 50.0]]
+    assert capsys.readouterr().err.splitlines() == [
+        "note: sac+base on cartpole_swingup: runs end at 16000 and 40000 env steps; shown as separate rows, "
+        "not averaged"]
