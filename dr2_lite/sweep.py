@@ -26,8 +26,8 @@ The sweep folder ``runs/NAME`` holds::
     logs/<agent>-<variant>/<task>/seed<N>/  submitit's files of that run's local jobs
     logs/slurm/<array>_<index>/             submitit's files of Slurm array tasks (jobs.json maps them)
 
-Rerunning a sweep is idempotent: finished runs (``status.json``) are skipped, runs whose job still
-runs or queues are left alone, and every other run (never started, interrupted, failed) is submitted
+Rerunning a sweep is idempotent: finished runs (a ``status.json`` that says so) are skipped, runs whose
+job still runs or queues are left alone, and every other run (never started, interrupted, failed) is submitted
 again; the training loop resumes an interrupted run from its checkpoint. A failing run never stops
 the others. Slurm jobs are submitit ``Checkpointable``: a job that hits its time limit is requeued
 and resumes. The local executor keeps ``jobs x threads_per_job <= CPUs``: submitit's LocalExecutor
@@ -42,6 +42,7 @@ import dataclasses
 import fcntl
 import json
 import os
+import shutil
 import subprocess
 import time
 from pathlib import Path
@@ -53,6 +54,7 @@ from submitit.core.utils import JobPaths, pickle_load
 from . import __version__
 from .config import BUDGETS, TrainConfig, budget
 from .local_jobs import holding_ctrl_c, is_live_job, stop_jobs
+from .results import read_csv, run_finished, write_json_atomic
 
 # Test hook: the run whose key (``agent-variant/task/seedN``) equals this fails at start. Never set it otherwise.
 _FAIL_ENV = "DR2_TEST_SWEEP_FAIL_RUN"
@@ -71,13 +73,18 @@ def cpu_count() -> int:
 
 def parse_seeds(text: str) -> list[int]:
     """``"1-5"`` -> [1, 2, 3, 4, 5]; ``"1,3,7"``; ``"1-3,10"``."""
-    seeds = []
+    seeds, down = [], []
     try:
         for part in str(text).split(","):
             low, _, high = part.strip().partition("-")
-            seeds += range(int(low), int(high or low) + 1)
+            low, high = int(low), int(high or low)
+            down += [part.strip()] if high < low else []  # range() would drop it without a word
+            seeds += range(low, high + 1)
     except ValueError:
         seeds = []
+    if down:
+        raise ValueError(f"bad seeds {text!r}: {', '.join(map(repr, down))} counts down; "
+                         f"use e.g. 1-5, 1,3,7 or 1-3,10")
     if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
         raise ValueError(f"bad seeds {text!r}: use e.g. 1-5, 1,3,7 or 1-3,10 (non-negative, no repeats)")
     return seeds
@@ -119,8 +126,16 @@ def make_grid(agents, variants, tasks, seeds, budget_name: str, overrides: dict 
             if AGENTS[agent].kind != task_kind(task):
                 raise ValueError(f"agent {agent!r} is for {AGENTS[agent].kind} actions but task {task!r} has "
                                  f"{task_kind(task)} ones; sweep agents and tasks of one kind")
-            check_config(TrainConfig(agent=agent, task=task, budget=budget_name, **overrides))
+            for variant in grid["variants"]:
+                check_config(TrainConfig(agent=agent, task=task, variant=variant, budget=budget_name,
+                                         **run_overrides(overrides, variant)))
     return grid
+
+
+def run_overrides(overrides: dict, variant: str) -> dict:
+    """The sweep's overrides as one run of ``variant`` takes them: a base run has no DR2, so it gets
+    no ``dr2_args`` (``--dr2-set`` configures the DR2 variants only)."""
+    return {k: v for k, v in overrides.items() if not (variant == "base" and k == "dr2_args")}
 
 
 def run_key(agent: str, variant: str, task: str, seed: int) -> str:
@@ -132,7 +147,7 @@ def grid_runs(grid: dict, threads: int | None = None) -> dict[str, TrainConfig]:
     """Every run of the grid: key -> TrainConfig, in task, seed, agent, variant order, so that the runs
     compared with each other (the variants of one task and seed) are submitted, and finish, together."""
     return {run_key(a, v, t, s): TrainConfig(agent=a, variant=v, task=t, seed=s, budget=grid["budget"],
-                                             threads=threads, **grid["overrides"])
+                                             threads=threads, **run_overrides(grid["overrides"], v))
             for t in grid["tasks"] for s in grid["seeds"] for a in grid["agents"] for v in grid["variants"]}
 
 
@@ -155,13 +170,14 @@ class TrainJob(submitit.helpers.Checkpointable):
 
 
 def _read_json(path: Path, default):
-    return json.loads(path.read_text()) if path.exists() else default
-
-
-def _write_json(path: Path, data) -> None:
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(data, indent=2))
-    os.replace(tmp, path)
+    """``sweep.json``/``jobs.json``, or ``default`` if absent. Unlike a run's files these are never
+    guessed at: a corrupt one (edited by hand) would lose the sweep's grid or its job ids."""
+    if not path.exists():
+        return default
+    try:
+        return json.loads(path.read_text())
+    except ValueError as err:
+        raise ValueError(f"{path} is not valid JSON ({err}); restore it or move the sweep folder away") from None
 
 
 def _claim(out: Path, grid: dict, launch: dict) -> dict:
@@ -185,12 +201,13 @@ def _claim(out: Path, grid: dict, launch: dict) -> dict:
             _say(f"sweep {out}: adding {'; '.join(added)}")
         grid = {**grid, **grown}
     out.mkdir(parents=True, exist_ok=True)
-    _write_json(path, {"dr2_lite": __version__, **grid, **launch})
+    write_json_atomic(path, {"dr2_lite": __version__, **grid, **launch})
     return grid
 
 
 class _Lock:
-    """An flock on ``sweep.lock``: one sweep process per folder; the OS drops it if the process dies."""
+    """An flock on ``sweep.lock``: one sweep process per folder; the OS drops it if the process dies,
+    so a killed sweep's lock is simply taken. The file holds the holder's pid, for the refusal."""
 
     def __init__(self, out: Path):
         self.path = out / "sweep.lock"
@@ -200,9 +217,11 @@ class _Lock:
         try:
             fcntl.flock(self.file, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
+            self.file.seek(0)
+            holder = self.file.read().strip() or "unknown: it has not written it yet"
             self.file.close()
-            raise ValueError(f"another sweep process is working in {self.path.parent}; wait for it "
-                             f"(see `sweep-status {self.path.parent}`)") from None
+            raise ValueError(f"another sweep process (pid {holder}) is working in {self.path.parent}; wait "
+                             f"for it (see `sweep-status {self.path.parent}`)") from None
         self.file.truncate(0)
         self.file.write(str(os.getpid()))
         self.file.flush()
@@ -242,7 +261,7 @@ def _job_paths(out: Path, job: dict) -> JobPaths:
 
 def _state(out: Path, key: str, job: dict | None, queue: dict | None) -> tuple[str, str]:
     """``(state, detail)`` of one run from its folder and its latest submission."""
-    if (out / key / "status.json").exists():
+    if run_finished(out / key):
         return "done", ""
     if job is None:
         return "pending", "not submitted yet"
@@ -270,9 +289,10 @@ def _progress(run_dir: Path, cfg: TrainConfig) -> str:
     total = cfg.resolved().env_steps
     path = run_dir / "eval.csv"
     try:
-        done = int(pd.read_csv(path, usecols=["env_step"])["env_step"].max()) if path.exists() else 0
-    except (ValueError, KeyError, pd.errors.EmptyDataError):
-        done = 0
+        evals = read_csv(path) if path.exists() else pd.DataFrame()
+    except ValueError:  # a corrupt eval.csv: the status table still shows every other run; report names it
+        return f"?/{total}"
+    done = int(evals["env_step"].max()) if "env_step" in evals and evals["env_step"].notna().any() else 0
     return f"{done}/{total}"
 
 
@@ -341,7 +361,7 @@ def _local_submit(out: Path, key: str, cfg: TrainConfig, threads: int):
 
 def _record(out: Path, history: dict, key: str, job: dict) -> None:
     history.setdefault(key, []).append({**job, "submitted": time.strftime("%Y-%m-%d %H:%M:%S")})
-    _write_json(out / "jobs.json", history)
+    write_json_atomic(out / "jobs.json", history)
 
 
 def _say(text: str) -> None:
@@ -365,8 +385,15 @@ def sweep(out: str | Path, agents="sac", variants="base,dr2", tasks="cartpole_sw
         raise ValueError(f"unknown executor {executor!r}; valid executors: local, slurm")
     if threads_per_job < 1:
         raise ValueError(f"threads_per_job must be >= 1, got {threads_per_job}")
+    if executor == "slurm":  # before anything is written: a folder claimed for a sweep that cannot start
+        missing = [tool for tool in ("sbatch", "squeue", "srun") if shutil.which(tool) is None]  # submitit needs srun
+        if missing:
+            raise ValueError(f"--executor slurm needs Slurm's sbatch on PATH; none found here: "
+                             f"{', '.join(missing)} missing; use --executor local to run on this machine")
+    if jobs is not None and jobs < 1:  # 0 is no default: a sweep of no job slots would wait forever
+        raise ValueError(f"jobs must be >= 1, got {jobs}")
     cpus = cpu_count()
-    jobs = jobs or max(1, cpus // threads_per_job)
+    jobs = max(1, cpus // threads_per_job) if jobs is None else jobs
     if executor == "local" and jobs * threads_per_job > cpus:
         raise ValueError(f"{jobs} jobs x {threads_per_job} threads would oversubscribe this machine's {cpus} "
                          f"CPUs (which slows torch several-fold); use --jobs {max(1, cpus // threads_per_job)}")
@@ -374,22 +401,49 @@ def sweep(out: str | Path, agents="sac", variants="base,dr2", tasks="cartpole_sw
     launch = dict(executor=executor, jobs=jobs, threads_per_job=threads_per_job, slurm=slurm or {})
     out.mkdir(parents=True, exist_ok=True)
     with _Lock(out):
+        claimed = not (out / "sweep.json").exists()
         grid = _claim(out, grid, launch)
-        status = sweep_status(out)
-        state, tried = status["state"], status["attempts"] > 0
-        todo = list(status.loc[(state == "failed") | ((state == "pending") & ~tried), "run"])
-        busy = list(status.loc[state.isin(["running", "pending"]) & tried, "run"])  # a live or queued job
-        _say(f"sweep {out}: {len(status)} runs, {int((status['state'] == 'done').sum())} done, "
-             f"{len(busy)} still running or queued, {len(todo)} to submit ({executor})")
-        runs = grid_runs(grid, threads=threads_per_job)
-        if executor == "local":
-            _run_local(out, runs, todo, busy, jobs, threads_per_job, poll_s)
-        elif todo:
-            _submit_slurm(out, runs, todo, grid["budget"], threads_per_job, slurm or {})
+        try:
+            _launch(out, grid, executor, jobs, threads_per_job, slurm or {}, poll_s)
+        except BaseException:
+            if claimed and executor == "slurm" and not (out / "jobs.json").exists():  # none submitted
+                _unclaim(out)
+            raise
     if executor == "slurm" and wait:
         while sweep_status(out)["state"].isin(["running", "pending"]).any():
             time.sleep(max(poll_s, 2.0))
     return sweep_status(out)
+
+
+def _launch(out: Path, grid: dict, executor: str, jobs: int, threads_per_job: int, slurm: dict,
+            poll_s: float) -> None:
+    """Submit what the sweep in ``out`` still needs (the caller holds its lock)."""
+    status = sweep_status(out)
+    state, tried = status["state"], status["attempts"] > 0
+    todo = list(status.loc[(state == "failed") | ((state == "pending") & ~tried), "run"])
+    busy = list(status.loc[state.isin(["running", "pending"]) & tried, "run"])  # a live or queued job
+    _say(f"sweep {out}: {len(status)} runs, {int((status['state'] == 'done').sum())} done, "
+         f"{len(busy)} still running or queued, {len(todo)} to submit ({executor})")
+    runs = grid_runs(grid, threads=threads_per_job)
+    if executor == "local":
+        _run_local(out, runs, todo, busy, jobs, threads_per_job, poll_s)
+    elif todo:
+        _submit_slurm(out, runs, todo, grid["budget"], threads_per_job, slurm)
+
+
+def _unclaim(out: Path) -> None:
+    """Undo :func:`_claim` and a failed Slurm submission on a folder this call claimed: ``sweep.json``,
+    ``sweep.lock``, submitit's submission script and pickles, then empty folders under ``logs/`` and
+    ``out`` itself if then empty. Never a run folder or a log of a job that ran."""
+    staged = [*(out / "logs" / "slurm").glob(".submission_file_*.sh"), *(out / "logs" / "slurm").glob("*.pkl")]
+    for path in [out / "sweep.json", out / "sweep.lock", *staged]:
+        path.unlink(missing_ok=True)
+    logs = out / "logs"
+    for folder in sorted((p for p in [logs, *logs.rglob("*")] if p.is_dir()), key=lambda p: -len(p.parts)):
+        if not any(folder.iterdir()):
+            folder.rmdir()
+    if out.is_dir() and not any(out.iterdir()):
+        out.rmdir()
 
 
 def _run_local(out: Path, runs: dict, todo: list[str], busy: list[str], jobs: int, threads: int,
@@ -412,7 +466,7 @@ def _run_local(out: Path, runs: dict, todo: list[str], busy: list[str], jobs: in
                 if job.done():
                     del active[key]
                     n_done += 1
-                    ok = (out / key / "status.json").exists()
+                    ok = run_finished(out / key)
                     _say(f"  {'finished' if ok else 'FAILED  '} {key} in {time.time() - started:.0f} s "
                          f"[{n_done}/{len(todo)}]" + ("" if ok else f"; log: {job.paths.stderr}"))
             time.sleep(poll_s)

@@ -171,3 +171,43 @@ def test_eval_share_script_cuts_runs_where_all_have_reached(tmp_path, capsys):
     assert script.main([runs[0], "--upto", "2000", "--json", str(tmp_path / "s.json")]) == 0
     assert "evaluation 12 s = 15.8 %" in capsys.readouterr().out
     assert json.loads((tmp_path / "s.json").read_text())[0]["evaluations"] == 3
+
+
+def test_an_empty_eval_csv_is_no_evaluation_yet_and_a_corrupt_one_is_named(tree):
+    # A run stopped before its first row leaves a 0-byte eval.csv: every reader lists it as unfinished
+    # with no evaluation, and the others' results load as before.
+    empty = write_run(tree / "sac-base/cartpole_swingup/seed3", seed=3, finished=False)
+    (empty / "eval.csv").write_text("")
+    runs = results.list_runs(tree).set_index("seed")
+    assert len(runs) == 5 and runs.loc[3, "evals"] == 0 and not runs.loc[3, "finished"]
+    assert len(results.load_results(tree)) == 7 and len(results.load_runs(tree)) == 7
+    assert results.load_run(empty).empty
+    (empty / "eval.csv").write_text('agent,env_step\nsac,0\n"sac,1,2\n')  # an unclosed quote: corrupt
+    for reader in (results.list_runs, results.load_results, results.load_runs):
+        with pytest.raises(ValueError, match="seed3/eval.csv is not a readable CSV") as err:
+            reader(tree)
+        assert "\n" not in str(err.value)
+
+
+def test_collect_runs_leaves_out_a_run_whose_status_json_is_empty(tree, tmp_path, capsys):
+    from dr2_lite.experiments import collect_runs
+
+    (tree / "sac-base/cartpole_swingup/seed2/status.json").write_text("")  # torn by a crash: unfinished
+    copied = collect_runs(tree, tmp_path / "copy")
+    assert sorted(p.relative_to(tmp_path / "copy").as_posix() for p in copied) == [
+        "sac-base/cartpole_swingup/seed1", "sac-dr2/cartpole_swingup/seed1"]
+    assert "seed2: not finished; not collected" in capsys.readouterr().err
+
+
+def test_final_scores_never_averages_runs_that_stopped_at_different_steps(tmp_path, capsys):
+    from dr2_lite.experiments import final_scores
+
+    write_run(tmp_path / "sac-base/cartpole_swingup/seed1", seed=1, returns=((0, 1.0), (16000, 100.0)))
+    write_run(tmp_path / "sac-base/cartpole_swingup/seed2", seed=2, returns=((0, 1.0), (40000, 300.0)))
+    write_run(tmp_path / "sac-dr2/cartpole_swingup/seed1", variant="dr2", returns=((0, 1.0), (40000, 50.0)))
+    table = final_scores(results.load_runs(tmp_path))
+    assert table[["variant", "env_step", "seeds", "mean"]].values.tolist() == [
+        ["base", 16000, 1, 100.0], ["base", 40000, 1, 300.0], ["dr2", 40000, 1, 50.0]]
+    assert capsys.readouterr().err.splitlines() == [
+        "note: sac+base on cartpole_swingup: runs end at 16000 and 40000 env steps; shown as separate rows, "
+        "not averaged"]

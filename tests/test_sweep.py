@@ -33,6 +33,12 @@ def _processes_naming(path):
     return found
 
 
+def _sigint_as_in_a_terminal():
+    """preexec_fn of stand-in tasks: SIGINT at its default, as under a terminal. A suite started with
+    ``&`` from a script inherits SIGINT ignored, and the stand-in would then outlive Ctrl-C's signal."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _mtimes(root):
     return {p: p.stat().st_mtime_ns for p in sorted(root.rglob("*")) if p.is_file() and "logs" not in p.parts
             and p.name not in ("jobs.json", "sweep.json", "sweep.lock")}
@@ -154,8 +160,8 @@ def test_stopping_a_job_reaches_a_reparented_task_and_spares_its_neighbours(tmp_
     # Stand-ins for two runs' training tasks whose controllers are gone (the job's pid is dead): only the
     # process given exactly the stopped job's folder is stopped, not the one of seed10 beside seed1.
     folders = [tmp_path / "logs" / "sac-base" / "cartpole_swingup" / s for s in ("seed1", "seed10")]
-    tasks = [subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)", "submitit", str(f)])
-             for f in folders]
+    tasks = [subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)", "submitit", str(f)],
+                              preexec_fn=_sigint_as_in_a_terminal) for f in folders]
     try:
         deadline = time.time() + 10
         while not all(local_jobs.processes_of(f) for f in folders) and time.time() < deadline:
@@ -238,3 +244,131 @@ def test_runs_compared_with_each_other_are_submitted_together():
     assert keys[:4] == [sw.run_key(a, v, "cartpole_swingup", 1) for a in ("sac", "curl") for v in ("base", "dr2")]
     assert keys[4] == sw.run_key("sac", "base", "cartpole_swingup", 2)
     assert keys[8] == sw.run_key("sac", "base", "reacher_easy", 1)
+
+
+ONE = dict(agents="sac", variants="base", tasks="cartpole_swingup", seeds="1", budget_name="ci")
+ONE_KEY = sw.run_key("sac", "base", "cartpole_swingup", 1)
+
+
+class _EndedJob:
+    """A local job that has already ended without a result (its pid is no live process)."""
+    job_id, paths = "999999999", type("Paths", (), {"stderr": "job.err"})
+
+    def done(self):
+        return True
+
+
+def test_an_empty_status_json_is_an_unfinished_run(tmp_path, monkeypatch, capsys):
+    # A crash while status.json was written leaves it empty: the run is not done, so sweep-status says
+    # pending and the sweep submits it again (here to a stand-in job that ends at once, leaving it failed).
+    out = tmp_path / "s"
+    sw._claim(out, sw.make_grid(*ONE.values()), {})
+    (out / ONE_KEY).mkdir(parents=True)
+    (out / ONE_KEY / "status.json").write_text("")
+    assert sw.sweep_status(out)["state"].tolist() == ["pending"]
+    monkeypatch.setattr(sw, "_local_submit", lambda out, key, cfg, threads: (
+        _EndedJob(), {"executor": "local", "job_id": _EndedJob.job_id, "folder": f"logs/{key}"}))
+    status = sw.sweep(out, **ONE, jobs=1, poll_s=0.01)
+    assert f"FAILED   {ONE_KEY}" in capsys.readouterr().out
+    assert status["state"].tolist() == ["failed"] and status["attempts"].tolist() == [1]
+
+
+def test_a_corrupt_sweep_or_jobs_json_is_one_line_naming_it(tmp_path):
+    out = tmp_path / "s"
+    sw._claim(out, sw.make_grid(*ONE.values()), {})
+    (out / "jobs.json").write_text('{"sac-base')  # torn
+    for name in ("jobs.json", "sweep.json"):
+        with pytest.raises(ValueError, match=f"{name} is not valid JSON") as err:
+            sw.sweep_status(out)
+        assert "\n" not in str(err.value) and str(out) in str(err.value)
+        (out / "sweep.json").write_text("")
+    with pytest.raises(ValueError, match="sweep.json is not valid JSON"):
+        sw.sweep(out, **ONE, jobs=1)
+
+
+def test_a_descending_seed_range_is_an_error_naming_it():
+    with pytest.raises(ValueError, match="'5-4' counts down") as err:
+        sw.parse_seeds("1-2,5-4")
+    assert "\n" not in str(err.value)
+    assert sw.parse_seeds("1-2,4-5") == [1, 2, 4, 5] and sw.parse_seeds("3-3") == [3]
+
+
+@pytest.mark.parametrize("flag", ["--jobs", "--threads-per-job"])
+@pytest.mark.parametrize("value", ["0", "-1", "x"])
+def test_jobs_and_threads_per_job_must_be_positive(tmp_path, capsys, flag, value):
+    from dr2_lite import cli
+
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["sweep", "--out", str(tmp_path / "s"), flag, value])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exit_.value.code == 2 and f"{flag}: must be a positive integer, got {value!r}" in err[-1]
+    assert not (tmp_path / "s").exists()
+    if flag == "--jobs" and value != "x":
+        with pytest.raises(ValueError, match=f"jobs must be >= 1, got {value}"):
+            sw.sweep(tmp_path / "s", **ONE, jobs=int(value))
+        assert not (tmp_path / "s").exists()
+
+
+def test_slurm_without_sbatch_is_one_line_and_writes_nothing(tmp_path, monkeypatch):
+    out, bare = tmp_path / "s", tmp_path / "bin"
+    bare.mkdir()
+    cli = subprocess.run([sys.executable, "-m", "dr2_lite", "sweep", "--out", str(out), "--executor", "slurm",
+                          "--budget", "ci"], capture_output=True, text=True, timeout=300,
+                         env={**os.environ, "PATH": str(bare)})
+    assert cli.returncode == 1 and cli.stderr.count("\n") == 1, cli.stderr
+    assert cli.stderr.startswith("dr2_lite: error: --executor slurm needs Slurm's sbatch on PATH")
+    assert "use --executor local" in cli.stderr and not out.exists()
+    monkeypatch.setenv("PATH", str(bare))
+    with pytest.raises(ValueError, match="sbatch, squeue, srun missing"):
+        sw.sweep(out, **ONE, executor="slurm")
+    assert not out.exists()
+
+
+def test_a_failed_slurm_submission_removes_what_it_wrote(tmp_path, monkeypatch):
+    # sbatch that refuses the job (a bad partition, an account over its limit): the folder this call
+    # claimed is removed again; a folder that held a sweep before keeps its sweep.json.
+    bin_ = tmp_path / "bin"
+    bin_.mkdir()
+    for tool, body in (("sbatch", "echo 'sbatch: error: invalid partition specified' >&2; exit 1"),
+                       ("squeue", "exit 0"), ("srun", "exit 0")):
+        (bin_ / tool).write_text(f"#!/bin/sh\n{body}\n")
+        (bin_ / tool).chmod(0o755)
+    monkeypatch.setenv("PATH", f"{bin_}{os.pathsep}{os.environ['PATH']}")
+    out = tmp_path / "s"
+    with pytest.raises(Exception, match="invalid partition"):
+        sw.sweep(out, **ONE, executor="slurm", wait=False)
+    assert not out.exists()
+    sw._claim(out, sw.make_grid(*ONE.values()), {})
+    with pytest.raises(Exception, match="invalid partition"):
+        sw.sweep(out, **ONE, executor="slurm", wait=False)
+    assert (out / "sweep.json").is_file()
+
+
+def test_the_lock_names_its_holder_and_a_killed_holders_lock_is_taken_over(tmp_path):
+    out = tmp_path / "s"
+    out.mkdir()
+    hold = ("import sys, time; from pathlib import Path; from dr2_lite.sweep import _Lock; "
+            "lock = _Lock(Path(sys.argv[1])).__enter__(); print('locked', flush=True); time.sleep(60)")
+    holder = subprocess.Popen([sys.executable, "-c", hold, str(out)], stdout=subprocess.PIPE, text=True,
+                              env={**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])})
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        with pytest.raises(ValueError, match=rf"another sweep process \(pid {holder.pid}\) is working in {out}"):
+            with sw._Lock(out):
+                pass
+    finally:
+        holder.kill()  # SIGKILL: no cleanup runs, the OS drops the flock
+        holder.wait()
+    with sw._Lock(out):
+        assert (out / "sweep.lock").read_text() == str(os.getpid())
+
+
+def test_base_runs_get_no_dr2_args():
+    # --dr2-set configures DR2; a base run has none, and train refuses dr2_args on it.
+    grid = sw.make_grid("sac", "base,dr2", "cartpole_swingup", "1-2", "ci",
+                        {"dr2_args": {"meta_every": 4}, "env_steps": 400})
+    runs = sw.grid_runs(grid)
+    assert {k: (c.dr2_args, c.env_steps) for k, c in runs.items()} == {
+        sw.run_key("sac", v, "cartpole_swingup", s): ({"meta_every": 4} if v == "dr2" else {}, 400)
+        for s in (1, 2) for v in ("base", "dr2")}
+    assert grid["overrides"]["dr2_args"] == {"meta_every": 4}  # sweep.json keeps what was asked
