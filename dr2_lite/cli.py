@@ -11,6 +11,8 @@ import json
 import sys
 from pathlib import Path
 
+from .config import int_at_least
+
 STEP_NOTE = ("All step counts are ENVIRONMENT steps (simulator steps) = agent steps x action repeat, "
              "as DMC-100k counts them: cartpole_swingup (action repeat 8) at 100000 env steps is 12500 "
              "agent steps and updates.")
@@ -46,22 +48,7 @@ def _variant(args) -> str:
     return chosen[0] if chosen else "base"
 
 
-def _integer(text: str, low: int, what: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}") from None
-    if value < low:
-        raise argparse.ArgumentTypeError(f"must be {what}, got {value}")
-    return value
-
-
-def _positive(text: str) -> int:
-    return _integer(text, 1, "a positive integer")
-
-
-def _non_negative(text: str) -> int:
-    return _integer(text, 0, "a non-negative integer")
+_positive, _non_negative = int_at_least(1), int_at_least(0)
 
 
 def _os_error(err: OSError) -> str:

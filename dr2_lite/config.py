@@ -6,6 +6,7 @@ an agent step is ``action_repeat`` env steps.
 """
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import os
 import types
@@ -54,6 +55,24 @@ def eval_max_env_steps(cfg) -> int | None:
 
 class ConfigError(ValueError):
     """A configuration value that cannot work (bad budget, non-positive steps, ...)."""
+
+
+def int_at_least(low: int):
+    """An argparse ``type`` for whole numbers >= ``low`` (``--seed``: 0, ``--jobs``: 1), whose refusal
+    argparse prints in one line naming the flag."""
+    what = "a positive integer" if low == 1 else "a non-negative integer" if low == 0 else f"an integer >= {low}"
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}")
+        return value
+
+    parse.__name__ = what  # argparse names the type by it in some messages
+    return parse
 
 
 def budget(default: str = "small") -> str:

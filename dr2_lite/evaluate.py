@@ -26,12 +26,14 @@ def run_episode(agent, env, seed: int, deterministic: bool = True, max_agent_ste
 
 
 def evaluate(agent, env, episodes: int, seed: int = 0) -> np.ndarray:
-    """Returns of ``episodes`` evaluation episodes, shape ``(episodes,)``."""
+    """Returns of ``episodes`` evaluation episodes, shape ``(episodes,)``; the agent is given back in the
+    mode (train or eval) it came in."""
+    was_training = getattr(agent, "training", True)
     agent.eval()
     try:
         return np.array([run_episode(agent, env, seed=seed * 1000 + i) for i in range(episodes)])
     finally:
-        agent.train()
+        agent.train(was_training)
 
 
 class RandomPolicy:
@@ -46,7 +48,8 @@ class RandomPolicy:
     def eval(self):
         return self
 
-    train = eval
+    def train(self, mode: bool = True):
+        return self
 
 
 def random_policy_returns(task: str, episodes: int, seed: int = 0) -> np.ndarray:

@@ -21,13 +21,14 @@ class FolderBusy(ValueError):
 
 
 class FolderLock:
-    """``with FolderLock(folder / "run.lock", "training"):`` holds the folder for this process.
+    """``with FolderLock(folder / "run.lock", "training", "choose another --out"):`` holds the folder for
+    this process.
 
     Refuses (:class:`FolderBusy`) while another process holds it, in this process too (two notebook
-    kernels, or two ``train()`` calls on one folder), naming the holder's pid."""
+    kernels, or two ``train()`` calls on one folder), naming the holder's pid; ``hint`` ends the message."""
 
-    def __init__(self, path: str | Path, what: str = "working"):
-        self.path, self.what, self.file = Path(path), what, None
+    def __init__(self, path: str | Path, what: str = "", hint: str = "wait for it to end"):
+        self.path, self.what, self.hint, self.file = Path(path), what, hint, None
 
     def __enter__(self) -> FolderLock:
         self.file = open(self.path, "a+")
@@ -35,10 +36,11 @@ class FolderLock:
             fcntl.flock(self.file, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             self.file.seek(0)
-            holder = self.file.read().strip() or "unknown"
+            holder = self.file.read().strip() or "unknown: it has not written it yet"
             self.file.close()
-            raise FolderBusy(f"another process (pid {holder}) is {self.what} in {self.path.parent}; wait for it "
-                             f"to end, or choose another folder") from None
+            what = f"{self.what} " if self.what else ""
+            raise FolderBusy(f"another {what}process (pid {holder}) is working in {self.path.parent}; "
+                             f"{self.hint}") from None
         self.file.seek(0)
         self.file.truncate(0)
         self.file.write(str(os.getpid()))

@@ -39,7 +39,6 @@ folder waits for them.
 from __future__ import annotations
 
 import dataclasses
-import fcntl
 import json
 import os
 import shutil
@@ -54,6 +53,7 @@ from submitit.core.utils import JobPaths, pickle_load
 from . import __version__
 from .config import BUDGETS, TrainConfig, budget
 from .local_jobs import holding_ctrl_c, is_live_job, stop_jobs
+from .runfolder import FolderLock
 from .results import read_csv, run_finished, write_json_atomic
 
 # Test hook: the run whose key (``agent-variant/task/seedN``) equals this fails at start. Never set it otherwise.
@@ -205,31 +205,9 @@ def _claim(out: Path, grid: dict, launch: dict) -> dict:
     return grid
 
 
-class _Lock:
-    """An flock on ``sweep.lock``: one sweep process per folder; the OS drops it if the process dies,
-    so a killed sweep's lock is simply taken. The file holds the holder's pid, for the refusal."""
-
-    def __init__(self, out: Path):
-        self.path = out / "sweep.lock"
-
-    def __enter__(self):
-        self.file = open(self.path, "a+")
-        try:
-            fcntl.flock(self.file, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            self.file.seek(0)
-            holder = self.file.read().strip() or "unknown: it has not written it yet"
-            self.file.close()
-            raise ValueError(f"another sweep process (pid {holder}) is working in {self.path.parent}; wait "
-                             f"for it (see `sweep-status {self.path.parent}`)") from None
-        self.file.truncate(0)
-        self.file.write(str(os.getpid()))
-        self.file.flush()
-        return self
-
-    def __exit__(self, *exc):
-        fcntl.flock(self.file, fcntl.LOCK_UN)
-        self.file.close()
+def sweep_lock(out: Path) -> FolderLock:
+    """The lock on ``out/sweep.lock``: one sweep process per folder; a killed one's lock is simply taken."""
+    return FolderLock(out / "sweep.lock", "sweep", f"wait for it (see `sweep-status {out}`)")
 
 
 # ---------------------------------------------------------------------------------------- state
@@ -400,7 +378,7 @@ def sweep(out: str | Path, agents="sac", variants="base,dr2", tasks="cartpole_sw
     grid = make_grid(agents, variants, tasks, seeds, budget_name or budget(), overrides)
     launch = dict(executor=executor, jobs=jobs, threads_per_job=threads_per_job, slurm=slurm or {})
     out.mkdir(parents=True, exist_ok=True)
-    with _Lock(out):
+    with sweep_lock(out):
         claimed = not (out / "sweep.json").exists()
         grid = _claim(out, grid, launch)
         try:

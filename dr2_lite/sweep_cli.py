@@ -8,7 +8,9 @@ from pathlib import Path
 
 import pandas as pd
 
-from .config import BUDGETS, budget
+from .config import BUDGETS, budget, int_at_least
+
+_positive = int_at_least(1)  # --jobs, --threads-per-job
 from .sweep import SLURM_TIME_MIN, STATES, _read_json, _say, sweep, sweep_status
 
 
@@ -24,16 +26,6 @@ def _pairs(items: list[str] | None, flag: str) -> dict:
             out[key] = value
     return out
 
-
-def _positive_int(text: str) -> int:
-    """argparse type of counts that must be at least 1 (``--jobs``, ``--threads-per-job``)."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
-    return value
 
 
 def _time_min(text: str) -> int:
@@ -57,8 +49,8 @@ def add_parsers(subparsers) -> None:
     s.add_argument("--seeds", help="1-5, 1,3,7 or 1-3,10 (default: 1-3)")
     s.add_argument("--budget", choices=BUDGETS, help="default: $DR2_BUDGET, else small")
     s.add_argument("--executor", choices=("local", "slurm"), default="local")
-    s.add_argument("--jobs", type=_positive_int, help="local: runs at a time (default: CPUs // threads-per-job)")
-    s.add_argument("--threads-per-job", type=_positive_int, default=1, help="torch threads of each run (default 1)")
+    s.add_argument("--jobs", type=_positive, help="local: runs at a time (default: CPUs // threads-per-job)")
+    s.add_argument("--threads-per-job", type=_positive, default=1, help="torch threads of each run (default 1)")
     for flag in ("--env-steps", "--eval-every", "--eval-episodes", "--init-agent-steps", "--batch-size"):
         s.add_argument(flag, type=int, help="as for `train`, for every run")
     s.add_argument("--shadow-size", type=int, dest="render_shadow_size", help="as for `train`, for every run")

@@ -155,7 +155,7 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> Path:
         torch.manual_seed(cfg.seed)
         agent = make_agent(cfg.agent, env, cfg.variant, acfg, cfg.dr2_args)  # fails before the folder is touched
         out.mkdir(parents=True, exist_ok=True)
-        with FolderLock(out / "run.lock", "training"):
+        with FolderLock(out / "run.lock", "training", "wait for it to end, or choose another --out"):
             if _finished(out, record):  # again: another process may have finished it meanwhile
                 return out
             ckpt = checkpoint_dir(out)

@@ -347,19 +347,19 @@ def test_a_failed_slurm_submission_removes_what_it_wrote(tmp_path, monkeypatch):
 def test_the_lock_names_its_holder_and_a_killed_holders_lock_is_taken_over(tmp_path):
     out = tmp_path / "s"
     out.mkdir()
-    hold = ("import sys, time; from pathlib import Path; from dr2_lite.sweep import _Lock; "
-            "lock = _Lock(Path(sys.argv[1])).__enter__(); print('locked', flush=True); time.sleep(60)")
+    hold = ("import sys, time; from pathlib import Path; from dr2_lite.sweep import sweep_lock; "
+            "lock = sweep_lock(Path(sys.argv[1])).__enter__(); print('locked', flush=True); time.sleep(60)")
     holder = subprocess.Popen([sys.executable, "-c", hold, str(out)], stdout=subprocess.PIPE, text=True,
                               env={**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])})
     try:
         assert holder.stdout.readline().strip() == "locked"
         with pytest.raises(ValueError, match=rf"another sweep process \(pid {holder.pid}\) is working in {out}"):
-            with sw._Lock(out):
+            with sw.sweep_lock(out):
                 pass
     finally:
         holder.kill()  # SIGKILL: no cleanup runs, the OS drops the flock
         holder.wait()
-    with sw._Lock(out):
+    with sw.sweep_lock(out):
         assert (out / "sweep.lock").read_text() == str(os.getpid())
 
 
