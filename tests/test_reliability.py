@@ -67,11 +67,15 @@ def test_rows_without_their_checkpoint_are_refused_not_deleted(finished, tmp_pat
 
 
 def test_a_run_killed_before_its_first_checkpoint_starts_over(finished, tmp_path):
-    out = tmp_path / "early"
-    assert cli(*TRAIN, "--out", str(out), env={CRASH: "400"}, check=False).returncode == 3
+    # One episode (the first checkpoint comes at its end), killed half-way: its one row (the evaluation at
+    # step 0) is what a new start writes again, so the rerun starts over instead of refusing.
+    args, out = [*TRAIN, "--env-steps", "1000"], tmp_path / "early"
+    assert cli(*args, "--out", str(out), env={CRASH: "400"}, check=False).returncode == 3
     assert not (out / "checkpoint").exists() and len(pd.read_csv(out / "eval.csv")) == 1
-    cli(*TRAIN, "--out", str(out))  # its rows (evaluation at 0) are what a new start writes again
-    same_rows(out, finished)
+    cli(*args, "--out", str(out))
+    evals = pd.read_csv(out / "eval.csv").drop(columns=TIMING)
+    assert list(evals["env_step"]) == [0, 1000]
+    pd.testing.assert_frame_equal(evals.iloc[:1], pd.read_csv(finished / "eval.csv").drop(columns=TIMING).iloc[:1])
 
 
 def test_a_torn_status_json_resumes_from_the_final_checkpoint(finished, tmp_path):
@@ -139,6 +143,16 @@ def test_out_on_or_under_a_regular_file_is_one_line(tmp_path, below):
     path.write_text("not a folder")
     result = cli(*TRAIN, "--out", str(path / "run" if below else path), check=False)
     one_line_error(result, "is a file, not a folder", str(path))
+    assert path.read_text() == "not a folder"
+
+
+@pytest.mark.parametrize("command", ["sweep", "report"])
+def test_sweep_and_report_out_under_a_regular_file_is_one_line(finished, tmp_path, command):
+    path = tmp_path / "a_file"
+    path.write_text("not a folder")
+    args = (["sweep", "--budget", "ci", "--out", str(path / "s")] if command == "sweep"
+            else ["report", str(finished), "--reps", "10", "--out", str(path / "report")])
+    one_line_error(cli(*args, check=False), "is a file, not a folder", str(path))
     assert path.read_text() == "not a folder"
 
 
