@@ -76,8 +76,8 @@ def redundancy_stats(z) -> dict:
 
 @contextmanager
 def _keeping_mode(agent):
-    """Give the agent back in the mode it came in: ``evaluate`` and ``agent.eval()`` switch it, and a
-    DER agent left in eval mode trains on with its noisy nets off."""
+    """Give the agent back in the mode it came in (as ``evaluate`` does): a DER agent left in eval mode
+    trains on with its noisy nets off."""
     training = getattr(agent, "training", None)
     try:
         yield
@@ -138,15 +138,12 @@ def masked_evaluation(agent, env, ratios=(0.0, 0.1, 0.2, 0.3, 0.5), masks_per_ra
     dim = agent.cfg.feature_dim
     rows = []
     try:
-        with _keeping_mode(agent):  # evaluate() leaves the agent in train mode
-            for ratio in ratios:
-                masks = random_masks(dim, ratio, 1 if ratio == 0 else masks_per_ratio,
-                                     seed=seed + int(ratio * 1000))
-                for i, mask in enumerate(masks):
-                    agent.test_mask = torch.from_numpy(mask)
-                    ret = float(evaluate(agent, env, episodes, seed=seed).mean())
-                    rows.append({"ratio": ratio, "mask": i, "dims_zeroed": int((mask == 0).sum()),
-                                 "episode_return": ret})
+        for ratio in ratios:  # evaluate() gives the agent back in the mode it came in
+            masks = random_masks(dim, ratio, 1 if ratio == 0 else masks_per_ratio, seed=seed + int(ratio * 1000))
+            for i, mask in enumerate(masks):
+                agent.test_mask = torch.from_numpy(mask)
+                ret = float(evaluate(agent, env, episodes, seed=seed).mean())
+                rows.append({"ratio": ratio, "mask": i, "dims_zeroed": int((mask == 0).sum()), "episode_return": ret})
     finally:
         agent.test_mask = None
     df = pd.DataFrame(rows)

@@ -22,9 +22,9 @@ def final_scores(evals: pd.DataFrame) -> pd.DataFrame:
     (:func:`dr2_lite.results.final_score_table`). Runs of one method that stopped at different env steps
     are separate rows, never averaged; a note on stderr says so, since the table alone reads as two methods."""
     table = final_score_table(evals)
+    several = table["budget"].nunique() > 1
     for (agent, variant, task, budget), g in table.groupby(["agent", "variant", "task", "budget"], sort=True):
         if len(g) > 1:
-            several = table["budget"].nunique() > 1
             steps = [str(e) for e in g["env_step"]]
             print(f"note: {method_label(agent, variant)} on {task}" + (f" (budget {budget})" if several else "")
                   + f": runs end at {', '.join(steps[:-1])} and {steps[-1]} env steps; shown as separate rows, "
