@@ -63,11 +63,14 @@ def intensity(x: torch.Tensor, scale: float = 0.05) -> torch.Tensor:
     return x * (1.0 + scale * noise)
 
 
-AUGMENTATIONS = ("shift", "crop")  # names accepted by augment()
+AUGMENTATIONS = ("shift", "crop", "none")  # names accepted by augment()
 
 
 def augment(x: torch.Tensor, kind: str, out_size: int = 84) -> torch.Tensor:
-    """Apply the named training augmentation (``shift`` or ``crop``) to a uint8 batch."""
+    """Apply the named training augmentation (``shift`` or ``crop``) to a uint8 batch; ``none`` gives
+    ``x`` back (the confounder lab's state vectors)."""
+    if kind == "none":
+        return x
     if kind == "shift":
         return random_shift(center_crop(x, out_size))
     if kind == "crop":

@@ -14,6 +14,7 @@ import typing
 from dataclasses import dataclass, field
 
 from .atari import ATARI_GAMES
+from .lab import is_lab_task
 
 BUDGETS = ("ci", "small", "full")
 
@@ -43,9 +44,23 @@ BUDGET_DEFAULTS_ATARI = {
 ATARI_EVAL_MAX_ENV_STEPS = {"ci": 2000, "small": 108_000, "full": 108_000}
 
 
+# The confounder lab (``lab.py``: DMC tasks from state vectors, no rendering). ``small`` is sized so that
+# the base clearly learns cartpole_swingup on the training distribution within a few minutes on one
+# core (measured: docs/performance.md), with 250 random agent steps first instead of 1000 (state-based
+# SAC needs no long warm-up of pixel statistics); ``full`` is DMC's pixel protocol length.
+BUDGET_DEFAULTS_LAB = {
+    "ci": BUDGET_DEFAULTS["ci"],
+    "small": dict(env_steps=24_000, eval_every=4000, eval_episodes=5, init_agent_steps=250, batch_size=128),
+    "full": dict(env_steps=100_000, eval_every=5000, eval_episodes=10, init_agent_steps=1000, batch_size=None),
+}
+
+
 def budget_defaults(task: str, budget_name: str) -> dict:
-    """The budget's defaults for a task: :data:`BUDGET_DEFAULTS_ATARI` for Atari games, else DMC's."""
-    return (BUDGET_DEFAULTS_ATARI if task in ATARI_GAMES else BUDGET_DEFAULTS)[budget_name]
+    """The budget's defaults for a task: :data:`BUDGET_DEFAULTS_ATARI` for Atari games,
+    :data:`BUDGET_DEFAULTS_LAB` for the confounder lab's state tasks, else DMC's."""
+    if task in ATARI_GAMES:
+        return BUDGET_DEFAULTS_ATARI[budget_name]
+    return (BUDGET_DEFAULTS_LAB if is_lab_task(task) else BUDGET_DEFAULTS)[budget_name]
 
 
 def eval_max_env_steps(cfg) -> int | None:

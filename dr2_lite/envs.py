@@ -15,6 +15,7 @@ import numpy as np
 
 from . import gl
 from .atari import ATARI_GAMES, FRAME_SKIP, AtariEnv
+from .lab import FORMS, StateEnv, is_lab_task, parse_lab_task
 
 # name -> (domain, task, action repeat). Action repeats of PlaNet / CURL / PlayVirtual
 # (PlayVirtual DMControl/src/configs/<task>.yaml line 7; PLASTIC dmc/train_pixels.py:71-78).
@@ -36,7 +37,10 @@ class UnknownTaskError(ValueError):
 
 
 def check_task(name: str) -> tuple[str, str, int]:
-    """``(domain, task, action_repeat)`` of a task name, or a clear error listing the valid names."""
+    """``(domain, task, action_repeat)`` of a DMC task name (a lab task's: its DMC task's), or a clear
+    error listing the valid names."""
+    if is_lab_task(name):
+        return TASKS[parse_lab_task(name).base]
     if name not in TASKS:
         raise UnknownTaskError(f"unknown DMC task {name!r}; valid tasks: {', '.join(TASKS)}")
     return TASKS[name]
@@ -136,18 +140,21 @@ def make_env(task: str, seed: int = 0, mode: str = "train", eval_max_env_steps: 
     """Build the environment for a task name: a DMC task of :data:`TASKS` or an Atari game of
     :data:`ATARI_GAMES` (``dr2_lite/atari.py``).
 
-    ``mode`` (``train``/``eval``) and ``eval_max_env_steps`` (a cap on evaluation episodes, in env
-    steps = frames; None: the protocol's 108k) matter for Atari games only: DMC's training and
-    evaluation episodes are the same, so it ignores both.
+    ``mode`` (``train``/``eval``) matters for Atari games (life loss, reward clipping) and lab tasks
+    (``<dmc task>-states+...``, ``dr2_lite/lab.py``: their spurious dimensions flip in evaluation);
+    DMC's pixel tasks ignore it. ``eval_max_env_steps`` (a cap on evaluation episodes, in env steps =
+    frames; None: the protocol's 108k) matters for Atari only.
     """
     if task in ATARI_GAMES:
         cap = {}
         if mode == "eval" and eval_max_env_steps is not None:
             cap = {"max_agent_steps": max(1, eval_max_env_steps // FRAME_SKIP)}
         return AtariEnv(task, seed=seed, mode=mode, **cap, image_size=kwargs.get("image_size", 84))
+    if is_lab_task(task):
+        return StateEnv(task, seed=seed, mode=mode, action_repeat=kwargs.get("action_repeat"))
     if task not in TASKS:
         raise UnknownTaskError(f"unknown DMC task or Atari game {task!r}; valid DMC tasks: {', '.join(TASKS)}; "
-                               f"valid Atari games: {', '.join(ATARI_GAMES)}")
+                               f"valid Atari games: {', '.join(ATARI_GAMES)}; confounder-lab tasks: {FORMS}")
     return DMCEnv(task, seed=seed, **kwargs)
 
 

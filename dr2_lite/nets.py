@@ -1,4 +1,5 @@
-"""Networks shared by the agents: pixel ``Encoder``, tanh-Gaussian ``Actor``, twin-Q ``Critic``, ``mlp``.
+"""Networks shared by the agents: pixel ``Encoder``, the lab's ``StateEncoder``, tanh-Gaussian ``Actor``,
+twin-Q ``Critic``, ``mlp``.
 
 Architecture of the CURL / SAC-AE line (CURL ``encoder.py`` and ``curl_sac.py``): four 3x3 convs with
 strides 2,1,1,1, a linear trunk to a 50-d feature, LayerNorm (and tanh, as in DrQ); MLPs of 1024;
@@ -78,6 +79,53 @@ class Encoder(nn.Module):
 
     def forward_head(self, conv: torch.Tensor) -> torch.Tensor:
         h = self.norm(self.trunk(conv))
+        return torch.tanh(h) if self.tanh else h
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.forward_head(self.forward_conv(obs))
+
+
+STATE_ENCODERS = ("mlp", "dimwise")
+
+
+class StateEncoder(nn.Module):
+    """State vectors ``(B, D)`` -> representation ``h`` for the confounder lab (``dr2_lite/lab.py``).
+
+    - ``mlp``: Linear(D, hidden) - ReLU - Linear(hidden, feature_dim) - LayerNorm (- tanh): the conv
+      encoder's trunk and head with an MLP in place of the convs; the mask weighs mixed latent dimensions.
+    - ``dimwise``: ``h_i = a_i x_i + b_i`` (``feature_dim = D``): no mixing, so DR2's mask weighs the
+      observation dimensions themselves and can be read against which of them are confounders.
+
+    It has the conv encoder's interface: :meth:`forward_conv` (here: the float input; nothing that
+    DR2's ``meta_scope='head'`` trial step leaves out) and :meth:`forward_head`.
+    """
+
+    def __init__(self, obs_dim: int, feature_dim: int = 50, hidden: int = 256, kind: str = "mlp",
+                 tanh: bool = True):
+        super().__init__()
+        if kind not in STATE_ENCODERS:
+            raise ValueError(f"state_encoder must be one of {', '.join(STATE_ENCODERS)}, got {kind!r}")
+        self.kind, self.tanh, self.conv_dim = kind, tanh, obs_dim
+        if kind == "mlp":
+            self.trunk = nn.Sequential(nn.Linear(obs_dim, hidden), nn.ReLU(inplace=True),
+                                       nn.Linear(hidden, feature_dim))
+            self.norm = nn.LayerNorm(feature_dim)
+            self.feature_dim = feature_dim
+            self.apply(weight_init)
+        else:
+            self.scale = nn.Parameter(torch.ones(obs_dim))
+            self.shift = nn.Parameter(torch.zeros(obs_dim))
+            self.feature_dim = obs_dim
+
+    bf16 = False  # no convs to run in bf16
+
+    def forward_conv(self, obs: torch.Tensor) -> torch.Tensor:
+        return obs.float()
+
+    def forward_head(self, x: torch.Tensor) -> torch.Tensor:
+        if self.kind == "dimwise":
+            return x * self.scale + self.shift
+        h = self.norm(self.trunk(x))
         return torch.tanh(h) if self.tanh else h
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:

@@ -1,4 +1,4 @@
-"""Replay buffer of uint8 frames that stores every frame once.
+"""Replay buffer of frames (uint8 pixels, or float32 state vectors) that stores every frame once.
 
 A stacked observation ``o_t = (f_{t-k+1}, ..., f_t)`` and its successor share ``k - 1`` frames, so
 storing stacks (and again as next-observations) costs ``2k`` times the memory. Here each *slot* holds
@@ -27,15 +27,16 @@ class ReplayBuffer:
         action_shape: ``(A,)`` for continuous actions, ``()`` for discrete ones.
         frame_stack: frames per observation ``k``.
         action_dtype: ``np.float32`` (continuous) or ``np.int64`` (discrete).
+        frame_dtype: ``np.uint8`` (pixels) or ``np.float32`` (state vectors of the confounder lab).
         seed: seed of the sampling generator (its state is saved with the buffer).
     """
 
     def __init__(self, capacity: int, frame_shape: tuple[int, ...], action_shape: tuple[int, ...] = (),
-                 frame_stack: int = 3, action_dtype=np.float32, seed: int = 0):
+                 frame_stack: int = 3, action_dtype=np.float32, seed: int = 0, frame_dtype=np.uint8):
         if capacity < 2:
             raise ValueError(f"replay capacity must be >= 2, got {capacity}")
         self.capacity, self.frame_stack = capacity, frame_stack
-        self.frames = np.zeros((capacity, *frame_shape), np.uint8)
+        self.frames = np.zeros((capacity, *frame_shape), frame_dtype)
         self.actions = np.zeros((capacity, *action_shape), action_dtype)
         self.rewards = np.zeros(capacity, np.float32)
         self.terminal = np.zeros(capacity, bool)      # transition leaving slot g ends in a true terminal
@@ -178,7 +179,8 @@ class ReplayBuffer:
         """Restore a buffer written by :meth:`save` into this (same-shaped) buffer."""
         with np.load(path, allow_pickle=False) as data:
             n = len(data["frames"])
-            if n > self.capacity or data["frames"].shape[1:] != self.frames.shape[1:]:
+            if (n > self.capacity or data["frames"].shape[1:] != self.frames.shape[1:]
+                    or data["frames"].dtype != self.frames.dtype):
                 raise ValueError(f"replay file {path} does not match this buffer's shape")
             for k in self._ARRAYS:
                 getattr(self, k)[:n] = data[k]

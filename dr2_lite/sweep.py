@@ -99,6 +99,17 @@ def _names(value, valid, what: str) -> list[str]:
     return list(dict.fromkeys(names))
 
 
+def _task_names(value, valid) -> list[str]:
+    """:func:`_names` for tasks, where a confounder-lab task (``<dmc task>-states+...``) is checked by its parser."""
+    from .lab import is_lab_task, parse_lab_task
+
+    names = [n.strip() for n in value.split(",")] if isinstance(value, str) else list(value)
+    for name in names:
+        if is_lab_task(name):
+            parse_lab_task(name)
+    return _names(names, valid + [n for n in names if is_lab_task(n)], "task")
+
+
 def make_grid(agents, variants, tasks, seeds, budget_name: str, overrides: dict | None = None) -> dict:
     """Check the grid (names, seeds, budget, TrainConfig overrides) and return it as ``sweep.json`` holds it."""
     from .agents import AGENTS
@@ -118,7 +129,7 @@ def make_grid(agents, variants, tasks, seeds, budget_name: str, overrides: dict 
     if unknown:
         raise ValueError(f"unknown TrainConfig override(s) {', '.join(unknown)}; valid: {', '.join(fields)}")
     grid = dict(agents=_names(agents, AGENTS, "agent"), variants=_names(variants, VARIANTS, "variant"),
-                tasks=_names(tasks, list(TASKS) + list(ATARI_GAMES), "task"),
+                tasks=_task_names(tasks, list(TASKS) + list(ATARI_GAMES)),
                 seeds=parse_seeds(seeds) if isinstance(seeds, str) else parse_seeds(",".join(map(str, seeds))),
                 budget=budget_name, overrides=overrides)
     for agent in grid["agents"]:  # bad pairs and overrides fail here, not in every job

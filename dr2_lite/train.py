@@ -1,8 +1,8 @@
 """The one training loop, for every agent and task. ``python -m dr2_lite train`` and notebooks call :func:`train`.
 
 A run folder holds ``config.json`` (the run's TrainConfig, the resolved agent and DR2 configs, and the
-code and machine that wrote it), ``train.csv``, ``eval.csv``, ``checkpoint/``, ``run.lock`` and, once
-done, ``status.json``. Rerunning the same command resumes from the last checkpoint (taken at the first
+code and machine that wrote it), ``train.csv``, ``eval.csv``, ``mask.csv`` (DR2's mask weights at every
+evaluation, with a mask), ``checkpoint/``, ``run.lock`` and, once done, ``status.json``. Rerunning the same command resumes from the last checkpoint (taken at the first
 episode end after each evaluation) and gives exactly the rows an uninterrupted run would; a finished
 run is not redone. Refused, with the folder left as it was: a folder holding a different run (or the
 same run under other agent/DR2 defaults), a folder another process is training in, and a folder whose
@@ -27,6 +27,7 @@ from .agents import agent_config, agent_spec, make_agent
 from .checkpoint import checkpoint_dir, load_checkpoint, save_checkpoint
 from .config import ConfigError, TrainConfig, eval_max_env_steps, typed_overrides
 from .envs import FrameStack, make_env
+from .lab import is_lab_task
 from .evaluate import evaluate
 from .perf import tune_allocator
 from .plugin import DR2Config
@@ -80,11 +81,19 @@ def _differences(theirs: dict, mine: dict, prefix: str = "") -> list[str]:
     return [prefix + k for k in sorted(set(theirs) | set(mine)) if theirs.get(k) != mine.get(k)]
 
 
+def _block_defaults(record: dict) -> dict:
+    """Every field's default of the record's agent config and of DR2's config: a field added to either
+    after a run folder was written is taken to have had its default there."""
+    return json.loads(json.dumps({"agent_config": dataclasses.asdict(agent_spec(record["config"]["agent"]).config()),
+                                  "dr2_config": dataclasses.asdict(DR2Config())}))
+
+
 def check_same_run(out: Path, record: dict) -> None:
     """Refuse (:class:`RunConflict`) when ``out/config.json`` describes another run than ``record``
     (:func:`run_record`): another TrainConfig, or the same one under other agent or DR2 settings (a default
     changed since the folder was written). A ``config.json`` written before the resolved configs were
-    recorded is compared on its TrainConfig alone."""
+    recorded is compared on its TrainConfig alone; a field added to a config since is compared only when
+    this run sets it to something other than its default."""
     path = out / "config.json"
     try:
         theirs = json.loads(path.read_text())
@@ -92,9 +101,16 @@ def check_same_run(out: Path, record: dict) -> None:
     except (ValueError, KeyError, TypeError, AttributeError) as err:
         raise RunConflict(f"{path} is not a dr2_lite run config ({type(err).__name__}: {err}); "
                           f"choose another --out") from err
+    defaults = _block_defaults(record)
     for block in ("agent_config", "dr2_config"):
         if block in theirs and theirs[block] != record[block]:
-            diff += _differences(theirs[block] or {}, record[block] or {}, f"{block}.") or [block]
+            mine = record[block]
+            if theirs[block] is not None and mine is not None:  # fields added since, at their defaults
+                mine = {k: v for k, v in mine.items() if k in theirs[block] or v != defaults[block].get(k, v)}
+            sub = _differences(theirs[block] or {}, mine or {}, f"{block}.")
+            if not sub and (theirs[block] is None) != (mine is None):  # DR2 on one side only
+                sub = [block]
+            diff += sub
     if diff:
         raise RunConflict(f"{out} holds a different run (differs in: {', '.join(diff)}); "
                           f"choose another --out, or move that folder away")
@@ -151,6 +167,8 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> Path:
     env = make_env(cfg.task, seed=cfg.seed, image_size=acfg.render_size, mode="train",
                    shadow_size=cfg.render_shadow_size)
     eval_env = make_eval_env(cfg, acfg.render_size)
+    # A lab task's evaluation episodes flip its spurious dimensions; this env scores the training distribution.
+    train_dist_env = make_eval_env(cfg, acfg.render_size, mode="train") if is_lab_task(cfg.task) else None
     try:
         torch.manual_seed(cfg.seed)
         agent = make_agent(cfg.agent, env, cfg.variant, acfg, cfg.dr2_args)  # fails before the folder is touched
@@ -164,22 +182,35 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> Path:
                 raise RunConflict(reason)
             if not (out / "config.json").exists():
                 write_json_atomic(out / "config.json", record)
-            _train(cfg, out, env, eval_env, agent, ckpt, progress)
+            _train(cfg, out, env, eval_env, agent, ckpt, progress, train_dist_env)
     finally:
-        env.close()
-        eval_env.close()
+        for e in (env, eval_env, train_dist_env):
+            if e is not None:
+                e.close()
     return out
 
 
-def _train(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None, progress: bool) -> None:
-    """The loop itself, in a folder this process holds (:func:`train`), from checkpoint ``ckpt`` if not None."""
+def _mask_row(agent) -> dict:
+    """DR2's mask weights, one column per representation dimension (``mask.csv``); empty without a mask."""
+    dr2 = getattr(agent, "dr2", None)
+    if dr2 is None or dr2.mask is None:
+        return {}
+    return {f"w{i}": float(w) for i, w in enumerate(dr2.mask.weights().detach())}
+
+
+def _train(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None, progress: bool,
+           train_dist_env=None) -> None:
+    """The loop itself, in a folder this process holds (:func:`train`), from checkpoint ``ckpt`` if not None.
+    ``train_dist_env``: a second evaluation env on the training distribution (lab tasks), scored in
+    ``eval.csv``'s ``train_dist_return``."""
     repeat = env.action_repeat
     total_agent_steps = math.ceil(cfg.env_steps / repeat)
     transitions = min(cfg.replay_size, total_agent_steps)
     replay = ReplayBuffer(transitions + transitions // 50 + 2, env.frame_shape, env.action_shape,
-                          env.frame_stack, np.float32 if env.kind == "continuous" else np.int64, seed=cfg.seed)
+                          env.frame_stack, np.float32 if env.kind == "continuous" else np.int64, seed=cfg.seed,
+                          frame_dtype=getattr(env, "frame_dtype", np.uint8))
     rng = np.random.default_rng(cfg.seed + 1)  # uniform exploration actions
-    train_log, eval_log = CsvLog(out / "train.csv"), CsvLog(out / "eval.csv")
+    train_log, eval_log, mask_log = CsvLog(out / "train.csv"), CsvLog(out / "eval.csv"), CsvLog(out / "mask.csv")
     ident = dict(agent=cfg.agent, variant=cfg.variant, task=cfg.task, seed=cfg.seed)
 
     state = dict(agent_step=0, episode=0, next_eval=0, next_checkpoint=cfg.eval_every)
@@ -188,16 +219,23 @@ def _train(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None,
         rng.bit_generator.state = state.pop("rng")
         env.set_state(state.pop("env"))
     resumed_at = state["agent_step"] * repeat
-    train_log.truncate(resumed_at if ckpt else -1)
-    eval_log.truncate(resumed_at if ckpt else -1)
+    for log in (train_log, eval_log, mask_log):
+        log.truncate(resumed_at if ckpt else -1)
     crash_at = int(os.environ.get(_CRASH_ENV, "0")) or None
 
     def run_eval(env_step: int) -> None:
         t0 = time.time()
-        returns = evaluate(agent, eval_env, cfg.eval_episodes, seed=cfg.seed * 100_000 + env_step)
+        seed = cfg.seed * 100_000 + env_step
+        returns = evaluate(agent, eval_env, cfg.eval_episodes, seed=seed)
+        extra = {}
+        if train_dist_env is not None:
+            extra["train_dist_return"] = float(evaluate(agent, train_dist_env, cfg.eval_episodes, seed=seed).mean())
         eval_log.append({**ident, "env_step": env_step, "episode_return": float(returns.mean()),
                          "return_std": float(returns.std()), "eval_episodes": cfg.eval_episodes,
-                         "budget": cfg.budget, "eval_s": round(time.time() - t0, 2)})
+                         "budget": cfg.budget, "eval_s": round(time.time() - t0, 2), **extra})
+        weights = _mask_row(agent)
+        if weights:
+            mask_log.append({**ident, "env_step": env_step, **weights})
         bar.set_postfix_str(f"eval {returns.mean():.1f}", refresh=False)
 
     bar = tqdm(total=total_agent_steps * repeat, initial=resumed_at, unit=" env step", disable=not progress,

@@ -9,6 +9,8 @@ from .curl import CURLAgent, CURLConfig
 from .der import DERAgent, DERConfig
 from .playvirtual import PlayVirtualAgent, PlayVirtualConfig
 from .playvirtual_atari import PlayVirtualAtariAgent, PlayVirtualAtariConfig, PlayVirtualAtariCPUConfig
+from ..lab import is_lab_task
+from .sac import STATE_OVERRIDES as SAC_STATE_OVERRIDES
 from .sac import TASK_OVERRIDES as SAC_TASK_OVERRIDES
 from .sac import SACAgent, SACConfig
 
@@ -21,12 +23,15 @@ class AgentSpec:
     """``continuous`` (DMC) or ``discrete`` (Atari)."""
     description: str
     task_overrides: dict
+    state_overrides: dict | None = None
+    """Config changes for the confounder lab's state tasks (``dr2_lite/lab.py``); None: pixels only."""
 
 
 AGENTS = {
     "sac": AgentSpec(SACAgent, SACConfig, "continuous",
-                     "pixel SAC with random-shift augmentation (RAD/DrQ recipe, CURL hyper-parameters)",
-                     SAC_TASK_OVERRIDES),
+                     "pixel SAC with random-shift augmentation (RAD/DrQ recipe, CURL hyper-parameters); "
+                     "from states with a state encoder on the confounder lab's tasks",
+                     SAC_TASK_OVERRIDES, SAC_STATE_OVERRIDES),
     "curl": AgentSpec(CURLAgent, CURLConfig, "continuous",
                       "CURL: SAC + contrastive InfoNCE between two random crops (momentum key encoder)",
                       SAC_TASK_OVERRIDES),
@@ -64,9 +69,17 @@ def agent_spec(name: str) -> AgentSpec:
 
 
 def agent_config(name: str, task: str, agent_args: dict | None = None, batch_size: int | None = None):
-    """The agent's config for a task: paper defaults, per-task overrides, then the user's overrides."""
+    """The agent's config for a task: paper defaults, per-task overrides (the state overrides on a
+    confounder-lab task), then the user's overrides."""
     spec = agent_spec(name)
-    cfg = apply_overrides(spec.config(), spec.task_overrides.get(task, {}))
+    if is_lab_task(task):
+        if spec.state_overrides is None:
+            states = ", ".join(n for n, s in AGENTS.items() if s.state_overrides is not None)
+            raise UnknownAgentError(f"agent {name!r} learns from pixels only; the confounder lab's state task "
+                                    f"{task!r} takes: {states}")
+        cfg = apply_overrides(spec.config(), spec.state_overrides)
+    else:
+        cfg = apply_overrides(spec.config(), spec.task_overrides.get(task, {}))
     if batch_size is not None:
         cfg = apply_overrides(cfg, {"batch_size": batch_size})
     return apply_overrides(cfg, agent_args or {})

@@ -29,7 +29,7 @@ from torch import nn
 from torch.func import functional_call
 
 from ..augment import augment, center_crop
-from ..nets import Actor, Critic, Encoder, soft_update
+from ..nets import Actor, Critic, Encoder, StateEncoder, soft_update
 from ..plugin import DR2, DR2Config
 
 
@@ -58,11 +58,16 @@ class SACConfig:
     tanh_feature: bool = True
     """LayerNorm + tanh feature (DrQ); CURL/PlayVirtual stop at LayerNorm."""
     augmentation: str = "shift"
-    """``shift`` (DrQ/RAD, 84 px renders) or ``crop`` (CURL, 100 px renders cropped to 84)."""
+    """``shift`` (DrQ/RAD, 84 px renders), ``crop`` (CURL, 100 px renders cropped to 84) or ``none``
+    (the confounder lab's state vectors: DR2's two views then differ only by online vs target networks)."""
     n_step: int = 1
     """n-step TD targets (1 in CURL/PlayVirtual; DrQ-v2 uses 3)."""
     bf16_convs: bool = False
     """Run the encoder convs in bf16 autocast: faster on CPUs with AMX, different numerics (see docs)."""
+    state_encoder: str = "mlp"
+    """Confounder-lab tasks (state vectors) only: ``mlp`` or ``dimwise`` (``nets.StateEncoder``)."""
+    state_hidden_dim: int = 256
+    """Confounder-lab tasks only: hidden width of the ``mlp`` state encoder."""
 
     @property
     def render_size(self) -> int:
@@ -70,6 +75,9 @@ class SACConfig:
 
 
 TASK_OVERRIDES = {"cheetah_run": {"lr": 2e-4}}  # PlayVirtual configs/cheetah_run.yaml:21,26,34
+STATE_OVERRIDES = {"hidden_dim": 256, "augmentation": "none"}
+"""What the confounder lab's state tasks change (``agents.agent_config``): 1024-wide MLPs are sized for
+pixels and cost 16x the compute; shifting or cropping a state vector means nothing."""
 
 
 @contextmanager
@@ -111,15 +119,20 @@ class SACAgent(nn.Module):
         super().__init__()
         self.cfg = cfg
         action_dim = int(np.prod(action_shape))
-        self.encoder = Encoder((obs_shape[0], 84, 84), cfg.feature_dim, cfg.num_filters, tanh=cfg.tanh_feature)
-        self.critic = Critic(cfg.feature_dim, action_dim, cfg.hidden_dim)
-        self.actor = Actor(cfg.feature_dim, action_dim, cfg.hidden_dim)
+        if len(obs_shape) == 1:  # a state vector (the confounder lab)
+            self.encoder = StateEncoder(obs_shape[0], cfg.feature_dim, cfg.state_hidden_dim, cfg.state_encoder,
+                                        tanh=cfg.tanh_feature)
+        else:
+            self.encoder = Encoder((obs_shape[0], 84, 84), cfg.feature_dim, cfg.num_filters, tanh=cfg.tanh_feature)
+        feature_dim = self.encoder.feature_dim
+        self.critic = Critic(feature_dim, action_dim, cfg.hidden_dim)
+        self.actor = Actor(feature_dim, action_dim, cfg.hidden_dim)
         self.encoder.bf16 = cfg.bf16_convs
         self.target_encoder = copy.deepcopy(self.encoder).requires_grad_(False)
         self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
         self.log_alpha = nn.Parameter(torch.tensor(float(np.log(cfg.init_temperature))))
         self.target_entropy = -float(action_dim)
-        self.dr2 = DR2(cfg.feature_dim, dr2) if dr2 is not None else None
+        self.dr2 = DR2(feature_dim, dr2) if dr2 is not None else None
         self.encoder_q = EncoderQ(self.encoder, self.critic)
         self.build_auxiliary(action_dim)
 
@@ -165,8 +178,9 @@ class SACAgent(nn.Module):
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
-        """Action in ``[-1, 1]^A`` for one stacked uint8 observation ``(k*C, H, W)``."""
-        x = center_crop(torch.from_numpy(obs)[None], 84)
+        """Action in ``[-1, 1]^A`` for one stacked uint8 observation ``(k*C, H, W)`` (or a state vector)."""
+        x = torch.from_numpy(obs)[None]
+        x = center_crop(x, 84) if x.ndim == 4 else x
         action, _ = self.actor(self.policy_features(x), deterministic=deterministic)
         return action[0].numpy()
 

@@ -1,0 +1,126 @@
+"""The confounder lab: task names, the confounder dimensions' behaviour, the state agent, a real CLI run."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from dr2_lite.agents import UnknownAgentError, agent_config, make_agent
+from dr2_lite.envs import check_task, make_env, task_kind
+from dr2_lite.lab import NOISE_STD, UnknownLabTaskError, parse_lab_task
+from dr2_lite.replay import ReplayBuffer
+
+TASK = "cartpole_swingup-states+noise3+spurious5"
+
+
+def _episode(env, seed=0, steps=60):
+    rng = np.random.default_rng(seed)
+    obs = [env.reset()]
+    for _ in range(steps):
+        obs.append(env.step(env.random_action(rng)).frame)
+    return np.array(obs)
+
+
+def test_names_parse_and_bad_names_list_the_valid_forms():
+    lab = parse_lab_task(TASK)
+    assert (lab.base, lab.noise, lab.spurious) == ("cartpole_swingup", 3, 5)
+    assert lab.name == TASK and lab.oracle == "cartpole_swingup-states"
+    assert parse_lab_task("cartpole_swingup-states+noise0").name == "cartpole_swingup-states"
+    assert check_task(TASK) == check_task("cartpole_swingup") and task_kind(TASK) == "continuous"
+    for bad, why in [("cartpole_swingup-states+noise-2", "negative count"),
+                     ("cartpole_swingup-states+blur4", "unknown confounder 'blur4'"),
+                     ("cartpole_swingup-states+noise2+noise3", "given twice"),
+                     ("pong-states", "must be one of"), ("cartpole_swingup-statesx", "'x' after")]:
+        with pytest.raises(UnknownLabTaskError, match=why) as err:
+            make_env(bad)
+        assert "valid forms:" in str(err.value) and "\n" not in str(err.value)
+
+
+def test_layout_shapes_and_seeding():
+    env = make_env(TASK, seed=3)
+    assert env.frame_shape == (5 + 3 + 5,) and env.frame_stack == 1
+    assert list(env.kinds()) == ["state"] * 5 + ["noise"] * 3 + ["spurious"] * 5
+    assert env.layout[8] == "spurious:position0" and env.layout[12] == "spurious:velocity1"
+    a, b = _episode(env), _episode(make_env(TASK, seed=3))
+    assert a.dtype == np.float32 and np.array_equal(a, b)
+    assert not np.array_equal(a, _episode(make_env(TASK, seed=4)))
+
+
+def test_spurious_dims_track_their_state_in_training_and_flip_in_evaluation():
+    train, evaluation = _episode(make_env(TASK, seed=1), steps=120), _episode(make_env(TASK, seed=1, mode="eval"), steps=120)
+    for obs, sign in ((train, 1.0), (evaluation, -1.0)):
+        for j in range(5):
+            tracked, spurious = obs[:, j], obs[:, 8 + j]
+            if tracked.std() > 0.05:
+                assert sign * np.corrcoef(tracked, spurious)[0, 1] > 0.9
+            assert np.abs(spurious - sign * tracked).mean() < 0.2
+    noise = train[:, 5:8]
+    assert abs(noise.std() - NOISE_STD) < 0.2
+    assert max(abs(np.corrcoef(noise[:, i], train[:, j])[0, 1]) for i in range(3) for j in range(5)) < 0.4
+    assert np.array_equal(train[:, :5], evaluation[:, :5])  # same physics: only the confounders differ
+
+
+def test_env_state_round_trip_continues_identically():
+    env = make_env(TASK, seed=2)
+    _episode(env, steps=20)
+    saved = json.loads(json.dumps(env.get_state()))
+    first = _episode(env, seed=5, steps=10)
+    env.set_state(saved)
+    assert np.array_equal(first, _episode(env, seed=5, steps=10))
+
+
+@pytest.mark.parametrize("encoder", ["mlp", "dimwise"])
+def test_sac_learns_from_states_with_dr2_on_either_encoder(encoder):
+    env = make_env(TASK, seed=0)
+    cfg = agent_config("sac", TASK, {"state_encoder": encoder, "hidden_dim": 32}, batch_size=16)
+    assert cfg.augmentation == "none"
+    torch.manual_seed(0)
+    agent = make_agent("sac", env, "dr2", cfg)
+    width = 13 if encoder == "dimwise" else cfg.feature_dim
+    assert agent.dr2.mask.weights().shape == (width,)
+    replay = ReplayBuffer(200, env.frame_shape, env.action_shape, 1, np.float32, frame_dtype=np.float32)
+    rng = np.random.default_rng(0)
+    replay.start_episode(env.reset())
+    for _ in range(60):
+        replay.add(env.random_action(rng), 1.0, env.step(env.random_action(rng)).frame)
+    before = agent.dr2.mask.weights().clone()
+    logs = [agent.update(replay) for _ in range(4)]
+    assert all(np.isfinite(v) for log in logs for v in log.values())
+    assert not torch.equal(before, agent.dr2.mask.weights())
+    assert agent.act(env.reset()).shape == env.action_shape
+
+
+def test_pixel_only_agents_refuse_lab_tasks():
+    with pytest.raises(UnknownAgentError, match="pixels only.*takes: sac"):
+        agent_config("curl", TASK)
+
+
+def _cli(*args, env=None):
+    return subprocess.run([sys.executable, "-m", "dr2_lite", *args], capture_output=True, text=True,
+                          env={**os.environ, **(env or {})}, timeout=600)
+
+
+def test_a_tiny_lab_run_through_the_cli_logs_both_distributions_and_the_mask(tmp_path):
+    """At ``ci``, a DR2 lab run killed mid-way and resumed gives the rows of an uninterrupted one."""
+    args = ["train", "--agent", "sac", "--dr2", "--task", TASK, "--budget", "ci", "--seed", "1", "--threads", "1",
+            "--no-progress", "--set", "hidden_dim=32"]
+    whole, cut = tmp_path / "whole", tmp_path / "cut"
+    assert _cli(*args, "--out", str(whole)).returncode == 0
+    killed = _cli(*args, "--out", str(cut), env={"DR2_TEST_CRASH_AT_ENV_STEP": "1500"})
+    assert killed.returncode == 3 and not (cut / "status.json").exists()
+    resumed = _cli(*args, "--out", str(cut))
+    assert resumed.returncode == 0, resumed.stderr
+    import pandas as pd
+
+    for name in ("eval.csv", "mask.csv"):
+        a, b = pd.read_csv(whole / name), pd.read_csv(cut / name)
+        pd.testing.assert_frame_equal(a.drop(columns=["eval_s"], errors="ignore"),
+                                      b.drop(columns=["eval_s"], errors="ignore"))
+    evals = pd.read_csv(whole / "eval.csv")
+    assert list(evals.env_step) == [0, 1000, 2000] and evals.train_dist_return.notna().all()
+    mask = pd.read_csv(whole / "mask.csv")
+    assert [c for c in mask.columns if c.startswith("w")] == [f"w{i}" for i in range(50)]
+    assert json.loads((whole / "config.json").read_text())["agent_config"]["augmentation"] == "none"
