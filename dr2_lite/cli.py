@@ -117,6 +117,13 @@ def build_parser() -> argparse.ArgumentParser:
     from .sweep_cli import add_parsers as add_sweep_parsers
     add_sweep_parsers(sub)
 
+    lab = sub.add_parser("lab-report", help="the confounder lab's tables, figures and reading from run trees "
+                                            "(returns on both distributions, mask and probe per observation kind)")
+    lab.add_argument("runs", nargs="+", help="run folders or trees of them (e.g. the confounded and oracle sweeps)")
+    lab.add_argument("--out", required=True, help="output folder")
+    lab.add_argument("--reps", type=_positive, default=2000, help="bootstrap replicates")
+    lab.add_argument("--seed", type=_non_negative, default=0, help="bootstrap seed")
+
     m = sub.add_parser("summarize", help="collect run folders: eval_all.csv, final_scores.csv, learning_curve.png")
     m.add_argument("runs", help="folder holding run folders (any depth)")
     m.add_argument("--out", default=None, help="where to write (default: the runs folder)")
@@ -164,6 +171,7 @@ def cmd_agents(_args) -> int:
 def cmd_tasks(_args) -> int:
     from .atari import ATARI_GAMES, FRAME_SKIP
     from .envs import TASKS
+    from .lab import CONFOUNDER_KINDS, FORMS
 
     print("DMC (continuous actions; env steps = agent steps x action repeat):")
     for name, (_domain, _task, repeat) in TASKS.items():
@@ -172,6 +180,9 @@ def cmd_tasks(_args) -> int:
           f"100k agent steps = {100_000 * FRAME_SKIP} env steps; episodes capped at 108k frames):")
     for i in range(0, len(ATARI_GAMES), 6):
         print("  " + "  ".join(f"{g:<15}" for g in ATARI_GAMES[i:i + 6]).rstrip())
+    print(f"\nConfounder lab (DMC from state vectors, agent sac; dr2_lite/lab.py): {FORMS}")
+    for kind, text in CONFOUNDER_KINDS.items():
+        print(f"  {kind:<9} {text}")
     return 0
 
 
@@ -194,6 +205,14 @@ def cmd_summarize(args) -> int:
         runs = out / "runs"
     summarize(runs, out, title=args.title, random_episodes=args.random_episodes)
     print(f"wrote {out}/eval_all.csv, final_scores.csv, wall_time.csv, random_policy.csv, learning_curve.png")
+    return 0
+
+
+def cmd_lab_report(args) -> int:
+    from .lab_analysis import lab_report
+
+    lab_report(args.runs, args.out, reps=args.reps, seed=args.seed)
+    print(f"wrote {args.out}/final_returns.csv, iqm.csv and the lab figures")
     return 0
 
 
@@ -228,7 +247,7 @@ def main(argv=None) -> int:
 
     handlers = {"train": cmd_train, "agents": cmd_agents, "tasks": cmd_tasks, "demo": cmd_demo,
                 "summarize": cmd_summarize, "bench": cmd_bench,
-                "report": cmd_report}
+                "report": cmd_report, "lab-report": cmd_lab_report}
     from .sweep_cli import main_status, main_sweep
     handlers.update({"sweep": main_sweep, "sweep-status": main_status})
     try:

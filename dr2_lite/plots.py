@@ -268,3 +268,55 @@ def grad_cam_grid(frames, maps: dict):
         ax.grid(False)
     fig.tight_layout()
     return fig, axes
+
+
+# ---- the confounder lab (lab.py, lab_analysis.py) ----
+
+def lab_returns(evals: pd.DataFrame):
+    """Two panels: return on the training distribution (``train_dist_return``) and on the shifted
+    evaluation distribution (``episode_return``) against env steps, a curve per ``method``."""
+    fig, axes = _panels(2, 5.0, 3.8)
+    for ax, (column, title) in zip(axes, (("train_dist_return", "training distribution"),
+                                          ("episode_return", "shifted evaluation (spurious dims inverted)"))):
+        learning_curves(evals.assign(episode_return=evals[column]).drop(columns="task"), hue="method", ax=ax,
+                        title=title)
+    axes[1].get_legend().remove()
+    top = max(ax.get_ylim()[1] for ax in axes)
+    for ax in axes:  # one scale, so that the drop from training to evaluation reads at a glance
+        ax.set_ylim(min(0.0, *(a.get_ylim()[0] for a in axes)), top)
+    fig.tight_layout()
+    return fig, axes
+
+
+def lab_kind_bars(df: pd.DataFrame, value: str, ylabel: str, ax=None):
+    """A bar per (method, observation kind) of ``value`` (mean over dims and seeds, seed range as error bars)."""
+    _theme()
+    fig, ax = (ax.figure, ax) if ax is not None else plt.subplots(figsize=(6, 3.6))
+    per_seed = df.groupby(["method", "kind", "seed"], as_index=False)[value].mean()
+    sns.barplot(per_seed, x="method", y=value, hue="kind", ax=ax, errorbar=("pi", 100),
+                hue_order=[k for k in ("state", "noise", "spurious") if k in set(df["kind"])])
+    ax.set_ylabel(ylabel)
+    ax.set_xlabel("")
+    fig.tight_layout()
+    return fig, ax
+
+
+def lab_figures(evals: pd.DataFrame, tables: dict) -> dict:
+    """The lab report's figures: ``lab_returns``, and where the tables have them ``lab_mask`` (mask weight
+    per kind: over training for a dimwise mask, else the final effective weight) and ``lab_probe``."""
+    figs = {"lab_returns": lab_returns(evals)[0]}
+    if "mask_by_kind" in tables:
+        _theme()
+        fig, ax = plt.subplots(figsize=(6, 3.6))
+        sns.lineplot(tables["mask_by_kind"], x="env_step", y="weight", hue="kind", style="method", ax=ax,
+                     errorbar=("pi", 100), marker="o")
+        ax.set_ylabel("mask weight (mean over dims)")
+        ax.set_xlabel("environment steps")
+        figs["lab_mask"] = fig
+    elif "input_gain" in tables:
+        masked = tables["input_gain"][tables["input_gain"]["method"].isin(["dr2", "dr2_no_rr"])]
+        if len(masked):
+            figs["lab_mask"] = lab_kind_bars(masked, "effective_weight", "mask's effective weight")[0]
+    if "probe" in tables:
+        figs["lab_probe"] = lab_kind_bars(tables["probe"], "r2_h", "linear-probe R² from h")[0]
+    return figs

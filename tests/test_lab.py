@@ -124,3 +124,71 @@ def test_a_tiny_lab_run_through_the_cli_logs_both_distributions_and_the_mask(tmp
     mask = pd.read_csv(whole / "mask.csv")
     assert [c for c in mask.columns if c.startswith("w")] == [f"w{i}" for i in range(50)]
     assert json.loads((whole / "config.json").read_text())["agent_config"]["augmentation"] == "none"
+
+
+def _dimwise_dr2(task=TASK):
+    env = make_env(task, seed=0)
+    cfg = agent_config("sac", task, {"state_encoder": "dimwise", "hidden_dim": 16})
+    torch.manual_seed(0)
+    return make_agent("sac", env, "dr2", cfg), env
+
+
+def test_input_gain_of_a_dimwise_mask_is_the_mask_itself():
+    from dr2_lite.lab_analysis import input_gain
+
+    agent, env = _dimwise_dr2()
+    with torch.no_grad():
+        agent.dr2.mask.logits.copy_(torch.linspace(-2, 2, 13))
+    obs = _episode(env, steps=30)
+    gain = input_gain(agent, obs)
+    assert np.allclose(gain["effective_weight"], agent.dr2.mask.weights().detach().numpy(), atol=1e-5)
+    base = make_agent("sac", env, "base", agent_config("sac", TASK, {"hidden_dim": 16}))
+    assert np.allclose(input_gain(base, obs)["effective_weight"], 1.0)
+
+
+def test_probe_sees_what_the_encoder_keeps_and_not_what_it_drops():
+    from dr2_lite.lab_analysis import confounder_probe
+
+    agent, env = _dimwise_dr2()
+    with torch.no_grad():  # an encoder that passes the state and blocks every planted dimension
+        agent.encoder.scale.copy_(torch.tensor([1.0] * 5 + [0.0] * 8))
+    obs = np.concatenate([_episode(env, seed=s, steps=60) for s in range(4)])
+    probe = confounder_probe(agent, obs, env.kinds())
+    by_kind = probe.groupby("kind")["r2_h"].mean()
+    assert by_kind["state"] > 0.99 and by_kind["noise"] < 0.05 and by_kind["spurious"] < 0.1
+
+
+def test_mask_by_kind_reads_a_dimwise_mask_csv_and_refuses_a_latent_one(tmp_path):
+    from dr2_lite.lab_analysis import mask_by_kind
+
+    kinds = make_env(TASK).kinds()
+    rows = {"env_step": [0, 1000], **{f"w{i}": [0.5, 0.9 if kinds[i] == "state" else 0.1] for i in range(13)}}
+    import pandas as pd
+
+    pd.DataFrame(rows).to_csv(tmp_path / "mask.csv", index=False)
+    table = mask_by_kind(tmp_path / "mask.csv", kinds).set_index(["env_step", "kind"])["weight"]
+    assert table[(1000, "state")] == pytest.approx(0.9) and table[(1000, "noise")] == pytest.approx(0.1)
+    pd.DataFrame({"env_step": [0], **{f"w{i}": [0.5] for i in range(50)}}).to_csv(tmp_path / "mask.csv", index=False)
+    with pytest.raises(ValueError, match="input_gain"):
+        mask_by_kind(tmp_path / "mask.csv", kinds)
+
+
+def test_final_returns_and_intervals_name_the_oracle_and_order_the_distributions(tmp_path):
+    import pandas as pd
+
+    from dr2_lite.lab_analysis import final_returns, lab_intervals, reading
+
+    for variant, task, shift in (("base", TASK, 200.0), ("dr2", TASK, 300.0), ("base", "cartpole_swingup-states", 800.0)):
+        for seed in (1, 2, 3):
+            run = tmp_path / f"sac-{variant}" / task / f"seed{seed}"
+            run.mkdir(parents=True)
+            pd.DataFrame({"agent": "sac", "variant": variant, "task": task, "seed": seed, "env_step": [0, 4000],
+                          "episode_return": [0.0, shift + seed], "train_dist_return": [0.0, 800.0 + seed],
+                          "budget": "small"}).to_csv(run / "eval.csv", index=False)
+    final = final_returns(tmp_path)
+    assert set(final["method"]) == {"base", "dr2", "oracle"} and (final["env_step"] == 4000).all()
+    iqm = lab_intervals(final, reps=200).set_index(["method", "distribution"])
+    assert iqm.loc[("oracle", "shifted evaluation"), "iqm"] == pytest.approx(802.0)
+    assert iqm.loc[("base", "shifted evaluation"), "low"] <= 202.0 <= iqm.loc[("base", "shifted evaluation"), "high"]
+    text = reading({"iqm": iqm.reset_index(), "final": final})
+    assert "DR2 vs base on the shifted distribution: +100" in text and "cost the base 600" in text

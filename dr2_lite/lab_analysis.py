@@ -1,0 +1,264 @@
+"""Reading the confounder lab (``lab.py``): where a trained agent's mask, representation and return stand
+with respect to dimensions whose nature we know.
+
+- :func:`final_returns`: each run's final return on the training distribution and on the shifted
+  evaluation one (spurious dimensions inverted), one row per run; :func:`lab_intervals` turns them
+  into rliable IQM point estimates with stratified-bootstrap 95% intervals (``stats.py``).
+- :func:`mask_by_kind`: DR2's mask weights over training, averaged over the observation dimensions of
+  each kind (``state``, ``noise``, ``spurious``) where the mask sits on them (``state_encoder='dimwise'``).
+- :func:`input_gain`: for any state encoder, how strongly each *observation* dimension moves the
+  representation the critic and actor read, with and without the mask: the mask's effective weight on
+  an observation dimension is the ratio (for ``dimwise`` it is exactly that dimension's weight).
+- :func:`confounder_probe`: how much of each observation dimension a linear read-out of ``h`` recovers
+  (held-out R^2), with the confounder columns shuffled across samples so that they are independent of
+  the state: a probe-based reading in the spirit of the "denoising factor" of arXiv 2506.00563.
+- :func:`load_run_agent`: a run's full agent (critic and projector too) from its checkpoint.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+
+from .agents import agent_config, make_agent
+from .analysis import correlation_matrix
+from .config import TrainConfig
+from .envs import make_env
+from .lab import is_lab_task
+from .results import load_runs
+from .stats import interval_estimates, score_matrix
+
+
+def method_name(variant: str, task: str) -> str:
+    """``oracle`` for the base on a task without confounders, else the variant."""
+    from .lab import parse_lab_task
+
+    lab = parse_lab_task(task)
+    return "oracle" if lab.noise == lab.spurious == 0 and variant == "base" else variant
+
+
+def final_returns(*roots) -> pd.DataFrame:
+    """One row per finished-or-not run under ``roots`` at its last evaluation: ``method`` (see
+    :func:`method_name`), ``seed``, ``env_step``, ``eval_return`` (shifted evaluation distribution) and
+    ``train_return`` (training distribution)."""
+    evals = pd.concat([load_runs(r) for r in roots], ignore_index=True)
+    evals = evals[evals["task"].map(is_lab_task)]
+    last = evals.sort_values("env_step").groupby(["variant", "task", "seed"], as_index=False).tail(1)
+    return pd.DataFrame({"method": [method_name(v, t) for v, t in zip(last["variant"], last["task"])],
+                         "task": last["task"].to_numpy(), "seed": last["seed"].to_numpy(),
+                         "env_step": last["env_step"].to_numpy(), "eval_return": last["episode_return"].to_numpy(),
+                         "train_return": last["train_dist_return"].to_numpy()}).sort_values(["method", "seed"])
+
+
+def lab_intervals(final: pd.DataFrame, reps: int = 2000, seed: int = 0) -> pd.DataFrame:
+    """IQM of return / 1000 per method on each distribution, with 95% stratified-bootstrap intervals
+    (rliable's definitions, ``stats.interval_estimates``), as a table: method, distribution, runs,
+    iqm, low, high (in return units, x1000 undone)."""
+    rows = []
+    for column, dist in (("train_return", "training"), ("eval_return", "shifted evaluation")):
+        df = final.assign(score=final[column] / 1000.0, one_task="lab")
+        matrices = score_matrix(df, method_cols="method", score_col="score", task_col="one_task")
+        points, intervals = interval_estimates(matrices, reps=reps, seed=seed)
+        for method, m in matrices.items():
+            iqm, (low, high) = points[method][0], intervals[method][:, 0]
+            rows.append({"method": method, "distribution": dist, "runs": m.shape[0],
+                         "iqm": 1000 * iqm, "low": 1000 * low, "high": 1000 * high})
+    return pd.DataFrame(rows)
+
+
+def load_run_agent(run_dir: str | Path):
+    """The agent of run ``run_dir`` as its last checkpoint left it (every module, critic and DR2
+    projector included), in eval mode, with ``.train_config`` and the run's evaluation env ``.env``."""
+    run_dir = Path(run_dir)
+    path = run_dir / "checkpoint" / "agent.pt"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} not found: the run has no checkpoint (rerun its train command)")
+    cfg = TrainConfig.from_dict(json.loads((run_dir / "config.json").read_text())["config"])
+    env = make_env(cfg.task, seed=cfg.seed, mode="eval")
+    agent = make_agent(cfg.agent, env, cfg.variant, agent_config(cfg.agent, cfg.task, cfg.agent_args, cfg.batch_size),
+                       cfg.dr2_args)
+    agent.load_state_dict(torch.load(path, map_location="cpu", weights_only=True)["agent"])
+    agent.train_config, agent.env = cfg, env
+    return agent.eval()
+
+
+def replay_observations(run_dir: str | Path, n: int = 2000, seed: int = 0) -> np.ndarray:
+    """``n`` observations drawn from a run's saved replay buffer (its training distribution)."""
+    with np.load(Path(run_dir) / "checkpoint" / "replay.npz", allow_pickle=False) as data:
+        frames = data["frames"]
+    rng = np.random.default_rng(seed)
+    return frames[rng.choice(len(frames), size=min(n, len(frames)), replace=False)].astype(np.float32)
+
+
+def mask_by_kind(mask_csv: str | Path, kinds) -> pd.DataFrame:
+    """Mean mask weight per observation-dimension kind at every evaluation, from a run's ``mask.csv``,
+    when the mask has one weight per observation dimension (``dimwise`` state encoder): columns
+    ``env_step``, ``kind``, ``weight``. Raises ValueError when the widths differ (an ``mlp`` encoder:
+    use :func:`input_gain`)."""
+    df = pd.read_csv(mask_csv)
+    cols = [c for c in df.columns if c.startswith("w") and c[1:].isdigit()]
+    kinds = np.asarray(kinds)
+    if len(cols) != len(kinds):
+        raise ValueError(f"{mask_csv} has {len(cols)} mask weights for {len(kinds)} observation dimensions: the "
+                         "mask sits on latent dimensions (mlp encoder); read it through input_gain()")
+    w = df[cols].to_numpy()
+    return pd.DataFrame([{"env_step": int(step), "kind": k, "weight": float(w[i, kinds == k].mean())}
+                         for i, step in enumerate(df["env_step"]) for k in dict.fromkeys(kinds)])
+
+
+def input_gain(agent, obs: np.ndarray) -> pd.DataFrame:
+    """Per observation dimension ``d``: the mean norm of ``d h / d x_d`` over ``obs`` (``gain``), the same
+    for the masked representation ``h * omega`` (``masked_gain``), and their ratio (``effective_weight``:
+    the mask's weight on that observation dimension; 1 without a mask)."""
+    x = torch.as_tensor(obs, dtype=torch.float32).requires_grad_(True)
+
+    def gains(fn) -> np.ndarray:
+        h = fn(x)
+        total = torch.zeros(x.shape[1])
+        for k in range(h.shape[1]):  # |d h_k / d x| summed in quadrature over latent dims k
+            g, = torch.autograd.grad(h[:, k].sum(), x, retain_graph=True)
+            total += (g ** 2).mean(0)
+        return total.sqrt().numpy()
+
+    plain = gains(agent.encoder)
+    masked = gains(lambda v: agent.masked(agent.encoder(v)))
+    return pd.DataFrame({"dim": np.arange(x.shape[1]), "gain": plain, "masked_gain": masked,
+                         "effective_weight": masked / np.where(plain > 0, plain, 1.0)})
+
+
+def shuffled_confounders(obs: np.ndarray, kinds, seed: int = 0) -> np.ndarray:
+    """``obs`` with every non-state column permuted across samples on its own: marginals kept, and
+    independent of the state and of each other."""
+    rng = np.random.default_rng(seed)
+    out = obs.copy()
+    for d in np.flatnonzero(np.asarray(kinds) != "state"):
+        out[:, d] = out[rng.permutation(len(out)), d]
+    return out
+
+
+def confounder_probe(agent, obs: np.ndarray, kinds, ridge: float = 1e-3, seed: int = 0) -> pd.DataFrame:
+    """Held-out R^2 of a ridge read-out of each observation dimension from the representation ``h`` (and
+    from the masked ``h * omega``), with the confounders first made independent of the state
+    (:func:`shuffled_confounders`). Columns: ``dim``, ``kind``, ``r2_h``, ``r2_masked``. High R^2 on a
+    noise or spurious dimension: the representation still carries it."""
+    x = shuffled_confounders(obs, kinds, seed)
+    with torch.no_grad():
+        h = agent.encoder(torch.as_tensor(x))
+        feats = {"r2_h": h.numpy(), "r2_masked": agent.masked(h).numpy()}
+    half = len(x) // 2
+    out = {"dim": np.arange(x.shape[1]), "kind": np.asarray(kinds)}
+    for name, f in feats.items():
+        f = np.hstack([f, np.ones((len(f), 1))])
+        a, b = f[:half], f[half:]
+        w = np.linalg.solve(a.T @ a + ridge * len(a) * np.eye(a.shape[1]), a.T @ x[:half])
+        resid = ((b @ w - x[half:]) ** 2).sum(0)
+        total = ((x[half:] - x[half:].mean(0)) ** 2).sum(0)
+        out[name] = 1.0 - resid / np.where(total > 0, total, 1.0)
+    return pd.DataFrame(out)
+
+
+def correlations(agent, obs: np.ndarray) -> dict[str, np.ndarray]:
+    """Correlation matrices of ``h`` (the encoder's representation) and, with DR2's RR loss, of ``z``
+    (the online projector's output): ``{'h': (F, F), 'z': (D, D)}``."""
+    with torch.no_grad():
+        h = agent.encoder(torch.as_tensor(obs, dtype=torch.float32))
+        out = {"h": correlation_matrix(h)}
+        dr2 = getattr(agent, "dr2", None)
+        if dr2 is not None and dr2.projector is not None:
+            out["z"] = correlation_matrix(dr2.projector(h))
+    return out
+
+
+
+def run_readings(run_dir: str | Path, n: int = 2000) -> dict[str, pd.DataFrame]:
+    """The per-run readings of a finished lab run, from its checkpoint and replay: ``gain``
+    (:func:`input_gain`) and ``probe`` (:func:`confounder_probe`), each with the run's method and seed."""
+    agent = load_run_agent(run_dir)
+    try:
+        obs = replay_observations(run_dir, n)
+        kinds = agent.env.kinds()
+        cfg = agent.train_config
+        tag = {"method": method_name(cfg.variant, cfg.task), "seed": cfg.seed}
+        gain = input_gain(agent, obs).assign(kind=kinds, layout=agent.env.layout, **tag)
+        probe = confounder_probe(agent, obs, kinds).assign(**tag)
+        return {"gain": gain, "probe": probe}
+    finally:
+        agent.env.close()
+
+
+def lab_report(roots, out: str | Path, reps: int = 2000, seed: int = 0) -> dict[str, pd.DataFrame]:
+    """Write the lab's tables and figures from the run trees ``roots`` into ``out`` and print a reading
+    computed from them: ``final_returns.csv``, ``iqm.csv`` (both distributions), ``input_gain.csv`` and
+    ``probe.csv`` (every run with a checkpoint), ``mask_by_kind.csv`` (dimwise runs),
+    ``lab_returns.png`` (learning curves on both distributions) and ``lab_mask.png``."""
+    from .plots import lab_figures
+    from .results import run_dirs
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    final = final_returns(*roots)
+    final.to_csv(out / "final_returns.csv", index=False)
+    iqm = lab_intervals(final, reps=reps, seed=seed)
+    iqm.to_csv(out / "iqm.csv", index=False)
+    gains, probes, masks = [], [], []
+    for root in roots:
+        for d in run_dirs(Path(root)):
+            if (d / "checkpoint" / "agent.pt").is_file():
+                r = run_readings(d)
+                gains.append(r["gain"])
+                probes.append(r["probe"])
+            if (d / "mask.csv").is_file():
+                cfg = TrainConfig.from_dict(json.loads((d / "config.json").read_text())["config"])
+                env = make_env(cfg.task)
+                try:
+                    masks.append(mask_by_kind(d / "mask.csv", env.kinds()).assign(
+                        method=method_name(cfg.variant, cfg.task), seed=cfg.seed))
+                except ValueError:
+                    pass  # the mask weighs latent dimensions (mlp encoder): see input_gain.csv
+                finally:
+                    env.close()
+    tables = {"final": final, "iqm": iqm}
+    for name, parts in (("input_gain", gains), ("probe", probes), ("mask_by_kind", masks)):
+        if parts:
+            tables[name] = pd.concat(parts, ignore_index=True)
+            tables[name].to_csv(out / f"{name}.csv", index=False)
+    evals = pd.concat([load_runs(r) for r in roots], ignore_index=True)
+    evals["method"] = [method_name(v, t) for v, t in zip(evals["variant"], evals["task"])]
+    for name, fig in lab_figures(evals, tables).items():
+        fig.savefig(out / f"{name}.png", dpi=110, bbox_inches="tight")
+    print(reading(tables))
+    return tables
+
+
+def reading(tables: dict[str, pd.DataFrame]) -> str:
+    """A plain reading of the lab's numbers (every figure in it computed from ``tables``)."""
+    iqm, final = tables["iqm"], tables["final"]
+    lines = [f"Final return, IQM [95% bootstrap CI] over seeds ({final.groupby('method').size().min()}-"
+             f"{final.groupby('method').size().max()} per method, {int(final['env_step'].max())} env steps):"]
+    for dist, g in iqm.groupby("distribution", sort=False):
+        lines.append(f"  {dist}: " + "; ".join(f"{r.method} {r.iqm:.0f} [{r.low:.0f}, {r.high:.0f}]"
+                                                  for r in g.itertuples()))
+    point = {(r.method, r.distribution): r for r in iqm.itertuples()}
+    base, dr2 = point.get(("base", "shifted evaluation")), point.get(("dr2", "shifted evaluation"))
+    if base and dr2:
+        overlap = not (dr2.low > base.high or base.low > dr2.high)
+        lines.append(f"  DR2 vs base on the shifted distribution: {dr2.iqm - base.iqm:+.0f}; the intervals "
+                     + ("overlap, so these seeds do not separate them." if overlap else "do not overlap."))
+    oracle = point.get(("oracle", "shifted evaluation"))
+    if oracle and base:
+        lines.append(f"  The oracle (true state only) scores {oracle.iqm:.0f}: the confounders cost the base "
+                     f"{oracle.iqm - base.iqm:.0f} at evaluation time.")
+    gain = tables.get("input_gain")
+    if gain is not None and (gain["method"] == "dr2").any():
+        g = gain[gain["method"] == "dr2"].groupby("kind")["effective_weight"].mean()
+        lines.append("  DR2's mask, effective weight per observation kind (mean over dims and seeds): "
+                     + ", ".join(f"{k} {v:.2f}" for k, v in g.items()))
+    probe = tables.get("probe")
+    if probe is not None:
+        p = probe.groupby(["method", "kind"])["r2_h"].mean().unstack()
+        lines.append("  Linear probe R^2 of each kind from h (confounders shuffled; mean over dims and seeds):")
+        lines += [f"    {m}: " + ", ".join(f"{k} {v:.2f}" for k, v in row.items()) for m, row in p.iterrows()]
+    return "\n".join(lines)
