@@ -96,9 +96,11 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("agents", help="list agents and DR2 variants")
     sub.add_parser("tasks", help="list tasks")
 
-    d = sub.add_parser("demo", help="quick sac vs sac+DR2 on cartpole_swingup: table + PNG")
+    d = sub.add_parser("demo", help="sac vs sac+DR2 in the confounder lab (minutes): table + PNGs")
     d.add_argument("--budget", choices=("ci", "small", "full"), default=None,
-                   help="default: $DR2_BUDGET, else ci (a pipeline demo, not a result)")
+                   help="default: $DR2_BUDGET, else small (minutes on a lab task; hours on pixels)")
+    d.add_argument("--task", default=None, help="default: the lab's cartpole_swingup-states+noise8+spurious5; "
+                                               "a pixel task such as cartpole_swingup takes hours at small")
     d.add_argument("--seeds", type=_positive, default=1)
     d.add_argument("--out", default="runs/demo")
 
@@ -190,7 +192,10 @@ def cmd_demo(args) -> int:
     from .config import budget
     from .experiments import demo
 
-    demo(budget=args.budget or budget(default="ci"), seeds=args.seeds, out=Path(args.out))
+    from .experiments import LAB_TASK
+
+    demo(budget=args.budget or budget(default="small"), seeds=args.seeds, out=Path(args.out),
+         task=args.task or LAB_TASK)
     return 0
 
 

@@ -122,14 +122,69 @@ def trained_agents(budget: str, task: str = "cartpole_swingup", seed: int = 1, v
     return agents
 
 
-def demo(budget: str = "ci", seeds: int = 1, out: Path = Path("runs/demo"), task: str = "cartpole_swingup",
+LAB_TASK = "cartpole_swingup-states+noise8+spurious5"
+"""The demo's task: the confounder lab's cartpole (``lab.py``), where a run takes minutes."""
+SHIPPED = Path(__file__).resolve().parent.parent / "data" / "agents"
+
+
+def demo(budget: str = "small", seeds: int = 1, out: Path = Path("runs/demo"), task: str = LAB_TASK,
          progress: bool = True) -> pd.DataFrame:
-    """Train ``sac`` and ``sac + DR2`` on ``task``; print the final-score table, save CSV and PNG in ``out``."""
+    """Train ``sac`` and ``sac + DR2`` on ``task`` (default: the confounder lab, minutes per run at
+    ``small``), print the final-score table and what it can show, and save CSVs and PNGs in ``out``; on a
+    lab task the table has both distributions, and the shipped pixel agents' committed learning curves
+    (``data/agents``) are drawn beside it."""
+    from .lab import is_lab_task
+
     out = Path(out)
-    run_grid(["sac"], ["base", "dr2"], [task], range(1, seeds + 1), budget, out, progress=progress)
-    table = summarize(out, title=f"sac vs sac+DR2, {task}, budget={budget}",
-                      random_episodes=BUDGET_DEFAULTS[budget]["eval_episodes"])
+    if not is_lab_task(task):  # the pixel demo: hours at small
+        run_grid(["sac"], ["base", "dr2"], [task], range(1, seeds + 1), budget, out, progress=progress)
+        table = summarize(out, title=f"sac vs sac+DR2, {task}, budget={budget}",
+                          random_episodes=BUDGET_DEFAULTS[budget]["eval_episodes"])
+        if budget == "ci":
+            print("\nThe 'ci' budget only checks that the pipeline runs; it says nothing about which agent is better.")
+        print(f"\nwrote {out / 'final_scores.csv'} and {out / 'learning_curve.png'}")
+        return table
+    return _lab_demo(budget, seeds, out, task, progress)
+
+
+def _lab_demo(budget: str, seeds: int, out: Path, task: str, progress: bool) -> pd.DataFrame:
+    from .config import budget_defaults
+    from .plots import lab_returns, learning_curves
+
+    evals = run_grid(["sac"], ["base", "dr2"], [task], range(1, seeds + 1), budget, out, progress=progress)
+    evals = evals[(evals["task"] == task) & (evals["budget"] == budget)].assign(method=evals["variant"])
+    evals.to_csv(out / "eval_all.csv", index=False)
+    last = evals[evals["env_step"] == evals["env_step"].max()]
+    table = last.groupby("variant").agg(seeds=("seed", "nunique"), env_step=("env_step", "max"),
+                                        train_distribution=("train_dist_return", "mean"),
+                                        shifted_evaluation=("episode_return", "mean")).reset_index()
+    table.to_csv(out / "final_scores.csv", index=False)
+    episodes = budget_defaults(task, budget)["eval_episodes"]
+    floor = float(random_policy_returns(task, episodes).mean())
+    fig, _ = lab_returns(evals)
+    fig.savefig(out / "learning_curve.png", dpi=110, bbox_inches="tight")
+    print(f"\nsac vs sac+DR2 on {task} (the confounder lab: 8 noise and 5 spurious dims, the spurious ones "
+          f"inverted at evaluation), budget {budget!r}, {int(table['env_step'].max())} env steps, "
+          f"{int(table['seeds'].min())} seed(s); final evaluation return:")
+    print(table.to_string(index=False, float_format=lambda x: f"{x:.1f}"))
+    print(f"Uniform random policy: {floor:.1f}")
+    gap = (table["train_distribution"] - table["shifted_evaluation"]).round(0).astype(int).tolist()
+    print(f"The drop from the training to the shifted distribution ({', '.join(map(str, gap))} for "
+          f"{', '.join(table['variant'])}) is what leaning on the spurious dimensions costs.")
     if budget == "ci":
-        print("\nThe 'ci' budget only checks that the pipeline runs; it says nothing about which agent is better.")
-    print(f"\nwrote {out / 'final_scores.csv'} and {out / 'learning_curve.png'}")
+        print("The 'ci' budget only checks that the pipeline runs; it says nothing about which agent is better.")
+    else:
+        print(f"{int(table['seeds'].min())} seed(s) cannot tell DR2 from the base; the 5-seed comparison with "
+              "the ablations and the oracle is data/results/lab_small (notebook 04b).")
+    written = [out / "final_scores.csv", out / "learning_curve.png"]
+    shipped = load_runs(SHIPPED) if SHIPPED.is_dir() and any(SHIPPED.rglob("eval.csv")) else None
+    if shipped is not None and len(shipped):
+        fig, _ = learning_curves(shipped, title="shipped pixel agents (data/agents), cartpole_swingup")
+        fig.savefig(out / "shipped_pixel_agents.png", dpi=110, bbox_inches="tight")
+        written.append(out / "shipped_pixel_agents.png")
+        final = shipped[shipped["env_step"] == shipped["env_step"].max()]
+        print("Shipped pixel agents (committed runs, not trained here): " + ", ".join(
+            f"sac/{r.variant} {r.episode_return:.1f} at {int(r.env_step)} env steps ({r.budget})"
+            for r in final.itertuples()))
+    print(f"\nwrote {', '.join(map(str, written))}")
     return table

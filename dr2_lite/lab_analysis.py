@@ -28,6 +28,7 @@ from .analysis import correlation_matrix
 from .config import TrainConfig
 from .envs import make_env
 from .lab import is_lab_task
+from .replay import ReplayBuffer
 from .results import load_runs
 from .stats import interval_estimates, score_matrix
 
@@ -262,3 +263,55 @@ def reading(tables: dict[str, pd.DataFrame]) -> str:
         lines.append("  Linear probe R^2 of each kind from h (confounders shuffled; mean over dims and seeds):")
         lines += [f"    {m}: " + ", ".join(f"{k} {v:.2f}" for k, v in row.items()) for m, row in p.iterrows()]
     return "\n".join(lines)
+
+
+def load_run_replay(run_dir: str | Path, env) -> ReplayBuffer:
+    """A run's saved replay buffer (its checkpoint's ``replay.npz``), for a lab env's shapes."""
+    path = Path(run_dir) / "checkpoint" / "replay.npz"
+    with np.load(path, allow_pickle=False) as data:
+        n = len(data["frames"])
+    replay = ReplayBuffer(n, env.frame_shape, env.action_shape, env.frame_stack, np.float32,
+                          frame_dtype=getattr(env, "frame_dtype", np.uint8))
+    replay.load(path)
+    return replay
+
+
+def meta_gradients(agent, replay: ReplayBuffer, batches: int = 32, batch_size: int = 128,
+                   meta_lr: float | None = None, seed: int = 0) -> np.ndarray:
+    """DR2's meta-gradient ``d L_RL(theta'(omega), omega) / d logits`` (Eq. 5-6, the agent's meta mode) on
+    ``batches`` replay batches at the agent's current weights, nothing updated: ``(batches, mask dims)``.
+    A positive mean pushes a weight down (the optimiser descends). ``meta_lr`` replaces the trial step size."""
+    from .augment import augment
+    from .mask import mask_meta_grad
+
+    dr2, cfg = agent.dr2, agent.cfg
+    if dr2 is None or dr2.mask is None:
+        raise ValueError("the agent has no DR2 mask")
+    torch.manual_seed(seed)
+    replay.rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(batches):
+        b = replay.sample(batch_size, n_step=cfg.n_step, gamma=cfg.gamma)
+        obs = augment(b["obs"], cfg.augmentation)
+        target_q = agent.td_target(b["reward"], b["discount"], augment(b["next_obs"], cfg.augmentation))
+        loss_fn, params = agent.meta_objective(obs, agent.encoder.forward_conv(obs), b["action"], target_q)
+        out.append(mask_meta_grad(loss_fn, params, dr2.mask.logits, dr2.cfg.meta_lr if meta_lr is None else meta_lr,
+                                  mode=dr2.cfg.meta_mode, fd_eps=dr2.cfg.fd_eps).numpy())
+    return np.array(out)
+
+
+def gradient_by_kind(grads: np.ndarray, kinds) -> pd.DataFrame:
+    """Per observation kind (dims of a ``dimwise`` mask): the mean meta-gradient, its mean magnitude, and
+    its sign consistency ``|mean g| / mean |g|`` per dim (1: every batch pushes the same way; near 0: the
+    pushes cancel, and Adam moves the weight by far less than ``mask_lr`` per step)."""
+    kinds = np.asarray(kinds)
+    consistency = np.abs(grads.mean(0)) / np.maximum(np.abs(grads).mean(0), 1e-12)
+    return pd.DataFrame([{"kind": k, "mean_grad": float(grads[:, kinds == k].mean()),
+                          "mean_abs_grad": float(np.abs(grads[:, kinds == k]).mean()),
+                          "sign_consistency": float(consistency[kinds == k].mean())} for k in dict.fromkeys(kinds)])
+
+
+def common_mode_share(grads: np.ndarray) -> float:
+    """Mean over batches of ``mean_d(g)^2 / mean_d(g^2)``: the share of the meta-gradient that pushes every
+    mask weight the same way (a gain on the whole representation, not a choice between dimensions)."""
+    return float(((grads.mean(1) ** 2) / np.maximum((grads ** 2).mean(1), 1e-24)).mean())

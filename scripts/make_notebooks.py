@@ -677,15 +677,15 @@ for mode in ('train', 'eval'):
     env = make_env(TASK, seed=SEED, mode=mode)
     rng = np.random.default_rng(SEED)
     obs = [env.reset()]
-    for _ in range(60):
+    for _ in range(125):  # one episode: 1000 env steps at action repeat 8
         obs.append(env.step(env.random_action(rng)).frame)
     episodes[mode] = np.array(obs)
 print(f'{TASK}: {env.frame_shape[0]} dims = ' + ', '.join(f'{k} x{n}' for k, n in
       zip(*np.unique(env.kinds(), return_counts=True))))
-pole, spurious = env.layout.index('state:position1'), env.layout.index('spurious:position1')
+pole, spurious = env.layout.index('state:velocity1'), env.layout.index('spurious:velocity1')
 fig, axes = plt.subplots(1, 2, figsize=(10, 3), sharey=True)
 for ax, (mode, o) in zip(axes, episodes.items()):
-    ax.plot(o[:, pole], label='state: cos(pole angle)')
+    ax.plot(o[:, pole], label="state: the pole's angular velocity")
     ax.plot(o[:, spurious], '--', label='spurious copy')
     ax.plot(o[:, env.layout.index('noise')], lw=0.6, alpha=0.6, label='a noise dim')
     ax.set_title(f'{mode} mode'); ax.set_xlabel('agent step')

@@ -192,3 +192,16 @@ def test_final_returns_and_intervals_name_the_oracle_and_order_the_distributions
     assert iqm.loc[("base", "shifted evaluation"), "low"] <= 202.0 <= iqm.loc[("base", "shifted evaluation"), "high"]
     text = reading({"iqm": iqm.reset_index(), "final": final})
     assert "DR2 vs base on the shifted distribution: +100" in text and "cost the base 600" in text
+
+
+def test_demo_trains_the_lab_pair_and_says_what_its_budget_shows(tmp_path):
+    out = tmp_path / "demo"
+    done = _cli("demo", "--budget", "ci", "--out", str(out), env={"OMP_NUM_THREADS": "1"})
+    assert done.returncode == 0, done.stderr
+    assert "train_distribution" in done.stdout and "shifted_evaluation" in done.stdout
+    assert "only checks that the pipeline runs" in done.stdout
+    import pandas as pd
+
+    table = pd.read_csv(out / "final_scores.csv")
+    assert list(table["variant"]) == ["base", "dr2"] and (table["env_step"] == 2000).all()
+    assert (out / "learning_curve.png").stat().st_size > 10_000

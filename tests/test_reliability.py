@@ -208,6 +208,19 @@ def test_a_resume_under_changed_defaults_is_refused_naming_the_fields(finished, 
     one_line_error(cli(*TRAIN, "--out", str(copy), check=False), "different run", "agent_config.lr")
 
 
+def test_a_config_field_added_since_is_taken_at_its_default(finished, tmp_path):
+    """A folder written before a config field existed still resumes when this run leaves the new field at
+    its default (``state_encoder`` was added with the confounder lab), and is refused when it does not."""
+    copy = tmp_path / "before-the-field"
+    shutil.copytree(finished, copy)
+    record = json.loads((copy / "config.json").read_text())
+    del record["agent_config"]["state_encoder"]
+    (copy / "config.json").write_text(json.dumps(record))
+    assert "already finished" in cli(*TRAIN, "--out", str(copy)).stdout
+    one_line_error(cli(*TRAIN, "--out", str(copy), "--set", "state_encoder=dimwise", check=False),
+                   "different run", "state_encoder")
+
+
 def test_a_config_json_from_before_the_resolved_configs_is_compared_on_its_train_config(finished, tmp_path):
     copy = tmp_path / "legacy"
     shutil.copytree(finished, copy)

@@ -213,11 +213,7 @@ class SACAgent(nn.Module):
         with torch.no_grad():
             target_input = torch.cat([next_obs, augment(batch["obs"], cfg.augmentation)]) if second_view else next_obs
             h_target = self.target_encoder(target_input)
-            h_next = self.masked(h_target[:n])
-            next_action, next_log_prob = self.actor(h_next)
-            tq1, tq2 = self.target_critic(h_next, next_action)
-            alpha = self.log_alpha.exp()
-            target_q = reward + discount * (torch.min(tq1, tq2) - alpha * next_log_prob)
+            target_q = self._td_from_features(h_target[:n], reward, discount)
 
         # Critic and encoder (Eq. 4: L_RL + beta * L_RR, mask frozen).
         conv = self.encoder.forward_conv(obs)
@@ -252,8 +248,9 @@ class SACAgent(nn.Module):
                 dr2.update_target()
         return logs
 
-    def _meta_step(self, obs, conv, action, target_q) -> dict[str, float]:
-        """DR2's Eq. 5-6 with L_RL = the critic's TD loss, on the first ``meta_batch`` samples."""
+    def meta_objective(self, obs, conv, action, target_q):
+        """``(rl_loss(params, logits), params)``: DR2's L_RL of Eq. 5-6 (the critic's TD loss on the first
+        ``meta_batch`` samples) as a function of the trial weights and the mask logits, and theta."""
         dr2 = self.dr2
         m = dr2.cfg.meta_batch or obs.shape[0]
         head = dr2.cfg.meta_scope == "head"
@@ -263,7 +260,23 @@ class SACAgent(nn.Module):
         def rl_loss(params, logits):
             q1, q2 = functional_call(self.encoder_q, params, (x, action, dr2.mask_weights(logits), head))
             return F.mse_loss(q1, target_q) + F.mse_loss(q2, target_q)
-        return dr2.meta_step(rl_loss, self.encoder_q.meta_parameters(dr2.cfg.meta_scope))
+        return rl_loss, self.encoder_q.meta_parameters(dr2.cfg.meta_scope)
+
+    def _meta_step(self, obs, conv, action, target_q) -> dict[str, float]:
+        """DR2's Eq. 5-6 with L_RL = the critic's TD loss (:meth:`meta_objective`)."""
+        return self.dr2.meta_step(*self.meta_objective(obs, conv, action, target_q))
+
+    def _td_from_features(self, h_next, reward, discount) -> torch.Tensor:
+        """``r + gamma^n (min Q'(s', a') - alpha log pi(a'|s'))`` from the target encoder's ``h_next``."""
+        h_next = self.masked(h_next)
+        next_action, next_log_prob = self.actor(h_next)
+        tq1, tq2 = self.target_critic(h_next, next_action)
+        return reward + discount * (torch.min(tq1, tq2) - self.log_alpha.exp() * next_log_prob)
+
+    @torch.no_grad()
+    def td_target(self, reward, discount, next_obs) -> torch.Tensor:
+        """The TD target of :meth:`update` for a batch's ``next_obs`` (already augmented)."""
+        return self._td_from_features(self.target_encoder(next_obs), reward, discount)
 
     def _update_actor(self, h: torch.Tensor) -> dict[str, float]:
         action, log_prob = self.actor(h)
