@@ -4,11 +4,12 @@ with respect to dimensions whose nature we know.
 - :func:`final_returns`: each run's final return on the training distribution and on the shifted
   evaluation one (spurious dimensions inverted), one row per run; :func:`lab_intervals` turns them
   into rliable IQM point estimates with stratified-bootstrap 95% intervals (``stats.py``).
-- :func:`mask_by_kind`: DR2's mask weights over training, averaged over the observation dimensions of
-  each kind (``state``, ``noise``, ``spurious``) where the mask sits on them (``state_encoder='dimwise'``).
 - :func:`input_gain`: for any state encoder, how strongly each *observation* dimension moves the
   representation the critic and actor read, with and without the mask: the mask's effective weight on
-  an observation dimension is the ratio (for ``dimwise`` it is exactly that dimension's weight).
+  an observation dimension is the ratio (for ``dimwise`` it is exactly that dimension's weight);
+  :func:`effective_weights_over_training` reads every evaluation's mask (``mask.csv``) the same way.
+- :func:`meta_gradients`: the mask's meta-gradient per dimension on replay batches, nothing updated, and
+  :func:`gradient_by_kind`, :func:`common_mode_share` to read it (why a mask moves, or does not).
 - :func:`confounder_probe`: how much of each observation dimension a linear read-out of ``h`` recovers
   (held-out R^2), with the confounder columns shuffled across samples so that they are independent of
   the state: a probe-based reading in the spirit of the "denoising factor" of arXiv 2506.00563.
@@ -17,6 +18,7 @@ with respect to dimensions whose nature we know.
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -42,12 +44,20 @@ def method_name(variant: str, task: str) -> str:
 
 
 def final_returns(*roots) -> pd.DataFrame:
-    """One row per finished-or-not run under ``roots`` at its last evaluation: ``method`` (see
+    """One row per run under ``roots`` at its last evaluation, runs that have not reached the longest run's
+    env steps left out (a note on stderr names them): ``method`` (see
     :func:`method_name`), ``seed``, ``env_step``, ``eval_return`` (shifted evaluation distribution) and
     ``train_return`` (training distribution)."""
     evals = pd.concat([load_runs(r) for r in roots], ignore_index=True)
     evals = evals[evals["task"].map(is_lab_task)]
     last = evals.sort_values("env_step").groupby(["variant", "task", "seed"], as_index=False).tail(1)
+    short = last["env_step"] < last["env_step"].max()
+    if short.any():  # runs still going (or stopped early) are left out, not read as final
+        print(f"note: {int(short.sum())} run(s) not yet at {int(last['env_step'].max())} env steps left out: "
+              + ", ".join(f"{v}/{t}/seed{s} ({int(e)})" for v, t, s, e in
+                          last.loc[short, ["variant", "task", "seed", "env_step"]].itertuples(index=False)),
+              file=sys.stderr)
+        last = last[~short]
     return pd.DataFrame({"method": [method_name(v, t) for v, t in zip(last["variant"], last["task"])],
                          "task": last["task"].to_numpy(), "seed": last["seed"].to_numpy(),
                          "env_step": last["env_step"].to_numpy(), "eval_return": last["episode_return"].to_numpy(),
@@ -94,40 +104,52 @@ def replay_observations(run_dir: str | Path, n: int = 2000, seed: int = 0) -> np
     return frames[rng.choice(len(frames), size=min(n, len(frames)), replace=False)].astype(np.float32)
 
 
-def mask_by_kind(mask_csv: str | Path, kinds) -> pd.DataFrame:
-    """Mean mask weight per observation-dimension kind at every evaluation, from a run's ``mask.csv``,
-    when the mask has one weight per observation dimension (``dimwise`` state encoder): columns
-    ``env_step``, ``kind``, ``weight``. Raises ValueError when the widths differ (an ``mlp`` encoder:
-    use :func:`input_gain`)."""
-    df = pd.read_csv(mask_csv)
-    cols = [c for c in df.columns if c.startswith("w") and c[1:].isdigit()]
-    kinds = np.asarray(kinds)
-    if len(cols) != len(kinds):
-        raise ValueError(f"{mask_csv} has {len(cols)} mask weights for {len(kinds)} observation dimensions: the "
-                         "mask sits on latent dimensions (mlp encoder); read it through input_gain()")
-    w = df[cols].to_numpy()
-    return pd.DataFrame([{"env_step": int(step), "kind": k, "weight": float(w[i, kinds == k].mean())}
-                         for i, step in enumerate(df["env_step"]) for k in dict.fromkeys(kinds)])
+def latent_input_gains(agent, obs: np.ndarray) -> np.ndarray:
+    """``G[k, d]``: root-mean-square over ``obs`` of ``d h_k / d x_d``, how strongly observation dimension
+    ``d`` moves latent dimension ``k`` of the (unmasked) representation."""
+    x = torch.as_tensor(obs, dtype=torch.float32).requires_grad_(True)
+    h = agent.encoder(x)
+    rows = []
+    for k in range(h.shape[1]):
+        g, = torch.autograd.grad(h[:, k].sum(), x, retain_graph=True)
+        rows.append((g ** 2).mean(0).sqrt())
+    return torch.stack(rows).detach().numpy()
+
+
+def effective_weights(gains: np.ndarray, omega) -> np.ndarray:
+    """The mask's effective weight on each observation dimension: ``|omega * G[:, d]| / |G[:, d]|``."""
+    omega = np.asarray(omega, dtype=float)[:, None]
+    plain = np.sqrt((gains ** 2).sum(0))
+    return np.sqrt(((omega * gains) ** 2).sum(0)) / np.where(plain > 0, plain, 1.0)
 
 
 def input_gain(agent, obs: np.ndarray) -> pd.DataFrame:
-    """Per observation dimension ``d``: the mean norm of ``d h / d x_d`` over ``obs`` (``gain``), the same
-    for the masked representation ``h * omega`` (``masked_gain``), and their ratio (``effective_weight``:
-    the mask's weight on that observation dimension; 1 without a mask)."""
-    x = torch.as_tensor(obs, dtype=torch.float32).requires_grad_(True)
+    """Per observation dimension ``d``: how strongly it moves the representation (``gain``, the norm of
+    ``G[:, d]`` of :func:`latent_input_gains`), the same for the masked ``h * omega`` (``masked_gain``),
+    and their ratio (``effective_weight``: the mask's weight on that observation dimension; 1 without a
+    mask, exactly ``omega_d`` for a ``dimwise`` encoder)."""
+    gains = latent_input_gains(agent, obs)
+    dr2 = getattr(agent, "dr2", None)
+    omega = np.ones(gains.shape[0]) if dr2 is None or dr2.mask is None else dr2.mask.weights().detach().numpy()
+    weight = effective_weights(gains, omega)
+    plain = np.sqrt((gains ** 2).sum(0))
+    return pd.DataFrame({"dim": np.arange(gains.shape[1]), "gain": plain, "masked_gain": weight * plain,
+                         "effective_weight": weight})
 
-    def gains(fn) -> np.ndarray:
-        h = fn(x)
-        total = torch.zeros(x.shape[1])
-        for k in range(h.shape[1]):  # |d h_k / d x| summed in quadrature over latent dims k
-            g, = torch.autograd.grad(h[:, k].sum(), x, retain_graph=True)
-            total += (g ** 2).mean(0)
-        return total.sqrt().numpy()
 
-    plain = gains(agent.encoder)
-    masked = gains(lambda v: agent.masked(agent.encoder(v)))
-    return pd.DataFrame({"dim": np.arange(x.shape[1]), "gain": plain, "masked_gain": masked,
-                         "effective_weight": masked / np.where(plain > 0, plain, 1.0)})
+def effective_weights_over_training(agent, obs: np.ndarray, mask_csv: str | Path, kinds) -> pd.DataFrame:
+    """The mask's effective weight per observation kind at every evaluation of ``mask.csv``: each
+    evaluation's ``omega`` through the *final* encoder's gains (an approximation: the encoder moved too).
+    Columns ``env_step``, ``kind``, ``weight``."""
+    gains = latent_input_gains(agent, obs)
+    df = pd.read_csv(mask_csv)
+    cols = [c for c in df.columns if c.startswith("w") and c[1:].isdigit()]
+    kinds = np.asarray(kinds)
+    rows = []
+    for step, omega in zip(df["env_step"], df[cols].to_numpy()):
+        w = effective_weights(gains, omega)
+        rows += [{"env_step": int(step), "kind": k, "weight": float(w[kinds == k].mean())} for k in dict.fromkeys(kinds)]
+    return pd.DataFrame(rows)
 
 
 def shuffled_confounders(obs: np.ndarray, kinds, seed: int = 0) -> np.ndarray:
@@ -161,6 +183,12 @@ def confounder_probe(agent, obs: np.ndarray, kinds, ridge: float = 1e-3, seed: i
     return pd.DataFrame(out)
 
 
+def mean_abs_offdiagonal(c: np.ndarray) -> float:
+    """Mean ``|C_ij|`` over ``i != j`` of a correlation matrix (0: no redundancy between dimensions)."""
+    d = c.shape[0]
+    return float((np.abs(c).sum() - np.abs(np.diag(c)).sum()) / max(d * (d - 1), 1))
+
+
 def correlations(agent, obs: np.ndarray) -> dict[str, np.ndarray]:
     """Correlation matrices of ``h`` (the encoder's representation) and, with DR2's RR loss, of ``z``
     (the online projector's output): ``{'h': (F, F), 'z': (D, D)}``."""
@@ -185,16 +213,22 @@ def run_readings(run_dir: str | Path, n: int = 2000) -> dict[str, pd.DataFrame]:
         tag = {"method": method_name(cfg.variant, cfg.task), "seed": cfg.seed}
         gain = input_gain(agent, obs).assign(kind=kinds, layout=agent.env.layout, **tag)
         probe = confounder_probe(agent, obs, kinds).assign(**tag)
-        return {"gain": gain, "probe": probe}
+        mats = correlations(agent, obs)
+        over = None
+        if (Path(run_dir) / "mask.csv").is_file():
+            over = effective_weights_over_training(agent, obs, Path(run_dir) / "mask.csv", kinds).assign(**tag)
+        corr = pd.DataFrame([{**tag, "of": name, "dims": c.shape[0], "mean_abs_offdiag": mean_abs_offdiagonal(c)}
+                             for name, c in mats.items()])
+        return {"gain": gain, "probe": probe, "correlation": corr, "matrices": mats, "mask_over_training": over}
     finally:
         agent.env.close()
 
 
 def lab_report(roots, out: str | Path, reps: int = 2000, seed: int = 0) -> dict[str, pd.DataFrame]:
     """Write the lab's tables and figures from the run trees ``roots`` into ``out`` and print a reading
-    computed from them: ``final_returns.csv``, ``iqm.csv`` (both distributions), ``input_gain.csv`` and
-    ``probe.csv`` (every run with a checkpoint), ``mask_by_kind.csv`` (dimwise runs),
-    ``lab_returns.png`` (learning curves on both distributions) and ``lab_mask.png``."""
+    computed from them: ``final_returns.csv``, ``iqm.csv`` (both distributions) and, from every run with a
+    checkpoint, ``input_gain.csv``, ``probe.csv``, ``correlation.csv`` and ``mask_over_training.csv``; figures
+    ``lab_returns.png`` (both distributions), ``lab_mask.png``, ``lab_probe.png``, ``lab_correlations.png``."""
     from .plots import lab_figures
     from .results import run_dirs
 
@@ -204,31 +238,33 @@ def lab_report(roots, out: str | Path, reps: int = 2000, seed: int = 0) -> dict[
     final.to_csv(out / "final_returns.csv", index=False)
     iqm = lab_intervals(final, reps=reps, seed=seed)
     iqm.to_csv(out / "iqm.csv", index=False)
-    gains, probes, masks = [], [], []
+    gains, probes, masks, corrs, first = [], [], [], [], {}
     for root in roots:
         for d in run_dirs(Path(root)):
             if (d / "checkpoint" / "agent.pt").is_file():
                 r = run_readings(d)
                 gains.append(r["gain"])
                 probes.append(r["probe"])
-            if (d / "mask.csv").is_file():
-                cfg = TrainConfig.from_dict(json.loads((d / "config.json").read_text())["config"])
-                env = make_env(cfg.task)
-                try:
-                    masks.append(mask_by_kind(d / "mask.csv", env.kinds()).assign(
-                        method=method_name(cfg.variant, cfg.task), seed=cfg.seed))
-                except ValueError:
-                    pass  # the mask weighs latent dimensions (mlp encoder): see input_gain.csv
-                finally:
-                    env.close()
+                corrs.append(r["correlation"])
+                if r["mask_over_training"] is not None:
+                    masks.append(r["mask_over_training"])
+                method = r["gain"]["method"].iloc[0]
+                if method in ("base", "dr2") and method not in first:  # the lowest seed's matrices
+                    first[method] = r["matrices"]
     tables = {"final": final, "iqm": iqm}
-    for name, parts in (("input_gain", gains), ("probe", probes), ("mask_by_kind", masks)):
+    for name, parts in (("input_gain", gains), ("probe", probes), ("mask_over_training", masks), ("correlation", corrs)):
         if parts:
             tables[name] = pd.concat(parts, ignore_index=True)
             tables[name].to_csv(out / f"{name}.csv", index=False)
     evals = pd.concat([load_runs(r) for r in roots], ignore_index=True)
     evals["method"] = [method_name(v, t) for v, t in zip(evals["variant"], evals["task"])]
-    for name, fig in lab_figures(evals, tables).items():
+    figures = lab_figures(evals, tables)
+    if first:
+        from .plots import correlation_heatmaps
+
+        figures["lab_correlations"] = correlation_heatmaps(
+            {f"{m}: {k}": c for m, mats in first.items() for k, c in mats.items()})[0]
+    for name, fig in figures.items():
         fig.savefig(out / f"{name}.png", dpi=110, bbox_inches="tight")
     print(reading(tables))
     return tables
@@ -257,6 +293,11 @@ def reading(tables: dict[str, pd.DataFrame]) -> str:
         g = gain[gain["method"] == "dr2"].groupby("kind")["effective_weight"].mean()
         lines.append("  DR2's mask, effective weight per observation kind (mean over dims and seeds): "
                      + ", ".join(f"{k} {v:.2f}" for k, v in g.items()))
+    corr = tables.get("correlation")
+    if corr is not None:
+        c = corr.groupby(["method", "of"])["mean_abs_offdiag"].mean()
+        lines.append("  Mean |off-diagonal correlation| (mean over seeds): "
+                     + ", ".join(f"{m} {of} {v:.3f}" for (m, of), v in c.items()))
     probe = tables.get("probe")
     if probe is not None:
         p = probe.groupby(["method", "kind"])["r2_h"].mean().unstack()

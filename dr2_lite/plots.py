@@ -302,21 +302,17 @@ def lab_kind_bars(df: pd.DataFrame, value: str, ylabel: str, ax=None):
 
 
 def lab_figures(evals: pd.DataFrame, tables: dict) -> dict:
-    """The lab report's figures: ``lab_returns``, and where the tables have them ``lab_mask`` (mask weight
-    per kind: over training for a dimwise mask, else the final effective weight) and ``lab_probe``."""
+    """The lab report's figures: ``lab_returns``, and where the tables have them ``lab_mask`` (the mask's
+    effective weight per observation kind over training) and ``lab_probe``."""
     figs = {"lab_returns": lab_returns(evals)[0]}
-    if "mask_by_kind" in tables:
+    if "mask_over_training" in tables:
         _theme()
         fig, ax = plt.subplots(figsize=(6, 3.6))
-        sns.lineplot(tables["mask_by_kind"], x="env_step", y="weight", hue="kind", style="method", ax=ax,
+        sns.lineplot(tables["mask_over_training"], x="env_step", y="weight", hue="kind", style="method", ax=ax,
                      errorbar=("pi", 100), marker="o")
-        ax.set_ylabel("mask weight (mean over dims)")
+        ax.set_ylabel("mask's effective weight (mean over dims)")
         ax.set_xlabel("environment steps")
         figs["lab_mask"] = fig
-    elif "input_gain" in tables:
-        masked = tables["input_gain"][tables["input_gain"]["method"].isin(["dr2", "dr2_no_rr"])]
-        if len(masked):
-            figs["lab_mask"] = lab_kind_bars(masked, "effective_weight", "mask's effective weight")[0]
     if "probe" in tables:
         figs["lab_probe"] = lab_kind_bars(tables["probe"], "r2_h", "linear-probe R² from h")[0]
     return figs

@@ -747,7 +747,7 @@ base_agent = lab_analysis.load_run_agent(f'{LAB}/sac-base/{TASK}/seed{SEED}')
 mats = {'base: h': lab_analysis.correlations(base_agent, obs)['h'], 'DR2: h': mats['h'], 'DR2: z': mats['z']}
 fig, axes = correlation_heatmaps(mats)
 print('mean |off-diagonal correlation|: ' + ', '.join(
-    f'{k} {np.abs(c - np.diag(np.diag(c))).sum() / (c.shape[0] * (c.shape[0] - 1)):.3f}' for k, c in mats.items()))
+    f'{k} {lab_analysis.mean_abs_offdiagonal(c):.3f}' for k, c in mats.items()))
 """),
     md("""
 ## Five seeds, all five methods (committed)

@@ -158,19 +158,19 @@ def test_probe_sees_what_the_encoder_keeps_and_not_what_it_drops():
     assert by_kind["state"] > 0.99 and by_kind["noise"] < 0.05 and by_kind["spurious"] < 0.1
 
 
-def test_mask_by_kind_reads_a_dimwise_mask_csv_and_refuses_a_latent_one(tmp_path):
-    from dr2_lite.lab_analysis import mask_by_kind
-
-    kinds = make_env(TASK).kinds()
-    rows = {"env_step": [0, 1000], **{f"w{i}": [0.5, 0.9 if kinds[i] == "state" else 0.1] for i in range(13)}}
+def test_effective_weights_over_training_read_a_dimwise_mask_csv_exactly(tmp_path):
     import pandas as pd
 
+    from dr2_lite.lab_analysis import effective_weights_over_training
+
+    agent, env = _dimwise_dr2()
+    kinds = env.kinds()
+    rows = {"env_step": [0, 1000], **{f"w{i}": [0.5, 0.9 if kinds[i] == "state" else 0.1] for i in range(13)}}
     pd.DataFrame(rows).to_csv(tmp_path / "mask.csv", index=False)
-    table = mask_by_kind(tmp_path / "mask.csv", kinds).set_index(["env_step", "kind"])["weight"]
-    assert table[(1000, "state")] == pytest.approx(0.9) and table[(1000, "noise")] == pytest.approx(0.1)
-    pd.DataFrame({"env_step": [0], **{f"w{i}": [0.5] for i in range(50)}}).to_csv(tmp_path / "mask.csv", index=False)
-    with pytest.raises(ValueError, match="input_gain"):
-        mask_by_kind(tmp_path / "mask.csv", kinds)
+    table = effective_weights_over_training(agent, _episode(env, steps=30), tmp_path / "mask.csv", kinds)
+    table = table.set_index(["env_step", "kind"])["weight"]
+    assert table[(0, "noise")] == pytest.approx(0.5)
+    assert table[(1000, "state")] == pytest.approx(0.9) and table[(1000, "spurious")] == pytest.approx(0.1)
 
 
 def test_final_returns_and_intervals_name_the_oracle_and_order_the_distributions(tmp_path):
