@@ -103,17 +103,7 @@ class DMCEnv:
 
     def step(self, action: np.ndarray) -> Step:
         """Apply ``action`` in ``[-1, 1]^A`` for ``action_repeat`` env steps; rewards are summed."""
-        action = np.asarray(action, np.float32)
-        if action.shape != self.action_shape:
-            raise ValueError(f"{self.name} expects actions of shape {self.action_shape}, got {action.shape}")
-        scaled = self._low + (np.clip(action, -1.0, 1.0) + 1.0) * 0.5 * (self._high - self._low)
-        reward, last = 0.0, False
-        for _ in range(self.action_repeat):
-            ts = self._env.step(scaled)
-            reward += ts.reward or 0.0
-            if ts.last():
-                last = True
-                break
+        _, reward, last = repeat_action(self, action)
         return Step(self._render(), reward, False, last)
 
     def random_action(self, rng: np.random.Generator) -> np.ndarray:
@@ -131,6 +121,24 @@ class DMCEnv:
     def set_state(self, state: dict) -> None:
         name, keys, pos, has_gauss, cached = state["task_random"]
         self._env.task.random.set_state((name, np.array(keys, np.uint32), pos, has_gauss, cached))
+
+
+def repeat_action(env, action: np.ndarray):
+    """Step a dm_control-backed env (``env._env``, with ``_low``/``_high``, ``action_shape``, ``action_repeat``)
+    with ``action`` in ``[-1, 1]^A`` rescaled to the task's bounds, ``action_repeat`` times or until the
+    episode ends: ``(last time step, summed reward, episode over)``."""
+    action = np.asarray(action, np.float32)
+    if action.shape != env.action_shape:
+        raise ValueError(f"{env.name} expects actions of shape {env.action_shape}, got {action.shape}")
+    scaled = env._low + (np.clip(action, -1.0, 1.0) + 1.0) * 0.5 * (env._high - env._low)
+    reward, last, ts = 0.0, False, None
+    for _ in range(env.action_repeat):
+        ts = env._env.step(scaled)
+        reward += ts.reward or 0.0
+        if ts.last():
+            last = True
+            break
+    return ts, reward, last
 
     def close(self) -> None:
         self._env.physics.free()

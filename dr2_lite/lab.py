@@ -148,19 +148,9 @@ class StateEnv:
         return self._observe(self._env.reset())
 
     def step(self, action: np.ndarray):
-        from .envs import Step
+        from .envs import Step, repeat_action
 
-        action = np.asarray(action, np.float32)
-        if action.shape != self.action_shape:
-            raise ValueError(f"{self.name} expects actions of shape {self.action_shape}, got {action.shape}")
-        scaled = self._low + (np.clip(action, -1.0, 1.0) + 1.0) * 0.5 * (self._high - self._low)
-        reward, last = 0.0, False
-        for _ in range(self.action_repeat):
-            ts = self._env.step(scaled)
-            reward += ts.reward or 0.0
-            if ts.last():
-                last = True
-                break
+        ts, reward, last = repeat_action(self, action)
         return Step(self._observe(ts), reward, False, last)
 
     def random_action(self, rng: np.random.Generator) -> np.ndarray:
@@ -172,13 +162,14 @@ class StateEnv:
         self.rng = np.random.default_rng([seed, 1])
 
     def get_state(self) -> dict:
-        name, keys, pos, has_gauss, cached = self._env.task.random.get_state()
-        return {"task_random": [name, keys.tolist(), int(pos), int(has_gauss), float(cached)],
-                "confounder_random": self.rng.bit_generator.state}
+        from .envs import DMCEnv
+
+        return {**DMCEnv.get_state(self), "confounder_random": self.rng.bit_generator.state}
 
     def set_state(self, state: dict) -> None:
-        name, keys, pos, has_gauss, cached = state["task_random"]
-        self._env.task.random.set_state((name, np.array(keys, np.uint32), pos, has_gauss, cached))
+        from .envs import DMCEnv
+
+        DMCEnv.set_state(self, state)
         self.rng.bit_generator.state = state["confounder_random"]
 
     def close(self) -> None:
