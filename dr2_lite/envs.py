@@ -122,6 +122,9 @@ class DMCEnv:
         name, keys, pos, has_gauss, cached = state["task_random"]
         self._env.task.random.set_state((name, np.array(keys, np.uint32), pos, has_gauss, cached))
 
+    def close(self) -> None:
+        self._env.physics.free()
+
 
 def repeat_action(env, action: np.ndarray):
     """Step a dm_control-backed env (``env._env``, with ``_low``/``_high``, ``action_shape``, ``action_repeat``)
@@ -139,9 +142,6 @@ def repeat_action(env, action: np.ndarray):
             last = True
             break
     return ts, reward, last
-
-    def close(self) -> None:
-        self._env.physics.free()
 
 
 def make_env(task: str, seed: int = 0, mode: str = "train", eval_max_env_steps: int | None = None, **kwargs):
