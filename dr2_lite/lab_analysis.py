@@ -273,8 +273,10 @@ def lab_report(roots, out: str | Path, reps: int = 2000, seed: int = 0) -> dict[
 def reading(tables: dict[str, pd.DataFrame]) -> str:
     """A plain reading of the lab's numbers (every figure in it computed from ``tables``)."""
     iqm, final = tables["iqm"], tables["final"]
-    lines = [f"Final return, IQM [95% bootstrap CI] over seeds ({final.groupby('method').size().min()}-"
-             f"{final.groupby('method').size().max()} per method, {int(final['env_step'].max())} env steps):"]
+    sizes = final.groupby("method").size()
+    runs = str(sizes.min()) if sizes.min() == sizes.max() else f"{sizes.min()}-{sizes.max()}"
+    lines = [f"Final return, IQM [95% bootstrap CI] over seeds ({runs} per method, "
+             f"{int(final['env_step'].max())} env steps):"]
     for dist, g in iqm.groupby("distribution", sort=False):
         lines.append(f"  {dist}: " + "; ".join(f"{r.method} {r.iqm:.0f} [{r.low:.0f}, {r.high:.0f}]"
                                                   for r in g.itertuples()))
@@ -302,7 +304,7 @@ def reading(tables: dict[str, pd.DataFrame]) -> str:
     if probe is not None:
         p = probe.groupby(["method", "kind"])["r2_h"].mean().unstack()
         lines.append("  Linear probe R^2 of each kind from h (confounders shuffled; mean over dims and seeds):")
-        lines += [f"    {m}: " + ", ".join(f"{k} {v:.2f}" for k, v in row.items()) for m, row in p.iterrows()]
+        lines += [f"    {m}: " + ", ".join(f"{k} {v:.2f}" for k, v in row.dropna().items()) for m, row in p.iterrows()]
     return "\n".join(lines)
 
 
