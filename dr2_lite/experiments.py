@@ -1,5 +1,6 @@
 """Ready-made experiments built on :func:`dr2_lite.train.train`: the demo of ``make demo``, the
-in-process grids the notebooks run, and the trained agents notebooks 00, 01, 02, 05 and 09 share."""
+in-process grids the notebooks run, and the trained agents notebooks 00, 01, 02, 05 and 09 share
+(shipped in ``data/agents`` at ``small``, trained in-process otherwise)."""
 from __future__ import annotations
 
 import shutil
@@ -13,7 +14,10 @@ from .plots import learning_curves_by_task
 from .results import (final_score_table, list_runs, load_runs, method_label, run_dirs, run_finished,
                       run_wall_time)
 from .evaluate import random_policy_returns
-from .pretrained import export_policy, load_policy
+from . import pretrained
+from .pretrained import (SHIPPED_BUDGET, export_policy, load_policy, recreate_hint, shipped_agent,
+                         shipped_missing, train_command)
+from . import train as loop  # the module: ``train`` is also trained_agents' flag
 from .train import train
 
 
@@ -102,23 +106,47 @@ def run_grid(agents, variants, tasks, seeds, budget: str, out: str | Path, progr
     return load_runs(out)
 
 
+def use_shipped(budget: str, train: bool = False, task: str = "cartpole_swingup", seed: int = 1,
+                variants=("base", "dr2")) -> bool:
+    """Whether the notebooks load the shipped agents (``data/agents``, :func:`dr2_lite.pretrained.shipped_agent`)
+    instead of training: at ``small`` (the budget they were trained at), unless ``train``, when every file
+    is there. A missing file at ``small`` is named on stderr, since training instead takes hours."""
+    if train or budget != SHIPPED_BUDGET:
+        return False
+    missing = [p for v in variants for p in shipped_missing(v, task, seed)]
+    if missing:
+        print(f"note: {', '.join(map(str, missing))} not found, so the agents are trained here (1-2 hours at "
+              f"small); {recreate_hint(variants[0], task, seed)}", file=sys.stderr)
+    return not missing
+
+
 def trained_agents(budget: str, task: str = "cartpole_swingup", seed: int = 1, variants=("base", "dr2"),
-                   runs: str | Path = "runs/trained", progress: bool = False) -> dict:
-    """``{variant: trained sac agent}`` for notebooks that study a trained agent (01, 02, 09).
+                   runs: str | Path = "runs/trained", progress: bool = False, train: bool = False) -> dict:
+    """``{variant: trained sac agent}`` for notebooks that study a trained agent (01, 02, 05, 09).
 
-    The runs are the ones ``demo`` (notebook 00) and notebook 05 train at the same path and config.
-
-    Each agent is trained here at ``budget`` into ``runs/<budget>/sac-<variant>/<task>/seed<N>``
-    (resumable, so the notebooks share one training: the first trains, the others load), exported
-    as an fp16 policy and loaded back. At ``ci`` these agents have seen 2000 env steps: enough to
-    exercise every analysis, not to show what a trained agent's representation looks like.
+    At ``small``, unless ``train``, these are the shipped agents of ``data/agents`` (loaded in seconds;
+    :func:`use_shipped`). Otherwise each agent is trained here at ``budget`` into
+    ``runs/<budget>/sac-<variant>/<task>/seed<N>`` (resumable, so the notebooks share one training: the
+    first trains, the others load; the runs ``demo`` in notebook 00 trains), exported as an fp16 policy and
+    loaded back. At ``ci`` these agents have seen 2000 env steps: enough to exercise every analysis, not to
+    show what a trained agent's representation looks like. Each agent has ``run_dir`` (the folder of its
+    ``eval.csv`` and ``train.csv``), ``train_config`` and ``provenance`` (with the command that trained it).
     """
+    if use_shipped(budget, train, task, seed, variants):
+        agents = {v: shipped_agent(v, task, seed) for v in variants}
+        for v, agent in agents.items():
+            p, where = agent.provenance, Path(agent.run_dir).relative_to(pretrained.AGENTS_DIR.parent.parent)
+            print(f"sac/{v}: loaded the shipped agent {where}/ "
+                  f"(trained by `{p['command']}`: {p['trained_env_steps']} env steps, final evaluation return "
+                  f"{p['final_eval_return']:.1f} over {p['eval_episodes']} episodes)")
+        return agents
     agents = {}
     for variant in variants:
         run = Path(runs) / budget / f"sac-{variant}" / task / f"seed{seed}"
-        train(TrainConfig(agent="sac", task=task, variant=variant, seed=seed, budget=budget), run,
-              progress=progress)
-        agents[variant] = load_policy(export_policy(run, run / "policy.pt"))
+        cfg = TrainConfig(agent="sac", task=task, variant=variant, seed=seed, budget=budget)
+        loop.train(cfg, run, progress=progress)
+        agents[variant] = load_policy(export_policy(run, run / "policy.pt", command=train_command(cfg, str(run))))
+        agents[variant].run_dir = run
     return agents
 
 
