@@ -85,7 +85,8 @@ def export_policy(run_dir: str | Path, path: str | Path, command: str = "", extr
 
 def load_policy(path: str | Path):
     """The agent stored by :func:`export_policy`, weights back in fp32, in eval mode, with its
-    ``train_config`` and (when ``path.json`` is there) ``provenance``.
+    ``train_config``, ``provenance`` (``path.json``; empty without one) and ``shipped`` (False; True
+    from :func:`shipped_agent`).
 
     A missing file is a FileNotFoundError; a file that is not a policy (truncated, corrupt, another
     kind of torch file) or whose weights do not fit the agent its config describes is a
@@ -116,7 +117,7 @@ def load_policy(path: str | Path):
     if absent or result.unexpected_keys:
         raise PolicyFileError(f"{path} does not match agent {cfg.agent!r}/{cfg.variant!r}: missing {absent[:3]}, "
                               f"unexpected {result.unexpected_keys[:3]}")
-    agent.train_config = cfg
+    agent.train_config, agent.shipped = cfg, False
     provenance = Path(f"{path}.json")
     agent.provenance = read_provenance(provenance) if provenance.is_file() else {}
     return agent.eval()
@@ -229,7 +230,7 @@ def shipped_agent(variant: str, task: str = "cartpole_swingup", seed: int = 1, a
                   budget: str = SHIPPED_BUDGET, root: str | Path | None = None):
     """The shipped ``agent``/``variant`` trained on ``task`` with ``seed`` at ``budget``, loaded from
     ``data/agents`` (:func:`load_policy`) in seconds, with ``run_dir`` (its folder: ``eval.csv``,
-    ``train.csv``) and ``provenance`` set.
+    ``train.csv``), ``provenance`` and ``shipped`` (True) set.
 
     Raises FileNotFoundError when a file is missing and :class:`PolicyFileError` when one is unreadable,
     is not the file its provenance recorded (sha256), or holds another run; each one line naming the
@@ -257,5 +258,5 @@ def shipped_agent(variant: str, task: str = "cartpole_swingup", seed: int = 1, a
             raise PolicyFileError(f"{path} holds another config than its provenance {meta.name}")
     except PolicyFileError as err:
         raise PolicyFileError(f"{err}; {recreate_hint(variant, task, seed, agent, budget, provenance)}") from None
-    policy.run_dir = folder
+    policy.run_dir, policy.shipped = folder, True
     return policy

@@ -29,26 +29,43 @@ def code(src: str, check: bool = False):
     # are what tests it
 
 
+def parameter(src: str):
+    """A notebook's own parameter (``TRAIN = False``): :func:`notebook` puts it into the parameters-tagged
+    first cell, after ``BUDGET``, so that papermill can override it like the others."""
+    return nbf.v4.new_code_cell(src.strip("\n"), metadata={"parameter": True})
+
+
 def notebook(cells) -> nbf.NotebookNode:
-    first = nbf.v4.new_code_cell(FIRST, metadata={"tags": ["parameters"]})
+    own = [c.source for c in cells if c.metadata.get("parameter")]
+    source = FIRST.replace("\ntorch.manual_seed", "".join(f"\n{line}" for line in own) + "\ntorch.manual_seed", 1)
+    first = nbf.v4.new_code_cell(source, metadata={"tags": ["parameters"]})
+    cells = [c for c in cells if not c.metadata.get("parameter")]
     return nbf.v4.new_notebook(cells=[first, *cells], metadata={
         "kernelspec": {"name": "python3", "display_name": "Python 3", "language": "python"}})
 
 
 NOTEBOOKS: dict[str, list] = {}
 
+TRAIN = parameter("TRAIN = False  # small: load the agents shipped in data/agents; True: train them here (1-2 h). "
+                  "ci/full always train")
+
 # --------------------------------------------------------------------------------------------- 00
 NOTEBOOKS["00_quickstart"] = [
+    TRAIN,
     md(r"""
 # 00 · Quickstart: DR2 in five minutes
 
 **You will learn** what the two parts of DR2 are and how to train a pixel SAC agent with and without
 them from Python.
 
-**How long:** `ci` about 3 minutes on 2 CPU cores (a pipeline check, not a result); `small` (40k
-environment steps per run, two runs) roughly 1.5-2 hours; `full` (the paper's 100k) longer still. The two
-runs land in `runs/trained/<budget>/`, where notebooks 01, 02, 05 and 09 find them: whichever notebook
-runs first trains, the others load.
+**How long:** at `small` (the default) seconds: nothing is trained. The two agents, `sac` and `sac + DR2`
+on `cartpole_swingup` (seed 1, 40k environment steps each), are shipped in `data/agents/`, where
+`data/agents/README.md` gives the command that trained each one; this notebook draws their committed
+learning curves. With `TRAIN = True` (first cell) it trains them here instead, roughly 1.5-2 hours on 2
+CPU cores, into `runs/trained/small/`, where notebooks 01, 02, 05 and 09 find them when their own `TRAIN`
+is True (runs resume, finished runs are skipped). `ci` (what the test suite runs) always trains two tiny
+agents of 2000 env steps, about 3 minutes: a pipeline check, not a result; `full` (the paper's 100k) always
+trains, for hours.
 
 DR2 adds two things to any pixel agent whose encoder produces a representation $h$:
 
@@ -77,29 +94,41 @@ assert abs(red.item() - 8 * 7) < 1e-3  # every off-diagonal C_ij is 1
 assert dr2.rr_loss(decorrelated, decorrelated, lambda_offdiag=1.0).item() < 1e-6
 """, check=True),
     md("""
-## Train `sac` and `sac + DR2`
+## `sac` and `sac + DR2`: loaded, or trained here
 
-`dr2.experiments.demo` runs the same training loop as `python -m dr2_lite train`, once without and once
+Both agents were trained by the same training loop as `python -m dr2_lite train`, once without and once
 with DR2, on `cartpole_swingup`. Step counts are **environment steps** (agent steps × action repeat 8).
-Runs are resumable: rerunning this cell skips finished runs.
+At `small` this cell reads the shipped runs (`data/agents/sac-{base,dr2}/cartpole_swingup/seed1/`: each
+run's `eval.csv` and the provenance of its policy); with `TRAIN = True`, or at `ci`/`full`,
+`dr2.experiments.demo` trains both here (resumable: rerunning this cell skips finished runs).
 """),
     code("""
-from dr2_lite.experiments import demo
+from dr2_lite import pretrained
+from dr2_lite.experiments import demo, final_scores, use_shipped
+from dr2_lite.results import load_runs
 
-table = demo(budget=BUDGET, seeds=1, out=f'../runs/trained/{BUDGET}', progress=False)  # shared with 01, 02, 05, 09
+shipped = use_shipped(BUDGET, TRAIN)
+if shipped:  # the committed runs: nothing is trained
+    runs = pretrained.shipped_table()
+    print(runs[['agent', 'variant', 'budget', 'env_steps', 'final_return', 'command']].to_string(index=False))
+    evals = load_runs(pretrained.AGENTS_DIR)
+    evals = evals[(evals['task'] == 'cartpole_swingup') & (evals['seed'] == SEED)]
+    table = final_scores(evals)
+else:  # trained here, into the folder notebooks 01, 02, 05 and 09 read when they train
+    table = demo(budget=BUDGET, seeds=1, out=f'../runs/trained/{BUDGET}', progress=False)
+    evals = load_runs(f'../runs/trained/{BUDGET}')
 """),
     code("""
 from dr2_lite.plots import learning_curves
-from dr2_lite.results import load_runs
 
-evals = load_runs(f'../runs/trained/{BUDGET}')
-fig, ax = learning_curves(evals, title=f'cartpole_swingup, budget {BUDGET}')
+source = 'shipped in data/agents' if shipped else 'trained here'
+fig, ax = learning_curves(evals, title=f'cartpole_swingup, budget {BUDGET} ({source})')
 """),
     md("## Summary"),
     code("""
 final = table.set_index('variant')['mean']
 steps = int(table['env_step'].max())
-print(f'After {steps} environment steps (budget {BUDGET!r}, one seed):')
+print(f'After {steps} environment steps (budget {BUDGET!r}, one seed; {source}):')
 for variant, value in final.items():
     print(f'  sac/{variant}: final evaluation return {value:.1f}')
 if BUDGET == 'ci':
@@ -384,6 +413,7 @@ print('every noise weight ended below every informative weight')
 
 # --------------------------------------------------------------------------------------------- 01
 NOTEBOOKS["01_dimensional_redundancy"] = [
+    TRAIN,
     md(r"""
 # 01 · Dimensional redundancy in a trained agent's representation
 
@@ -391,10 +421,14 @@ NOTEBOOKS["01_dimensional_redundancy"] = [
 Fig. 1 picture (samples × dimensions as an RGB image), the correlation matrix, and two statistics
 (mean |off-diagonal correlation| and effective rank), for a pixel SAC agent and the same agent with DR2.
 
-**How long:** `ci` about 3 minutes: it trains both agents for 2000 env steps first unless notebook 00
-already did (shared with notebooks 00, 02, 05 and 09: whichever runs first trains, the others load), far too little to show what a
-trained representation looks like, enough to run every step. `small`/`full` train them at that budget
-(about 1-2 hours each at `small`).
+**How long:** at `small` (the default) nothing is trained: the two agents shipped in `data/agents/` (`sac`
+and `sac + DR2` on `cartpole_swingup`, seed 1, 40k env steps; `data/agents/README.md` gives the command
+that trained each) load in seconds, then 1000 observations are collected and encoded: under a minute (49 s
+measured when the agents needed no training, `data/results/notebooks_small/timing.csv`). `TRAIN = True` trains
+them here instead (about 1-2 hours each at `small`; shared with notebooks 00, 02, 05 and 09 through
+`runs/trained/<budget>/`: whichever trains first, the others load). `ci` trains both for 2000 env steps
+first, about 3 minutes, unless another notebook already did: far too little to show what a trained
+representation looks like, enough to run every step. `full` trains at that budget.
 
 A representation $h \in \mathbb{R}^{50}$ is *redundant* when several dimensions carry the same
 information: their values move together over observations, so the correlation matrix has large
@@ -405,7 +439,7 @@ from dr2_lite import analysis
 from dr2_lite.envs import make_env
 from dr2_lite.experiments import trained_agents
 
-agents = trained_agents(BUDGET, runs='../runs/trained')
+agents = trained_agents(BUDGET, runs='../runs/trained', train=TRAIN)  # prints where each agent comes from
 env = make_env('cartpole_swingup', seed=SEED)
 n_obs = {'ci': 200, 'small': 1000, 'full': 1000}[BUDGET]
 frames = analysis.collect_observations(agents['base'], env, n_obs, seed=SEED)
@@ -458,8 +492,9 @@ stats
     md("## Summary"),
     code("""
 trained = agents['base'].train_config
+source = 'shipped in data/agents' if agents['base'].shipped else 'trained here'
 print(f'{n_obs} observations of cartpole_swingup; agents trained at budget {trained.budget!r} '
-      f'({trained.env_steps} env steps, seed {trained.seed})')
+      f'({trained.env_steps} env steps, seed {trained.seed}; {source})')
 for name, row in stats.iterrows():
     print(f"  {name}: mean |off-diagonal corr| {row['mean_abs_offdiag_corr']:.3f}, "
           f"effective rank {row['effective_rank']:.1f} of {int(row['dims'])}, dead dims {int(row['dead_dims'])}")
@@ -470,6 +505,7 @@ print(f'Lower redundancy here: {lower}. One seed and one task: a description of 
 
 # --------------------------------------------------------------------------------------------- 02
 NOTEBOOKS["02_dimensional_confounders"] = [
+    TRAIN,
     md(r"""
 # 02 · Dimensional confounders: when removing dimensions helps
 
@@ -478,8 +514,13 @@ worse), how to plant one in a toy problem and detect it by zeroing dimensions, a
 Fig. 2 experiment: a trained agent evaluated with random subsets of its representation zeroed at test
 time. Some masked agents beating the unmasked one is the paper's evidence for confounders.
 
-**How long:** `ci` about 2 minutes (the agents of notebook 01, trained for 2000 env steps; 1 episode per
-mask); `small` about 30 minutes on top of training the agents (more masks and episodes); `full` longer.
+**How long:** at `small` (the default) the agents shipped in `data/agents/` (`sac` and `sac + DR2` on
+`cartpole_swingup`, seed 1, 40k env steps; `data/agents/README.md` gives the command that trained each)
+load in seconds; what takes time is evaluating each under 33 masks, 2 episodes per mask: about 9 minutes
+(528 s measured when the agents needed no training, `data/results/notebooks_small/timing.csv`).
+`TRAIN = True` trains the agents here first (1-2 hours each, shared with notebooks 00, 01, 05 and 09).
+`ci` about 2 minutes (the agents trained for 2000 env steps, 1 episode per mask); `full` trains and
+evaluates more.
 """),
     md("""
 ## A toy with a planted confounder
@@ -535,7 +576,7 @@ import pandas as pd
 from dr2_lite.envs import make_env
 from dr2_lite.experiments import trained_agents
 
-agents = trained_agents(BUDGET, runs='../runs/trained')
+agents = trained_agents(BUDGET, runs='../runs/trained', train=TRAIN)  # prints where each agent comes from
 settings = {'ci': dict(ratios=(0.0, 0.1, 0.3), masks_per_ratio=3, episodes=1),
             'small': dict(ratios=(0.0, 0.1, 0.2, 0.3, 0.5), masks_per_ratio=8, episodes=2),
             'full': dict(ratios=(0.0, 0.1, 0.2, 0.3, 0.4, 0.5), masks_per_ratio=10, episodes=5)}[BUDGET]
@@ -555,8 +596,9 @@ fig, ax = masked_evaluation_scatter(masked)
     md("## Summary"),
     code("""
 trained = agents['base'].train_config
-print(f"agents trained at budget {trained.budget!r} ({trained.env_steps} env steps); masks evaluated over "
-      f"{settings['episodes']} episode(s) each")
+source = 'shipped in data/agents' if agents['base'].shipped else 'trained here'
+print(f"agents trained at budget {trained.budget!r} ({trained.env_steps} env steps; {source}); masks evaluated "
+      f"over {settings['episodes']} episode(s) each")
 for name, group in masked.groupby('agent'):
     unmasked = group.loc[group['ratio'] == 0, 'episode_return'].iloc[0]
     masked_rows = group[group['ratio'] > 0]
@@ -569,6 +611,7 @@ print('With 1-2 episodes per mask, a mask that beats the unmasked agent by a lit
 
 # --------------------------------------------------------------------------------------------- 05
 NOTEBOOKS["05_dr2_on_dmc"] = [
+    TRAIN,
     md(r"""
 # 05 · The full agent: SAC + DR2 on DeepMind Control
 
@@ -576,9 +619,12 @@ NOTEBOOKS["05_dr2_on_dmc"] = [
 Eq. 5-6 on $\omega$), and how to read what DR2 does during training: the two RR terms, the mean
 |off-diagonal C|, and the mask weights, all logged per episode in `train.csv`.
 
-**How long:** `ci` about 1 minute (a pipeline check); `small` about 2 hours (one 40k-env-step run), or
-seconds if notebook 00 or 01 already trained it (the run is shared: `runs/trained/<budget>/`); `full`
-several hours.
+**How long:** at `small` (the default) seconds: it reads the `sac + DR2` run shipped in
+`data/agents/sac-dr2/cartpole_swingup/seed1/` (its `train.csv`, `eval.csv` and fp16 policy; 40k env
+steps, trained by the command in `data/agents/README.md`) and trains nothing (10 s measured when the run
+needed no training, `data/results/notebooks_small/timing.csv`). `TRAIN = True` trains it here instead:
+about 2 hours (one 40k-env-step run), or seconds if notebook 00 or 01 already trained it with `TRAIN`
+(the run is shared: `runs/trained/<budget>/`). `ci` about 1 minute (a pipeline check); `full` several hours.
 """),
     md("""
 ## One update, in order (`dr2_lite/agents/sac.py`)
@@ -592,14 +638,18 @@ several hours.
 
 The same code runs from the command line: `python -m dr2_lite train --agent sac --dr2 --task cartpole_swingup`.
 """),
+    md("""
+`trained_agents` loads the shipped run at `small` (unless `TRAIN`) and otherwise trains it here with
+`dr2_lite.train.train`, into the folder notebooks 00, 01, 02 and 09 share. Either way `agent.run_dir` is the
+run folder whose logs we read, and its provenance names the command that trained it.
+"""),
     code("""
-from dr2_lite.config import TrainConfig
-from dr2_lite.train import train
+from dr2_lite.experiments import trained_agents
 
-run = f'../runs/trained/{BUDGET}/sac-dr2/cartpole_swingup/seed{SEED}'  # the run notebooks 00, 01, 02, 09 share
-cfg = TrainConfig(agent='sac', variant='dr2', task='cartpole_swingup', seed=SEED, budget=BUDGET)
-train(cfg, run, progress=False)
-print(cfg.resolved())
+agent = trained_agents(BUDGET, variants=('dr2',), runs='../runs/trained', train=TRAIN)['dr2']
+run = agent.run_dir
+print(f"trained by: {agent.provenance['command']}")
+print(agent.train_config)
 """),
     code("""
 from dr2_lite.results import load_run
@@ -616,21 +666,23 @@ fig, axes = training_logs(logs, ['episode_return', 'critic_loss', 'rr_invariance
                                  'mask_mean', 'meta_grad_norm'])
 """),
     md("""
-The mask itself after training: one weight per representation dimension. `mask_below_half_max` counts
-dimensions the mask has pushed below half of its largest weight.
+The mask itself after training: one weight per representation dimension, read from the exported policy
+(its logits are stored in fp16, about 3 significant digits). `mask_below_half_max` counts dimensions the
+mask has pushed below half of its largest weight.
 """),
     code("""
 from dr2_lite.plots import mask_weights_bar
 
-blob = torch.load(f'{run}/checkpoint/agent.pt', weights_only=True)['agent']
-omega = torch.sigmoid(blob['dr2.mask.logits'])
+omega = agent.dr2.mask.weights().detach()
 fig, ax = mask_weights_bar(omega.numpy(), title=f'DR2 mask after {int(logs.env_step.max())} env steps')
 """),
     md("## Summary"),
     code("""
 updating = logs.dropna(subset=['rr_invariance'])  # episodes before the first update log no losses
 first, last = updating.iloc[0], logs.iloc[-1]
-print(f"budget {BUDGET!r}: {int(last['env_step'])} env steps, {int(evals['env_step'].max())} at the last evaluation")
+source = 'shipped in data/agents' if agent.shipped else 'trained here'
+print(f"budget {BUDGET!r} ({source}): {int(last['env_step'])} env steps, {int(evals['env_step'].max())} at the last "
+      "evaluation")
 print(f"from the first episode with updates (env step {int(first['env_step'])}) to the last: "
       f"RR invariance {first['rr_invariance']:.2f} -> {last['rr_invariance']:.2f}; "
       f"mean |off-diag C| {first['rr_mean_abs_offdiag']:.3f} -> {last['rr_mean_abs_offdiag']:.3f}")
@@ -772,14 +824,19 @@ print('A single seed at a small budget shows the plug-in runs on every base; it 
 
 # --------------------------------------------------------------------------------------------- 09
 NOTEBOOKS["09_what_the_mask_sees"] = [
+    TRAIN,
     md(r"""
 # 09 · What the mask sees: Grad-CAM (Fig. 6) and the dimensions DR2 keeps
 
 **You will learn** how Grad-CAM turns gradients into a heat map over the input, how the baseline's and
 DR2's attention over the same frames compare, and which representation dimensions DR2's mask keeps.
 
-**How long:** `ci` about a minute with the agents of notebook 01 (trained for 2000 env steps, so the
-mask has barely moved); `small`/`full` train the agents at that budget first.
+**How long:** at `small` (the default) the agents shipped in `data/agents/` (`sac` and `sac + DR2` on
+`cartpole_swingup`, seed 1, 40k env steps; `data/agents/README.md` gives the command that trained each)
+load in seconds, and the Grad-CAM maps and 9 evaluation episodes take under a minute (52 s measured when the
+agents needed no training, `data/results/notebooks_small/timing.csv`). `TRAIN = True` trains them here
+first (1-2 hours each, shared with notebooks 00, 01, 02 and 05). `ci` about a minute with the agents of
+notebook 01 (trained for 2000 env steps, so the mask has barely moved); `full` trains at that budget first.
 """),
     md(r"""
 ## Grad-CAM, derived
@@ -793,7 +850,7 @@ from dr2_lite import analysis
 from dr2_lite.envs import make_env
 from dr2_lite.experiments import trained_agents
 
-agents = trained_agents(BUDGET, runs='../runs/trained')
+agents = trained_agents(BUDGET, runs='../runs/trained', train=TRAIN)  # prints where each agent comes from
 env = make_env('cartpole_swingup', seed=SEED)
 frames = analysis.collect_observations(agents['dr2'], env, 60, seed=SEED)[[10, 30, 50]]
 
@@ -841,7 +898,9 @@ returns
     md("## Summary"),
     code("""
 trained = agents['dr2'].train_config
-print(f"agents trained at budget {trained.budget!r} ({trained.env_steps} env steps); {episodes} episode(s) per setting")
+source = 'shipped in data/agents' if agents['dr2'].shipped else 'trained here'
+print(f"agents trained at budget {trained.budget!r} ({trained.env_steps} env steps; {source}); {episodes} episode(s) "
+      "per setting")
 print(f"mask weights span [{omega.min():.3f}, {omega.max():.3f}]")
 for name, value in returns.items():
     print(f'  dims zeroed: {name:<12} return {value:.1f}')

@@ -8,7 +8,7 @@ Tolerances of the replays (first 2 episodes of the run's final evaluation, same 
   differently (1e-5 of the 0-1000 return range, far below any difference between agents).
 - fp16 policy against the fp32 checkpoint's returns: ``FP16_ATOL`` = 50 per episode, 5 % of the return
   range. fp16 keeps ~3 significant digits of each weight, so actions move by ~1e-3 and a swing-up can
-  be a step early or late; on a sac checkpoint of this run at 16k env steps the 5 episodes differed by at
+  be a step early or late; on a `small` sac checkpoint at 16k env steps the 5 episodes differed by at
   most 1.0 (``docs/implementation-details.md``). A policy off by more is not the agent it claims to be.
 """
 import json
