@@ -63,9 +63,9 @@ def file_sha256(path: str | Path) -> str:
     return digest.hexdigest()
 
 
-def export_policy(run_dir: str | Path, path: str | Path, command: str = "", extra: dict | None = None) -> Path:
+def export_policy(run_dir: str | Path, path: str | Path, command: str = "") -> Path:
     """Write the acting networks of run ``run_dir`` (fp16) to ``path`` and ``path.json`` (provenance:
-    the run's config, its last ``eval.csv`` row, ``command``, the file's size and sha256, and ``extra``)."""
+    the run's config, its last ``eval.csv`` row, ``command``, and the file's size and sha256)."""
     run_dir, path = Path(run_dir), Path(path)
     cfg = TrainConfig.from_dict(json.loads((run_dir / "config.json").read_text())["config"])
     blob = torch.load(run_dir / "checkpoint" / "agent.pt", map_location="cpu", weights_only=True)["agent"]
@@ -78,7 +78,7 @@ def export_policy(run_dir: str | Path, path: str | Path, command: str = "", extr
                   "final_eval_return": float(last["episode_return"]),
                   "eval_episodes": int(last["eval_episodes"]), "command": command,
                   "stored": "encoder, actor and DR2 mask weights in fp16 (no critic)",
-                  "policy_bytes": path.stat().st_size, "policy_sha256": file_sha256(path), **(extra or {})}
+                  "policy_bytes": path.stat().st_size, "policy_sha256": file_sha256(path)}
     Path(f"{path}.json").write_text(json.dumps(provenance, indent=2) + "\n")
     return path
 

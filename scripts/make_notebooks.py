@@ -58,10 +58,10 @@ NOTEBOOKS["00_quickstart"] = [
 **You will learn** what the two parts of DR2 are and how to train a pixel SAC agent with and without
 them from Python.
 
-**How long:** at `small` (the default) seconds: nothing is trained. The two agents, `sac` and `sac + DR2`
-on `cartpole_swingup` (seed 1, 40k environment steps each), are shipped in `data/agents/`, where
-`data/agents/README.md` gives the command that trained each one; this notebook draws their committed
-learning curves. With `TRAIN = True` (first cell) it trains them here instead, roughly 1.5-2 hours on 2
+**How long:** at `small` (the default) seconds: nothing is trained, nothing is evaluated. The two agents,
+`sac` and `sac + DR2` on `cartpole_swingup` (seed 1, 40k environment steps each), are shipped in
+`data/agents/`, where `data/agents/README.md` gives the command that trained each one; this notebook draws
+their committed learning curves. With `TRAIN = True` (first cell) it trains them here instead, roughly 1.5-2 hours on 2
 CPU cores, into `runs/trained/small/`, where notebooks 01, 02, 05 and 09 find them when their own `TRAIN`
 is True (runs resume, finished runs are skipped). `ci` (what the test suite runs) always trains two tiny
 agents of 2000 env steps, about 3 minutes: a pipeline check, not a result; `full` (the paper's 100k) always
@@ -109,8 +109,9 @@ from dr2_lite.results import load_runs
 
 shipped = use_shipped(BUDGET, TRAIN)
 if shipped:  # the committed runs: nothing is trained
-    runs = pretrained.shipped_table()
-    print(runs[['agent', 'variant', 'budget', 'env_steps', 'final_return', 'command']].to_string(index=False))
+    for run in pretrained.shipped_table().itertuples():
+        print(f'{run.agent}/{run.variant} ({run.task}, seed {run.seed}): {run.env_steps} env steps at budget '
+              f'{run.budget!r}, final evaluation return {run.final_return:.1f}; trained by `{run.command}`')
     evals = load_runs(pretrained.AGENTS_DIR)
     evals = evals[(evals['task'] == 'cartpole_swingup') & (evals['seed'] == SEED)]
     table = final_scores(evals)
@@ -641,14 +642,14 @@ The same code runs from the command line: `python -m dr2_lite train --agent sac 
     md("""
 `trained_agents` loads the shipped run at `small` (unless `TRAIN`) and otherwise trains it here with
 `dr2_lite.train.train`, into the folder notebooks 00, 01, 02 and 09 share. Either way `agent.run_dir` is the
-run folder whose logs we read, and its provenance names the command that trained it.
+run folder whose logs we read, and `agent.provenance['command']` the command that trained it.
 """),
     code("""
 from dr2_lite.experiments import trained_agents
 
 agent = trained_agents(BUDGET, variants=('dr2',), runs='../runs/trained', train=TRAIN)['dr2']
 run = agent.run_dir
-print(f"trained by: {agent.provenance['command']}")
+print(f'run folder: {run}')
 print(agent.train_config)
 """),
     code("""
