@@ -152,7 +152,6 @@ def trained_agents(budget: str, task: str = "cartpole_swingup", seed: int = 1, v
 
 LAB_TASK = "cartpole_swingup-states+noise8+spurious5"
 """The demo's task: the confounder lab's cartpole (``lab.py``), where a run takes minutes."""
-SHIPPED = Path(__file__).resolve().parent.parent / "data" / "agents"
 
 
 def demo(budget: str = "small", seeds: int = 1, out: Path = Path("runs/demo"), task: str = LAB_TASK,
@@ -205,7 +204,9 @@ def _lab_demo(budget: str, seeds: int, out: Path, task: str, progress: bool) -> 
         print(f"{int(table['seeds'].min())} seed(s) cannot tell DR2 from the base; the 5-seed comparison with "
               "the ablations and the oracle is data/results/lab_small (notebook 04b).")
     written = [out / "final_scores.csv", out / "learning_curve.png"]
-    shipped = load_runs(SHIPPED) if SHIPPED.is_dir() and any(SHIPPED.rglob("eval.csv")) else None
+    from .pretrained import AGENTS_DIR
+
+    shipped = load_runs(AGENTS_DIR) if AGENTS_DIR.is_dir() and any(AGENTS_DIR.rglob("eval.csv")) else None
     if shipped is not None and len(shipped):
         fig, _ = learning_curves(shipped, title="shipped pixel agents (data/agents), cartpole_swingup")
         fig.savefig(out / "shipped_pixel_agents.png", dpi=110, bbox_inches="tight")

@@ -116,7 +116,7 @@ if shipped:  # the committed runs: nothing is trained
     evals = evals[(evals['task'] == 'cartpole_swingup') & (evals['seed'] == SEED)]
     table = final_scores(evals)
 else:  # trained here, into the folder notebooks 01, 02, 05 and 09 read when they train
-    table = demo(budget=BUDGET, seeds=1, out=f'../runs/trained/{BUDGET}', progress=False)
+    table = demo(budget=BUDGET, seeds=1, out=f'../runs/trained/{BUDGET}', task='cartpole_swingup', progress=False)
     evals = load_runs(f'../runs/trained/{BUDGET}')
 """),
     code("""
