@@ -706,9 +706,11 @@ state dimension during training and flip sign at evaluation time. You will train
 and the *oracle* (the same agent on the true state alone), watch the gap between the training and the
 shifted evaluation distribution open, and read the mask's weight and a linear probe per kind of dimension.
 
-**How long** (measured, `docs/performance.md`): `ci` under 2 minutes; `small` (24k env steps per run,
-three runs) about 10 minutes on 2 CPU cores; `full` (100k env steps) about four times that. The
-5-seed comparison at the end is loaded from `data/results/lab_small/` (its command is printed there).
+**How long:** `ci` 34 s under nbval here (three tiny runs); `small` trains three runs of 24k env steps
+one after another: the same runs took 164-284 s (base), 245-523 s (DR2) and 141-615 s (oracle) each in
+`data/results/lab_small/wall_time.csv` on a busy 2-core Xeon, so 9-24 minutes; the notebook as a whole has
+not yet been timed at `small`. `full` (100k env steps) about four times that. The 5-seed comparison at
+the end is loaded from `data/results/lab_small/` (its README has the commands).
 """),
     md("""
 ## The observation, dimension by dimension
