@@ -105,7 +105,7 @@ class ReplayBuffer:
         enough = np.where(closed, last - g >= need, last - g >= horizon)
         return stack_ok & enough
 
-    def _draw(self, batch_size: int, horizon: int, allow_short: bool) -> np.ndarray:
+    def _draw_uniform(self, batch_size: int, horizon: int, allow_short: bool) -> np.ndarray:
         low = max(0, self.count - self.capacity)
         if self.count - low < horizon + 1:
             raise ValueError(f"replay holds {len(self)} transitions; cannot sample windows of {horizon}")
@@ -116,6 +116,8 @@ class ReplayBuffer:
                 return g
             g[bad] = self.rng.integers(low, self.count, size=int(bad.sum()))
         raise ValueError("could not find valid replay windows: too few complete transitions stored")
+
+    _draw = _draw_uniform  # how sample() draws its slots (by priority in PrioritizedReplayBuffer)
 
     def _stack(self, g: np.ndarray) -> np.ndarray:
         """Stacked observations at global slots ``g``: ``(B, k*C, H, W)``."""
@@ -157,7 +159,7 @@ class ReplayBuffer:
 
         ``obs: (B, length+1, k*C, H, W)``, ``action: (B, length, ...)``, ``reward``/``terminal: (B, length)``.
         """
-        g = self._draw(batch_size, length, allow_short=False)
+        g = self._draw_uniform(batch_size, length, allow_short=False)
         steps = g[:, None] + np.arange(length + 1)[None, :]
         obs = np.stack([self._stack(steps[:, t]) for t in range(length + 1)], axis=1)
         j = steps[:, :-1] % self.capacity
@@ -172,8 +174,12 @@ class ReplayBuffer:
         a binary file object: the checkpoint passes one it flushes and fsyncs)."""
         n = min(self.count, self.capacity)
         meta = np.array([self.count, -1 if self._episode_start is None else self._episode_start], np.int64)
-        np.savez(file, meta=meta, rng=np.array(json.dumps(self.rng.bit_generator.state)),
+        np.savez(file, meta=meta, rng=np.array(json.dumps(self.rng.bit_generator.state)), **self._extra_scalars(),
                  **{k: getattr(self, k)[:n] for k in self._ARRAYS})
+
+    def _extra_scalars(self) -> dict[str, np.ndarray]:
+        """Further scalars :meth:`save` writes (none here; a subclass's sampler state)."""
+        return {}
 
     def load(self, path: Path) -> None:
         """Restore a buffer written by :meth:`save` into this (same-shaped) buffer."""
@@ -187,3 +193,91 @@ class ReplayBuffer:
             self.count, start = (int(x) for x in data["meta"])
             self._episode_start = None if start < 0 else start
             self.rng.bit_generator.state = json.loads(str(data["rng"]))
+
+
+class PrioritizedReplayBuffer(ReplayBuffer):
+    """Proportional prioritised replay (Schaul et al. 2016), as SPR and DER use it (baselines.md §6).
+
+    :meth:`sample` draws a transition with probability ``P(i) = p_i^alpha / sum_j p_j^alpha`` over the
+    transitions that can start a window, and gives it the importance weight ``w_i = (N P(i))^-beta``
+    divided by the batch's largest (rlpyt/SPR's normalisation; ``N`` = transitions that can be drawn).
+    ``beta`` anneals linearly from ``beta0`` to 1 over the first ``beta_steps`` slots written (one per
+    agent step: over training). A new transition gets the largest priority seen so far;
+    :meth:`update_priorities` sets ``p_i = |value_i| + eps`` after an update. :meth:`sample_sequences`
+    (the auxiliary losses' windows) stays uniform.
+
+    Sampling is ``O(N)`` per batch (a cumulative sum over the stored slots, not a sum tree): a few
+    milliseconds at Atari-100k's 100k slots, small beside one update of a pixel agent.
+    """
+
+    def __init__(self, capacity: int, frame_shape: tuple[int, ...], action_shape: tuple[int, ...] = (),
+                 frame_stack: int = 3, action_dtype=np.float32, seed: int = 0, frame_dtype=np.uint8,
+                 alpha: float = 0.5, beta0: float = 0.4, beta_steps: int = 100_000, eps: float = 1e-6):
+        if alpha < 0 or not 0 <= beta0 <= 1 or beta_steps < 1 or eps <= 0:
+            raise ValueError(f"prioritised replay needs alpha >= 0, 0 <= beta0 <= 1, beta_steps >= 1 and "
+                             f"eps > 0; got alpha={alpha}, beta0={beta0}, beta_steps={beta_steps}, eps={eps}")
+        super().__init__(capacity, frame_shape, action_shape, frame_stack, action_dtype, seed, frame_dtype)
+        self.alpha, self.beta0, self.beta_steps, self.eps = alpha, beta0, beta_steps, eps
+        self.priority = np.zeros(capacity, np.float64)
+        self.max_priority = 1.0
+        self._last_draw = None
+
+    @property
+    def beta(self) -> float:
+        """The importance-sampling exponent now: ``beta0`` at the start, 1 after ``beta_steps`` slots."""
+        return self.beta0 + (1.0 - self.beta0) * min(1.0, self.count / self.beta_steps)
+
+    def _write_frame(self, frame: np.ndarray, step: int) -> None:
+        self.priority[self.count % self.capacity] = self.max_priority
+        super()._write_frame(frame, step)
+
+    def probabilities(self, horizon: int = 1, allow_short: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """``(g, P)``: the stored global slots and each one's sampling probability (0 where no window of
+        ``horizon`` transitions can start there)."""
+        g = np.arange(max(0, self.count - self.capacity), self.count)
+        p = self.priority[g % self.capacity] ** self.alpha * self._valid(g, horizon, allow_short)
+        total = p.sum()
+        if not total > 0:
+            raise ValueError(f"replay holds {len(self)} transitions; cannot sample windows of {horizon}")
+        return g, p / total
+
+    def _draw(self, batch_size: int, horizon: int, allow_short: bool) -> np.ndarray:
+        g, prob = self.probabilities(horizon, allow_short)
+        cdf = np.cumsum(prob)
+        pick = np.minimum(np.searchsorted(cdf, self.rng.random(batch_size) * cdf[-1], side="right"), len(g) - 1)
+        self._last_draw = (g[pick], prob[pick], int((prob > 0).sum()))
+        return g[pick]
+
+    def sample(self, batch_size: int, n_step: int = 1, gamma: float = 0.99) -> dict[str, torch.Tensor]:
+        """:meth:`ReplayBuffer.sample` drawn by priority, plus ``weights (B, 1)`` (importance weights, at
+        most 1) and ``index (B,)`` (the global slots drawn, for :meth:`update_priorities`)."""
+        batch = super().sample(batch_size, n_step, gamma)
+        index, prob, n = self._last_draw
+        weights = (n * prob) ** -self.beta
+        batch["weights"] = torch.from_numpy((weights / weights.max()).astype(np.float32))[:, None]
+        batch["index"] = torch.from_numpy(index)
+        return batch
+
+    def update_priorities(self, index, values) -> None:
+        """``p_i = |value_i| + eps`` for the global slots ``index`` (a batch's ``index``; e.g. each
+        transition's loss). Slots overwritten since the batch was drawn are left alone."""
+        index = np.asarray(index, np.int64)
+        values = np.abs(np.asarray(values, np.float64)) + self.eps
+        if index.shape != values.shape:
+            raise ValueError(f"index {index.shape} and values {values.shape} differ in shape")
+        live = index >= self.count - self.capacity
+        self.priority[index[live] % self.capacity] = values[live]
+        if live.any():
+            self.max_priority = max(self.max_priority, float(values[live].max()))
+
+    _ARRAYS = ReplayBuffer._ARRAYS + ("priority",)
+
+    def _extra_scalars(self) -> dict[str, np.ndarray]:
+        return {"max_priority": np.array(self.max_priority)}
+
+    def load(self, path: Path) -> None:
+        with np.load(path, allow_pickle=False) as data:
+            if "priority" not in data:
+                raise ValueError(f"replay file {path} has no priorities: it was saved by a uniform buffer")
+            self.max_priority = float(data["max_priority"])
+        super().load(path)

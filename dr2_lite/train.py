@@ -28,10 +28,10 @@ from .checkpoint import checkpoint_dir, load_checkpoint, save_checkpoint
 from .config import ConfigError, TrainConfig, eval_max_env_steps, typed_overrides
 from .envs import FrameStack, make_env
 from .lab import is_lab_task
-from .evaluate import evaluate
+from .evaluate import evaluate, evaluate_episodes
 from .perf import tune_allocator
 from .plugin import DR2Config
-from .replay import ReplayBuffer
+from .replay import PrioritizedReplayBuffer, ReplayBuffer
 from .results import CsvLog, run_finished, write_json_atomic
 from .runfolder import FolderLock, provenance
 
@@ -198,6 +198,19 @@ def _mask_row(agent) -> dict:
     return {f"w{i}": float(w) for i, w in enumerate(dr2.mask.weights().detach())}
 
 
+def make_replay(env, agent, capacity: int, total_agent_steps: int, seed: int) -> ReplayBuffer:
+    """The run's replay buffer: prioritised (beta annealed over ``total_agent_steps``) if the agent's config
+    asks for it (``prioritized_replay``), else uniform."""
+    args = (capacity, env.frame_shape, env.action_shape, env.frame_stack,
+            np.float32 if env.kind == "continuous" else np.int64)
+    kwargs = dict(seed=seed, frame_dtype=getattr(env, "frame_dtype", np.uint8))
+    acfg = getattr(agent, "cfg", None)
+    if getattr(acfg, "prioritized_replay", False):
+        return PrioritizedReplayBuffer(*args, **kwargs, alpha=acfg.priority_alpha, beta0=acfg.priority_beta0,
+                                       beta_steps=total_agent_steps)
+    return ReplayBuffer(*args, **kwargs)
+
+
 def _train(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None, progress: bool,
            train_dist_env=None) -> None:
     """The loop itself, in a folder this process holds (:func:`train`), from checkpoint ``ckpt`` if not None.
@@ -206,9 +219,7 @@ def _train(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None,
     repeat = env.action_repeat
     total_agent_steps = math.ceil(cfg.env_steps / repeat)
     transitions = min(cfg.replay_size, total_agent_steps)
-    replay = ReplayBuffer(transitions + transitions // 50 + 2, env.frame_shape, env.action_shape,
-                          env.frame_stack, np.float32 if env.kind == "continuous" else np.int64, seed=cfg.seed,
-                          frame_dtype=getattr(env, "frame_dtype", np.uint8))
+    replay = make_replay(env, agent, transitions + transitions // 50 + 2, total_agent_steps, cfg.seed)
     rng = np.random.default_rng(cfg.seed + 1)  # uniform exploration actions
     train_log, eval_log, mask_log = CsvLog(out / "train.csv"), CsvLog(out / "eval.csv"), CsvLog(out / "mask.csv")
     ident = dict(agent=cfg.agent, variant=cfg.variant, task=cfg.task, seed=cfg.seed)
@@ -226,8 +237,9 @@ def _train(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None,
     def run_eval(env_step: int) -> None:
         t0 = time.time()
         seed = cfg.seed * 100_000 + env_step
-        returns = evaluate(agent, eval_env, cfg.eval_episodes, seed=seed)
-        extra = {}
+        evaluation = evaluate_episodes(agent, eval_env, cfg.eval_episodes, seed=seed)
+        returns = evaluation.returns
+        extra = evaluation.columns()
         if train_dist_env is not None:
             extra["train_dist_return"] = float(evaluate(agent, train_dist_env, cfg.eval_episodes, seed=seed).mean())
         eval_log.append({**ident, "env_step": env_step, "episode_return": float(returns.mean()),

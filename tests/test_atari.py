@@ -16,7 +16,8 @@ from dr2_lite.agents.der import project_distribution
 from dr2_lite.atari import ATARI_GAMES, AtariEnv, UnknownGameError
 from dr2_lite.config import TrainConfig, eval_max_env_steps
 from dr2_lite.envs import FrameStack, UnknownTaskError, make_env, task_kind
-from dr2_lite.replay import ReplayBuffer
+from dr2_lite.replay import PrioritizedReplayBuffer
+from dr2_lite.train import make_replay
 
 
 def test_games_are_table_1():
@@ -189,15 +190,18 @@ class DelayedCue:
         return f
 
 
-@pytest.mark.parametrize("variant", ["base", "dr2"])
-def test_der_learns_a_delayed_pixel_cue(variant):
+@pytest.mark.parametrize("variant, prioritized", [("base", False), ("dr2", False), ("base", True)])
+def test_der_learns_a_delayed_pixel_cue(variant, prioritized):
     """An agent that runs is not an agent that learns: from 300 episodes of random actions, 80 updates
-    of the real DER config (with and without DR2) must rank the rewarded action first and value it near
-    gamma. Fails on a broken target, n-step sum, action alignment in the replay, or mask."""
+    of the real DER config (with and without DR2, with uniform or prioritised replay) must rank the
+    rewarded action first and value it near gamma. Fails on a broken target, n-step sum, action
+    alignment in the replay, importance weights or mask."""
     torch.manual_seed(0)
     env, rng = DelayedCue(), np.random.default_rng(0)
-    agent = make_agent("der", env, variant, agent_config("der", "cue"))
-    replay = ReplayBuffer(1000, env.frame_shape, (), 4, np.int64, seed=0)
+    acfg = agent_config("der", "cue", {"prioritized_replay": prioritized})
+    agent = make_agent("der", env, variant, acfg)
+    replay = make_replay(env, agent, 1000, total_agent_steps=1000, seed=0)
+    assert isinstance(replay, PrioritizedReplayBuffer) == prioritized
     for _ in range(300):
         cue, first = int(rng.integers(2)), int(rng.integers(2))
         replay.start_episode(env.frame(cue))
@@ -211,6 +215,8 @@ def test_der_learns_a_delayed_pixel_cue(variant):
 
     for _ in range(80):
         agent.update(replay, 32)
+    if prioritized:  # the updates wrote each sampled transition's loss back as its priority
+        assert replay.max_priority > 1.0 and len(np.unique(replay.priority[:900])) > 100
     agent.eval()
     gamma = agent.cfg.gamma
     for cue in (0, 1):
@@ -246,6 +252,10 @@ def test_der_pong_smoke(tmp_path):
         "--no-progress", "--out", str(tmp_path))
     evals = _finite(tmp_path / "eval.csv")
     assert list(evals.env_step) == [0, 2000] and (evals.episode_return >= -21).all()
+    # What the policy did: episodes of at most the 2000-frame cap (500 agent steps), an action of Pong's 6.
+    assert ((evals.episode_length > 0) & (evals.episode_length <= 500)).all()
+    assert evals.top_action.between(0, 5).all() and (evals.top_action_share > 0).all()
+    assert (evals.top_action_share <= 1).all() and evals.action_entropy.between(0, np.log(6) + 1e-9).all()
 
 
 # Breakout loses lives every few dozen random steps, so train.csv gets rows with losses in 400 agent steps (updates from 300).

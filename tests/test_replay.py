@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from dr2_lite.replay import ReplayBuffer
+from dr2_lite.replay import PrioritizedReplayBuffer, ReplayBuffer
 
 
 def frame(v):
@@ -103,3 +103,86 @@ def test_save_load_round_trip(tmp_path):
 def test_add_before_start_is_an_error():
     with pytest.raises(RuntimeError, match="start_episode"):
         ReplayBuffer(10, (1, 2, 2), (1,)).add(np.zeros(1), 0.0, frame(0))
+
+
+# ------------------------------------------------------------------ prioritised replay
+def per(capacity=50, **kwargs):
+    return PrioritizedReplayBuffer(capacity, (1, 2, 2), (1,), frame_stack=1, seed=3, **kwargs)
+
+
+def test_prioritised_sampling_is_proportional_to_priority_to_the_alpha():
+    buf = per(alpha=0.5)
+    fill(buf, 1, 4)  # transitions at slots 0..3 (slot 4 holds the last frame and no action)
+    buf.update_priorities([0, 1, 2, 3], [1.0, 4.0, 9.0, 0.0])
+    g, prob = buf.probabilities()
+    expected = np.append(np.sqrt(np.array([1.0, 4.0, 9.0, 0.0]) + buf.eps), 0.0)  # slot 4 cannot start a window
+    np.testing.assert_allclose(prob, expected / expected.sum())
+    drawn = np.concatenate([buf.sample(500)["index"].numpy() for _ in range(40)])
+    share = np.bincount(drawn, minlength=5) / drawn.size
+    np.testing.assert_allclose(share[:3], [1 / 6, 2 / 6, 3 / 6], atol=0.01)
+    assert share[3] < 1e-3 and share[4] == 0
+
+
+def test_importance_weights_and_beta_annealing():
+    buf = per(alpha=1.0, beta0=0.4, beta_steps=10)
+    fill(buf, 1, 4)  # 5 slots written: beta = 0.4 + 0.6 * 5 / 10
+    assert buf.beta == pytest.approx(0.7)
+    buf.update_priorities([0, 1, 2, 3], [1.0, 1.0, 2.0, 4.0])
+    batch = buf.sample(64)
+    prob = np.array([1.0, 1.0, 2.0, 4.0]) / 8
+    w = (4 * prob) ** -0.7
+    np.testing.assert_allclose(batch["weights"].numpy()[:, 0], w[batch["index"].numpy()] / w[batch["index"].numpy()].max(), rtol=1e-6)
+    assert batch["weights"].shape == (64, 1) and float(batch["weights"].max()) == 1.0
+    fill(buf, 1, 10)
+    assert buf.beta == 1.0  # annealed after beta_steps slots
+
+
+def test_new_transitions_get_the_largest_priority_seen():
+    buf = per()
+    fill(buf, 1, 3)
+    buf.update_priorities([0, 1], [5.0, 0.5])
+    assert buf.max_priority == pytest.approx(5.0 + buf.eps)
+    fill(buf, 1, 2)  # slots 4, 5, 6
+    assert buf.priority[4] == buf.priority[5] == pytest.approx(5.0 + buf.eps)
+    assert buf.priority[1] == pytest.approx(0.5 + buf.eps) and buf.priority[2] == 1.0  # never updated
+    with pytest.raises(ValueError, match="shape"):
+        buf.update_priorities([0, 1], [1.0])
+
+
+def test_overwritten_slots_keep_their_new_priority():
+    buf = per(capacity=8)
+    fill(buf, 1, 6)
+    index = buf.sample(4)["index"].numpy()
+    fill(buf, 1, 6)  # the ring has moved past the drawn slots
+    before = buf.priority.copy()
+    buf.update_priorities(index, np.full(4, 100.0))
+    np.testing.assert_array_equal(buf.priority, before)
+
+
+def test_prioritised_state_resumes_exactly(tmp_path):
+    buf = per(beta_steps=40)
+    fill(buf, 2, 7)
+    b = buf.sample(8)
+    buf.update_priorities(b["index"].numpy(), np.arange(8.0))
+    buf.save(tmp_path / "r.npz")
+    other = per(beta_steps=40)
+    other.load(tmp_path / "r.npz")
+    assert other.max_priority == buf.max_priority and other.beta == buf.beta
+    np.testing.assert_array_equal(other.priority, buf.priority)
+    a, c = buf.sample(16), other.sample(16)
+    for k in a:
+        np.testing.assert_array_equal(a[k].numpy(), c[k].numpy())
+    uniform = ReplayBuffer(50, (1, 2, 2), (1,), frame_stack=1)
+    fill(uniform, 1, 3)
+    uniform.save(tmp_path / "u.npz")
+    with pytest.raises(ValueError, match="no priorities"):
+        per().load(tmp_path / "u.npz")
+
+
+def test_prioritised_sequences_stay_uniform_and_valid():
+    buf = per()
+    fill(buf, 3, 6)
+    seq = buf.sample_sequences(32, 3)
+    assert seq["obs"].shape == (32, 4, 1, 2, 2)
+    with pytest.raises(ValueError, match="alpha"):
+        per(alpha=-1)

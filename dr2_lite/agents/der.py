@@ -74,6 +74,13 @@ class DERConfig:
     """Updates per agent step. DER and DrQ(eps) take 1; SPR/PlayVirtual 2 (replay ratio 64 / batch 32)."""
     augment: bool = True
     """Random shift (pad 4) + intensity (0.05) on obs and next_obs (SPR ``target-augmentation 1``)."""
+    prioritized_replay: bool = False
+    """Proportional prioritised replay (``replay.PrioritizedReplayBuffer``), as SPR and DER use it; each
+    transition's C51 loss is its priority. False: uniform replay."""
+    priority_alpha: float = 0.5
+    """Priority exponent alpha (SPR/DER: 0.5)."""
+    priority_beta0: float = 0.4
+    """Importance-sampling exponent at the start, annealed linearly to 1 over training (SPR/DER: 0.4)."""
     eval_epsilon: float = 0.001
     """Random-action probability when evaluating (SPR src/utils.py:52-53; PLASTIC)."""
     render_size: int = 84
@@ -294,7 +301,9 @@ class DERAgent(nn.Module):
 
         h = self.encoder(obs)
         log_p = self.head(self.masked(h))[rows, action]
-        rl_loss = -(target * log_p).sum(-1).mean()
+        per_sample = -(target * log_p).sum(-1)
+        weights = batch.get("weights")  # prioritised replay's importance weights
+        rl_loss = per_sample.mean() if weights is None else (weights[:, 0] * per_sample).mean()
         logs = {"rl_loss": rl_loss.item(), "q_mean": (log_p.detach().exp() * self.support).sum(-1).mean().item()}
         loss = rl_loss
         aux, aux_logs = self.auxiliary_loss(replay, env_step)
@@ -309,6 +318,8 @@ class DERAgent(nn.Module):
         loss.backward()
         logs["grad_norm"] = nn.utils.clip_grad_norm_(self.theta, cfg.grad_clip).item()
         self.optimizer.step()
+        if "index" in batch:
+            replay.update_priorities(batch["index"].numpy(), per_sample.detach().numpy())
 
         if dr2 is not None:
             logs.update(self._meta_step(obs, h, action, target))
