@@ -47,10 +47,13 @@ ATARI_EVAL_MAX_ENV_STEPS = {"ci": 2000, "small": 108_000, "full": 108_000}
 # The confounder lab (``lab.py``: DMC tasks from state vectors, no rendering). ``small`` is sized so that
 # the base clearly learns cartpole_swingup on the training distribution within a few minutes on one
 # core (measured: docs/performance.md), with 250 random agent steps first instead of 1000 (state-based
-# SAC needs no long warm-up of pixel statistics); ``full`` is DMC's pixel protocol length.
+# SAC needs no long warm-up of pixel statistics); ``full`` is DMC's pixel protocol length. ``small``
+# evaluates every 8000 env steps (0, 8k, 16k, 24k): each evaluation plays 5 episodes on each of the two
+# distributions, so at every 4000 it took 28 % of a run. Evaluation leaves the training RNG streams alone,
+# so runs made at 4000 (``data/results/lab_small``) end on the same returns.
 BUDGET_DEFAULTS_LAB = {
     "ci": BUDGET_DEFAULTS["ci"],
-    "small": dict(env_steps=24_000, eval_every=4000, eval_episodes=5, init_agent_steps=250, batch_size=128),
+    "small": dict(env_steps=24_000, eval_every=8000, eval_episodes=5, init_agent_steps=250, batch_size=128),
     "full": dict(env_steps=100_000, eval_every=5000, eval_episodes=10, init_agent_steps=1000, batch_size=None),
 }
 
