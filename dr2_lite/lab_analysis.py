@@ -107,13 +107,9 @@ def replay_observations(run_dir: str | Path, n: int = 2000, seed: int = 0) -> np
 def latent_input_gains(agent, obs: np.ndarray) -> np.ndarray:
     """``G[k, d]``: root-mean-square over ``obs`` of ``d h_k / d x_d``, how strongly observation dimension
     ``d`` moves latent dimension ``k`` of the (unmasked) representation."""
-    x = torch.as_tensor(obs, dtype=torch.float32).requires_grad_(True)
-    h = agent.encoder(x)
-    rows = []
-    for k in range(h.shape[1]):
-        g, = torch.autograd.grad(h[:, k].sum(), x, retain_graph=True)
-        rows.append((g ** 2).mean(0).sqrt())
-    return torch.stack(rows).detach().numpy()
+    x = torch.as_tensor(obs, dtype=torch.float32)
+    jacobians = torch.func.vmap(torch.func.jacrev(lambda v: agent.encoder(v[None])[0]))(x)  # (N, K, D)
+    return jacobians.pow(2).mean(0).sqrt().detach().numpy()
 
 
 def effective_weights(gains: np.ndarray, omega) -> np.ndarray:

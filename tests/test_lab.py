@@ -146,6 +146,21 @@ def test_input_gain_of_a_dimwise_mask_is_the_mask_itself():
     assert np.allclose(input_gain(base, obs)["effective_weight"], 1.0)
 
 
+def test_latent_input_gains_are_per_sample_gradients_of_the_mlp_encoder():
+    from dr2_lite.lab_analysis import latent_input_gains
+
+    env = make_env(TASK, seed=0)
+    torch.manual_seed(0)
+    agent = make_agent("sac", env, "base", agent_config("sac", TASK, {"hidden_dim": 16}))
+    obs = _episode(env, steps=20)
+    x = torch.as_tensor(obs).requires_grad_(True)
+    h = agent.encoder(x)
+    by_hand = np.stack([(torch.autograd.grad(h[:, k].sum(), x, retain_graph=True)[0] ** 2).mean(0).sqrt().numpy()
+                        for k in range(h.shape[1])])  # samples are independent: d sum_n h_nk / d x_n = d h_nk / d x_n
+    gains = latent_input_gains(agent, obs)
+    assert gains.shape == (h.shape[1], obs.shape[1]) and np.allclose(gains, by_hand, rtol=1e-5, atol=1e-7)
+
+
 def test_probe_sees_what_the_encoder_keeps_and_not_what_it_drops():
     from dr2_lite.lab_analysis import confounder_probe
 
