@@ -316,10 +316,13 @@ def load_run_replay(run_dir: str | Path, env) -> ReplayBuffer:
 
 
 def meta_gradients(agent, replay: ReplayBuffer, batches: int = 32, batch_size: int = 128,
-                   meta_lr: float | None = None, seed: int = 0) -> np.ndarray:
+                   meta_lr: float | None = None, seed: int = 0, mode: str | None = None,
+                   fd_eps: float | None = None) -> np.ndarray:
     """DR2's meta-gradient ``d L_RL(theta'(omega), omega) / d logits`` (Eq. 5-6, the agent's meta mode) on
     ``batches`` replay batches at the agent's current weights, nothing updated: ``(batches, mask dims)``.
-    A positive mean pushes a weight down (the optimiser descends). ``meta_lr`` replaces the trial step size."""
+    A positive mean pushes a weight down (the optimiser descends). ``meta_lr``, ``mode`` and ``fd_eps``
+    replace the agent's trial step size, meta mode and finite-difference step; the same ``seed`` draws
+    the same batches."""
     from .augment import augment
     from .mask import mask_meta_grad
 
@@ -335,7 +338,8 @@ def meta_gradients(agent, replay: ReplayBuffer, batches: int = 32, batch_size: i
         target_q = agent.td_target(b["reward"], b["discount"], augment(b["next_obs"], cfg.augmentation))
         loss_fn, params = agent.meta_objective(obs, agent.encoder.forward_conv(obs), b["action"], target_q)
         out.append(mask_meta_grad(loss_fn, params, dr2.mask.logits, dr2.cfg.meta_lr if meta_lr is None else meta_lr,
-                                  mode=dr2.cfg.meta_mode, fd_eps=dr2.cfg.fd_eps).numpy())
+                                  mode=mode or dr2.cfg.meta_mode,
+                                  fd_eps=dr2.cfg.fd_eps if fd_eps is None else fd_eps).numpy())
     return np.array(out)
 
 
