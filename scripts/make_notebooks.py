@@ -579,7 +579,7 @@ from dr2_lite.experiments import trained_agents
 
 agents = trained_agents(BUDGET, runs='../runs/trained', train=TRAIN)  # prints where each agent comes from
 settings = {'ci': dict(ratios=(0.0, 0.1, 0.3), masks_per_ratio=3, episodes=1),
-            'small': dict(ratios=(0.0, 0.1, 0.2, 0.3, 0.5), masks_per_ratio=8, episodes=2),
+            'small': dict(ratios=(0.0, 0.1, 0.3, 0.5), masks_per_ratio=3, episodes=2),
             'full': dict(ratios=(0.0, 0.1, 0.2, 0.3, 0.4, 0.5), masks_per_ratio=10, episodes=5)}[BUDGET]
 results = {}
 for variant, agent in agents.items():
@@ -1109,6 +1109,35 @@ from dr2_lite.plots import learning_curves_by_task
 fig, axes = learning_curves_by_task(evals, title=f"der vs der+DR2, budget {BUDGET} (env steps = frames)")
 """),
     md(r"""
+## What the greedy policy did
+
+A return says how well a policy scored, not what it did. `eval.csv` also logs, per evaluation, the mean
+episode length in agent steps and how the greedy actions were spread: `top_action` (the most frequent
+one), `top_action_share` (its share of all evaluation steps; 1.0 is one action held for the whole game)
+and `action_entropy` (in nats; the log of the number of actions is a uniform spread). **Predict first:**
+an agent whose Q-values do not depend on the state picks the same action everywhere. What would its
+`top_action_share` be, and in a game such as RoadRunner where standing still scores nothing, its score?
+"""),
+    code("""
+from dr2_lite.envs import make_env
+
+
+def uniform_entropy(game):
+    env = make_env(game, mode='eval')
+    try:
+        return np.log(env.num_actions)
+    finally:
+        env.close()
+
+
+policy_cols = ['episode_length', 'top_action', 'top_action_share', 'action_entropy']
+if not set(policy_cols) <= set(evals):
+    raise RuntimeError(f'{out} holds runs from before eval.csv logged what the policy did: train them again')
+policy = evals.groupby(['task', 'variant', 'env_step'])[policy_cols].mean()
+policy['uniform_entropy'] = [uniform_entropy(t) for t in policy.index.get_level_values('task')]
+policy
+"""),
+    md(r"""
 ## What training saw
 
 Evaluation is the greedy policy; training acts with noisy nets and counts clipped rewards per life.
@@ -1137,6 +1166,11 @@ for (task, variant), r in training.items():
     print(f'  {task} der/{variant}: clipped training reward per life, last 10% of agent steps: {r:.2f}')
 for task, m in final_mask.iterrows():
     print(f'  {task} der/dr2 mask at the end: ' + ', '.join(f'{c[5:]} {m[c]:.2f}' for c in mask_cols))
+for (task, variant), row in policy.groupby(level=['task', 'variant']).tail(1).droplevel('env_step').iterrows():
+    held = 'a held action' if row.top_action_share > 0.95 else 'more than one action'
+    print(f'  {task} der/{variant}, last evaluation: {row.episode_length:.0f} agent steps per game, action '
+          f'{row.top_action:.0f} on {row.top_action_share:.0%} of steps ({held}), entropy '
+          f'{row.action_entropy:.2f} of {row.uniform_entropy:.2f} nats')
 print('Our runs are far shorter than the paper\\'s and use the simpler der base: compare trends, not numbers.')
 """),
 ]
