@@ -206,8 +206,10 @@ class PrioritizedReplayBuffer(ReplayBuffer):
     :meth:`update_priorities` sets ``p_i = |value_i| + eps`` after an update. :meth:`sample_sequences`
     (the auxiliary losses' windows) stays uniform.
 
-    Sampling is ``O(N)`` per batch (a cumulative sum over the stored slots, not a sum tree): a few
-    milliseconds at Atari-100k's 100k slots, small beside one update of a pixel agent.
+    Sampling is ``O(N)`` per batch (the validity of every stored slot, then a cumulative sum; no sum
+    tree): 17.8 ms per batch of 32 at n-step 10 with 100k slots against 2.1 ms uniform, 4.3 against
+    2.2 ms at the 25k slots of a ``small`` Atari run (``benchmarks/replay_sampling.py``, the Xeon of
+    2026-12-16), beside a ``der`` update of about 80 ms; most of it is the validity check.
     """
 
     def __init__(self, capacity: int, frame_shape: tuple[int, ...], action_shape: tuple[int, ...] = (),
