@@ -424,8 +424,8 @@ Fig. 1 picture (samples × dimensions as an RGB image), the correlation matrix, 
 
 **How long:** at `small` (the default) nothing is trained: the two agents shipped in `data/agents/` (`sac`
 and `sac + DR2` on `cartpole_swingup`, seed 1, 40k env steps; `data/agents/README.md` gives the command
-that trained each) load in seconds, then 1000 observations are collected and encoded: under a minute (49 s
-measured when the agents needed no training, `data/results/notebooks_small/timing.csv`). `TRAIN = True` trains
+that trained each) load in seconds, then 1000 observations are collected and encoded: under 2 minutes (102 s
+measured from a fresh clone, `data/results/notebooks_small/timing.csv`). `TRAIN = True` trains
 them here instead (about 1-2 hours each at `small`; shared with notebooks 00, 02, 05 and 09 through
 `runs/trained/<budget>/`: whichever trains first, the others load). `ci` trains both for 2000 env steps
 first, about 3 minutes, unless another notebook already did: far too little to show what a trained
@@ -517,8 +517,9 @@ time. Some masked agents beating the unmasked one is the paper's evidence for co
 
 **How long:** at `small` (the default) the agents shipped in `data/agents/` (`sac` and `sac + DR2` on
 `cartpole_swingup`, seed 1, 40k env steps; `data/agents/README.md` gives the command that trained each)
-load in seconds; what takes time is evaluating each under 33 masks, 2 episodes per mask: about 9 minutes
-(528 s measured when the agents needed no training, `data/results/notebooks_small/timing.csv`).
+load in seconds; what takes time is evaluating each under 10 masks, 2 episodes per mask (a pixel episode
+renders 125 frames, about 10 s here): about 7 minutes (403 s measured from a fresh clone,
+`data/results/notebooks_small/timing.csv`).
 `TRAIN = True` trains the agents here first (1-2 hours each, shared with notebooks 00, 01, 05 and 09).
 `ci` about 2 minutes (the agents trained for 2000 env steps, 1 episode per mask); `full` trains and
 evaluates more.
@@ -622,8 +623,8 @@ Eq. 5-6 on $\omega$), and how to read what DR2 does during training: the two RR 
 
 **How long:** at `small` (the default) seconds: it reads the `sac + DR2` run shipped in
 `data/agents/sac-dr2/cartpole_swingup/seed1/` (its `train.csv`, `eval.csv` and fp16 policy; 40k env
-steps, trained by the command in `data/agents/README.md`) and trains nothing (10 s measured when the run
-needed no training, `data/results/notebooks_small/timing.csv`). `TRAIN = True` trains it here instead:
+steps, trained by the command in `data/agents/README.md`) and trains nothing (29 s measured from a fresh
+clone, `data/results/notebooks_small/timing.csv`). `TRAIN = True` trains it here instead:
 about 2 hours (one 40k-env-step run), or seconds if notebook 00 or 01 already trained it with `TRAIN`
 (the run is shared: `runs/trained/<budget>/`). `ci` about 1 minute (a pipeline check); `full` several hours.
 """),
@@ -707,9 +708,10 @@ and the *oracle* (the same agent on the true state alone), watch the gap between
 shifted evaluation distribution open, and read the mask's weight and a linear probe per kind of dimension.
 
 **How long:** `ci` 34 s under nbval here (three tiny runs); `small` trains three runs of 24k env steps
-one after another: the same runs took 164-284 s (base), 245-523 s (DR2) and 141-615 s (oracle) each in
-`data/results/lab_small/wall_time.csv` on a busy 2-core Xeon, so 9-24 minutes; the notebook as a whole has
-not yet been timed at `small`. `full` (100k env steps) about four times that. The 5-seed comparison at
+one after another (base about 1.5 minutes, DR2 3, the oracle 2 on one core of this 2-core Xeon,
+`data/results/lab_small/rerun_eval8000/wall_time.csv`): about 7 minutes for the whole notebook (432 s
+measured from a fresh clone, `data/results/notebooks_small/timing.csv`). `full` (100k env steps) about four
+times the training. The 5-seed comparison at
 the end is loaded from `data/results/lab_small/` (its README has the commands).
 """),
     md("""
@@ -980,8 +982,8 @@ DR2's attention over the same frames compare, and which representation dimension
 
 **How long:** at `small` (the default) the agents shipped in `data/agents/` (`sac` and `sac + DR2` on
 `cartpole_swingup`, seed 1, 40k env steps; `data/agents/README.md` gives the command that trained each)
-load in seconds, and the Grad-CAM maps and 9 evaluation episodes take under a minute (52 s measured when the
-agents needed no training, `data/results/notebooks_small/timing.csv`). `TRAIN = True` trains them here
+load in seconds, and the Grad-CAM maps and 9 evaluation episodes take under 2 minutes (95 s measured from a
+fresh clone, `data/results/notebooks_small/timing.csv`). `TRAIN = True` trains them here
 first (1-2 hours each, shared with notebooks 00, 01, 02 and 05). `ci` about a minute with the agents of
 notebook 01 (trained for 2000 env steps, so the mask has barely moved); `full` trains at that budget first.
 """),
