@@ -42,11 +42,6 @@ def play_episode(agent, env, seed: int, deterministic: bool = True, max_agent_st
         obs = stack.push(step.frame)
 
 
-def run_episode(agent, env, seed: int, deterministic: bool = True, max_agent_steps: int | None = None) -> float:
-    """Return of one episode of ``agent`` in ``env`` started from seed ``seed``."""
-    return play_episode(agent, env, seed, deterministic, max_agent_steps).ret
-
-
 @dataclass
 class Evaluation:
     """The episodes of one evaluation, and what they say about the policy beyond its return."""
