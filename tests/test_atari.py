@@ -12,7 +12,7 @@ import torch
 
 from dr2_lite import paper
 from dr2_lite.agents import UnknownAgentError, agent_config, make_agent
-from dr2_lite.agents.der import project_distribution
+from dr2_lite.agents.der import NoisyLinear, project_distribution
 from dr2_lite.atari import ATARI_GAMES, AtariEnv, UnknownGameError
 from dr2_lite.config import TrainConfig, eval_max_env_steps
 from dr2_lite.envs import FrameStack, UnknownTaskError, make_env, task_kind
@@ -190,16 +190,19 @@ class DelayedCue:
         return f
 
 
-@pytest.mark.parametrize("variant, prioritized", [("base", False), ("dr2", False), ("base", True)])
-def test_der_learns_a_delayed_pixel_cue(variant, prioritized):
+@pytest.mark.parametrize("name, variant, prioritized", [
+    ("der", "base", False), ("der", "dr2", False), ("der", "base", True),
+    ("drq_eps", "base", False), ("drq_eps", "dr2", False),
+])
+def test_der_learns_a_delayed_pixel_cue(name, variant, prioritized):
     """An agent that runs is not an agent that learns: from 300 episodes of random actions, 80 updates
-    of the real DER config (with and without DR2, with uniform or prioritised replay) must rank the
-    rewarded action first and value it near gamma. Fails on a broken target, n-step sum, action
-    alignment in the replay, importance weights or mask."""
+    of the real DER or DrQ(eps) config (with and without DR2, with uniform or prioritised replay) must
+    rank the rewarded action first and value it near gamma. Fails on a broken target (C51 or scalar),
+    n-step sum, action alignment in the replay, importance weights or mask."""
     torch.manual_seed(0)
     env, rng = DelayedCue(), np.random.default_rng(0)
-    acfg = agent_config("der", "cue", {"prioritized_replay": prioritized})
-    agent = make_agent("der", env, variant, acfg)
+    acfg = agent_config(name, "cue", {"prioritized_replay": prioritized})
+    agent = make_agent(name, env, variant, acfg)
     replay = make_replay(env, agent, 1000, total_agent_steps=1000, seed=0)
     assert isinstance(replay, PrioritizedReplayBuffer) == prioritized
     for _ in range(300):
@@ -211,7 +214,7 @@ def test_der_learns_a_delayed_pixel_cue(variant, prioritized):
     def q_values(cue):
         with torch.no_grad():
             obs = torch.from_numpy(FrameStack(4).reset(env.frame(cue)))[None]
-            return (agent.head(agent.masked(agent.encoder(obs))).exp() * agent.support).sum(-1)[0]
+            return agent.q_values(agent.head(agent.masked(agent.encoder(obs))))[0]
 
     for _ in range(80):
         agent.update(replay, 32)
@@ -223,6 +226,27 @@ def test_der_learns_a_delayed_pixel_cue(variant, prioritized):
         q = q_values(cue)
         assert agent.act(FrameStack(4).reset(env.frame(cue)), deterministic=True) == cue
         assert abs(q[cue] - gamma) < 0.3 and abs(q[1 - cue]) < 0.25, (cue, q)
+
+
+def test_drq_eps_explores_with_a_decaying_epsilon():
+    """DrQ(eps)'s training eps falls linearly from 1 to 0.01 over 5000 agent steps of learning; at 1 the
+    training action is uniform, in evaluation eps is 0.001. DER draws no exploration randoms at all, so
+    its runs stay what they were before eps-greedy existed."""
+    env = DelayedCue()
+    obs = FrameStack(4).reset(env.frame(0))
+    agent = make_agent("drq_eps", env, "base", agent_config("drq_eps", "cue"))
+    assert not any(isinstance(m, NoisyLinear) and m.noisy for m in agent.modules())
+    assert agent.train_epsilon() == 1.0
+    assert {agent.act(obs) for _ in range(40)} == {0, 1}
+    agent.num_updates = 2500
+    assert math.isclose(agent.train_epsilon(), 1 - 0.99 * 0.5)
+    agent.num_updates = 50_000
+    assert agent.train_epsilon() == 0.01
+    der = make_agent("der", env, "base", agent_config("der", "cue"))
+    assert der.train_epsilon() == 0.0
+    before = torch.get_rng_state()
+    der.act(obs)
+    assert torch.equal(before, torch.get_rng_state())
 
 
 def test_continuous_agent_on_atari_is_refused():
@@ -260,7 +284,7 @@ def test_der_pong_smoke(tmp_path):
 
 # Breakout loses lives every few dozen random steps, so train.csv gets rows with losses in 400 agent steps (updates from 300).
 @pytest.mark.parametrize("agent, flags", [
-    ("der", ["--dr2"]), ("der", ["--dr2-no-rr"]), ("der", ["--dr2-no-mask"]),
+    ("der", ["--dr2"]), ("der", ["--dr2-no-rr"]), ("der", ["--dr2-no-mask"]), ("drq_eps", ["--dr2"]),
     ("playvirtual_atari_cpu", []), ("playvirtual_atari_cpu", ["--dr2"]),
     ("playvirtual_atari_cpu", ["--dr2-no-rr"]), ("playvirtual_atari_cpu", ["--dr2-no-mask"]),
     ("playvirtual_atari", ["--set", "jumps=2"]),

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from ..config import apply_overrides
 from ..plugin import VARIANTS, DR2Config
 from .curl import CURLAgent, CURLConfig
-from .der import DERAgent, DERConfig
+from .der import DERAgent, DERConfig, DrQEpsConfig
 from .playvirtual import PlayVirtualAgent, PlayVirtualConfig
 from .playvirtual_atari import PlayVirtualAtariAgent, PlayVirtualAtariConfig, PlayVirtualAtariCPUConfig
 from ..lab import is_lab_task
@@ -41,6 +41,9 @@ AGENTS = {
     "der": AgentSpec(DERAgent, DERConfig, "discrete",
                      "DER-lite: SPR's Rainbow (dueling noisy C51, double Q, n-step 10) with shift+intensity "
                      "augmentation, no auxiliary loss", {}),
+    "drq_eps": AgentSpec(DERAgent, DrQEpsConfig, "discrete",
+                         "DrQ(eps): dueling double DQN (no noisy layers, no C51, Huber loss), eps-greedy 1 -> 0.01 "
+                         "over 5000 steps, shift+intensity augmentation (dopamine's Atari-100k recipe)", {}),
     "playvirtual_atari": AgentSpec(PlayVirtualAtariAgent, PlayVirtualAtariConfig, "discrete",
                                    "PlayVirtual on SPR: K=9 latent prediction + virtual cycles, 2 updates per "
                                    "step (the paper's Atari base)", {}),

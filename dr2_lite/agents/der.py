@@ -66,6 +66,17 @@ class DERConfig:
     """Width of each dueling stream (SPR: 3136 -> 256 -> out; PLASTIC 512)."""
     noisy_std: float = 0.5
     """sigma_0 of the factorised noisy layers (SPR 0.5; PlayVirtual 0.1)."""
+    noisy: bool = True
+    """Noisy layers in the head (Rainbow/SPR); False: plain linear layers (DrQ(eps))."""
+    distributional: bool = True
+    """C51 head and cross-entropy loss (Rainbow/SPR); False: one Q-value per action and the Huber loss
+    (DQN; DrQ(eps), dopamine ``labs/atari_100k/configs/DrQ_eps.gin``)."""
+    train_epsilon: float = 0.0
+    """eps-greedy exploration while training: eps falls linearly from 1 to this value over
+    ``epsilon_decay_steps`` agent steps after the uniform-random warm-up (dopamine's
+    ``linearly_decaying_epsilon``; DrQ(eps) 0.01 over 5000). 0 with no decay: none (noisy nets explore, SPR)."""
+    epsilon_decay_steps: int = 0
+    """Agent steps over which the training eps decays to ``train_epsilon`` (0: it is ``train_epsilon`` at once)."""
     target_tau: float = 1.0
     """Target-net update rate after every update; 1 = copy (SPR run.py:80-81; PLASTIC uses 0.01)."""
     grad_clip: float = 10.0
@@ -87,6 +98,20 @@ class DERConfig:
     """Frame size the env renders (84; no crop)."""
 
 
+@dataclass
+class DrQEpsConfig(DERConfig):
+    """DrQ(eps) (Agarwal et al. 2021, the Atari-100k baseline of "Deep RL at the edge of the statistical
+    precipice"), as dopamine configures it (``labs/atari_100k/configs/DrQ_eps.gin``): DER's network and
+    optimiser without noisy layers or C51 (dueling double DQN, Huber loss), eps-greedy from 1 to 0.01
+    over 5000 agent steps, a target copy after every update, uniform replay, shift + intensity augmentation.
+    Departures (hidden width 256, SPR's renormalised encoder output): ``docs/implementation-details.md``."""
+
+    noisy: bool = False
+    distributional: bool = False
+    train_epsilon: float = 0.01
+    epsilon_decay_steps: int = 5000
+
+
 class NoisyLinear(nn.Module):
     """Factorised-Gaussian noisy linear layer (Fortunato et al. 2018), as in Rainbow/SPR.
 
@@ -94,24 +119,28 @@ class NoisyLinear(nn.Module):
     redrawn by :meth:`reset_noise` and used only in training mode (or with ``noise=True``).
     """
 
-    def __init__(self, in_dim: int, out_dim: int, std0: float):
+    def __init__(self, in_dim: int, out_dim: int, std0: float, noisy: bool = True):
         super().__init__()
         bound = 1.0 / math.sqrt(in_dim)
+        self.noisy = noisy
         self.weight_mu = nn.Parameter(torch.empty(out_dim, in_dim).uniform_(-bound, bound))
-        self.weight_sigma = nn.Parameter(torch.full((out_dim, in_dim), std0 / math.sqrt(in_dim)))
         self.bias_mu = nn.Parameter(torch.empty(out_dim).uniform_(-bound, bound))
-        self.bias_sigma = nn.Parameter(torch.full((out_dim,), std0 / math.sqrt(out_dim)))
-        self.register_buffer("eps_in", torch.zeros(in_dim))
-        self.register_buffer("eps_out", torch.zeros(out_dim))
+        if noisy:  # without noise the layer is a plain linear one (DrQ(eps)): no sigma, nothing to redraw
+            self.weight_sigma = nn.Parameter(torch.full((out_dim, in_dim), std0 / math.sqrt(in_dim)))
+            self.bias_sigma = nn.Parameter(torch.full((out_dim,), std0 / math.sqrt(out_dim)))
+            self.register_buffer("eps_in", torch.zeros(in_dim))
+            self.register_buffer("eps_out", torch.zeros(out_dim))
 
     @torch.no_grad()
     def reset_noise(self) -> None:
+        if not self.noisy:
+            return
         for eps in (self.eps_in, self.eps_out):
             x = torch.randn_like(eps)
             eps.copy_(x.sign() * x.abs().sqrt())
 
     def forward(self, x: torch.Tensor, noise: bool | None = None) -> torch.Tensor:
-        if self.training if noise is None else noise:
+        if self.noisy and (self.training if noise is None else noise):
             w = self.weight_mu + self.weight_sigma * torch.outer(self.eps_out, self.eps_in)
             return F.linear(x, w, self.bias_mu + self.bias_sigma * self.eps_out)
         return F.linear(x, self.weight_mu, self.bias_mu)
@@ -138,24 +167,29 @@ class AtariEncoder(nn.Module):
         return renormalize(self.convs(obs.float() / 255.0).flatten(1))
 
 
-class DuelingC51(nn.Module):
-    """Dueling distributional head on ``h (B, F)``: log-probabilities ``(B, A, atoms)``.
+class DuelingHead(nn.Module):
+    """Dueling head on ``h (B, F)``: ``(B, A, atoms)``, log-probabilities over C51's atoms when
+    ``distributional``, else Q-values with one "atom" (DrQ(eps)).
 
-    Each stream is NoisyLinear(F -> hidden) -> ReLU -> NoisyLinear(hidden -> out); the distribution
-    is ``softmax(V + A - mean_a A)`` over atoms (SPR models.py:593-653).
+    Each stream is NoisyLinear(F -> hidden) -> ReLU -> NoisyLinear(hidden -> out) (plain linear layers
+    without ``noisy``); the output is ``V + A - mean_a A``, through a softmax over atoms for C51
+    (SPR models.py:593-653).
     """
 
-    def __init__(self, in_dim: int, num_actions: int, num_atoms: int, hidden: int, std0: float):
+    def __init__(self, in_dim: int, num_actions: int, num_atoms: int, hidden: int, std0: float,
+                 distributional: bool = True, noisy: bool = True):
         super().__init__()
-        self.num_actions, self.num_atoms = num_actions, num_atoms
-        self.value = nn.ModuleList([NoisyLinear(in_dim, hidden, std0), NoisyLinear(hidden, num_atoms, std0)])
-        self.advantage = nn.ModuleList([NoisyLinear(in_dim, hidden, std0),
-                                        NoisyLinear(hidden, num_actions * num_atoms, std0)])
+        num_atoms = num_atoms if distributional else 1
+        self.num_actions, self.num_atoms, self.distributional = num_actions, num_atoms, distributional
+        self.value = nn.ModuleList([NoisyLinear(in_dim, hidden, std0, noisy), NoisyLinear(hidden, num_atoms, std0, noisy)])
+        self.advantage = nn.ModuleList([NoisyLinear(in_dim, hidden, std0, noisy),
+                                        NoisyLinear(hidden, num_actions * num_atoms, std0, noisy)])
 
     def forward(self, h: torch.Tensor) -> torch.Tensor:
         v = self.value[1](torch.relu(self.value[0](h))).view(-1, 1, self.num_atoms)
         a = self.advantage[1](torch.relu(self.advantage[0](h))).view(-1, self.num_actions, self.num_atoms)
-        return F.log_softmax(v + a - a.mean(1, keepdim=True), dim=-1)
+        out = v + a - a.mean(1, keepdim=True)
+        return F.log_softmax(out, dim=-1) if self.distributional else out
 
     def projection(self, h: torch.Tensor) -> torch.Tensor:
         """SPR's ``q_l1`` projection: both streams' first layers, noise off, concatenated ``(B, 2*hidden)``."""
@@ -186,10 +220,10 @@ def project_distribution(probs: torch.Tensor, reward: torch.Tensor, discount: to
 
 
 class EncoderHead(nn.Module):
-    """``(x, omega) -> log-probs`` through encoder, mask and head: the function of theta whose C51 loss is
-    L_RL in DR2's meta step. ``x`` is pixels, or ``h`` itself when ``from_h`` (``meta_scope='head'``)."""
+    """``(x, omega) -> head output`` through encoder, mask and head: the function of theta whose TD loss
+    is L_RL in DR2's meta step. ``x`` is pixels, or ``h`` itself when ``from_h`` (``meta_scope='head'``)."""
 
-    def __init__(self, encoder: AtariEncoder, head: DuelingC51):
+    def __init__(self, encoder: AtariEncoder, head: DuelingHead):
         super().__init__()
         self.encoder, self.head = encoder, head
 
@@ -211,7 +245,7 @@ class DERAgent(nn.Module):
         self.cfg, self.num_actions = cfg, num_actions
         self.encoder = AtariEncoder(obs_shape[0])
         f = self.encoder.feature_dim
-        self.head = DuelingC51(f, num_actions, cfg.num_atoms, cfg.hidden, cfg.noisy_std)
+        self.head = DuelingHead(f, num_actions, cfg.num_atoms, cfg.hidden, cfg.noisy_std, cfg.distributional, cfg.noisy)
         self.target_encoder = copy.deepcopy(self.encoder).requires_grad_(False)
         self.target_head = copy.deepcopy(self.head).requires_grad_(False)
         self.register_buffer("support", torch.linspace(cfg.v_min, cfg.v_max, cfg.num_atoms))
@@ -253,8 +287,38 @@ class DERAgent(nn.Module):
         """
         if deterministic and torch.rand((), generator=self.eval_rng).item() < self.cfg.eval_epsilon:
             return int(torch.randint(self.num_actions, (), generator=self.eval_rng))
-        log_p = self.head(self.masked(self.encoder(torch.from_numpy(obs)[None])))
-        return int((log_p.exp() * self.support).sum(-1).argmax(-1))
+        if not deterministic:
+            eps = self.train_epsilon()
+            if eps > 0 and torch.rand(()).item() < eps:  # the training RNG (a checkpoint restores it)
+                return int(torch.randint(self.num_actions, ()))
+        out = self.head(self.masked(self.encoder(torch.from_numpy(obs)[None])))
+        return int(self.q_values(out).argmax(-1))
+
+    def train_epsilon(self) -> float:
+        """The training eps now: linear from 1 to ``train_epsilon`` over ``epsilon_decay_steps`` agent steps
+        of learning (counted from the updates, so a resumed run continues the schedule)."""
+        cfg = self.cfg
+        if cfg.epsilon_decay_steps <= 0:
+            return cfg.train_epsilon
+        steps = self.num_updates / cfg.updates_per_step
+        return max(cfg.train_epsilon, 1.0 - (1.0 - cfg.train_epsilon) * steps / cfg.epsilon_decay_steps)
+
+    def q_values(self, out: torch.Tensor) -> torch.Tensor:
+        """Expected returns ``(..., A)`` from the head's output ``(..., A, atoms)``."""
+        return (out.exp() * self.support).sum(-1) if self.cfg.distributional else out[..., 0]
+
+    def td_target(self, out_next: torch.Tensor, batch: dict) -> torch.Tensor:
+        """The n-step target from the target head's output for the chosen next actions ``(B, atoms)``:
+        C51's projected distribution ``(B, atoms)``, or ``r + gamma^n Q`` ``(B,)``."""
+        if self.cfg.distributional:
+            return project_distribution(out_next.exp(), batch["reward"], batch["discount"], self.support)
+        return batch["reward"][:, 0] + batch["discount"][:, 0] * out_next[:, 0]
+
+    def td_loss(self, out_taken: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """Per-sample loss ``(B,)`` of the online output for the taken actions: C51 cross-entropy or Huber."""
+        if self.cfg.distributional:
+            return -(target * out_taken).sum(-1)
+        return F.smooth_l1_loss(out_taken[:, 0], target, reduction="none")
 
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
         opts = {"q": self.optimizer}
@@ -294,17 +358,17 @@ class DERAgent(nn.Module):
         with torch.no_grad():
             target_in = torch.cat([next_obs, self._aug(batch["obs"])]) if use_rr else next_obs
             h_target = self.target_encoder(target_in)
-            next_mean = (self.head(self.masked(self.encoder(next_obs))).exp() * self.support).sum(-1)
-            best = next_mean.argmax(-1)
-            p_next = self.target_head(self.masked(h_target[:n]))[rows, best].exp()
-            target = project_distribution(p_next, batch["reward"], batch["discount"], self.support)
+            best = self.q_values(self.head(self.masked(self.encoder(next_obs)))).argmax(-1)
+            target = self.td_target(self.target_head(self.masked(h_target[:n]))[rows, best], batch)
 
         h = self.encoder(obs)
-        log_p = self.head(self.masked(h))[rows, action]
-        per_sample = -(target * log_p).sum(-1)
+        out = self.head(self.masked(h))[rows, action]
+        per_sample = self.td_loss(out, target)
         weights = batch.get("weights")  # prioritised replay's importance weights
         rl_loss = per_sample.mean() if weights is None else (weights[:, 0] * per_sample).mean()
-        logs = {"rl_loss": rl_loss.item(), "q_mean": (log_p.detach().exp() * self.support).sum(-1).mean().item()}
+        logs = {"rl_loss": rl_loss.item(), "q_mean": self.q_values(out.detach()).mean().item()}
+        if self.cfg.epsilon_decay_steps > 0 or self.cfg.train_epsilon > 0:
+            logs["epsilon"] = self.train_epsilon()
         loss = rl_loss
         aux, aux_logs = self.auxiliary_loss(replay, env_step)
         if aux is not None:
@@ -328,7 +392,7 @@ class DERAgent(nn.Module):
         return logs
 
     def _meta_step(self, obs, h, action, target) -> dict[str, float]:
-        """DR2's Eq. 5-6 with L_RL = the C51 cross-entropy, on the first ``meta_batch`` samples."""
+        """DR2's Eq. 5-6 with L_RL = the TD loss (C51 cross-entropy or Huber), on the first ``meta_batch`` samples."""
         dr2 = self.dr2
         m = dr2.cfg.meta_batch or obs.shape[0]
         from_h = dr2.cfg.meta_scope == "head"
@@ -336,8 +400,8 @@ class DERAgent(nn.Module):
         rows, action, target = torch.arange(min(m, obs.shape[0])), action[:m], target[:m]
 
         def rl_loss(params, logits):
-            log_p = functional_call(self.encoder_head, params, (x, dr2.mask_weights(logits), from_h))
-            return -(target * log_p[rows, action]).sum(-1).mean()
+            out = functional_call(self.encoder_head, params, (x, dr2.mask_weights(logits), from_h))
+            return self.td_loss(out[rows, action], target).mean()
         return dr2.meta_step(rl_loss, self.encoder_head.meta_parameters(dr2.cfg.meta_scope))
 
     @torch.no_grad()
