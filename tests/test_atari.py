@@ -249,6 +249,24 @@ def test_drq_eps_explores_with_a_decaying_epsilon():
     assert torch.equal(before, torch.get_rng_state())
 
 
+def test_fused_adam_takes_the_same_step():
+    """The fused Adam kernel (DERConfig.fused_adam, the default) moves the weights as the per-tensor loop does."""
+    env, agents = DelayedCue(), []
+    for fused in (False, True):
+        torch.manual_seed(0)
+        agents.append(make_agent("der", env, "base", agent_config("der", "cue", {"fused_adam": fused})))
+    for p in agents[0].theta:
+        p.grad = torch.randn_like(p)
+    for agent in agents:
+        for p, g in zip(agent.theta, agents[0].theta):
+            p.grad = g.grad.clone()
+        for _ in range(3):
+            agent.optimizer.step()
+    assert agents[1].optimizer.defaults["fused"] and not agents[0].optimizer.defaults["fused"]
+    for a, b in zip(agents[0].theta, agents[1].theta):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-7)
+
+
 def test_continuous_agent_on_atari_is_refused():
     with pytest.raises(UnknownAgentError, match="continuous actions but task 'Pong' has discrete"):
         make_agent("sac", make_env("Pong"))

@@ -81,6 +81,10 @@ class DERConfig:
     """Target-net update rate after every update; 1 = copy (SPR run.py:80-81; PLASTIC uses 0.01)."""
     grad_clip: float = 10.0
     """Gradient-norm clip (SPR src/algos.py:137-146)."""
+    fused_adam: bool = True
+    """Adam's fused CPU kernel: the same update up to rounding, its step ~7x faster on the 3.7M weights
+    (an update 20-30 % faster; ``docs/performance.md``). Atari runs before 2026-12-16 used the
+    per-tensor loop (their ``config.json`` says ``fused_adam: false``)."""
     updates_per_step: int = 1
     """Updates per agent step. DER and DrQ(eps) take 1; SPR/PlayVirtual 2 (replay ratio 64 / batch 32)."""
     augment: bool = True
@@ -256,7 +260,7 @@ class DERAgent(nn.Module):
         if self.dr2 is not None:
             theta += self.dr2.theta_parameters()
         self.theta = theta
-        self.optimizer = torch.optim.Adam(theta, lr=cfg.lr, eps=cfg.adam_eps)
+        self.optimizer = torch.optim.Adam(theta, lr=cfg.lr, eps=cfg.adam_eps, fused=cfg.fused_adam or None)
         self.eval_rng = torch.Generator().manual_seed(0)
         self.num_updates = 0
 
