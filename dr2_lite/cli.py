@@ -7,11 +7,10 @@ from __future__ import annotations
 
 import argparse
 import errno
-import json
 import sys
 from pathlib import Path
 
-from .config import int_at_least
+from .config import int_at_least, parse_pairs
 
 STEP_NOTE = ("All step counts are ENVIRONMENT steps (simulator steps) = agent steps x action repeat, "
              "as DMC-100k counts them: cartpole_swingup (action repeat 8) at 100000 env steps is 12500 "
@@ -21,23 +20,6 @@ STEP_NOTE = ("All step counts are ENVIRONMENT steps (simulator steps) = agent st
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, not usage + traceback
         self.exit(2, f"dr2_lite: error: {message} (see --help)\n")
-
-
-def _value(text: str):
-    try:
-        return json.loads(text)
-    except ValueError:
-        return text
-
-
-def _pairs(items: list[str], flag: str) -> dict:
-    out = {}
-    for item in items or []:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise ValueError(f"{flag} takes KEY=VALUE, got {item!r}")
-        out[key.replace("-", "_")] = _value(value)
-    return out
 
 
 def _variant(args) -> str:
@@ -144,8 +126,8 @@ def _train_config(args):
     return TrainConfig(agent=args.agent, task=args.task, variant=_variant(args), seed=args.seed,
                        budget=args.budget or budget(), env_steps=args.env_steps, eval_every=args.eval_every,
                        eval_episodes=args.eval_episodes, init_agent_steps=args.init_agent_steps,
-                       batch_size=args.batch_size, agent_args=_pairs(args.set, "--set"),
-                       dr2_args=_pairs(args.dr2_set, "--dr2-set"), threads=args.threads,
+                       batch_size=args.batch_size, agent_args=parse_pairs(args.set, "--set"),
+                       dr2_args=parse_pairs(args.dr2_set, "--dr2-set"), threads=args.threads,
                        render_shadow_size=args.render_shadow_size)
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import os
 import types
 import typing
@@ -222,6 +223,22 @@ def _coerce(value, hint):
             return value
         raise ValueError
     return value  # a field of another type (dict, ...): taken as given
+
+
+def parse_pairs(items: list[str] | None, flag: str) -> dict:
+    """``KEY=VALUE`` command-line items (``--set``, ``--dr2-set``, ``--slurm``) as a dict: dashes in a key
+    become underscores (``meta-lr`` = ``meta_lr``), a value is JSON if it parses (``3``, ``true``,
+    ``null``, ``[1, 2]``), else the string. :func:`typed_overrides` later converts to the fields' types."""
+    out = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"{flag} takes KEY=VALUE, got {item!r}")
+        try:
+            out[key.replace("-", "_")] = json.loads(value)
+        except ValueError:
+            out[key.replace("-", "_")] = value
+    return out
 
 
 def typed_overrides(cls, overrides: dict | None) -> dict:

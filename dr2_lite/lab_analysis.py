@@ -336,7 +336,7 @@ def meta_gradients(agent, replay: ReplayBuffer, batches: int = 32, batch_size: i
         b = replay.sample(batch_size, n_step=cfg.n_step, gamma=cfg.gamma)
         obs = augment(b["obs"], cfg.augmentation)
         target_q = agent.td_target(b["reward"], b["discount"], augment(b["next_obs"], cfg.augmentation))
-        loss_fn, params = agent.meta_objective(obs, agent.encoder.forward_conv(obs), b["action"], target_q)
+        loss_fn, params = dr2.meta_loss(agent.meta_objective(obs, agent.encoder.forward_conv(obs), b["action"], target_q))
         out.append(mask_meta_grad(loss_fn, params, dr2.mask.logits, dr2.cfg.meta_lr if meta_lr is None else meta_lr,
                                   mode=mode or dr2.cfg.meta_mode,
                                   fd_eps=dr2.cfg.fd_eps if fd_eps is None else fd_eps).numpy())

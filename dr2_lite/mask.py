@@ -21,20 +21,26 @@ META_MODES = ("second_order", "first_order", "finite_difference")
 class DimensionalMask(nn.Module):
     """One weight per latent dimension, ``z~ = z * omega`` (Eq. 3).
 
-    ``omega = sigmoid(logits)``, with ``logits`` initialised to ``init_logit`` (default 0, so every
-    weight starts at 0.5 and no dimension is preferred: MetaMask's sigmoid mask, Li et al. 2022).
-    The sigmoid keeps each weight in ``(0, 1)``: a dimension can be suppressed but never flipped.
+    ``omega = scale * sigmoid(logits)``, with ``logits`` initialised to ``init_logit`` (default 0, so
+    no dimension is preferred). ``scale`` 1 (the default) is MetaMask's sigmoid mask (Li et al. 2022):
+    every weight starts at 0.5 and stays in ``(0, 1)``. ``scale`` 2 starts every weight at 1, so the
+    masked features equal the unmasked ones at the start, and lets a weight amplify up to 2. Either
+    way a dimension can be suppressed but never flipped.
     """
 
-    def __init__(self, dim: int, init_logit: float = 0.0):
+    def __init__(self, dim: int, init_logit: float = 0.0, scale: float = 1.0):
         super().__init__()
         if dim < 1:
             raise ValueError(f"mask dimension must be >= 1, got {dim}")
+        if scale <= 0:
+            raise ValueError(f"mask scale must be > 0, got {scale}")
+        self.scale = float(scale)
         self.logits = nn.Parameter(torch.full((dim,), float(init_logit)))
 
     def weights(self, logits: torch.Tensor | None = None) -> torch.Tensor:
         """Effective weights ``omega``, shape ``(D,)``; from ``logits`` if given (for the meta step)."""
-        return torch.sigmoid(self.logits if logits is None else logits)
+        w = torch.sigmoid(self.logits if logits is None else logits)
+        return w if self.scale == 1.0 else self.scale * w
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
         """``z * omega`` (Eq. 3), broadcasting over any leading dimensions of ``z: (..., D)``."""

@@ -1,12 +1,28 @@
 """The DR2 plug-in: what any pixel agent adds to become "agent + DR2".
 
-An agent with an encoder, a representation ``h`` that its policy/critic read, and an RL loss adds DR2
-in four lines (see ``agents/sac.py``)::
+Every agent holds one :class:`DR2` as ``self.dr2``; a base agent holds the no-op plug-in
+(``DR2(feature_dim, None)``), so an agent's code has no "is DR2 on?" branches. The contract, exactly as
+``agents/sac.py`` and ``agents/der.py`` (and the minimal agent of ``tests/test_plugin.py``) use it::
 
-    h_masked = self.dr2.masked(h)                      # Eq. 3, omega frozen: the policy/critic read this
-    loss = rl_loss + self.dr2.rr_loss(h, h_target_view) # Eq. 4: L_RL + beta * L_RR on theta
+    self.dr2 = DR2(feature_dim, dr2_config)               # dr2_config None: the no-op plug-in
+    optimiser = Adam([*theta, *self.dr2.theta_parameters()])   # the online projector trains with theta
+    optimisers = {"q": optimiser, **self.dr2.optimizers()}      # DR2's own (the mask's), for checkpoints
+    extra_state = {..., **self.dr2.get_state()}                  # and self.dr2.set_state(extra_state)
+
+    # one update
+    view2 = target_encoder(aug(obs)) if self.dr2.needs_target_view else None
+    out = head(self.dr2.masked(h))                          # Eq. 3, omega frozen: what the RL head reads
+    loss = self.dr2.add_rr(rl_loss, h, view2, logs)         # Eq. 4: L_RL + beta * L_RR on theta
     ...optimiser step on theta...
-    self.dr2.meta_step(rl_loss_fn, params)              # Eq. 5-6: omega from L_RL only
+    logs.update(self.dr2.meta_step(MetaObjective(...)))     # Eq. 5-6: omega from L_RL only
+    self.dr2.update_target()                                # with the agent's own target updates
+
+A :class:`MetaObjective` hands DR2 the agent's RL loss as a function of theta and omega: a module
+``net(x, omega, from_features, *net_args)`` (the layers from the input to the RL head's output), the
+batch's inputs and the ``features`` after the layers that ``meta_scope="head"`` leaves out of the trial
+step, the parameter-name prefix of those layers, and ``loss(out, *loss_args)``. DR2 alone reads its
+settings: ``meta_batch`` (how many rows), ``meta_scope`` (inputs or features), ``meta_every``,
+``meta_mode``, the trial step size.
 
 The mask is never trained by ``L_RR``: ``masked`` uses detached weights, the RR loss does not read the
 mask, and only ``meta_step`` (driven by ``L_RL``) moves them.
@@ -14,16 +30,20 @@ mask, and only ``meta_step`` (driven by ``L_RL``) moves them.
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Callable
 
 import torch
 from torch import nn
+from torch.func import functional_call
 
 from .config import typed_overrides
 from .mask import META_MODES, DimensionalMask, mask_meta_grad
+from .nets import soft_update
 from .redundancy import cross_correlation, mean_abs_offdiag, rr_terms_from_c
 
 META_SCOPES = ("head", "all")
+MASK_OPTIMIZERS = ("adam", "sgd")
 VARIANTS = {
     "base": None,
     "dr2": dict(use_rr=True, use_mask=True),
@@ -53,7 +73,16 @@ class DR2Config:
     target_tau: float = 0.05
     """EMA rate of the target projector. PlayVirtual's tau for its target projection (0.05)."""
     mask_lr: float = 1e-3
-    """Adam learning rate of the mask logits. MetaMask uses SGD(1e-3, momentum 0.9); we use Adam like every other part."""
+    """Learning rate of the mask logits. MetaMask uses SGD(1e-3, momentum 0.9); our default is Adam."""
+    mask_optimizer: str = "adam"
+    """``adam`` (moves each logit by about ``mask_lr`` per step whatever the meta-gradient's size) or
+    ``sgd`` (SGD with momentum ``mask_momentum``, MetaMask's: steps in proportion to the meta-gradient)."""
+    mask_momentum: float = 0.9
+    """Momentum of ``mask_optimizer="sgd"`` (MetaMask 0.9)."""
+    mask_scale: float = 1.0
+    """``omega = mask_scale * sigmoid(logits)``, logits from 0: 1 starts every weight at 0.5 (MetaMask's
+    sigmoid mask; the masked features are half the base's at the start), 2 starts them at 1 (the
+    features equal the base's; a weight may rise to 2)."""
     meta_lr: float = 1e-3
     """l_theta of Eq. 6 (trial step size). MetaMask uses the model's learning rate; ours is 1e-3."""
     meta_every: int = 1
@@ -78,7 +107,11 @@ class DR2Config:
             raise ValueError(f"meta_batch must be >= 2 or None, got {self.meta_batch}")
         if self.meta_every < 1:
             raise ValueError(f"meta_every must be >= 1, got {self.meta_every}")
-        for name in ("beta_rr", "mask_lr", "meta_lr", "fd_eps", "target_tau"):
+        if self.mask_optimizer not in MASK_OPTIMIZERS:
+            raise ValueError(f"mask_optimizer must be one of {', '.join(MASK_OPTIMIZERS)}, got {self.mask_optimizer!r}")
+        if self.mask_scale <= 0:
+            raise ValueError(f"mask_scale must be > 0, got {self.mask_scale}")
+        for name in ("beta_rr", "mask_lr", "meta_lr", "fd_eps", "target_tau", "mask_momentum"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
 
@@ -104,24 +137,70 @@ class Projector(nn.Module):
         return self.net(h)
 
 
+@dataclass
+class MetaObjective:
+    """The agent's RL loss for DR2's meta step (Eq. 5-6), as a function of theta and the mask weights.
+
+    ``net(x, omega, from_features, *net_args)`` maps the batch to the RL head's output through the mask;
+    ``x`` is ``inputs`` (``meta_scope="all"``) or ``features`` (``"head"``: the activations after the
+    layers whose parameter names start with ``feature_prefix``, which the trial step then leaves out).
+    ``loss(out, *loss_args)`` is L_RL. DR2 takes the first ``meta_batch`` rows of every tensor here.
+    """
+
+    net: nn.Module
+    inputs: torch.Tensor
+    features: torch.Tensor
+    feature_prefix: str
+    loss: Callable[..., torch.Tensor]
+    net_args: tuple = field(default_factory=tuple)
+    loss_args: tuple = field(default_factory=tuple)
+
+
 class DR2(nn.Module):
     """Redundancy reduction (Eq. 1-2, 4) and the meta-learned dimensional mask (Eq. 3, 5-6) for one agent.
 
     ``feature_dim`` is the width of the representation the agent's policy and critic read; the mask
-    has one weight per such dimension. Built from a :class:`DR2Config`.
+    has one weight per such dimension. Built from a :class:`DR2Config`; ``cfg=None`` gives the no-op
+    plug-in of a base agent (every method a no-op: no mask, no RR, no optimiser, no meta step).
     """
 
-    def __init__(self, feature_dim: int, cfg: DR2Config):
+    def __init__(self, feature_dim: int, cfg: DR2Config | None):
         super().__init__()
         self.cfg = cfg
-        self.mask = DimensionalMask(feature_dim) if cfg.use_mask else None
+        self.mask = DimensionalMask(feature_dim, scale=cfg.mask_scale) if cfg is not None and cfg.use_mask else None
         self.projector = self.target_projector = None
-        if cfg.use_rr:
+        if cfg is not None and cfg.use_rr:
             self.projector = Projector(feature_dim, cfg.proj_hidden, cfg.proj_dim)
             self.target_projector = copy.deepcopy(self.projector).requires_grad_(False)
-        self.lambda_offdiag = cfg.lambda_offdiag if cfg.lambda_offdiag is not None else 1.0 / cfg.proj_dim
-        self.mask_optimizer = torch.optim.Adam(self.mask.parameters(), lr=cfg.mask_lr) if self.mask else None
+        self.lambda_offdiag = None if cfg is None else (cfg.lambda_offdiag if cfg.lambda_offdiag is not None
+                                                         else 1.0 / cfg.proj_dim)
+        self.mask_optimizer = None
+        if self.mask is not None and cfg.mask_optimizer == "sgd":
+            self.mask_optimizer = torch.optim.SGD(self.mask.parameters(), lr=cfg.mask_lr, momentum=cfg.mask_momentum)
+        elif self.mask is not None:
+            self.mask_optimizer = torch.optim.Adam(self.mask.parameters(), lr=cfg.mask_lr)
         self.updates = 0
+
+    @property
+    def enabled(self) -> bool:
+        """False for the no-op plug-in of a base agent."""
+        return self.cfg is not None
+
+    @property
+    def needs_target_view(self) -> bool:
+        """Whether :meth:`add_rr` reads the target encoder's view of a second augmentation (Eq. 1's z^B)."""
+        return self.projector is not None
+
+    def optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        """DR2's own optimisers by checkpoint name (the mask's), for the agent's ``optimizers()``."""
+        return {} if self.mask_optimizer is None else {"mask": self.mask_optimizer}
+
+    def get_state(self) -> dict:
+        """DR2's counters for the agent's extra state (checkpoints); :meth:`set_state` reads them back."""
+        return {"dr2_updates": self.updates}
+
+    def set_state(self, state: dict) -> None:
+        self.updates = state.get("dr2_updates", 0)
 
     # ---- Eq. 3, with omega frozen (the regular theta step) ----
     def masked(self, h: torch.Tensor) -> torch.Tensor:
@@ -137,6 +216,16 @@ class DR2(nn.Module):
         return [] if self.projector is None else list(self.projector.parameters())
 
     # ---- Eq. 1-2, the beta * L_RR part of Eq. 4 ----
+    def add_rr(self, loss: torch.Tensor, h_online: torch.Tensor, h_target: torch.Tensor | None,
+               logs: dict) -> torch.Tensor:
+        """``loss + beta * L_RR`` (:meth:`rr_loss`), its terms added to ``logs``; ``loss`` itself without RR
+        (then ``h_target`` may be None: see :attr:`needs_target_view`)."""
+        if self.projector is None:
+            return loss
+        rr, rr_logs = self.rr_loss(h_online, h_target)
+        logs.update(rr_logs)
+        return loss + rr
+
     def rr_loss(self, h_online: torch.Tensor, h_target: torch.Tensor) -> tuple[torch.Tensor, dict]:
         """``beta * L_RR`` between ``z^A = projector(h_online)`` and ``z^B = target_projector(h_target)``.
 
@@ -160,22 +249,39 @@ class DR2(nn.Module):
     def update_target(self) -> None:
         """EMA step of the target projector (call with the agent's other target updates)."""
         if self.projector is not None:
-            tau = self.cfg.target_tau
-            for p, tp in zip(self.projector.parameters(), self.target_projector.parameters()):
-                tp.lerp_(p, tau)
+            soft_update(self.projector, self.target_projector, self.cfg.target_tau)
 
     # ---- Eq. 5-6 ----
-    def meta_step(self, loss_fn, params: dict[str, torch.Tensor]) -> dict:
+    def meta_loss(self, objective: MetaObjective):
+        """``(loss_fn(params, logits), params)``: L_RL of ``objective`` on its first ``meta_batch`` rows as a
+        function of the trial weights and the mask logits, and the weights the trial step moves (all of
+        ``objective.net``'s, or with ``meta_scope="head"`` all but ``feature_prefix``'s, reading
+        ``objective.features`` as constants)."""
+        cfg = self.cfg
+        m = cfg.meta_batch or objective.inputs.shape[0]
+        head = cfg.meta_scope == "head"
+        x = objective.features[:m].detach() if head else objective.inputs[:m]
+        net_args = tuple(a[:m] for a in objective.net_args)
+        loss_args = tuple(a[:m] for a in objective.loss_args)
+
+        def loss_fn(params, logits):
+            out = functional_call(objective.net, params, (x, self.mask_weights(logits), head, *net_args))
+            return objective.loss(out, *loss_args)
+        params = {k: v for k, v in objective.net.named_parameters()
+                  if not (head and k.startswith(objective.feature_prefix))}
+        return loss_fn, params
+
+    def meta_step(self, objective: MetaObjective) -> dict:
         """One mask update from the RL loss only (Eq. 5-6), every ``meta_every`` calls.
 
-        ``loss_fn(params, logits)`` must evaluate the agent's RL loss at weights ``params`` with mask
-        weights ``self.mask_weights(logits)``. Returns logging floats (empty when skipped).
+        Returns logging floats (empty when skipped, and always for the no-op plug-in or without a mask).
         """
         if self.mask is None:
             return {}
         self.updates += 1
         if (self.updates - 1) % self.cfg.meta_every:
             return {}
+        loss_fn, params = self.meta_loss(objective)
         grad = mask_meta_grad(loss_fn, params, self.mask.logits, self.cfg.meta_lr,
                               mode=self.cfg.meta_mode, fd_eps=self.cfg.fd_eps)
         self.mask_optimizer.zero_grad(set_to_none=True)

@@ -155,15 +155,26 @@ def _as_paths(paths) -> list[Path]:
 
 
 def _is_run_dir(d: Path) -> bool:
-    return (d / "eval.csv").is_file() or "config" in _read_json(d / "config.json")
+    return (d / "eval.csv").is_file() or "config" in read_json(d / "config.json", {}, strict=False)
 
 
-def _read_json(path: Path) -> dict:
+def read_json(path: str | Path, default=None, strict: bool = True):
+    """The JSON in ``path``, or ``default`` if there is no such file.
+
+    ``strict`` (a sweep's ``sweep.json``/``jobs.json``, which are never guessed at: a corrupt one would
+    lose the grid or the job ids) raises ``ValueError`` naming the file when it does not parse; otherwise
+    (a run folder's ``config.json``/``status.json`` while looking for runs) an unreadable or non-object
+    file gives ``default`` too."""
+    path = Path(path)
     try:
         data = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return {}
-    return data if isinstance(data, dict) else {}
+    except FileNotFoundError:
+        return default
+    except (OSError, ValueError) as err:
+        if strict:
+            raise ValueError(f"{path} is not valid JSON ({err}); restore it or move its folder away") from None
+        return default
+    return data if strict or isinstance(data, dict) else default
 
 
 def write_json_atomic(path: str | Path, data) -> None:
@@ -188,7 +199,7 @@ def run_finished(run_dir: str | Path) -> bool:
     The one test of "finished" for ``train``, ``sweep``, ``summarize`` and :func:`list_runs`: an empty
     or torn ``status.json`` (a crash while it was written) means unfinished, so the run resumes from
     its last checkpoint and writes it again."""
-    return _read_json(Path(run_dir) / "status.json").get("finished") is True
+    return read_json(Path(run_dir) / "status.json", {}, strict=False).get("finished") is True
 
 
 def run_dirs(paths) -> list[Path]:
@@ -211,7 +222,7 @@ def list_runs(paths) -> pd.DataFrame:
     its last evaluation, NaN before the first), ``evals`` (rows of ``eval.csv``) and ``run_dir``."""
     rows = []
     for d in run_dirs(paths):
-        cfg = _read_json(d / "config.json").get("config", {})
+        cfg = read_json(d / "config.json", {}, strict=False).get("config", {})
         evals = read_csv(d / "eval.csv") if (d / "eval.csv").is_file() else pd.DataFrame()
         first = evals.iloc[0] if len(evals) else {}
         row = {k: cfg.get(k, first.get(k, None) if len(evals) else None) for k in RUN_KEY}

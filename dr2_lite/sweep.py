@@ -39,7 +39,6 @@ folder waits for them.
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import shutil
 import subprocess
@@ -54,10 +53,8 @@ from . import __version__
 from .config import BUDGETS, TrainConfig, budget
 from .local_jobs import holding_ctrl_c, is_live_job, stop_jobs
 from .runfolder import FolderLock
-from .results import read_csv, run_finished, write_json_atomic
+from .results import read_csv, read_json, run_finished, write_json_atomic
 
-# Test hook: the run whose key (``agent-variant/task/seedN``) equals this fails at start. Never set it otherwise.
-_FAIL_ENV = "DR2_TEST_SWEEP_FAIL_RUN"
 GRID = ("agents", "variants", "tasks", "seeds")
 FIXED = ("budget", "overrides")  # what a rerun in the same folder must repeat (GRID lists may only grow)
 GRID_FIELDS = ("agent", "variant", "task", "seed", "budget", "threads")  # not overridable
@@ -169,8 +166,6 @@ class TrainJob(submitit.helpers.Checkpointable):
     """
 
     def __call__(self, config: dict, run_dir: str, key: str) -> str:
-        if os.environ.get(_FAIL_ENV) == key:
-            raise RuntimeError(f"{_FAIL_ENV}={key}: this run was asked to fail (test hook)")
         from .train import train
 
         train(TrainConfig.from_dict(config), run_dir, progress=False)
@@ -178,17 +173,6 @@ class TrainJob(submitit.helpers.Checkpointable):
 
 
 # ---------------------------------------------------------------------------------------- files
-
-
-def _read_json(path: Path, default):
-    """``sweep.json``/``jobs.json``, or ``default`` if absent. Unlike a run's files these are never
-    guessed at: a corrupt one (edited by hand) would lose the sweep's grid or its job ids."""
-    if not path.exists():
-        return default
-    try:
-        return json.loads(path.read_text())
-    except ValueError as err:
-        raise ValueError(f"{path} is not valid JSON ({err}); restore it or move the sweep folder away") from None
 
 
 def _claim(out: Path, grid: dict, launch: dict) -> dict:
@@ -199,7 +183,7 @@ def _claim(out: Path, grid: dict, launch: dict) -> dict:
     budget or overrides) is refused: the folder's runs would no longer be one comparison.
     """
     path = out / "sweep.json"
-    old = _read_json(path, None)
+    old = read_json(path, None)
     if old is not None:
         diff = [k for k in FIXED if old.get(k) != grid[k]] + [k for k in GRID if not set(old[k]) <= set(grid[k])]
         if diff:
@@ -290,11 +274,11 @@ def sweep_status(out: str | Path) -> pd.DataFrame:
     (env steps evaluated / total), attempts, job, detail, log, log_tail``. ``state`` is one of
     :data:`STATES`; ``log_tail`` holds a failed run's last log lines."""
     out = Path(out)
-    manifest = _read_json(out / "sweep.json", None)
+    manifest = read_json(out / "sweep.json", None)
     if manifest is None:
         raise FileNotFoundError(f"{out / 'sweep.json'} does not exist; is {out} a sweep folder?")
     runs = grid_runs(manifest)
-    history = _read_json(out / "jobs.json", {})
+    history = read_json(out / "jobs.json", {})
     slurm_ids = [h[-1]["job_id"] for h in history.values() if h and h[-1]["executor"] == "slurm"]
     queue = _squeue(slurm_ids) if slurm_ids else {}
     rows = []
@@ -341,10 +325,10 @@ def slurm_executor(folder: str | Path, budget_name: str, threads_per_job: int = 
     return executor
 
 
-def _local_submit(out: Path, key: str, cfg: TrainConfig, threads: int):
+def _local_submit(out: Path, key: str, cfg: TrainConfig, threads: int, job_fn: TrainJob):
     executor = submitit.AutoExecutor(folder=out / "logs" / key, cluster="local")
     executor.update_parameters(timeout_min=LOCAL_TIMEOUT_MIN, local_setup=_thread_setup(threads))
-    job = executor.submit(TrainJob(), cfg.to_dict(), str((out / key).resolve()), key)
+    job = executor.submit(job_fn, cfg.to_dict(), str((out / key).resolve()), key)
     return job, {"executor": "local", "job_id": job.job_id, "folder": f"logs/{key}"}
 
 
@@ -360,14 +344,15 @@ def _say(text: str) -> None:
 def sweep(out: str | Path, agents="sac", variants="base,dr2", tasks="cartpole_swingup", seeds="1-3",
           budget_name: str | None = None, overrides: dict | None = None, executor: str = "local",
           jobs: int | None = None, threads_per_job: int = 1, slurm: dict | None = None, wait: bool = True,
-          poll_s: float = 1.0) -> pd.DataFrame:
+          poll_s: float = 1.0, job: TrainJob | None = None) -> pd.DataFrame:
     """Run, continue or grow the sweep in ``out`` (see :func:`_claim`); returns :func:`sweep_status` at the end.
 
     ``agents``/``variants``/``tasks`` are lists or comma-separated names, ``seeds`` a list or ``"1-5"``;
     ``overrides`` are TrainConfig fields for every run (``env_steps``, ``agent_args``, ...).
     ``executor="local"``: at most ``jobs`` runs at a time (default CPUs // threads_per_job), waits for all.
     ``executor="slurm"``: one job array of the runs to do, options in ``slurm`` (keyword arguments of
-    :func:`slurm_executor`); waits only if ``wait``.
+    :func:`slurm_executor`); waits only if ``wait``. ``job``: what each job calls, ``TrainJob()`` unless
+    given (the tests hand in one that fails on purpose).
     """
     out = Path(out)
     if executor not in ("local", "slurm"):
@@ -393,7 +378,7 @@ def sweep(out: str | Path, agents="sac", variants="base,dr2", tasks="cartpole_sw
         claimed = not (out / "sweep.json").exists()
         grid = _claim(out, grid, launch)
         try:
-            _launch(out, grid, executor, jobs, threads_per_job, slurm or {}, poll_s)
+            _launch(out, grid, executor, jobs, threads_per_job, slurm or {}, poll_s, job or TrainJob())
         except BaseException:
             if claimed and executor == "slurm" and not (out / "jobs.json").exists():  # none submitted
                 _unclaim(out)
@@ -405,7 +390,7 @@ def sweep(out: str | Path, agents="sac", variants="base,dr2", tasks="cartpole_sw
 
 
 def _launch(out: Path, grid: dict, executor: str, jobs: int, threads_per_job: int, slurm: dict,
-            poll_s: float) -> None:
+            poll_s: float, job_fn: TrainJob) -> None:
     """Submit what the sweep in ``out`` still needs (the caller holds its lock)."""
     status = sweep_status(out)
     state, tried = status["state"], status["attempts"] > 0
@@ -415,9 +400,9 @@ def _launch(out: Path, grid: dict, executor: str, jobs: int, threads_per_job: in
          f"{len(busy)} still running or queued, {len(todo)} to submit ({executor})")
     runs = grid_runs(grid, threads=threads_per_job)
     if executor == "local":
-        _run_local(out, runs, todo, busy, jobs, threads_per_job, poll_s)
+        _run_local(out, runs, todo, busy, jobs, threads_per_job, poll_s, job_fn)
     elif todo:
-        _submit_slurm(out, runs, todo, grid["budget"], threads_per_job, slurm)
+        _submit_slurm(out, runs, todo, grid["budget"], threads_per_job, slurm, job_fn)
 
 
 def _unclaim(out: Path) -> None:
@@ -436,9 +421,9 @@ def _unclaim(out: Path) -> None:
 
 
 def _run_local(out: Path, runs: dict, todo: list[str], busy: list[str], jobs: int, threads: int,
-               poll_s: float) -> None:
+               poll_s: float, job_fn: TrainJob) -> None:
     """Keep at most ``jobs`` local submitit jobs alive (jobs left by a killed sweep process count)."""
-    history = _read_json(out / "jobs.json", {})
+    history = read_json(out / "jobs.json", {})
     orphans = {k: history[k][-1]["job_id"] for k in busy if history[k][-1]["executor"] == "local"}
     active, queue, n_done = {}, list(todo), 0
     try:
@@ -447,7 +432,7 @@ def _run_local(out: Path, runs: dict, todo: list[str], busy: list[str], jobs: in
             while queue and len(active) + len(orphans) < jobs:
                 key = queue.pop(0)
                 with holding_ctrl_c():
-                    job, record = _local_submit(out, key, runs[key], threads)
+                    job, record = _local_submit(out, key, runs[key], threads, job_fn)
                     _record(out, history, key, record)
                     active[key] = (job, time.time())
                 _say(f"  started  {key} (job {job.job_id})")
@@ -467,13 +452,14 @@ def _run_local(out: Path, runs: dict, todo: list[str], busy: list[str], jobs: in
         raise
 
 
-def _submit_slurm(out: Path, runs: dict, todo: list[str], budget_name: str, threads: int, options: dict) -> None:
+def _submit_slurm(out: Path, runs: dict, todo: list[str], budget_name: str, threads: int, options: dict,
+                  job_fn: TrainJob) -> None:
     options = dict(options)
     executor = slurm_executor(out / "logs" / "slurm" / "%j", budget_name, threads,
                               extra=options.pop("extra", None), **options)
     with executor.batch():  # one job array
-        submitted = [executor.submit(TrainJob(), runs[k].to_dict(), str((out / k).resolve()), k) for k in todo]
-    history = _read_json(out / "jobs.json", {})
+        submitted = [executor.submit(job_fn, runs[k].to_dict(), str((out / k).resolve()), k) for k in todo]
+    history = read_json(out / "jobs.json", {})
     for key, job in zip(todo, submitted):
         _record(out, history, key, {"executor": "slurm", "job_id": job.job_id,
                                     "folder": "logs/slurm/%j"})

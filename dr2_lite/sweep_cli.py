@@ -3,29 +3,15 @@ table printed (the sweep format itself is documented in ``sweep.py``)."""
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import pandas as pd
 
-from .config import BUDGETS, budget, int_at_least
+from .config import BUDGETS, budget, int_at_least, parse_pairs
+from .results import read_json
+from .sweep import SLURM_TIME_MIN, STATES, _say, sweep, sweep_status
 
 _positive = int_at_least(1)  # --jobs, --threads-per-job
-from .sweep import SLURM_TIME_MIN, STATES, _read_json, _say, sweep, sweep_status
-
-
-def _pairs(items: list[str] | None, flag: str) -> dict:
-    out = {}
-    for item in items or []:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise ValueError(f"{flag} takes KEY=VALUE, got {item!r}")
-        try:
-            out[key] = json.loads(value)
-        except ValueError:
-            out[key] = value
-    return out
-
 
 
 def _time_min(text: str) -> int:
@@ -75,13 +61,13 @@ def add_parsers(subparsers) -> None:
 
 def _sweep_kwargs(args) -> dict:
     """Keyword arguments of :func:`sweep` from parsed flags; flags left out come from ``sweep.json``."""
-    manifest = _read_json(Path(args.out) / "sweep.json", {})
+    manifest = read_json(Path(args.out) / "sweep.json", {})
     overrides = {k: getattr(args, k) for k in ("env_steps", "eval_every", "eval_episodes", "init_agent_steps",
                                                "batch_size", "render_shadow_size") if getattr(args, k) is not None}
     if args.set:
-        overrides["agent_args"] = _pairs(args.set, "--set")
+        overrides["agent_args"] = parse_pairs(args.set, "--set")
     if args.dr2_set:
-        overrides["dr2_args"] = _pairs(args.dr2_set, "--dr2-set")
+        overrides["dr2_args"] = parse_pairs(args.dr2_set, "--dr2-set")
     kwargs = {k: getattr(args, k) or manifest.get(k) or default
               for k, default in dict(agents="sac", variants="base,dr2", tasks="cartpole_swingup",
                                      seeds="1-3").items()}
@@ -91,7 +77,7 @@ def _sweep_kwargs(args) -> dict:
                                    mem_gb=args.mem_gb, array_parallelism=args.array_parallelism).items()
              if v is not None}
     if args.slurm:
-        slurm["extra"] = _pairs(args.slurm, "--slurm")
+        slurm["extra"] = parse_pairs(args.slurm, "--slurm")
     return dict(**kwargs, executor=args.executor, jobs=args.jobs, threads_per_job=args.threads_per_job,
                 slurm=slurm, wait=args.wait)
 

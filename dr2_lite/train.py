@@ -13,10 +13,10 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import sys
 import time
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import torch
@@ -38,8 +38,6 @@ from .runfolder import FolderLock, provenance
 EVAL_SEED_OFFSET = 10_000
 """The evaluation env of a run with seed ``s`` is seeded ``s + EVAL_SEED_OFFSET`` (apart from training's)."""
 
-# Test hook: exit abruptly (like kill -9) once this env step is reached. Never set it otherwise.
-_CRASH_ENV = "DR2_TEST_CRASH_AT_ENV_STEP"
 
 
 class TrainingDiverged(RuntimeError):
@@ -152,8 +150,12 @@ def _finished(out: Path, record: dict) -> bool:
     return False
 
 
-def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> Path:
-    """Train (or resume, or skip if finished) the run ``cfg`` in folder ``out``; returns ``out``."""
+def train(cfg: TrainConfig, out: str | Path, progress: bool = True,
+          on_step: Callable[[int], None] | None = None) -> Path:
+    """Train (or resume, or skip if finished) the run ``cfg`` in folder ``out``; returns ``out``.
+
+    ``on_step(env_step)``, if given, is called after every agent step, once its logging and any
+    checkpoint are done (a progress sink, or a fault injected by the tests: ``tests/crashing_cli.py``)."""
     cfg = check_config(cfg)
     acfg = agent_config(cfg.agent, cfg.task, cfg.agent_args, cfg.batch_size)
     record = run_record(cfg, acfg)
@@ -182,7 +184,7 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> Path:
                 raise RunConflict(reason)
             if not (out / "config.json").exists():
                 write_json_atomic(out / "config.json", record)
-            _train(cfg, out, env, eval_env, agent, ckpt, progress, train_dist_env)
+            _train(cfg, out, env, eval_env, agent, ckpt, progress, train_dist_env, on_step)
     finally:
         for e in (env, eval_env, train_dist_env):
             if e is not None:
@@ -212,7 +214,7 @@ def make_replay(env, agent, capacity: int, total_agent_steps: int, seed: int) ->
 
 
 def _train(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None, progress: bool,
-           train_dist_env=None) -> None:
+           train_dist_env=None, on_step: Callable[[int], None] | None = None) -> None:
     """The loop itself, in a folder this process holds (:func:`train`), from checkpoint ``ckpt`` if not None.
     ``train_dist_env``: a second evaluation env on the training distribution (lab tasks), scored in
     ``eval.csv``'s ``train_dist_return``."""
@@ -232,7 +234,6 @@ def _train(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None,
     resumed_at = state["agent_step"] * repeat
     for log in (train_log, eval_log, mask_log):
         log.truncate(resumed_at if ckpt else -1)
-    crash_at = int(os.environ.get(_CRASH_ENV, "0")) or None
 
     def run_eval(env_step: int) -> None:
         t0 = time.time()
@@ -299,8 +300,8 @@ def _train(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None,
         if (step.last and env_step >= state["next_checkpoint"]) or finished:
             state["next_checkpoint"] = env_step + cfg.eval_every
             save_checkpoint(out, agent, replay, {**state, "rng": rng.bit_generator.state, "env": env.get_state()})
-        if crash_at is not None and env_step >= crash_at:
-            os._exit(3)
+        if on_step is not None:
+            on_step(env_step)
     bar.close()
     write_json_atomic(out / "status.json", {"finished": True, "env_steps": state["agent_step"] * repeat,
                                             "provenance": provenance(__version__)})

@@ -4,6 +4,7 @@ import os
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -13,8 +14,13 @@ TRAIN = ["train", "--budget", "ci", "--task", "cartpole_swingup", "--seed", "3",
          "--eval-every", "1000", "--batch-size", "16", "--no-progress"]
 
 
-def cli(*args, env=None, check=True):
-    result = subprocess.run([sys.executable, "-m", "dr2_lite", *args], capture_output=True, text=True,
+CRASHING_CLI = Path(__file__).with_name("crashing_cli.py")
+
+
+def cli(*args, env=None, check=True, crash_at=None):
+    """``python -m dr2_lite ARGS``; with ``crash_at``, the process exits (status 3) at that env step."""
+    command = [sys.executable, "-m", "dr2_lite"] if crash_at is None else [sys.executable, str(CRASHING_CLI), str(crash_at)]
+    result = subprocess.run([*command, *args], capture_output=True, text=True,
                             env={**os.environ, **(env or {})}, timeout=600)
     if check and result.returncode != 0:
         raise AssertionError(f"exit {result.returncode}\n{result.stdout}\n{result.stderr}")
@@ -49,7 +55,7 @@ def test_sac_dr2_smoke(tmp_path):
 
 def test_resume_after_kill_equals_uninterrupted(base_run, tmp_path):
     out = tmp_path / "resumed"
-    crashed = cli(*TRAIN, "--out", str(out), env={"DR2_TEST_CRASH_AT_ENV_STEP": "1500"}, check=False)
+    crashed = cli(*TRAIN, "--out", str(out), crash_at=1500, check=False)
     assert crashed.returncode == 3  # died like kill -9, after the checkpoint at the 1000-step episode end
     assert not (out / "status.json").exists()
     cli(*TRAIN, "--out", str(out))
@@ -111,7 +117,7 @@ def test_out_with_another_runs_config_is_refused(base_run):
 
 def test_corrupt_checkpoint_is_refused(base_run, tmp_path):
     out = tmp_path / "corrupt"
-    cli(*TRAIN, "--out", str(out), env={"DR2_TEST_CRASH_AT_ENV_STEP": "1500"}, check=False)
+    cli(*TRAIN, "--out", str(out), crash_at=1500, check=False)
     (out / "checkpoint" / "agent.pt").write_bytes(b"not a checkpoint")
     result = cli(*TRAIN, "--out", str(out), check=False)
     assert result.returncode == 1 and "unreadable" in result.stderr

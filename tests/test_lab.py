@@ -3,6 +3,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -98,9 +99,13 @@ def test_pixel_only_agents_refuse_lab_tasks():
         agent_config("curl", TASK)
 
 
-def _cli(*args, env=None):
-    return subprocess.run([sys.executable, "-m", "dr2_lite", *args], capture_output=True, text=True,
-                          env={**os.environ, **(env or {})}, timeout=600)
+CRASHING_CLI = Path(__file__).with_name("crashing_cli.py")
+
+
+def _cli(*args, env=None, crash_at=None):
+    command = [sys.executable, "-m", "dr2_lite"] if crash_at is None else [sys.executable, str(CRASHING_CLI), str(crash_at)]
+    return subprocess.run([*command, *args], capture_output=True, text=True, env={**os.environ, **(env or {})},
+                          timeout=600)
 
 
 def test_a_tiny_lab_run_through_the_cli_logs_both_distributions_and_the_mask(tmp_path):
@@ -109,7 +114,7 @@ def test_a_tiny_lab_run_through_the_cli_logs_both_distributions_and_the_mask(tmp
             "--no-progress", "--set", "hidden_dim=32"]
     whole, cut = tmp_path / "whole", tmp_path / "cut"
     assert _cli(*args, "--out", str(whole)).returncode == 0
-    killed = _cli(*args, "--out", str(cut), env={"DR2_TEST_CRASH_AT_ENV_STEP": "1500"})
+    killed = _cli(*args, "--out", str(cut), crash_at=1500)
     assert killed.returncode == 3 and not (cut / "status.json").exists()
     resumed = _cli(*args, "--out", str(cut))
     assert resumed.returncode == 0, resumed.stderr

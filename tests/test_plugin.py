@@ -1,7 +1,10 @@
 """The DR2 plug-in on every DMC agent: variants, RR only from theta, mask only from the RL loss."""
+import copy
+
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 
 import dr2_lite as dr2
 from dr2_lite.agents import AGENTS
@@ -85,6 +88,61 @@ def test_mask_moves_only_through_the_meta_step(replays, name):
     torch.testing.assert_close(a.dr2.mask.logits.detach(), after_first, rtol=0, atol=0)
 
 
+class TinyAgent(torch.nn.Module):
+    """The plug-in contract of ``plugin.py``'s docstring, on a regression net: encoder -> mask -> head."""
+
+    def __init__(self, dr2_cfg):
+        super().__init__()
+        self.encoder, self.head = torch.nn.Linear(5, 8), torch.nn.Linear(8, 1)
+        self.target_encoder = copy.deepcopy(self.encoder).requires_grad_(False)
+        self.net = TinyNet(self.encoder, self.head)
+        self.dr2 = dr2.DR2(8, dr2_cfg)
+        self.opt = torch.optim.Adam([*self.net.parameters(), *self.dr2.theta_parameters()], lr=1e-2)
+
+    def update(self, x, y):
+        h = self.encoder(x)
+        view2 = self.target_encoder(x + 0.01 * torch.randn_like(x)) if self.dr2.needs_target_view else None
+        logs = {}
+        loss = self.dr2.add_rr(F.mse_loss(self.head(self.dr2.masked(h)), y), h, view2, logs)
+        self.opt.zero_grad()
+        loss.backward()
+        self.opt.step()
+        logs.update(self.dr2.meta_step(dr2.MetaObjective(self.net, inputs=x, features=h, feature_prefix="encoder.",
+                                                         loss=F.mse_loss, loss_args=(y,))))
+        self.dr2.update_target()
+        return logs
+
+
+class TinyNet(torch.nn.Module):
+    def __init__(self, encoder, head):
+        super().__init__()
+        self.encoder, self.head = encoder, head
+
+    def forward(self, x, omega, from_features):
+        return self.head((x if from_features else self.encoder(x)) * omega)
+
+
+@pytest.mark.parametrize("variant", ["base", "dr2", "dr2_no_rr", "dr2_no_mask"])
+def test_plugin_contract_on_a_minimal_agent(variant):
+    """The docstring's contract, nothing else, makes any agent "agent + DR2"; the base holds the no-op
+    plug-in: no mask, no RR term, no optimiser, no meta step, the same state keys."""
+    torch.manual_seed(0)
+    a = TinyAgent(dr2.DR2Config.for_variant(variant, meta_batch=16))
+    x = torch.randn(32, 5)
+    y = x[:, :1] * 2.0
+    logs = [a.update(x, y) for _ in range(5)][-1]
+    cfg = dr2.DR2Config.for_variant(variant)
+    assert a.dr2.enabled == (cfg is not None)
+    assert ("rr_loss" in logs) == bool(cfg and cfg.use_rr) == a.dr2.needs_target_view
+    assert ("meta_grad_norm" in logs) == bool(cfg and cfg.use_mask) == ("mask" in a.dr2.optimizers())
+    assert a.dr2.get_state() == {"dr2_updates": 5 if cfg and cfg.use_mask else 0}
+    if cfg is None:
+        h = torch.randn(3, 8)
+        assert a.dr2.masked(h) is h and a.dr2.theta_parameters() == [] and a.dr2.meta_step(None) == {}
+        loss = torch.tensor(1.5)
+        assert a.dr2.add_rr(loss, h, None, {}) is loss
+
+
 def test_rr_loss_does_not_reach_the_mask():
     d = dr2.DR2(feature_dim=6, cfg=dr2.DR2Config())
     h = torch.randn(16, 6, requires_grad=True)
@@ -95,8 +153,13 @@ def test_rr_loss_does_not_reach_the_mask():
 
 
 def test_meta_scope_head_leaves_the_convs_out_of_the_trial_step(replay):
-    a = agent("dr2")
-    head, full = a.encoder_q.meta_parameters("head"), a.encoder_q.meta_parameters("all")
+    params = {}
+    for scope in ("head", "all"):
+        a = agent("dr2", meta_scope=scope)
+        obs = torch.zeros(4, 9, 84, 84)
+        objective = a.meta_objective(obs, a.encoder.forward_conv(obs), torch.zeros(4, 1), torch.zeros(4, 1))
+        params[scope] = a.dr2.meta_loss(objective)[1]
+    head, full = params["head"], params["all"]
     assert not any(k.startswith("encoder.convs.") for k in head)
     assert set(full) - set(head) == {k for k in full if k.startswith("encoder.convs.")} != set()
     grads = {}
@@ -124,3 +187,45 @@ def test_act_is_in_bounds():
     for det in (True, False):
         act = a.act(obs, deterministic=det)
         assert act.shape == (1,) and np.all(np.abs(act) <= 1)
+
+
+def test_mask_starts_where_the_docs_say():
+    """``mask_scale`` 1 (default): every weight 0.5, the masked features half the base's; 2: every weight 1,
+    the masked features the base's exactly."""
+    h = torch.randn(4, 8)
+    half = dr2.DR2(8, dr2.DR2Config())
+    torch.testing.assert_close(half.masked(h), 0.5 * h, rtol=0, atol=0)
+    one = dr2.DR2(8, dr2.DR2Config(mask_scale=2.0))
+    assert torch.equal(one.masked(h), h) and torch.equal(one.mask.weights(), torch.ones(8))
+    with pytest.raises(ValueError, match="mask_scale"):
+        dr2.DR2Config(mask_scale=0)
+    with pytest.raises(ValueError, match="mask_optimizer"):
+        dr2.DR2Config(mask_optimizer="rmsprop")
+
+
+@pytest.mark.parametrize("optimizer", ["adam", "sgd"])
+def test_mask_optimizers_step_as_documented(optimizer):
+    """A zero meta-gradient leaves the mask where it is. A nonzero one moves every logit by ``mask_lr``
+    whatever its size (Adam's first step), or by ``mask_lr`` times the gradient (SGD's first step)."""
+    torch.manual_seed(0)
+    a = TinyAgent(dr2.DR2Config(use_rr=False, mask_optimizer=optimizer, mask_lr=0.1, meta_lr=0.0))  # no trial step: the gradient is linear in the loss
+    x = torch.randn(32, 5)
+    y = x[:, :1]
+
+    def objective(scale):
+        return dr2.MetaObjective(a.net, inputs=x, features=a.encoder(x), feature_prefix="encoder.",
+                                 loss=lambda out, t: scale * F.mse_loss(out, t), loss_args=(y,))
+    a.dr2.meta_step(objective(0.0))  # L_RL independent of omega
+    assert torch.equal(a.dr2.mask.logits.detach(), torch.zeros(8))
+    moved = {}
+    for scale in (1.0, 1e-2):  # the same objective, its gradient scaled
+        a.dr2.mask.logits.data.zero_()
+        a.dr2.mask_optimizer.state.clear()
+        a.dr2.meta_step(objective(scale))
+        moved[scale] = a.dr2.mask.logits.detach().abs()
+    if optimizer == "adam":
+        for m in moved.values():
+            torch.testing.assert_close(m, torch.full((8,), 0.1), rtol=0.01, atol=0)
+    else:
+        torch.testing.assert_close(moved[1e-2], 1e-2 * moved[1.0], rtol=1e-3, atol=0)
+        assert moved[1.0].max() > 1e-3

@@ -23,7 +23,6 @@ from dr2_lite.train import check_config
 
 from .test_cli import TRAIN, cli
 
-CRASH = "DR2_TEST_CRASH_AT_ENV_STEP"
 TIMING = ["eval_s"]  # wall-clock seconds: the only evaluation column allowed to differ between two runs
 
 
@@ -70,7 +69,7 @@ def test_a_run_killed_before_its_first_checkpoint_starts_over(finished, tmp_path
     # One episode (the first checkpoint comes at its end), killed half-way: its one row (the evaluation at
     # step 0) is what a new start writes again, so the rerun starts over instead of refusing.
     args, out = [*TRAIN, "--env-steps", "1000"], tmp_path / "early"
-    assert cli(*args, "--out", str(out), env={CRASH: "400"}, check=False).returncode == 3
+    assert cli(*args, "--out", str(out), crash_at=400, check=False).returncode == 3
     assert not (out / "checkpoint").exists() and len(pd.read_csv(out / "eval.csv")) == 1
     cli(*args, "--out", str(out))
     evals = pd.read_csv(out / "eval.csv").drop(columns=TIMING)
@@ -242,7 +241,7 @@ def test_sac_dr2_with_meta_every_4_resumes_exactly(tmp_path):
     args = [*TRAIN, "--batch-size", "8", "--dr2", "--dr2-set", "meta_every=4"]
     whole, resumed = tmp_path / "whole", tmp_path / "resumed"
     cli(*args, "--out", str(whole))
-    assert cli(*args, "--out", str(resumed), env={CRASH: "1500"}, check=False).returncode == 3
+    assert cli(*args, "--out", str(resumed), crash_at=1500, check=False).returncode == 3
     cli(*args, "--out", str(resumed))
     same_rows(resumed, whole, DR2_TRAIN_COLS)
     assert json.loads((whole / "config.json").read_text())["dr2_config"]["meta_every"] == 4
@@ -255,7 +254,7 @@ def test_an_atari_agent_with_dr2_resumes_exactly(tmp_path):
             "--batch-size", "8", "--threads", "1", "--no-progress"]
     whole, resumed = tmp_path / "whole", tmp_path / "resumed"
     cli(*args, "--out", str(whole))
-    assert cli(*args, "--out", str(resumed), env={CRASH: "600"}, check=False).returncode == 3
+    assert cli(*args, "--out", str(resumed), crash_at=600, check=False).returncode == 3
     assert (resumed / "checkpoint").exists()
     cli(*args, "--out", str(resumed))
     same_rows(resumed, whole, ("env_step", "episode_return", "rl_loss", "rr_loss", "mask_mean"))

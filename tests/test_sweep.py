@@ -14,6 +14,10 @@ from dr2_lite import sweep as sw
 from dr2_lite import sweep_cli as swcli
 from dr2_lite.results import load_runs
 
+from .failing_job import FailingJob
+
+ROOT = Path(__file__).resolve().parents[1]
+
 # The cheapest real runs: cartpole (action repeat 8) and reacher (4) render the fewest frames per
 # evaluation episode; 400 env steps with updates after 40 agent steps; evaluations at 0 and 400.
 TINY = dict(env_steps=400, eval_every=400, eval_episodes=1, init_agent_steps=40, batch_size=16)
@@ -47,8 +51,9 @@ def _mtimes(root):
 def test_local_sweep_is_idempotent_and_survives_a_failing_run(tmp_path, monkeypatch):
     out = tmp_path / "sweep"
     jobs = min(2, sw.cpu_count())
-    monkeypatch.setenv(sw._FAIL_ENV, BROKEN)
-    first = sw.sweep(out, **GRID, overrides=TINY, jobs=jobs, poll_s=0.2).set_index("run")
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])]))
+    failing = FailingJob(BROKEN)  # the submitit children import it from tests/failing_job.py
+    first = sw.sweep(out, **GRID, overrides=TINY, jobs=jobs, poll_s=0.2, job=failing).set_index("run")
     assert len(first) == 8
     assert first.loc[BROKEN, "state"] == "failed"
     assert "asked to fail" in first.loc[BROKEN, "detail"] and "asked to fail" in first.loc[BROKEN, "log_tail"]
@@ -58,13 +63,12 @@ def test_local_sweep_is_idempotent_and_survives_a_failing_run(tmp_path, monkeypa
 
     # Rerun, still broken: the seven finished runs are not touched, the failed one is tried once more.
     before = _mtimes(out)
-    second = sw.sweep(out, **GRID, overrides=TINY, jobs=jobs, poll_s=0.2).set_index("run")
+    second = sw.sweep(out, **GRID, overrides=TINY, jobs=jobs, poll_s=0.2, job=failing).set_index("run")
     assert _mtimes(out) == before
     assert second["attempts"].to_dict() == {k: 2 if k == BROKEN else 1 for k in first.index}
     assert second.loc[BROKEN, "state"] == "failed"
 
     # Fixed: only the failed run trains; every eval.csv is there for load_runs.
-    monkeypatch.delenv(sw._FAIL_ENV)
     third = sw.sweep(out, **GRID, overrides=TINY, jobs=jobs, poll_s=0.2).set_index("run")
     assert (third["state"] == "done").all()
     assert {p: t for p, t in _mtimes(out).items() if BROKEN not in str(p)} == before
@@ -124,7 +128,7 @@ def test_a_job_left_by_a_killed_driver_is_waited_for_not_resubmitted(tmp_path):
     assert status.loc[key, "attempts"] == 1  # and did not submit the run again
     assert status.loc[key, "state"] == "failed" and "killed" in status.loc[key, "detail"]  # no result left
     # A live process that is not a submitit job (a reused pid) does not pass for one.
-    history = sw._read_json(out / "jobs.json", {})
+    history = sw.read_json(out / "jobs.json", {})
     sw._record(out, history, key, {"executor": "local", "job_id": str(os.getpid()), "folder": f"logs/{key}"})
     assert sw.sweep_status(out)["state"].tolist() == ["failed"]
 
@@ -148,7 +152,7 @@ def test_ctrl_c_stops_the_sweeps_jobs_and_none_escapes_jobs_json(tmp_path, monke
                      overrides=TINY, jobs=1, poll_s=0.1)
     finally:
         signal.signal(signal.SIGINT, previous)
-    (job,) = sw._read_json(out / "jobs.json", {})[key]
+    (job,) = sw.read_json(out / "jobs.json", {})[key]
     deadline = time.time() + 60
     while _processes_naming(out) and time.time() < deadline:
         time.sleep(0.2)
@@ -229,7 +233,7 @@ def test_slurm_sweep(tmp_path):
     table = sw.sweep(out, **grid, overrides=TINY, executor="slurm", slurm=dict(time_min=20, mem_gb=2), poll_s=2)
     assert (table["state"] == "done").all(), table.to_string()
     assert table["job"].str.match(r"^\d+_\d$").all()  # one array, one task per run
-    history = sw._read_json(out / "jobs.json", {})
+    history = sw.read_json(out / "jobs.json", {})
     assert {h[-1]["executor"] for h in history.values()} == {"slurm"}
     again = sw.sweep(out, **grid, overrides=TINY, executor="slurm", poll_s=2)
     assert again["attempts"].eq(1).all()  # nothing resubmitted
@@ -266,7 +270,7 @@ def test_an_empty_status_json_is_an_unfinished_run(tmp_path, monkeypatch, capsys
     (out / ONE_KEY).mkdir(parents=True)
     (out / ONE_KEY / "status.json").write_text("")
     assert sw.sweep_status(out)["state"].tolist() == ["pending"]
-    monkeypatch.setattr(sw, "_local_submit", lambda out, key, cfg, threads: (
+    monkeypatch.setattr(sw, "_local_submit", lambda out, key, cfg, threads, job_fn: (
         _EndedJob(), {"executor": "local", "job_id": _EndedJob.job_id, "folder": f"logs/{key}"}))
     status = sw.sweep(out, **ONE, jobs=1, poll_s=0.01)
     assert f"FAILED   {ONE_KEY}" in capsys.readouterr().out

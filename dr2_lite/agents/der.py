@@ -42,7 +42,9 @@ from torch import nn
 from torch.func import functional_call
 
 from ..augment import intensity, random_shift
-from ..plugin import DR2, DR2Config
+from ..nets import soft_update
+from ..plugin import DR2Config, MetaObjective
+from .base import Agent
 
 
 @dataclass
@@ -234,11 +236,8 @@ class EncoderHead(nn.Module):
     def forward(self, x: torch.Tensor, omega: torch.Tensor, from_h: bool = False) -> torch.Tensor:
         return self.head((x if from_h else self.encoder(x)) * omega)
 
-    def meta_parameters(self, scope: str) -> dict[str, torch.Tensor]:
-        return {k: v for k, v in self.named_parameters() if scope == "all" or not k.startswith("encoder.")}
 
-
-class DERAgent(nn.Module):
+class DERAgent(Agent):
     """DER-lite; ``dr2`` (a :class:`DR2Config`) turns it into DER + DR2."""
 
     def __init__(self, obs_shape: tuple[int, int, int], action_shape: tuple[int, ...], cfg: DERConfig,
@@ -253,32 +252,21 @@ class DERAgent(nn.Module):
         self.target_encoder = copy.deepcopy(self.encoder).requires_grad_(False)
         self.target_head = copy.deepcopy(self.head).requires_grad_(False)
         self.register_buffer("support", torch.linspace(cfg.v_min, cfg.v_max, cfg.num_atoms))
-        self.dr2 = DR2(f, dr2) if dr2 is not None else None
+        self.attach_dr2(f, dr2)
         self.encoder_head = EncoderHead(self.encoder, self.head)
         self.build_auxiliary(num_actions)
-        theta = [*self.encoder.parameters(), *self.head.parameters(), *self.auxiliary_parameters()]
-        if self.dr2 is not None:
-            theta += self.dr2.theta_parameters()
+        theta = [*self.encoder.parameters(), *self.head.parameters(), *self.auxiliary_parameters(),
+                 *self.dr2.theta_parameters()]
         self.theta = theta
         self.optimizer = torch.optim.Adam(theta, lr=cfg.lr, eps=cfg.adam_eps, fused=cfg.fused_adam or None)
         self.eval_rng = torch.Generator().manual_seed(0)
-        self.num_updates = 0
 
     # ------------------------------------------------------------------ what a base agent adds
-    def build_auxiliary(self, num_actions: int) -> None:
-        """Create the base agent's representation-learning modules (none for DER)."""
-
-    def auxiliary_parameters(self) -> list[nn.Parameter]:
-        return []
-
     def auxiliary_loss(self, replay, env_step: int | None):
         """The base agent's representation loss added to L_RL: ``(loss or None, logs)``."""
         return None, {}
 
     # ------------------------------------------------------------------ acting
-    def masked(self, h: torch.Tensor) -> torch.Tensor:
-        return h if self.dr2 is None else self.dr2.masked(h)
-
     def _aug(self, x: torch.Tensor) -> torch.Tensor:
         return intensity(random_shift(x).float()) if self.cfg.augment else x.float()
 
@@ -324,21 +312,14 @@ class DERAgent(nn.Module):
             return -(target * out_taken).sum(-1)
         return F.smooth_l1_loss(out_taken[:, 0], target, reduction="none")
 
-    def optimizers(self) -> dict[str, torch.optim.Optimizer]:
-        opts = {"q": self.optimizer}
-        if self.dr2 is not None and self.dr2.mask_optimizer is not None:
-            opts["mask"] = self.dr2.mask_optimizer
-        return opts
+    def agent_optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        return {"q": self.optimizer}
 
-    def get_extra_state(self):
-        return {"num_updates": self.num_updates, "dr2_updates": self.dr2.updates if self.dr2 else 0,
-                "eval_rng": self.eval_rng.get_state()}
+    def agent_state(self) -> dict:
+        return {"eval_rng": self.eval_rng.get_state()}
 
-    def set_extra_state(self, state):
-        self.num_updates = state["num_updates"]
+    def load_agent_state(self, state: dict) -> None:
         self.eval_rng.set_state(state["eval_rng"])
-        if self.dr2 is not None:
-            self.dr2.updates = state["dr2_updates"]
 
     # ------------------------------------------------------------------ learning
     def update(self, replay, batch_size: int | None = None, env_step: int | None = None) -> dict[str, float]:
@@ -353,14 +334,13 @@ class DERAgent(nn.Module):
         n = batch["obs"].shape[0]
         obs, next_obs = self._aug(batch["obs"]), self._aug(batch["next_obs"])
         action = batch["action"].long()
-        use_rr = dr2 is not None and dr2.projector is not None
         self.head.reset_noise()
         self.target_head.reset_noise()
         rows = torch.arange(n)
 
         # Double-DQN C51 target; one target-encoder pass also encodes DR2's second view (z^B).
         with torch.no_grad():
-            target_in = torch.cat([next_obs, self._aug(batch["obs"])]) if use_rr else next_obs
+            target_in = torch.cat([next_obs, self._aug(batch["obs"])]) if dr2.needs_target_view else next_obs
             h_target = self.target_encoder(target_in)
             best = self.q_values(self.head(self.masked(self.encoder(next_obs)))).argmax(-1)
             target = self.td_target(self.target_head(self.masked(h_target[:n]))[rows, best], batch)
@@ -378,10 +358,7 @@ class DERAgent(nn.Module):
         if aux is not None:
             loss = loss + aux
             logs.update(aux_logs)
-        if use_rr:
-            rr, rr_logs = dr2.rr_loss(h, h_target[n:])
-            loss = loss + rr
-            logs.update(rr_logs)
+        loss = dr2.add_rr(loss, h, h_target[n:] if dr2.needs_target_view else None, logs)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         logs["grad_norm"] = nn.utils.clip_grad_norm_(self.theta, cfg.grad_clip).item()
@@ -389,30 +366,23 @@ class DERAgent(nn.Module):
         if "index" in batch:
             replay.update_priorities(batch["index"].numpy(), per_sample.detach().numpy())
 
-        if dr2 is not None:
-            logs.update(self._meta_step(obs, h, action, target))
+        logs.update(dr2.meta_step(self.meta_objective(obs, h, action, target)))
         self.num_updates += 1
         self.update_targets()
         return logs
 
-    def _meta_step(self, obs, h, action, target) -> dict[str, float]:
-        """DR2's Eq. 5-6 with L_RL = the TD loss (C51 cross-entropy or Huber), on the first ``meta_batch`` samples."""
-        dr2 = self.dr2
-        m = dr2.cfg.meta_batch or obs.shape[0]
-        from_h = dr2.cfg.meta_scope == "head"
-        x = h[:m].detach() if from_h else obs[:m]
-        rows, action, target = torch.arange(min(m, obs.shape[0])), action[:m], target[:m]
+    def meta_objective(self, obs, h, action, target) -> MetaObjective:
+        """DR2's L_RL of Eq. 5-6: the TD loss (C51 cross-entropy or Huber) through encoder, mask and head,
+        with the encoder output ``h`` for ``meta_scope="head"`` (the trial step then moves the head only)."""
+        return MetaObjective(self.encoder_head, inputs=obs, features=h, feature_prefix="encoder.",
+                             loss=self._taken_td_loss, loss_args=(action, target))
 
-        def rl_loss(params, logits):
-            out = functional_call(self.encoder_head, params, (x, dr2.mask_weights(logits), from_h))
-            return self.td_loss(out[rows, action], target).mean()
-        return dr2.meta_step(rl_loss, self.encoder_head.meta_parameters(dr2.cfg.meta_scope))
+    def _taken_td_loss(self, out: torch.Tensor, action: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        return self.td_loss(out[torch.arange(action.shape[0]), action], target).mean()
 
     @torch.no_grad()
     def update_targets(self) -> None:
         """``target <- tau * online + (1 - tau) * target`` (tau 1: a copy, SPR), and DR2's target projector."""
-        tau = self.cfg.target_tau
-        for net, target in ((self.encoder, self.target_encoder), (self.head, self.target_head)):
-            torch._foreach_lerp_(list(target.parameters()), list(net.parameters()), tau)
-        if self.dr2 is not None:
-            self.dr2.update_target()
+        soft_update(self.encoder, self.target_encoder, self.cfg.target_tau)
+        soft_update(self.head, self.target_head, self.cfg.target_tau)
+        self.dr2.update_target()

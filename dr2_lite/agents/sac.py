@@ -30,7 +30,8 @@ from torch.func import functional_call
 
 from ..augment import augment, center_crop
 from ..nets import Actor, Critic, Encoder, StateEncoder, soft_update
-from ..plugin import DR2, DR2Config
+from ..plugin import DR2Config, MetaObjective
+from .base import Agent
 
 
 @dataclass
@@ -102,16 +103,17 @@ class EncoderQ(nn.Module):
         super().__init__()
         self.encoder, self.critic = encoder, critic
 
-    def forward(self, x: torch.Tensor, action: torch.Tensor, omega: torch.Tensor, from_conv: bool = False):
+    def forward(self, x: torch.Tensor, omega: torch.Tensor, from_conv: bool, action: torch.Tensor):
         h = self.encoder.forward_head(x) if from_conv else self.encoder(x)
         return self.critic(h * omega, action)
 
-    def meta_parameters(self, scope: str) -> dict[str, torch.Tensor]:
-        """theta of the trial step: all weights, or (``head``) all but the conv stack's."""
-        return {k: v for k, v in self.named_parameters() if scope == "all" or not k.startswith("encoder.convs.")}
+
+def twin_td_loss(q: tuple[torch.Tensor, torch.Tensor], target_q: torch.Tensor) -> torch.Tensor:
+    """The critic's TD loss: MSE of both Q heads to the target."""
+    return F.mse_loss(q[0], target_q) + F.mse_loss(q[1], target_q)
 
 
-class SACAgent(nn.Module):
+class SACAgent(Agent):
     """Pixel SAC; ``dr2`` (a :class:`DR2Config`) turns it into SAC + DR2."""
 
     def __init__(self, obs_shape: tuple[int, int, int], action_shape: tuple[int, ...], cfg: SACConfig,
@@ -132,28 +134,19 @@ class SACAgent(nn.Module):
         self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
         self.log_alpha = nn.Parameter(torch.tensor(float(np.log(cfg.init_temperature))))
         self.target_entropy = -float(action_dim)
-        self.dr2 = DR2(feature_dim, dr2) if dr2 is not None else None
+        self.attach_dr2(feature_dim, dr2)
         self.encoder_q = EncoderQ(self.encoder, self.critic)
         self.build_auxiliary(action_dim)
 
-        theta = [*self.encoder.parameters(), *self.critic.parameters(), *self.auxiliary_parameters()]
-        if self.dr2 is not None:
-            theta += self.dr2.theta_parameters()
+        theta = [*self.encoder.parameters(), *self.critic.parameters(), *self.auxiliary_parameters(),
+                 *self.dr2.theta_parameters()]
         self.critic_optimizer = torch.optim.Adam(theta, lr=cfg.lr)
         self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
         self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr, betas=(0.5, 0.999))
-        self.num_updates = 0
 
     # ------------------------------------------------------------------ what a base agent adds
     needs_second_view = False
     """Whether :meth:`auxiliary_loss` reads the target encoder's view of a second augmentation of obs."""
-
-    def build_auxiliary(self, action_dim: int) -> None:
-        """Create the base agent's representation-learning modules (none for plain SAC)."""
-
-    def auxiliary_parameters(self) -> list[nn.Parameter]:
-        """Their parameters, trained with the encoder and critic (theta)."""
-        return []
 
     def auxiliary_loss(self, h: torch.Tensor, h_view2: torch.Tensor | None, replay, env_step: int | None):
         """The base agent's representation loss, added to the critic loss: ``(loss or None, logs)``.
@@ -164,9 +157,6 @@ class SACAgent(nn.Module):
         return None, {}
 
     # ------------------------------------------------------------------ acting
-    def masked(self, h: torch.Tensor) -> torch.Tensor:
-        return h if self.dr2 is None else self.dr2.masked(h)
-
     test_mask: torch.Tensor | None = None
     """A fixed 0/1 (or any) weight per representation dimension applied when acting, on top of DR2's
     mask: the random test-time masking of the paper's Fig. 2 (``analysis.masked_evaluation``)."""
@@ -184,19 +174,8 @@ class SACAgent(nn.Module):
         action, _ = self.actor(self.policy_features(x), deterministic=deterministic)
         return action[0].numpy()
 
-    def optimizers(self) -> dict[str, torch.optim.Optimizer]:
-        opts = {"critic": self.critic_optimizer, "actor": self.actor_optimizer, "alpha": self.alpha_optimizer}
-        if self.dr2 is not None and self.dr2.mask_optimizer is not None:
-            opts["mask"] = self.dr2.mask_optimizer
-        return opts
-
-    def get_extra_state(self):
-        return {"num_updates": self.num_updates, "dr2_updates": self.dr2.updates if self.dr2 else 0}
-
-    def set_extra_state(self, state):
-        self.num_updates = state["num_updates"]
-        if self.dr2 is not None:
-            self.dr2.updates = state["dr2_updates"]
+    def agent_optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        return {"critic": self.critic_optimizer, "actor": self.actor_optimizer, "alpha": self.alpha_optimizer}
 
     # ------------------------------------------------------------------ learning
     def update(self, replay, batch_size: int | None = None, env_step: int | None = None) -> dict[str, float]:
@@ -206,8 +185,7 @@ class SACAgent(nn.Module):
         obs = augment(batch["obs"], cfg.augmentation)
         next_obs = augment(batch["next_obs"], cfg.augmentation)
         action, reward, discount = batch["action"], batch["reward"], batch["discount"]
-        use_rr = dr2 is not None and dr2.projector is not None
-        second_view = use_rr or self.needs_second_view
+        second_view = dr2.needs_target_view or self.needs_second_view
 
         # TD target. One target-encoder pass also encodes a second view of obs (DR2's z^B, CURL's key).
         with torch.no_grad():
@@ -227,44 +205,27 @@ class SACAgent(nn.Module):
         if aux is not None:
             loss = loss + aux
             logs.update(aux_logs)
-        if use_rr:
-            rr, rr_logs = dr2.rr_loss(h, h_target[n:])
-            loss = loss + rr
-            logs.update(rr_logs)
+        loss = dr2.add_rr(loss, h, h_target[n:] if second_view else None, logs)
         self.critic_optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.critic_optimizer.step()
 
         # DR2 meta step (Eq. 5-6): the mask from the TD loss alone, at the updated theta.
-        if dr2 is not None:
-            logs.update(self._meta_step(obs, conv, action, target_q))
+        logs.update(dr2.meta_step(self.meta_objective(obs, conv, action, target_q)))
         self.num_updates += 1
         if self.num_updates % cfg.actor_update_every == 0:
             logs.update(self._update_actor(h_masked.detach()))
         if self.num_updates % cfg.target_update_every == 0:
             soft_update(self.critic, self.target_critic, cfg.tau_q)
             soft_update(self.encoder, self.target_encoder, cfg.tau_encoder)
-            if dr2 is not None:
-                dr2.update_target()
+            dr2.update_target()
         return logs
 
-    def meta_objective(self, obs, conv, action, target_q):
-        """``(rl_loss(params, logits), params)``: DR2's L_RL of Eq. 5-6 (the critic's TD loss on the first
-        ``meta_batch`` samples) as a function of the trial weights and the mask logits, and theta."""
-        dr2 = self.dr2
-        m = dr2.cfg.meta_batch or obs.shape[0]
-        head = dr2.cfg.meta_scope == "head"
-        x = conv[:m].detach() if head else obs[:m]
-        action, target_q = action[:m], target_q[:m]
-
-        def rl_loss(params, logits):
-            q1, q2 = functional_call(self.encoder_q, params, (x, action, dr2.mask_weights(logits), head))
-            return F.mse_loss(q1, target_q) + F.mse_loss(q2, target_q)
-        return rl_loss, self.encoder_q.meta_parameters(dr2.cfg.meta_scope)
-
-    def _meta_step(self, obs, conv, action, target_q) -> dict[str, float]:
-        """DR2's Eq. 5-6 with L_RL = the critic's TD loss (:meth:`meta_objective`)."""
-        return self.dr2.meta_step(*self.meta_objective(obs, conv, action, target_q))
+    def meta_objective(self, obs, conv, action, target_q) -> MetaObjective:
+        """DR2's L_RL of Eq. 5-6: the critic's TD loss through encoder, mask and critic, with the conv
+        features for ``meta_scope="head"`` (the trial step then skips the conv stack)."""
+        return MetaObjective(self.encoder_q, inputs=obs, features=conv, feature_prefix="encoder.convs.",
+                             loss=twin_td_loss, net_args=(action,), loss_args=(target_q,))
 
     def _td_from_features(self, h_next, reward, discount) -> torch.Tensor:
         """``r + gamma^n (min Q'(s', a') - alpha log pi(a'|s'))`` from the target encoder's ``h_next``."""
