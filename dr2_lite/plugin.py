@@ -2,7 +2,8 @@
 
 Every agent holds one :class:`DR2` as ``self.dr2``; a base agent holds the no-op plug-in
 (``DR2(feature_dim, None)``), so an agent's code has no "is DR2 on?" branches. The contract, exactly as
-``agents/sac.py`` and ``agents/der.py`` (and the minimal agent of ``tests/test_plugin.py``) use it::
+the agents use it (the first four lines in ``agents/base.py`` for all of them, the update in
+``agents/sac.py`` and ``agents/der.py``; all of it in the minimal agent of ``tests/test_plugin.py``)::
 
     self.dr2 = DR2(feature_dim, dr2_config)               # dr2_config None: the no-op plug-in
     optimiser = Adam([*theta, *self.dr2.theta_parameters()])   # the online projector trains with theta
