@@ -9,7 +9,7 @@ Use it as ``import dr2_lite as dr2``. From the ground up:
 - ``train``: the one training loop; ``cli``: ``python -m dr2_lite``;
 - ``paper``: the paper's Tables 1-3 (from ``data/paper/``) and the human-normalised score.
 """
-__version__ = "0.1.0"
+from .version import __version__
 
 from . import paper
 from .config import BUDGETS, ConfigError, TrainConfig, budget

@@ -1,7 +1,7 @@
 """``python -m dr2_lite bench``: how fast every part of the pipeline runs on this machine, in one run.
 
 Machines are noisy, so every timed setting is also given relative to a reference measured in the same
-run: update speeds relative to the plain DrQ-v2-style update in ``benchmarks/reference_update.py``
+run: update speeds relative to the plain DrQ-v2-style update in ``dr2_lite/reference_update.py``
 at the same batch (``update_ratio``), DR2 variants relative to their base agent (``dr2_cost_ratio`` =
 base updates/s / variant updates/s, i.e. how many base updates one DR2 update costs).
 
@@ -14,7 +14,6 @@ matmul measured in the same run; peak resident memory of a 100k-env-step DMC rep
 """
 from __future__ import annotations
 
-import importlib.util
 import json
 import subprocess
 import sys
@@ -33,7 +32,6 @@ from .plugin import DR2Config
 from .replay import ReplayBuffer
 from .runfolder import cpu_name
 
-REFERENCE = Path(__file__).resolve().parent.parent / "benchmarks" / "reference_update.py"
 
 DR2_SETTINGS = {
     "base": None,
@@ -44,15 +42,6 @@ DR2_SETTINGS = {
     "dr2 meta_scope=all": {"meta_scope": "all"},
     "dr2_no_mask (RR only)": {"use_mask": False},
 }
-
-
-def _reference_module():
-    if not REFERENCE.is_file():
-        raise FileNotFoundError(f"{REFERENCE} not found: `bench` runs from a source checkout")
-    spec = importlib.util.spec_from_file_location("reference_update", REFERENCE)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def _rate(fn, n: int, warmup: int = 2) -> float:
@@ -95,7 +84,8 @@ def matmul_peak(n: int = 2048, reps: int = 5) -> float:
 
 def reference_speed(batch: int, n: int) -> tuple[float, float]:
     """(updates/s, GFLOP per update) of the plain reference update."""
-    ref = _reference_module()
+    from . import reference_update as ref
+
     torch.manual_seed(0)
     model, data = ref.ReferenceSAC(), ref.random_batch(batch)
     return _rate(lambda: model.update(*data), n), _flops(lambda: model.update(*data)) / 1e9

@@ -49,7 +49,7 @@ import pandas as pd
 import submitit
 from submitit.core.utils import JobPaths, pickle_load
 
-from . import __version__
+from .version import __version__
 from .config import BUDGETS, TrainConfig, budget
 from .local_jobs import holding_ctrl_c, is_live_job, stop_jobs
 from .runfolder import FolderLock
