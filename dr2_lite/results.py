@@ -166,10 +166,10 @@ def read_json(path: str | Path, default=None, strict: bool = True):
     (a run folder's ``config.json``/``status.json`` while looking for runs) an unreadable or non-object
     file gives ``default`` too."""
     path = Path(path)
+    if not path.exists():  # also a path below a regular file (NotADirectoryError): the caller says what is wrong
+        return default
     try:
         data = json.loads(path.read_text())
-    except FileNotFoundError:
-        return default
     except (OSError, ValueError) as err:
         if strict:
             raise ValueError(f"{path} is not valid JSON ({err}); restore it or move its folder away") from None
