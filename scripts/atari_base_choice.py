@@ -1,0 +1,68 @@
+"""Issue 21's base comparison: which Atari base learns at ``small``? Reads finished or stopped Atari run
+folders and tabulates, per run, every evaluation's raw score, human-normalised score (Table 1's Human and
+Random), episode length and the greedy policy's most frequent action's share (1.0 = a held action),
+beside the uniform-random policy measured here and Table 1's DrQ at 100k agent steps (four times the
+``small`` budget). Writes ``comparison.csv`` into ``--out`` and prints a reading computed from it.
+
+    .venv/bin/python scripts/atari_base_choice.py RUN_TREE [RUN_TREE ...] --random data/results/atari_small/random_policy.csv \
+        --out data/results/atari_base_choice
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import pandas as pd
+
+from dr2_lite.paper import human_normalized_score, paper_table
+from dr2_lite.results import run_dirs, run_finished
+
+
+
+def recipe(record: dict) -> str:
+    """The agent and the agent settings a run changed from its agent's recorded defaults that matter here."""
+    cfg = record["config"]
+    args = cfg.get("agent_args") or {}
+    extra = [f"{k}={v}" for k, v in sorted(args.items())]
+    return cfg["agent"] + ("" if cfg["variant"] == "base" else f"+{cfg['variant']}") + (f" ({', '.join(extra)})" if extra else "")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("trees", nargs="+")
+    parser.add_argument("--random", required=True, help="random_policy.csv (task, mean_return)")
+    parser.add_argument("--out", required=True)
+    args = parser.parse_args()
+    random = pd.read_csv(args.random).set_index("task")["mean_return"]
+    table1 = paper_table("atari100k")
+    drq = table1[table1["method"] == "DrQ"].set_index("game")["score"]
+    rows = []
+    for d in run_dirs([Path(t) for t in args.trees]):
+        record = json.loads((d / "config.json").read_text())
+        game = record["config"]["task"]
+        evals = pd.read_csv(d / "eval.csv")
+        for _, e in evals.iterrows():
+            rows.append({"recipe": recipe(record), "game": game, "seed": record["config"]["seed"],
+                         "run_dir": str(d), "finished": run_finished(d), "env_step": int(e["env_step"]),
+                         "score": float(e["episode_return"]), "score_std": float(e["return_std"]),
+                         "hns": float(human_normalized_score(float(e["episode_return"]), game)),
+                         "episode_length": float(e["episode_length"]) if "episode_length" in e else float("nan"),
+                         "top_action_share": float(e["top_action_share"]) if "top_action_share" in e else float("nan"),
+                         "random_here": float(random.get(game, float("nan"))),
+                         "drq_table1_100k_agent_steps": float(drq.get(game, float("nan")))})
+    table = pd.DataFrame(rows).sort_values(["game", "recipe", "seed", "env_step"])
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    table.to_csv(out / "comparison.csv", index=False)
+    last = table.groupby(["game", "recipe", "seed"], as_index=False).tail(1)
+    for _, r in last.iterrows():
+        share = "" if pd.isna(r["top_action_share"]) else f", top action {r['top_action_share']:.2f} of greedy steps"
+        verdict = "above" if r["score"] > r["random_here"] else "not above"
+        print(f"{r['game']} {r['recipe']} seed {r['seed']}: {r['score']:.1f} +- {r['score_std']:.1f} at {r['env_step']} "
+              f"env steps{'' if r['finished'] else ' (stopped there)'} (HNS {r['hns']:.3f}{share}); {verdict} the random "
+              f"policy's {r['random_here']:.1f}; Table 1's DrQ at 100k agent steps: {r['drq_table1_100k_agent_steps']:.1f}")
+
+
+if __name__ == "__main__":
+    main()
