@@ -11,7 +11,7 @@ import pandas as pd
 
 from .config import BUDGET_DEFAULTS, TrainConfig
 from .plots import learning_curves_by_task
-from .results import (final_score_table, list_runs, load_runs, method_label, run_dirs, run_finished,
+from .results import (final_score_table, list_runs, load_results, method_label, run_dirs, run_finished,
                       run_wall_time)
 from .evaluate import random_policy_returns
 from . import pretrained
@@ -67,7 +67,7 @@ def summarize(root: Path, out: Path | None = None, title: str | None = None,
     root = Path(root)
     out = Path(out) if out is not None else root
     out.mkdir(parents=True, exist_ok=True)
-    evals = load_runs(root)
+    evals = load_results(root)
     evals.to_csv(out / "eval_all.csv", index=False)
     table = final_scores(evals)
     table.to_csv(out / "final_scores.csv", index=False)
@@ -103,7 +103,7 @@ def run_grid(agents, variants, tasks, seeds, budget: str, out: str | Path, progr
                 for seed in seeds:
                     cfg = TrainConfig(agent=agent, task=task, variant=variant, seed=seed, budget=budget, **overrides)
                     train(cfg, out / f"{agent}-{variant}" / task / f"seed{seed}", progress=progress)
-    return load_runs(out)
+    return load_results(out)
 
 
 def use_shipped(budget: str, train: bool = False, task: str = "cartpole_swingup", seed: int = 1,
@@ -206,7 +206,7 @@ def _lab_demo(budget: str, seeds: int, out: Path, task: str, progress: bool) -> 
     written = [out / "final_scores.csv", out / "learning_curve.png"]
     from .pretrained import AGENTS_DIR
 
-    shipped = load_runs(AGENTS_DIR) if AGENTS_DIR.is_dir() and any(AGENTS_DIR.rglob("eval.csv")) else None
+    shipped = load_results(AGENTS_DIR) if AGENTS_DIR.is_dir() and any(AGENTS_DIR.rglob("eval.csv")) else None
     if shipped is not None and len(shipped):
         fig, _ = learning_curves(shipped, title="shipped pixel agents (data/agents), cartpole_swingup")
         fig.savefig(out / "shipped_pixel_agents.png", dpi=110, bbox_inches="tight")

@@ -31,7 +31,7 @@ from .config import TrainConfig
 from .envs import make_env
 from .lab import is_lab_task
 from .replay import ReplayBuffer
-from .results import load_runs
+from .results import load_results
 from .stats import interval_estimates, score_matrix
 
 
@@ -48,7 +48,7 @@ def final_returns(*roots) -> pd.DataFrame:
     env steps left out (a note on stderr names them): ``method`` (see
     :func:`method_name`), ``seed``, ``env_step``, ``eval_return`` (shifted evaluation distribution) and
     ``train_return`` (training distribution)."""
-    evals = pd.concat([load_runs(r) for r in roots], ignore_index=True)
+    evals = pd.concat([load_results(r) for r in roots], ignore_index=True)
     evals = evals[evals["task"].map(is_lab_task)]
     last = evals.sort_values("env_step").groupby(["variant", "task", "seed"], as_index=False).tail(1)
     short = last["env_step"] < last["env_step"].max()
@@ -252,7 +252,7 @@ def lab_report(roots, out: str | Path, reps: int = 2000, seed: int = 0) -> dict[
         if parts:
             tables[name] = pd.concat(parts, ignore_index=True)
             tables[name].to_csv(out / f"{name}.csv", index=False)
-    evals = pd.concat([load_runs(r) for r in roots], ignore_index=True)
+    evals = pd.concat([load_results(r) for r in roots], ignore_index=True)
     evals["method"] = [method_name(v, t) for v, t in zip(evals["variant"], evals["task"])]
     figures = lab_figures(evals, tables)
     if first:

@@ -6,7 +6,8 @@ Every run folder holds ``config.json``, ``train.csv`` (one row per training epis
 repeat).
 
 Reading results back, from the bottom up: :func:`list_runs` (one row per run folder, finished or
-not), :func:`load_results` (every evaluation of every run, long format), :func:`final_returns` (one
+not), :func:`load_results` (every evaluation, or training episode, of every run, long format; the one
+loader: :func:`load_run` reads one folder's CSV), :func:`final_returns` (one
 row per run), :func:`final_score_table` (mean and std over seeds), :func:`format_score_table` (the
 ``mean±std`` layout of the paper's Table 2) and :func:`compare_with_paper` (ours beside the paper's
 numbers). Ground floor; the only module of ours it reads is :mod:`dr2_lite.paper`, itself ground
@@ -18,6 +19,7 @@ import csv
 import io
 import json
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -108,14 +110,10 @@ def load_run(run_dir: str | Path, kind: str = "eval") -> pd.DataFrame:
 
 
 def load_runs(root: str | Path, kind: str = "eval") -> pd.DataFrame:
-    """All run folders under ``root`` (any depth) concatenated into one long DataFrame."""
-    paths = sorted(Path(root).rglob(f"{kind}.csv"))
-    if not paths:
-        raise FileNotFoundError(f"no {kind}.csv under {root}")
-    frames = [f for f in (load_run(p.parent, kind) for p in paths) if len(f)]
-    if not frames:
-        raise FileNotFoundError(f"{len(paths)} {kind}.csv file(s) under {root} but no row yet (every one is empty)")
-    return pd.concat(frames, ignore_index=True)
+    """Deprecated alias of :func:`load_results` (the one loader); kept so that old notebooks run."""
+    warnings.warn("results.load_runs is deprecated; use results.load_results(paths, kind=...)",
+                  DeprecationWarning, stacklevel=2)
+    return load_results(root, kind)
 
 
 def run_wall_time(run_dir: str | Path, upto_env_step: int | None = None) -> dict:
@@ -236,34 +234,41 @@ def list_runs(paths) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def load_results(paths) -> pd.DataFrame:
-    """Every evaluation of every run under ``paths`` as one long DataFrame.
+#: The per-run logs :func:`load_results` reads: evaluations and training episodes.
+LOG_KINDS = ("eval", "train")
+LOG_ROWS = {"eval": "evaluation", "train": "training episode"}
 
-    ``paths``: a run folder, a tree of them, or a list of either. Columns: those of ``eval.csv``
-    (``agent, variant, task, seed, env_step, episode_return, return_std, eval_episodes, budget``),
-    the run's identity filled in from ``config.json`` where the CSV lacks it, ``finished``,
-    ``target_env_steps`` (planned length) and ``run_dir``. Raises FileNotFoundError when no run
-    folder or no evaluation row is found.
+
+def load_results(paths, kind: str = "eval") -> pd.DataFrame:
+    """Every row of every run's ``eval.csv`` (``kind="eval"``, the default) or ``train.csv``
+    (``kind="train"``) under ``paths``, as one long DataFrame: the one loader of run folders.
+
+    ``paths``: a run folder, a tree of them, or a list of either. Columns: those of the CSV (for
+    ``eval``: ``agent, variant, task, seed, env_step, episode_return, return_std, eval_episodes,
+    budget``), the run's identity (``agent, variant, task, budget, seed``) filled in from
+    ``config.json`` where the CSV lacks it, ``finished``, ``target_env_steps`` (planned length) and
+    ``run_dir``. Raises FileNotFoundError when no run folder or no row is found, ValueError for an
+    unknown ``kind`` or an unreadable CSV.
     """
+    if kind not in LOG_KINDS:
+        raise ValueError(f"unknown log kind {kind!r}; choose one of {', '.join(LOG_KINDS)}")
     runs = list_runs(paths)
     frames = []
     for run in runs.itertuples(index=False):
-        path = Path(run.run_dir) / "eval.csv"
-        if not path.is_file():
+        if not (Path(run.run_dir) / f"{kind}.csv").is_file():
             continue
-        evals = read_csv(path)
-        if evals.empty:
+        rows = load_run(run.run_dir, kind)
+        if rows.empty:
             continue
         for k in RUN_KEY:
-            if k not in evals.columns:
-                evals[k] = getattr(run, k)
-        frames.append(evals.assign(finished=run.finished, target_env_steps=run.env_steps, run_dir=run.run_dir))
-    frames = [f for f in frames if len(f)]
+            if k not in rows.columns:
+                rows[k] = getattr(run, k)
+        frames.append(rows.assign(finished=run.finished, target_env_steps=run.env_steps, run_dir=run.run_dir))
     if not frames:
         raise FileNotFoundError(f"{len(runs)} run folder(s) under {', '.join(map(str, _as_paths(paths)))} "
-                                "but no evaluation yet (every eval.csv is empty or absent)")
+                                f"but no {LOG_ROWS[kind]} yet (every {kind}.csv is empty or absent)")
     df = pd.concat(frames, ignore_index=True)
-    lead = ["agent", "variant", "task", "seed", "env_step", "episode_return", "budget"]
+    lead = [c for c in ("agent", "variant", "task", "seed", "env_step", "episode_return", "budget") if c in df.columns]
     return df[lead + [c for c in df.columns if c not in lead]]
 
 

@@ -39,7 +39,7 @@ def collect() -> None:
     collect_runs(RUNS, DEST / "runs")
     evals = []
     for precision, root in (("fp32", FP32), ("bf16 convs", DEST / "runs")):
-        df = results.load_runs(root)
+        df = results.load_results(root)
         df["precision"] = precision
         evals.append(df)
     evals = pd.concat(evals, ignore_index=True)

@@ -105,19 +105,19 @@ run's `eval.csv` and the provenance of its policy); with `TRAIN = True`, or at `
     code("""
 from dr2_lite import pretrained
 from dr2_lite.experiments import demo, final_scores, use_shipped
-from dr2_lite.results import load_runs
+from dr2_lite.results import load_results
 
 shipped = use_shipped(BUDGET, TRAIN)
 if shipped:  # the committed runs: nothing is trained
     for run in pretrained.shipped_table().itertuples():
         print(f'{run.agent}/{run.variant} ({run.task}, seed {run.seed}): {run.env_steps} env steps at budget '
               f'{run.budget!r}, final evaluation return {run.final_return:.1f}; trained by `{run.command}`')
-    evals = load_runs(pretrained.AGENTS_DIR)
+    evals = load_results(pretrained.AGENTS_DIR)
     evals = evals[(evals['task'] == 'cartpole_swingup') & (evals['seed'] == SEED)]
     table = final_scores(evals)
 else:  # trained here, into the folder notebooks 01, 02, 05 and 09 read when they train
     table = demo(budget=BUDGET, seeds=1, out=f'../runs/trained/{BUDGET}', task='cartpole_swingup', progress=False)
-    evals = load_runs(f'../runs/trained/{BUDGET}')
+    evals = load_results(f'../runs/trained/{BUDGET}')
 """),
     code("""
 from dr2_lite.plots import learning_curves
@@ -760,12 +760,12 @@ the shifted one, `train_dist_return` on the training one. Rerunning the cell ski
     code("""
 from dr2_lite.experiments import run_grid
 from dr2_lite.lab_analysis import method_name
-from dr2_lite.results import load_runs
+from dr2_lite.results import load_results
 
 LAB = f'../runs/lab/{BUDGET}'
 run_grid(['sac'], ['base', 'dr2'], [TASK], [SEED], BUDGET, LAB, progress=True)
 run_grid(['sac'], ['base'], [ORACLE], [SEED], BUDGET, LAB, progress=True)
-evals = load_runs(LAB)
+evals = load_results(LAB)
 evals['method'] = [method_name(v, t) for v, t in zip(evals['variant'], evals['task'])]
 evals.groupby('method').tail(1)[['method', 'env_step', 'train_dist_return', 'episode_return']]
 """),
@@ -805,6 +805,26 @@ mats = {'base: h': lab_analysis.correlations(base_agent, obs)['h'], 'DR2: h': ma
 fig, axes = correlation_heatmaps(mats)
 print('mean |off-diagonal correlation|: ' + ', '.join(
     f'{k} {lab_analysis.mean_abs_offdiagonal(c):.3f}' for k, c in mats.items()))
+"""),
+    md("""
+### RR decorrelates `z`; the mask weighs `h`
+
+Two different 50-d spaces. The RR loss (Eq. 1) acts on the projector's output `z` (online and target
+projectors, two views); the mask (Eq. 3) multiplies the encoder's output `h`, which is what the actor and
+critic read. The paper's picture of "masking the decorrelated dimensions" would need `h` itself to be
+decorrelated. The heatmaps above say whether it is: a projector can absorb the decorrelation and leave `h`
+as correlated as the base's. The next cell reads that from the numbers.
+"""),
+    code("""
+off = {k: lab_analysis.mean_abs_offdiagonal(c) for k, c in mats.items()}
+print(f"DR2's z is {off['DR2: h'] / off['DR2: z']:.1f}x less correlated than its own h "
+      f"({off['DR2: z']:.3f} vs {off['DR2: h']:.3f}).")
+same = abs(off['DR2: h'] - off['base: h']) < 0.5 * off['base: h']
+print(f"DR2's h ({off['DR2: h']:.3f}) is " + ("about as correlated as the base's" if same else
+      ("less correlated than the base's" if off['DR2: h'] < off['base: h'] else "more correlated than the base's"))
+      + f" ({off['base: h']:.3f}): " + ("the decorrelation stays in the projector, and the mask weighs dimensions "
+      "that still move together." if same else "some of the decorrelation reaches what the mask weighs."))
+print(f'One seed at budget {BUDGET!r}; data/results/lab_small/correlation.csv has five.')
 """),
     md("""
 ## Five seeds, all five methods (committed)
@@ -888,9 +908,9 @@ mask's min/mean/max (`train.csv`). Their last logged values per run show how far
 variant without RR logs no C, the one without the mask no mask weights, the base neither.
 """),
     code("""
-from dr2_lite.results import load_runs
+from dr2_lite.results import load_results
 
-logs = load_runs(out, kind='train')
+logs = load_results(out, kind='train')
 dr2_cols = [c for c in ('rr_mean_abs_offdiag', 'mask_min', 'mask_mean', 'mask_max') if c in logs]
 at_end = logs.groupby(['agent', 'variant', 'task', 'seed'])[dr2_cols].last().dropna(how='all')  # last logged
 at_end
@@ -1148,7 +1168,7 @@ The training logs (`train.csv`) show whether an agent met rewards at all, and wh
     code("""
 from dr2_lite import results
 
-logs = results.load_runs(out, kind='train')
+logs = results.load_results(out, kind='train')
 late = logs[logs['agent_step'] >= 0.9 * logs.groupby(['task', 'variant'])['agent_step'].transform('max')]
 training = late.groupby(['task', 'variant'])['episode_return'].mean()  # clipped reward per life
 mask_cols = [c for c in ('mask_min', 'mask_mean', 'mask_max') if c in logs]

@@ -120,9 +120,20 @@ def test_compare_with_paper(tmp_path):
     assert results.paper_counterpart("playvirtual", "base") == "PlayVirtual"
 
 
-def test_existing_loaders_unchanged(tree):
-    assert len(results.load_runs(tree)) == 7
+def test_one_loader_reads_evaluations_or_training_episodes(tree):
+    assert len(results.load_results(tree)) == 7
     assert results.load_run(tree / "sac-base/cartpole_swingup/seed1")["episode_return"].tolist() == [1.0, 100.0]
+    run = tree / "sac-base/cartpole_swingup/seed1"
+    pd.DataFrame({"env_step": [1000, 2000], "episode_return": [3.0, 4.0], "updates": [10, 20]}).to_csv(
+        run / "train.csv", index=False)
+    train = results.load_results(tree, kind="train")  # the one run with a train.csv; identity from config.json
+    assert train[["agent", "variant", "seed", "env_step"]].values.tolist() == [["sac", "base", 1, 1000],
+                                                                              ["sac", "base", 1, 2000]]
+    assert train["run_dir"].nunique() == 1 and "target_env_steps" in train
+    with pytest.raises(ValueError, match="unknown log kind 'evals'; choose one of eval, train"):
+        results.load_results(tree, kind="evals")
+    with pytest.warns(DeprecationWarning, match="load_results"):  # the old name still answers, the same rows
+        pd.testing.assert_frame_equal(results.load_runs(tree), results.load_results(tree))
 
 
 def test_repeated_seed_counts_as_runs(tmp_path):
@@ -180,10 +191,10 @@ def test_an_empty_eval_csv_is_no_evaluation_yet_and_a_corrupt_one_is_named(tree)
     (empty / "eval.csv").write_text("")
     runs = results.list_runs(tree).set_index("seed")
     assert len(runs) == 5 and runs.loc[3, "evals"] == 0 and not runs.loc[3, "finished"]
-    assert len(results.load_results(tree)) == 7 and len(results.load_runs(tree)) == 7
+    assert len(results.load_results(tree)) == 7
     assert results.load_run(empty).empty
     (empty / "eval.csv").write_text('agent,env_step\nsac,0\n"sac,1,2\n')  # an unclosed quote: corrupt
-    for reader in (results.list_runs, results.load_results, results.load_runs):
+    for reader in (results.list_runs, results.load_results):
         with pytest.raises(ValueError, match="seed3/eval.csv is not a readable CSV") as err:
             reader(tree)
         assert "\n" not in str(err.value)
@@ -205,7 +216,7 @@ def test_final_scores_never_averages_runs_that_stopped_at_different_steps(tmp_pa
     write_run(tmp_path / "sac-base/cartpole_swingup/seed1", seed=1, returns=((0, 1.0), (16000, 100.0)))
     write_run(tmp_path / "sac-base/cartpole_swingup/seed2", seed=2, returns=((0, 1.0), (40000, 300.0)))
     write_run(tmp_path / "sac-dr2/cartpole_swingup/seed1", variant="dr2", returns=((0, 1.0), (40000, 50.0)))
-    table = final_scores(results.load_runs(tmp_path))
+    table = final_scores(results.load_results(tmp_path))
     assert table[["variant", "env_step", "seeds", "mean"]].values.tolist() == [
         ["base", 16000, 1, 100.0], ["base", 40000, 1, 300.0], ["dr2", 40000, 1, 50.0]]
     assert capsys.readouterr().err.splitlines() == [

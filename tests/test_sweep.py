@@ -12,7 +12,8 @@ import pytest
 from dr2_lite import local_jobs
 from dr2_lite import sweep as sw
 from dr2_lite import sweep_cli as swcli
-from dr2_lite.results import load_runs
+from dr2_lite import sweep_slurm as sws
+from dr2_lite.results import load_results
 
 from .failing_job import FailingJob
 
@@ -68,11 +69,11 @@ def test_local_sweep_is_idempotent_and_survives_a_failing_run(tmp_path, monkeypa
     assert second["attempts"].to_dict() == {k: 2 if k == BROKEN else 1 for k in first.index}
     assert second.loc[BROKEN, "state"] == "failed"
 
-    # Fixed: only the failed run trains; every eval.csv is there for load_runs.
+    # Fixed: only the failed run trains; every eval.csv is there for load_results.
     third = sw.sweep(out, **GRID, overrides=TINY, jobs=jobs, poll_s=0.2).set_index("run")
     assert (third["state"] == "done").all()
     assert {p: t for p, t in _mtimes(out).items() if BROKEN not in str(p)} == before
-    evals = load_runs(out)
+    evals = load_results(out)
     assert len(evals) == 16 and set(evals["env_step"]) == {0, 400}
     assert evals.groupby(["variant", "task", "seed"]).size().eq(2).all()
 
@@ -205,7 +206,7 @@ def test_slurm_script_carries_the_options(tmp_path, monkeypatch):
     from submitit.slurm import slurm
 
     monkeypatch.setattr(slurm.SlurmExecutor, "affinity", classmethod(lambda cls: 2))  # pretend srun exists
-    executor = sw.slurm_executor(tmp_path / "%j", "small", threads_per_job=2, partition="cpu", time_min=90,
+    executor = sws.slurm_executor(tmp_path / "%j", "small", threads_per_job=2, partition="cpu", time_min=90,
                                  mem_gb=4, array_parallelism=3,
                                  extra={"qos": "high", "account": "lab", "mail-type": "END"})
     text = slurm._make_sbatch_string(command="python -m x", folder=executor.folder, map_count=8,
@@ -214,8 +215,8 @@ def test_slurm_script_carries_the_options(tmp_path, monkeypatch):
                  "#SBATCH --array=0-7%3", "#SBATCH --qos=high", "#SBATCH --account=lab",
                  "#SBATCH --mail-type=END", "#SBATCH --job-name=dr2_lite", "export OMP_NUM_THREADS=2"):
         assert line in text, line
-    default = sw.slurm_executor(tmp_path / "%j", "small")._executor.parameters
-    assert default["time"] == sw.SLURM_TIME_MIN["small"] and default["cpus_per_task"] == 1
+    default = sws.slurm_executor(tmp_path / "%j", "small")._executor.parameters
+    assert default["time"] == sws.SLURM_TIME_MIN["small"] and default["cpus_per_task"] == 1
 
 
 def _slurm_up() -> bool:
@@ -237,7 +238,7 @@ def test_slurm_sweep(tmp_path):
     assert {h[-1]["executor"] for h in history.values()} == {"slurm"}
     again = sw.sweep(out, **grid, overrides=TINY, executor="slurm", poll_s=2)
     assert again["attempts"].eq(1).all()  # nothing resubmitted
-    assert len(load_runs(out)) == 4
+    assert len(load_results(out)) == 4
 
 
 def test_runs_compared_with_each_other_are_submitted_together():
