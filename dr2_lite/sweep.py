@@ -22,7 +22,7 @@ The sweep folder ``runs/NAME`` holds::
     sweep.json                              the grid, budget, overrides; executor of the last launch
     jobs.json                               every submission of every run: job id, executor, log folder
     sweep.lock                              held while a sweep process works here (one at a time)
-    <agent>-<variant>/<task>/seed<N>/       the run folders train() writes (load_runs reads them)
+    <agent>-<variant>/<task>/seed<N>/       the run folders train() writes (load_results reads them)
     logs/<agent>-<variant>/<task>/seed<N>/  submitit's files of that run's local jobs
     logs/slurm/<array>_<index>/             submitit's files of Slurm array tasks (jobs.json maps them)
 
@@ -34,14 +34,12 @@ and resumes. The local executor keeps ``jobs x threads_per_job <= CPUs``: submit
 starts every submitted job at once (it has no array parallelism), so this module submits a new job
 only when one of at most ``jobs`` running ones ends. Ctrl-C on a local sweep stops its jobs
 (:mod:`dr2_lite.local_jobs`); killing its process leaves them running, and the next sweep in the
-folder waits for them.
+folder waits for them. The Slurm side (executor, job array, ``squeue``) is :mod:`dr2_lite.sweep_slurm`.
 """
 from __future__ import annotations
 
 import dataclasses
 import os
-import shutil
-import subprocess
 import time
 from pathlib import Path
 
@@ -54,11 +52,11 @@ from .config import BUDGETS, TrainConfig, budget
 from .local_jobs import holding_ctrl_c, is_live_job, stop_jobs
 from .runfolder import FolderLock
 from .results import read_csv, read_json, run_finished, write_json_atomic
+from .sweep_slurm import require_slurm, squeue_states, submit_array, thread_setup
 
 GRID = ("agents", "variants", "tasks", "seeds")
 FIXED = ("budget", "overrides")  # what a rerun in the same folder must repeat (GRID lists may only grow)
 GRID_FIELDS = ("agent", "variant", "task", "seed", "budget", "threads")  # not overridable
-SLURM_TIME_MIN = {"ci": 30, "small": 8 * 60, "full": 48 * 60}  # default --time, generous for playvirtual
 LOCAL_TIMEOUT_MIN = 30 * 24 * 60  # submitit's local default is 2 minutes; a run must never time out here
 STATES = ("done", "running", "failed", "pending")
 
@@ -208,18 +206,6 @@ def sweep_lock(out: Path) -> FolderLock:
 # ---------------------------------------------------------------------------------------- state
 
 
-def _squeue(job_ids: list[str]) -> dict[str, str] | None:
-    """Slurm state of each queued/running job id (``12_3`` for array tasks); None if squeue is missing."""
-    if not job_ids:
-        return {}
-    try:
-        text = subprocess.run(["squeue", "-h", "-r", "-o", "%i %T", "-j", ",".join(job_ids)],
-                              capture_output=True, text=True, timeout=60).stdout
-    except (OSError, subprocess.TimeoutExpired):
-        return None
-    return dict(line.split()[:2] for line in text.splitlines() if len(line.split()) >= 2)
-
-
 def _tail(path: Path, lines: int = 8) -> str:
     if not path.exists():
         return ""
@@ -280,7 +266,7 @@ def sweep_status(out: str | Path) -> pd.DataFrame:
     runs = grid_runs(manifest)
     history = read_json(out / "jobs.json", {})
     slurm_ids = [h[-1]["job_id"] for h in history.values() if h and h[-1]["executor"] == "slurm"]
-    queue = _squeue(slurm_ids) if slurm_ids else {}
+    queue = squeue_states(slurm_ids) if slurm_ids else {}
     rows = []
     for key, cfg in runs.items():
         job = history.get(key, [None])[-1]
@@ -296,38 +282,9 @@ def sweep_status(out: str | Path) -> pd.DataFrame:
 # ---------------------------------------------------------------------------------------- launch
 
 
-def _thread_setup(threads: int) -> list[str]:
-    """Shell lines run before each job: BLAS/OpenMP pools as small as torch's (set by TrainConfig.threads)."""
-    return [f"export {v}={threads}" for v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")]
-
-
-def slurm_executor(folder: str | Path, budget_name: str, threads_per_job: int = 1, partition: str | None = None,
-                   time_min: int | None = None, cpus_per_task: int | None = None, mem_gb: float | None = None,
-                   array_parallelism: int | None = None, extra: dict | None = None) -> submitit.AutoExecutor:
-    """The submitit Slurm executor for a sweep; ``extra`` are submitit Slurm parameters
-    (``qos``, ``account``, ...) or, under other names, raw ``#SBATCH --KEY=VALUE`` lines."""
-    from submitit.slurm.slurm import _get_default_parameters
-
-    known = _get_default_parameters()
-    params, raw = {}, {}
-    for key, value in (extra or {}).items():
-        name = key.replace("-", "_")
-        if name in known:
-            params[f"slurm_{name}"] = value
-        else:
-            raw[key] = value
-    executor = submitit.AutoExecutor(folder=folder, cluster="slurm")
-    executor.update_parameters(
-        name="dr2_lite", timeout_min=int(time_min or SLURM_TIME_MIN[budget_name]),
-        cpus_per_task=int(cpus_per_task or threads_per_job), mem_gb=mem_gb, slurm_partition=partition,
-        slurm_array_parallelism=array_parallelism or 256, slurm_setup=_thread_setup(threads_per_job),
-        slurm_additional_parameters=raw or None, **params)
-    return executor
-
-
 def _local_submit(out: Path, key: str, cfg: TrainConfig, threads: int, job_fn: TrainJob):
     executor = submitit.AutoExecutor(folder=out / "logs" / key, cluster="local")
-    executor.update_parameters(timeout_min=LOCAL_TIMEOUT_MIN, local_setup=_thread_setup(threads))
+    executor.update_parameters(timeout_min=LOCAL_TIMEOUT_MIN, local_setup=thread_setup(threads))
     job = executor.submit(job_fn, cfg.to_dict(), str((out / key).resolve()), key)
     return job, {"executor": "local", "job_id": job.job_id, "folder": f"logs/{key}"}
 
@@ -351,7 +308,7 @@ def sweep(out: str | Path, agents="sac", variants="base,dr2", tasks="cartpole_sw
     ``overrides`` are TrainConfig fields for every run (``env_steps``, ``agent_args``, ...).
     ``executor="local"``: at most ``jobs`` runs at a time (default CPUs // threads_per_job), waits for all.
     ``executor="slurm"``: one job array of the runs to do, options in ``slurm`` (keyword arguments of
-    :func:`slurm_executor`); waits only if ``wait``. ``job``: what each job calls, ``TrainJob()`` unless
+    :func:`dr2_lite.sweep_slurm.slurm_executor`); waits only if ``wait``. ``job``: what each job calls, ``TrainJob()`` unless
     given (the tests hand in one that fails on purpose).
     """
     out = Path(out)
@@ -360,10 +317,7 @@ def sweep(out: str | Path, agents="sac", variants="base,dr2", tasks="cartpole_sw
     if threads_per_job < 1:
         raise ValueError(f"threads_per_job must be >= 1, got {threads_per_job}")
     if executor == "slurm":  # before anything is written: a folder claimed for a sweep that cannot start
-        missing = [tool for tool in ("sbatch", "squeue", "srun") if shutil.which(tool) is None]  # submitit needs srun
-        if missing:
-            raise ValueError(f"--executor slurm needs Slurm's sbatch on PATH; none found here: "
-                             f"{', '.join(missing)} missing; use --executor local to run on this machine")
+        require_slurm()
     if jobs is not None and jobs < 1:  # 0 is no default: a sweep of no job slots would wait forever
         raise ValueError(f"jobs must be >= 1, got {jobs}")
     cpus = cpu_count()
@@ -454,16 +408,7 @@ def _run_local(out: Path, runs: dict, todo: list[str], busy: list[str], jobs: in
 
 def _submit_slurm(out: Path, runs: dict, todo: list[str], budget_name: str, threads: int, options: dict,
                   job_fn: TrainJob) -> None:
-    options = dict(options)
-    executor = slurm_executor(out / "logs" / "slurm" / "%j", budget_name, threads,
-                              extra=options.pop("extra", None), **options)
-    with executor.batch():  # one job array
-        submitted = [executor.submit(job_fn, runs[k].to_dict(), str((out / k).resolve()), k) for k in todo]
+    calls = {k: (runs[k].to_dict(), str((out / k).resolve()), k) for k in todo}
     history = read_json(out / "jobs.json", {})
-    for key, job in zip(todo, submitted):
-        _record(out, history, key, {"executor": "slurm", "job_id": job.job_id,
-                                    "folder": "logs/slurm/%j"})
-    _say(f"  submitted {len(todo)} runs as Slurm array {submitted[0].job_id.split('_')[0]}")
-
-
-# ---------------------------------------------------------------------------------------- CLI
+    for key, record in submit_array(out, calls, budget_name, threads, options, job_fn):
+        _record(out, history, key, record)

@@ -9,7 +9,8 @@ import pandas as pd
 
 from .config import BUDGETS, budget, int_at_least, parse_pairs
 from .results import read_json
-from .sweep import SLURM_TIME_MIN, STATES, _say, sweep, sweep_status
+from .sweep import STATES, _say, sweep, sweep_status
+from .sweep_slurm import SLURM_TIME_MIN
 
 _positive = int_at_least(1)  # --jobs, --threads-per-job
 
