@@ -79,6 +79,29 @@ def test_finite_difference_mode_close_to_second_order():
     assert not torch.allclose(first, exact, rtol=1e-3)  # the second-order term is not negligible here
 
 
+@pytest.mark.parametrize("seed", [0, 1, 3])
+def test_default_fd_eps_estimates_the_second_order_correction(seed):
+    """The decision in docs/implementation-details.md (``fd_eps`` row): at DR2's default ``fd_eps`` and
+    ``meta_lr``, float32, a small tanh network, the DARTS estimate of the second-order correction (the
+    part of the exact meta-gradient the first-order mode drops) is within 5 % of the exact one."""
+    from dr2_lite.plugin import DR2Config
+
+    g = torch.Generator().manual_seed(seed)
+    x, y = torch.randn(64, 8, generator=g), torch.randn(64, 1, generator=g)
+    params = {"w1": 0.5 * torch.randn(8, 16, generator=g), "w2": 0.3 * torch.randn(16, 1, generator=g)}
+
+    def loss(p, logits):
+        return torch.nn.functional.smooth_l1_loss((torch.tanh(x @ p["w1"]) * torch.sigmoid(logits)) @ p["w2"], y)
+
+    cfg = DR2Config()
+    grad = {m: dr2.mask_meta_grad(loss, params, torch.zeros(16), lr=cfg.meta_lr, mode=m, fd_eps=cfg.fd_eps)
+            for m in dr2.mask.META_MODES}
+    exact = grad["second_order"] - grad["first_order"]
+    approx = grad["finite_difference"] - grad["first_order"]
+    assert exact.norm() > 0
+    assert (approx - exact).norm() / exact.norm() < 0.05
+
+
 def test_first_order_is_gradient_at_detached_trial_weights():
     x, y, theta, omega = make_problem(4)
     loss = lq_loss(x, y)
