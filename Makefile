@@ -3,7 +3,7 @@
 #   make test   install, then pytest over tests/ and nbval over every notebook at the ci budget
 PY := .venv/bin/python
 
-.PHONY: setup demo test clean-notebooks
+.PHONY: setup demo test notebooks clean-notebooks
 
 setup:
 	@bash scripts/setup.sh
@@ -14,6 +14,11 @@ demo: setup
 test: setup
 	DR2_BUDGET=ci MPLBACKEND=Agg $(PY) -m pytest -q tests notebooks --nbval-lax \
 		--nbval-sanitize-with notebooks/sanitize.cfg --nbval-current-env
+
+# the notebooks' sources are notebooks/NN_*.py (Jupytext percent format): rewrite each .ipynb from its .py,
+# keeping its cell ids (tests/test_notebook_sources.py checks that every pair agrees)
+notebooks:
+	$(PY) -m jupytext --update --to ipynb notebooks/[0-9]*.py
 
 clean-notebooks:
 	$(PY) -m jupyter nbconvert --clear-output --inplace notebooks/*.ipynb

@@ -1,34 +1,46 @@
-"""The committed notebooks are what scripts/make_notebooks.py writes, with outputs cleared.
+"""Every notebook has a readable source: ``notebooks/NAME.py`` in Jupytext's percent format, paired with
+the committed ``notebooks/NAME.ipynb`` (cleared of outputs).
 
-An edit made in a notebook alone would be lost the next time the notebooks are regenerated; this test
-names the notebook and its first differing cell so the edit can be moved into the generator.
+Edit either side: in JupyterLab with jupytext installed (it is, in ``.venv``) the pair is kept in step
+through ``notebooks/jupytext.toml``; from an editor, change the ``.py`` and run ``make notebooks``
+(``jupytext --update --to ipynb``, which keeps the cell ids). This test names the first cell where a
+pair disagrees, so that an edit made on one side only cannot be committed.
 """
-import importlib.util
+import ast
 from pathlib import Path
 
+import jupytext
 import nbformat
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
-spec = importlib.util.spec_from_file_location("make_notebooks", ROOT / "scripts" / "make_notebooks.py")
-make_notebooks = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(make_notebooks)
+NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
+NAMES = sorted(p.stem for p in NOTEBOOKS.glob("*.ipynb"))
+
+
+def cells(nb) -> list[tuple[str, str]]:
+    return [(c.cell_type, c.source) for c in nb.cells]
 
 
 def test_every_notebook_has_a_source_and_every_source_a_notebook():
-    committed = sorted(p.stem for p in (ROOT / "notebooks").glob("*.ipynb"))
-    assert committed == sorted(make_notebooks.NOTEBOOKS)
+    assert NAMES, "no notebook found"
+    assert NAMES == sorted(p.stem for p in NOTEBOOKS.glob("*.py"))
 
 
-@pytest.mark.parametrize("name", sorted(make_notebooks.NOTEBOOKS))
-def test_committed_notebook_matches_its_source(name):
-    nb = nbformat.read(ROOT / "notebooks" / f"{name}.ipynb", as_version=4)
-    wanted = make_notebooks.notebook(make_notebooks.NOTEBOOKS[name]).cells
-    have = [(c.cell_type, c.source) for c in nb.cells]
-    want = [(c.cell_type, c.source) for c in wanted]
-    first = next((i for i, (h, w) in enumerate(zip(have, want)) if h != w), min(len(have), len(want)))
-    assert have == want, (f"notebooks/{name}.ipynb differs from scripts/make_notebooks.py from cell {first} on; "
-                          f"edit the generator and run `.venv/bin/python scripts/make_notebooks.py {name}`")
-    for cell in nb.cells:
+@pytest.mark.parametrize("name", NAMES)
+def test_notebook_and_its_source_agree(name):
+    source = (NOTEBOOKS / f"{name}.py").read_text()
+    ast.parse(source)  # the source is plain Python: markdown cells are comments
+    have = nbformat.read(NOTEBOOKS / f"{name}.ipynb", as_version=4)
+    want = jupytext.reads(source, fmt="py:percent")
+    first = next((i for i, (h, w) in enumerate(zip(cells(have), cells(want))) if h != w),
+                 min(len(have.cells), len(want.cells)))
+    assert cells(have) == cells(want), (
+        f"notebooks/{name}.ipynb and notebooks/{name}.py differ from cell {first} on; edit the .py and run "
+        "`make notebooks`")
+    first_cell = have.cells[0]
+    assert first_cell.metadata.get("tags") == ["parameters"] and "BUDGET = dr2.budget()" in first_cell.source
+    for cell in have.cells:
         if cell.cell_type == "code":
-            assert cell.outputs == [] and cell.execution_count is None, f"{name}: commit it with outputs cleared"
+            assert cell.outputs == [] and cell.execution_count is None, \
+                f"{name}: commit it with outputs cleared (`make clean-notebooks`)"
+

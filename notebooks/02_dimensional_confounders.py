@@ -1,0 +1,124 @@
+# ---
+# jupyter:
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% tags=["parameters"]
+import numpy as np
+import torch
+
+import dr2_lite as dr2
+
+SEED = 1
+BUDGET = dr2.budget()  # DR2_BUDGET=ci|small|full; default small
+TRAIN = False  # small: load the agents shipped in data/agents; True: train them here (1-2 h). ci/full always train
+torch.manual_seed(SEED)
+np.random.seed(SEED)
+print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
+
+# %% [markdown]
+# # 02 · Dimensional confounders: when removing dimensions helps
+#
+# **You will learn** what a *dimensional confounder* is (a dimension whose presence makes the decision
+# worse), how to plant one in a toy problem and detect it by zeroing dimensions, and then the paper's
+# Fig. 2 experiment: a trained agent evaluated with random subsets of its representation zeroed at test
+# time. Some masked agents beating the unmasked one is the paper's evidence for confounders.
+#
+# **How long:** at `small` (the default) the agents shipped in `data/agents/` (`sac` and `sac + DR2` on
+# `cartpole_swingup`, seed 1, 40k env steps; `data/agents/README.md` gives the command that trained each)
+# load in seconds; what takes time is evaluating each under 10 masks, 2 episodes per mask (a pixel episode
+# renders 125 frames, about 10 s here): about 7 minutes (403 s measured from a fresh clone,
+# `data/results/notebooks_small/timing.csv`).
+# `TRAIN = True` trains the agents here first (1-2 hours each, shared with notebooks 00, 01, 05 and 09).
+# `ci` about 2 minutes (the agents trained for 2000 env steps, 1 episode per mask); `full` trains and
+# evaluates more.
+
+# %% [markdown]
+# ## A toy with a planted confounder
+#
+# A linear model reads 4 informative dimensions and 4 dimensions that are pure noise but, in the small
+# training set, happen to correlate with the target. Fitted on that set, the model leans on the noise
+# dimensions; on fresh data they only add error. Zeroing them at test time *lowers* the error.
+
+# %%
+rng = np.random.default_rng(SEED)
+def make(n, spurious):
+    signal, noise = rng.normal(size=(n, 4)), rng.normal(size=(n, 4))
+    y = signal.sum(1) + rng.normal(scale=0.5, size=n)
+    if spurious:  # in the training set the noise dims echo the target
+        noise += 0.8 * y[:, None]
+    return np.hstack([signal, noise]), y
+
+x_train, y_train = make(40, spurious=True)
+x_test, y_test = make(2000, spurious=False)
+w, *_ = np.linalg.lstsq(x_train, y_train, rcond=None)
+
+def test_error(keep):
+    return float(np.mean((x_test @ (w * keep) - y_test) ** 2))
+
+full = test_error(np.ones(8))
+no_noise = test_error(np.r_[np.ones(4), np.zeros(4)])
+print(f'test MSE unmasked {full:.2f}; with the 4 confounding dims zeroed {no_noise:.2f}')
+assert no_noise < full
+
+# %% [markdown]
+# Random masks make the same point without knowing which dimensions are bad: zero 25 % of the dimensions
+# at random, many times, and look at how the error spreads around the unmasked model's.
+
+# %%
+from dr2_lite import analysis
+
+masks = analysis.random_masks(8, 0.25, 30, seed=SEED)
+errors = np.array([test_error(m) for m in masks])
+better = masks[errors < full]
+print(f'{(errors < full).sum()} of {len(masks)} random masks beat the unmasked model;')
+print(f'those masks zeroed noise dims {better[:, 4:].size - better[:, 4:].sum():.0f} times and informative dims '
+      f'{better[:, :4].size - better[:, :4].sum():.0f} times')
+
+# %% [markdown]
+# ## Fig. 2 on trained agents
+#
+# `dr2.analysis.masked_evaluation` evaluates an agent with a fixed random subset of its 50 representation
+# dimensions zeroed (on top of DR2's own mask), for several mask ratios, on the same seeded episodes.
+
+# %%
+import pandas as pd
+
+from dr2_lite.envs import make_env
+from dr2_lite.experiments import trained_agents
+
+agents = trained_agents(BUDGET, runs='../runs/trained', train=TRAIN)  # prints where each agent comes from
+settings = {'ci': dict(ratios=(0.0, 0.1, 0.3), masks_per_ratio=3, episodes=1),
+            'small': dict(ratios=(0.0, 0.1, 0.3, 0.5), masks_per_ratio=3, episodes=2),
+            'full': dict(ratios=(0.0, 0.1, 0.2, 0.3, 0.4, 0.5), masks_per_ratio=10, episodes=5)}[BUDGET]
+results = {}
+for variant, agent in agents.items():
+    env = make_env('cartpole_swingup', seed=SEED)
+    results[variant] = analysis.masked_evaluation(agent, env, seed=SEED, **settings).assign(agent=f'sac/{variant}')
+    env.close()
+masked = pd.concat(results.values(), ignore_index=True)
+masked.groupby(['agent', 'ratio'])['episode_return'].agg(['mean', 'min', 'max', 'count'])
+
+# %%
+from dr2_lite.plots import masked_evaluation_scatter
+
+fig, ax = masked_evaluation_scatter(masked)
+
+# %% [markdown]
+# ## Summary
+
+# %%
+trained = agents['base'].train_config
+source = 'shipped in data/agents' if agents['base'].shipped else 'trained here'
+print(f"agents trained at budget {trained.budget!r} ({trained.env_steps} env steps; {source}); masks evaluated "
+      f"over {settings['episodes']} episode(s) each")
+for name, group in masked.groupby('agent'):
+    unmasked = group.loc[group['ratio'] == 0, 'episode_return'].iloc[0]
+    masked_rows = group[group['ratio'] > 0]
+    print(f"  {name}: unmasked return {unmasked:.1f}; {int(masked_rows['beats_unmasked'].sum())} of "
+          f"{len(masked_rows)} random masks beat it")
+print('With 1-2 episodes per mask, a mask that beats the unmasked agent by a little may be episode noise;'
+      ' the full budget evaluates more episodes.')

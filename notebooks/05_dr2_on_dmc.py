@@ -1,0 +1,101 @@
+# ---
+# jupyter:
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% tags=["parameters"]
+import numpy as np
+import torch
+
+import dr2_lite as dr2
+
+SEED = 1
+BUDGET = dr2.budget()  # DR2_BUDGET=ci|small|full; default small
+TRAIN = False  # small: load the agents shipped in data/agents; True: train them here (1-2 h). ci/full always train
+torch.manual_seed(SEED)
+np.random.seed(SEED)
+print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
+
+# %% [markdown]
+# # 05 · The full agent: SAC + DR2 on DeepMind Control
+#
+# **You will learn** how the pieces of notebooks 03 and 04 assemble into one update (Eq. 4 on $\theta$, then
+# Eq. 5-6 on $\omega$), and how to read what DR2 does during training: the two RR terms, the mean
+# |off-diagonal C|, and the mask weights, all logged per episode in `train.csv`.
+#
+# **How long:** at `small` (the default) seconds: it reads the `sac + DR2` run shipped in
+# `data/agents/sac-dr2/cartpole_swingup/seed1/` (its `train.csv`, `eval.csv` and fp16 policy; 40k env
+# steps, trained by the command in `data/agents/README.md`) and trains nothing (29 s measured from a fresh
+# clone, `data/results/notebooks_small/timing.csv`). `TRAIN = True` trains it here instead:
+# about 2 hours (one 40k-env-step run), or seconds if notebook 00 or 01 already trained it with `TRAIN`
+# (the run is shared: `runs/trained/<budget>/`). `ci` about 1 minute (a pipeline check); `full` several hours.
+
+# %% [markdown]
+# ## One update, in order (`dr2_lite/agents/sac.py`)
+#
+# 1. sample a batch; augment `obs` and `next_obs` (random shift);
+# 2. TD target from the target encoder and target critic (the masked target features);
+# 3. **Eq. 4**: the critic/encoder step on `L_TD + beta * L_RR`, with `z^A = projector(encoder(aug1(obs)))`,
+#    `z^B = target_projector(target_encoder(aug2(obs)))`, and the mask frozen;
+# 4. **Eq. 5-6**: the meta step: trial weights from the TD loss, and the mask from the TD loss at them;
+# 5. actor and temperature every 2 updates on the (detached) masked features; soft target updates.
+#
+# The same code runs from the command line: `python -m dr2_lite train --agent sac --dr2 --task cartpole_swingup`.
+
+# %% [markdown]
+# `trained_agents` loads the shipped run at `small` (unless `TRAIN`) and otherwise trains it here with
+# `dr2_lite.train.train`, into the folder notebooks 00, 01, 02 and 09 share. Either way `agent.run_dir` is the
+# run folder whose logs we read, and `agent.provenance['command']` the command that trained it.
+
+# %%
+from dr2_lite.experiments import trained_agents
+
+agent = trained_agents(BUDGET, variants=('dr2',), runs='../runs/trained', train=TRAIN)['dr2']
+run = agent.run_dir
+print(f'run folder: {run}')
+print(agent.train_config)
+
+# %%
+from dr2_lite.results import load_run
+
+logs = load_run(run, 'train')
+evals = load_run(run, 'eval')
+logs[['env_step', 'episode_return', 'critic_loss', 'rr_invariance', 'rr_redundancy', 'rr_mean_abs_offdiag',
+      'mask_min', 'mask_mean', 'mask_max', 'mask_below_half_max']].tail()
+
+# %%
+from dr2_lite.plots import training_logs
+
+fig, axes = training_logs(logs, ['episode_return', 'critic_loss', 'rr_invariance', 'rr_mean_abs_offdiag',
+                                 'mask_mean', 'meta_grad_norm'])
+
+# %% [markdown]
+# The mask itself after training: one weight per representation dimension, read from the exported policy
+# (its logits are stored in fp16, about 3 significant digits). `mask_below_half_max` counts dimensions the
+# mask has pushed below half of its largest weight.
+
+# %%
+from dr2_lite.plots import mask_weights_bar
+
+omega = agent.dr2.mask.weights().detach()
+fig, ax = mask_weights_bar(omega.numpy(), title=f'DR2 mask after {int(logs.env_step.max())} env steps')
+
+# %% [markdown]
+# ## Summary
+
+# %%
+updating = logs.dropna(subset=['rr_invariance'])  # episodes before the first update log no losses
+first, last = updating.iloc[0], logs.iloc[-1]
+source = 'shipped in data/agents' if agent.shipped else 'trained here'
+print(f"budget {BUDGET!r} ({source}): {int(last['env_step'])} env steps, {int(evals['env_step'].max())} at the last "
+      "evaluation")
+print(f"from the first episode with updates (env step {int(first['env_step'])}) to the last: "
+      f"RR invariance {first['rr_invariance']:.2f} -> {last['rr_invariance']:.2f}; "
+      f"mean |off-diag C| {first['rr_mean_abs_offdiag']:.3f} -> {last['rr_mean_abs_offdiag']:.3f}")
+print(f"mask weights now in [{omega.min():.3f}, {omega.max():.3f}], mean {omega.mean():.3f}")
+print(f"final evaluation return {evals['episode_return'].iloc[-1]:.1f} (random policy: see notebook 00's floor)")
+if BUDGET == 'ci':
+    print('ci budget: the numbers only show the logging works.')

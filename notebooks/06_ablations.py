@@ -1,0 +1,90 @@
+# ---
+# jupyter:
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% tags=["parameters"]
+import numpy as np
+import torch
+
+import dr2_lite as dr2
+
+SEED = 1
+BUDGET = dr2.budget()  # DR2_BUDGET=ci|small|full; default small
+torch.manual_seed(SEED)
+np.random.seed(SEED)
+print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
+
+# %% [markdown]
+# # 06 · Ablations (Fig. 4 in small): base, DR2, DR2 w/o RR, DR2 w/o mask
+#
+# **You will learn** how to run the paper's ablation on a DMC task and how much a small budget can say.
+# The paper ablates on PlayVirtual (finger_spin, reacher_easy, ball_in_cup_catch, 5 seeds, 100k steps);
+# the same grid runs here on any agent through `dr2.experiments.run_grid`.
+#
+# **How long:** `ci` about 3 minutes (4 sac runs of 1000 env steps: a pipeline check); `small`
+# playvirtual on cartpole_swingup, 4 variants x 2 seeds at 40k env steps: about 11 CPU-hours (73-91 min
+# per run on one core of an Intel Xeon, `data/results/ablations_small/wall_time.csv`; 5-6 hours with two
+# runs at a time on 2 cores), so train it in the background first with the sweep below (same folder; this
+# notebook then only reads the finished runs); `full` the paper's grid, a cluster job.
+#
+# ```
+# python -m dr2_lite sweep --out runs/ablations-small --agents playvirtual \
+#     --variants base,dr2,dr2_no_rr,dr2_no_mask --tasks cartpole_swingup --seeds 1-2 --budget small
+# ```
+
+# %%
+from dr2_lite.experiments import final_scores, run_grid
+
+grid = {'ci': dict(agents=['sac'], tasks=['cartpole_swingup'], seeds=[1], env_steps=1000),
+        'small': dict(agents=['playvirtual'], tasks=['cartpole_swingup'], seeds=[1, 2], env_steps=None),
+        'full': dict(agents=['playvirtual'], tasks=['finger_spin', 'reacher_easy', 'ball_in_cup_catch'],
+                     seeds=[1, 2, 3, 4, 5], env_steps=None)}[BUDGET]
+variants = ['base', 'dr2', 'dr2_no_rr', 'dr2_no_mask']
+out = '../runs/nb06-ci' if BUDGET == 'ci' else f'../runs/ablations-{BUDGET}'  # small/full: the sweep's folder
+evals = run_grid(grid['agents'], variants, grid['tasks'], grid['seeds'], BUDGET, out, env_steps=grid['env_steps'])
+table = final_scores(evals)
+table
+
+# %%
+from dr2_lite.plots import learning_curves_by_task
+
+fig, axes = learning_curves_by_task(evals, title=f"ablations, budget {BUDGET}")
+
+# %% [markdown]
+# ## What the DR2 terms did to the representation
+#
+# Each update logs the RR loss's mean |off-diagonal C| (0 is a fully decorrelated projector output) and the
+# mask's min/mean/max (`train.csv`). Their last logged values per run show how far each variant moved: the
+# variant without RR logs no C, the one without the mask no mask weights, the base neither.
+
+# %%
+from dr2_lite.results import load_results
+
+logs = load_results(out, kind='train')
+dr2_cols = [c for c in ('rr_mean_abs_offdiag', 'mask_min', 'mask_mean', 'mask_max') if c in logs]
+at_end = logs.groupby(['agent', 'variant', 'task', 'seed'])[dr2_cols].last().dropna(how='all')  # last logged
+at_end
+
+# %% [markdown]
+# ## Summary
+
+# %%
+print(f"budget {BUDGET!r}, {len(grid['seeds'])} seed(s), final env step {int(table['env_step'].max())}:")
+for row in table.itertuples():
+    std = '' if np.isnan(row.std) else f' ± {row.std:.1f}'
+    print(f'  {row.agent}/{row.variant} on {row.task}: {row.mean:.1f}{std}')
+if len(grid['seeds']) < 5:
+    print('Fewer than 5 seeds: differences between variants here are not evidence of an effect.')
+for (agent, variant), runs in at_end.groupby(level=['agent', 'variant']):
+    parts = []
+    logged = [c for c in dr2_cols if runs[c].notna().any()]
+    if 'rr_mean_abs_offdiag' in logged:
+        parts.append(f"mean |off-diagonal C| {runs['rr_mean_abs_offdiag'].mean():.2f}")
+    if 'mask_mean' in logged:
+        parts.append(f"mask weights in [{runs['mask_min'].min():.2f}, {runs['mask_max'].max():.2f}], "
+                     f"mean {runs['mask_mean'].mean():.2f}")
+    print(f'  {agent}/{variant} at the end ({len(runs)} run(s)): ' + '; '.join(parts))

@@ -1,0 +1,136 @@
+# ---
+# jupyter:
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% tags=["parameters"]
+import numpy as np
+import torch
+
+import dr2_lite as dr2
+
+SEED = 1
+BUDGET = dr2.budget()  # DR2_BUDGET=ci|small|full; default small
+torch.manual_seed(SEED)
+np.random.seed(SEED)
+print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
+
+# %% [markdown]
+# # 08 · Atari-100k in small: a data-efficient base vs base + DR2, human-normalised
+#
+# **You will learn** the Atari-100k protocol (frame skip 4 with max-pooling, 84×84 grayscale, a 4-frame
+# stack, no sticky actions, up to 30 no-ops, life loss ends an episode and rewards are clipped *in
+# training only*), that "100k" means 100k **agent** steps = 400k frames, and how the human-normalised
+# score (HNS) of Table 1 is computed from the paper's own Human and Random rows.
+#
+# **How long:** `ci` about 3 minutes (two runs of 1000 frames on Breakout: a pipeline check); `small`
+# 100k frames (25k agent steps) per run, `der` and `der --dr2` on three of the paper's ablation games,
+# about 2.5 hours on 2 cores (measured: `data/results/atari_small/wall_time.csv`): train them in the
+# background first with the sweep below (same folder; this notebook then only reads them); `full` the
+# protocol (400k frames, 26 games): a cluster job.
+#
+# ```
+# python -m dr2_lite sweep --out runs/atari-small --agents der --variants base,dr2 \
+#     --tasks KungFuMaster,Frostbite,RoadRunner --seeds 1 --budget small
+# ```
+
+# %% [markdown]
+# ## The human-normalised score, derived
+#
+# $\mathrm{HNS} = (\text{score} - \text{Random}) / (\text{Human} - \text{Random})$ with Human and Random
+# from Table 1 (`data/paper/atari100k.csv`). 0 is a random policy, 1 a human tester.
+
+# %%
+# NBVAL_CHECK_OUTPUT
+table1 = dr2.paper_table('atari100k')
+ref = table1.pivot(index='game', columns='method', values='score')
+alien = ref.loc['Alien']
+by_hand = (alien['DR2'] - alien['Random']) / (alien['Human'] - alien['Random'])
+assert abs(by_hand - dr2.human_normalized_score(alien['DR2'], 'Alien')) < 1e-12
+print(f"Alien: DR2 {alien['DR2']}, Human {alien['Human']}, Random {alien['Random']} -> HNS {by_hand:.3f}")
+
+# %%
+from dr2_lite.experiments import run_grid
+
+games = {'ci': ['Breakout'], 'small': ['KungFuMaster', 'Frostbite', 'RoadRunner'], 'full': list(ref.index)}[BUDGET]
+seeds = {'ci': [1], 'small': [1], 'full': [1, 2, 3, 4, 5]}[BUDGET]
+steps = {'ci': 1000, 'small': None, 'full': None}[BUDGET]
+out = '../runs/nb08-ci' if BUDGET == 'ci' else f'../runs/atari-{BUDGET}'  # small/full: the sweep's folder
+evals = run_grid(['der'], ['base', 'dr2'], games, seeds, BUDGET, out, env_steps=steps)
+evals['hns'] = [dr2.human_normalized_score(r, g) for r, g in zip(evals['episode_return'], evals['task'])]
+evals.groupby(['task', 'variant', 'env_step'])[['episode_return', 'hns']].mean()
+
+# %%
+from dr2_lite.plots import learning_curves_by_task
+
+fig, axes = learning_curves_by_task(evals, title=f"der vs der+DR2, budget {BUDGET} (env steps = frames)")
+
+# %% [markdown]
+# ## What the greedy policy did
+#
+# A return says how well a policy scored, not what it did. `eval.csv` also logs, per evaluation, the mean
+# episode length in agent steps and how the greedy actions were spread: `top_action` (the most frequent
+# one), `top_action_share` (its share of all evaluation steps; 1.0 is one action held for the whole game)
+# and `action_entropy` (in nats; the log of the number of actions is a uniform spread). **Predict first:**
+# an agent whose Q-values do not depend on the state picks the same action everywhere. What would its
+# `top_action_share` be, and in a game such as RoadRunner where standing still scores nothing, its score?
+
+# %%
+from dr2_lite.envs import make_env
+
+
+def uniform_entropy(game):
+    env = make_env(game, mode='eval')
+    try:
+        return np.log(env.num_actions)
+    finally:
+        env.close()
+
+
+policy_cols = ['episode_length', 'top_action', 'top_action_share', 'action_entropy']
+if not set(policy_cols) <= set(evals):
+    raise RuntimeError(f'{out} holds runs from before eval.csv logged what the policy did: train them again')
+policy = evals.groupby(['task', 'variant', 'env_step'])[policy_cols].mean()
+policy['uniform_entropy'] = [uniform_entropy(t) for t in policy.index.get_level_values('task')]
+policy
+
+# %% [markdown]
+# ## What training saw
+#
+# Evaluation is the greedy policy; training acts with noisy nets and counts clipped rewards per life.
+# The training logs (`train.csv`) show whether an agent met rewards at all, and where DR2's mask ended.
+
+# %%
+from dr2_lite import results
+
+logs = results.load_results(out, kind='train')
+late = logs[logs['agent_step'] >= 0.9 * logs.groupby(['task', 'variant'])['agent_step'].transform('max')]
+training = late.groupby(['task', 'variant'])['episode_return'].mean()  # clipped reward per life
+mask_cols = [c for c in ('mask_min', 'mask_mean', 'mask_max') if c in logs]
+final_mask = logs[logs['variant'] == 'dr2'].groupby('task')[mask_cols].last()
+display(training.to_frame('late training return'), final_mask)
+
+# %% [markdown]
+# ## Summary
+
+# %%
+last = evals[evals['env_step'] == evals['env_step'].max()]
+frames = int(last['env_step'].max())
+print(f'budget {BUDGET!r}: {frames} frames = {frames // 4} agent steps per run (Atari-100k is 100k agent steps)')
+for row in last.groupby(['task', 'variant'])[['episode_return', 'hns']].mean().itertuples():
+    print(f'  {row.Index[0]} der/{row.Index[1]}: raw score {row.episode_return:.1f}, HNS {row.hns:.3f}')
+for game in games:
+    print(f"  paper, {game}: PlayVirtual {ref.loc[game, 'PlayVirtual']}, DR2 {ref.loc[game, 'DR2']} at 100k agent steps")
+for (task, variant), r in training.items():
+    print(f'  {task} der/{variant}: clipped training reward per life, last 10% of agent steps: {r:.2f}')
+for task, m in final_mask.iterrows():
+    print(f'  {task} der/dr2 mask at the end: ' + ', '.join(f'{c[5:]} {m[c]:.2f}' for c in mask_cols))
+for (task, variant), row in policy.groupby(level=['task', 'variant']).tail(1).droplevel('env_step').iterrows():
+    held = 'a held action' if row.top_action_share > 0.95 else 'more than one action'
+    print(f'  {task} der/{variant}, last evaluation: {row.episode_length:.0f} agent steps per game, action '
+          f'{row.top_action:.0f} on {row.top_action_share:.0%} of steps ({held}), entropy '
+          f'{row.action_entropy:.2f} of {row.uniform_entropy:.2f} nats')
+print('Our runs are far shorter than the paper\'s and use the simpler der base: compare trends, not numbers.')

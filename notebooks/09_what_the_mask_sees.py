@@ -1,0 +1,105 @@
+# ---
+# jupyter:
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% tags=["parameters"]
+import numpy as np
+import torch
+
+import dr2_lite as dr2
+
+SEED = 1
+BUDGET = dr2.budget()  # DR2_BUDGET=ci|small|full; default small
+TRAIN = False  # small: load the agents shipped in data/agents; True: train them here (1-2 h). ci/full always train
+torch.manual_seed(SEED)
+np.random.seed(SEED)
+print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
+
+# %% [markdown]
+# # 09 · What the mask sees: Grad-CAM (Fig. 6) and the dimensions DR2 keeps
+#
+# **You will learn** how Grad-CAM turns gradients into a heat map over the input, how the baseline's and
+# DR2's attention over the same frames compare, and which representation dimensions DR2's mask keeps.
+#
+# **How long:** at `small` (the default) the agents shipped in `data/agents/` (`sac` and `sac + DR2` on
+# `cartpole_swingup`, seed 1, 40k env steps; `data/agents/README.md` gives the command that trained each)
+# load in seconds, and the Grad-CAM maps and 9 evaluation episodes take under 2 minutes (95 s measured from a
+# fresh clone, `data/results/notebooks_small/timing.csv`). `TRAIN = True` trains them here
+# first (1-2 hours each, shared with notebooks 00, 01, 02 and 05). `ci` about a minute with the agents of
+# notebook 01 (trained for 2000 env steps, so the mask has barely moved); `full` trains at that budget first.
+
+# %% [markdown]
+# ## Grad-CAM, derived
+#
+# For the last conv layer's activations $A \in \mathbb{R}^{C\times H\times W}$ and a scalar output $y$ (here
+# the size of the policy's mean action, $\lVert \mu(o) \rVert$: what drives the decision), channel $c$ gets weight $\alpha_c = \frac{1}{HW}\sum_{u,v}
+# \partial y / \partial A_{c,u,v}$, and the map is $\mathrm{ReLU}(\sum_c \alpha_c A_c)$, upsampled to 84×84.
+
+# %%
+from dr2_lite import analysis
+from dr2_lite.envs import make_env
+from dr2_lite.experiments import trained_agents
+
+agents = trained_agents(BUDGET, runs='../runs/trained', train=TRAIN)  # prints where each agent comes from
+env = make_env('cartpole_swingup', seed=SEED)
+frames = analysis.collect_observations(agents['dr2'], env, 60, seed=SEED)[[10, 30, 50]]
+
+agent = agents['base']
+x = torch.from_numpy(frames[:1])
+A = agent.encoder.conv_maps(x).detach().requires_grad_(True)
+h = agent.masked(agent.encoder.forward_head(A.flatten(1)))
+a, _ = agent.actor(h, deterministic=True)
+y = a.norm()
+alpha = torch.autograd.grad(y, A)[0].mean(dim=(2, 3), keepdim=True)
+cam = torch.relu((alpha * A).sum(1, keepdim=True))
+cam = torch.nn.functional.interpolate(cam, size=(84, 84), mode='bilinear', align_corners=False)[0, 0]
+cam = (cam / cam.max() if cam.max() > 0 else cam).detach().numpy()  # an all-zero map stays zero
+np.testing.assert_allclose(cam, analysis.grad_cam(agent, frames[0]), atol=1e-5)
+
+# %%
+from dr2_lite.plots import grad_cam_grid
+
+maps = {f'sac/{v}': [analysis.grad_cam(a, f) for f in frames] for v, a in agents.items()}
+fig, axes = grad_cam_grid(frames, maps)
+
+# %% [markdown]
+# ## Which dimensions the mask keeps
+#
+# DR2's mask weights, sorted. Zeroing the dimensions it weights lowest should hurt the policy less than
+# zeroing those it weights highest, if the mask has learned which dimensions matter.
+
+# %%
+from dr2_lite.evaluate import evaluate
+from dr2_lite.plots import mask_weights_bar
+
+omega = agents['dr2'].dr2.mask.weights().detach().numpy()
+fig, ax = mask_weights_bar(omega, title='DR2 mask weights (sorted)')
+order = np.argsort(omega)
+k = {'ci': 10, 'small': 10, 'full': 10}[BUDGET]
+episodes = {'ci': 1, 'small': 3, 'full': 5}[BUDGET]
+returns = {}
+for name, dims in {'none': [], f'lowest {k}': order[:k], f'highest {k}': order[-k:]}.items():
+    keep = torch.ones(len(omega)); keep[list(dims)] = 0
+    agents['dr2'].test_mask = keep
+    returns[name] = float(evaluate(agents['dr2'], env, episodes, seed=SEED).mean())
+agents['dr2'].test_mask = None
+returns
+
+# %% [markdown]
+# ## Summary
+
+# %%
+trained = agents['dr2'].train_config
+source = 'shipped in data/agents' if agents['dr2'].shipped else 'trained here'
+print(f"agents trained at budget {trained.budget!r} ({trained.env_steps} env steps; {source}); {episodes} episode(s) "
+      "per setting")
+print(f"mask weights span [{omega.min():.3f}, {omega.max():.3f}]")
+for name, value in returns.items():
+    print(f'  dims zeroed: {name:<12} return {value:.1f}')
+spread = omega.max() - omega.min()
+if spread < 0.05:
+    print('The mask barely moved from 0.5 in this run: it cannot have selected dimensions yet.')

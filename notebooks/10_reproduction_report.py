@@ -1,0 +1,108 @@
+# ---
+# jupyter:
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% tags=["parameters"]
+import numpy as np
+import torch
+
+import dr2_lite as dr2
+
+SEED = 1
+BUDGET = dr2.budget()  # DR2_BUDGET=ci|small|full; default small
+torch.manual_seed(SEED)
+np.random.seed(SEED)
+print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
+
+# %% [markdown]
+# # 10 · Reproduction report: our committed results beside the paper's Tables 1-2
+#
+# **You will learn** how to put "paper" beside "here" honestly: every number of ours carries its budget
+# and env steps, every paper number comes from `data/paper/`, and nothing is typed into this notebook.
+#
+# **How long:** under a minute at every budget: it reads the committed results in `data/results/` (their
+# `README.md` gives the command and budget of each). Point `RUNS` at your own runs or sweep to report
+# on those.
+
+# %%
+from pathlib import Path
+
+RUNS = Path('../data/results/cartpole_small/runs')
+dmc = dr2.paper_table('dmc')
+dmc[(dmc.task == 'cartpole_swingup')].pivot(index='method', columns='benchmark', values='mean')
+
+# %%
+from dr2_lite import results
+
+ours = results.load_results(RUNS)
+table = results.final_score_table(ours)
+table
+
+# %%
+from dr2_lite.report import write_report
+
+report = write_report(RUNS, f'../runs/report-{BUDGET}', reps={'ci': 200, 'small': 2000, 'full': 2000}[BUDGET])
+print(Path(report).read_text()[:1500])
+
+# %%
+from dr2_lite.plots import learning_curves
+
+fig, ax = learning_curves(ours, title='committed: sac vs sac+DR2, cartpole_swingup (small budget)')
+
+# %% [markdown]
+# ## PlayVirtual and its DR2 ablations beside Table 2
+#
+# The committed `small` ablation sweep (`playvirtual`: base, +DR2, DR2 w/o RR, DR2 w/o mask on
+# cartpole_swingup, the runs notebook 06 reads) is the paper's own base on a Table 2 task, so its base
+# and +DR2 rows stand beside Table 2's PlayVirtual and DR2 there. The paper's ablation figure (Fig. 4)
+# uses other tasks and is not tabulated in `data/paper/`, so nothing of it is set beside the ablations.
+
+# %%
+ABLATION_RUNS = Path('../data/results/ablations_small/runs')
+ablations = results.final_score_table(results.load_results(ABLATION_RUNS))
+ablations
+
+# %% [markdown]
+# ## Atari beside Table 1
+#
+# The committed `small` Atari runs (`der` and `der + DR2`, 25k agent steps = 100k frames, a quarter of
+# Atari-100k) in raw game score and human-normalised score, beside the paper's Table 1 rows for the
+# same games (PlayVirtual and DR2 at 100k agent steps, and the Human and Random references).
+
+# %%
+ATARI_RUNS = Path('../data/results/atari_small/runs')
+atari_ours = results.final_score_table(results.load_results(ATARI_RUNS))
+games = sorted(atari_ours.task.unique())
+table1 = dr2.paper_table('atari100k')
+paper_rows = table1[table1.game.isin(games)].pivot(index='game', columns='method', values='score')
+paper_rows[['Random', 'Human', 'PlayVirtual', 'DR2']]
+
+# %%
+results.format_score_table(atari_ours, value='hns', digits=3)
+
+# %% [markdown]
+# ## Summary
+
+# %%
+paper = dmc[(dmc.task == 'cartpole_swingup') & (dmc.benchmark == 'dmc100k')].set_index('method')['mean']
+for row in table.itertuples():
+    print(f'here: {row.agent}/{row.variant} on {row.task}: {row.mean:.1f} ± {row.std:.1f} over {row.seeds} seed(s) '
+          f'at {int(row.env_step)} env steps (budget {row.budget!r})')
+print(f"paper (Table 2, DMC-100k, 100k env steps, 5 seeds): PlayVirtual {paper['PlayVirtual']:.0f}, DR2 {paper['DR2']:.0f}")
+print('Ours is SAC, not PlayVirtual, at under half the paper\'s steps: a trend check, not a reproduction of Table 2.')
+for row in ablations.itertuples():
+    print(f'here: {row.agent}/{row.variant} on {row.task}: {row.mean:.1f} ± {row.std:.1f} over {row.seeds} seed(s) '
+          f'at {int(row.env_step)} env steps (budget {row.budget!r})')
+print(f'This is the paper\'s base at {int(ablations.env_step.max()) / 100_000:.0%} of DMC-100k\'s env steps with '
+      f'{int(ablations.seeds.min())} seeds: it shows the variants train, not Table 2\'s numbers or ordering.')
+for row in atari_ours.itertuples():
+    print(f'here: {row.agent}/{row.variant} on {row.task}: score {row.mean:.1f}, HNS {row.hns_mean:.3f} '
+          f'({row.seeds} seed(s), {int(row.env_step)} frames = {int(row.env_step) // 4} agent steps, budget {row.budget!r})')
+for game in games:
+    print(f"paper (Table 1, 100k agent steps), {game}: PlayVirtual {paper_rows.loc[game, 'PlayVirtual']}, "
+          f"DR2 {paper_rows.loc[game, 'DR2']}, HNS of DR2 {dr2.human_normalized_score(paper_rows.loc[game, 'DR2'], game):.3f}")
+print('Ours is the simpler der base at a quarter of the paper\'s agent steps, one seed: a pipeline and trend check.')
