@@ -168,13 +168,17 @@ def embedding_images(images: dict, max_rows: int = 200):
     return fig, axes
 
 
-def correlation_heatmaps(matrices: dict):
-    """Correlation / cross-correlation matrices ``(D, D)`` as heat maps on a shared [-1, 1] scale."""
+def correlation_heatmaps(matrices: dict, label: str = "latent dimension"):
+    """Correlation / cross-correlation matrices ``(D, D)`` as heat maps on a shared [-1, 1] scale;
+    ``label`` names what rows and columns index."""
     fig, axes = _panels(len(matrices))
     for ax, (name, c) in zip(axes, matrices.items()):
         sns.heatmap(np.asarray(c), ax=ax, vmin=-1, vmax=1, cmap="vlag", square=True, cbar=ax is axes[-1],
-                    xticklabels=False, yticklabels=False)
+                    xticklabels=False, yticklabels=False,
+                    cbar_kws={"label": "correlation C_ij"} if ax is axes[-1] else None)
         ax.set_title(name)
+        ax.set_xlabel(f"{label} j")
+        ax.set_ylabel(f"{label} i" if ax is axes[0] else "")
     fig.tight_layout()
     return fig, axes
 

@@ -105,4 +105,5 @@ for variant, value in final.items():
 if BUDGET == 'ci':
     print('At the ci budget this only shows that the pipeline runs end to end.')
 else:
-    print('One seed: a difference between the two is not evidence either way; see notebook 06.')
+    print('One seed: a difference between the two is not evidence either way; notebook 10 sets the committed '
+          'sac and sac + DR2 runs (data/results/cartpole_small) beside the paper.')

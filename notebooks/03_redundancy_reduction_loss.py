@@ -77,6 +77,10 @@ print(f'invariance {invariance:.4f}, redundancy {redundancy:.4f}, loss {loss:.4f
 # *Redundant*: every dimension is a copy of one signal, so the views agree perfectly (invariance 0) but the
 # off-diagonal sum is maximal, $D(D-1)$. *Unrelated views*: each dimension is decorrelated, but the views
 # disagree, so the invariance term is large.
+#
+# **Predict first:** for each of the three cases below (copies of one signal, unrelated views, the same
+# orthonormal matrix as both views), write down roughly what the invariance term (at most $D = 6$) and the
+# redundancy term (at most $D(D-1) = 30$) will be, then run the cell.
 
 # %%
 # NBVAL_CHECK_OUTPUT
@@ -145,7 +149,17 @@ print(f'RR loss {history[0]:.3f} -> {history[-1]:.3f}')
 # %%
 from dr2_lite.plots import correlation_heatmaps
 
-fig, axes = correlation_heatmaps({'before training': C_before.numpy(), 'after training': C_after.numpy()})
+fig, axes = correlation_heatmaps({'before training': C_before.numpy(), 'after training': C_after.numpy()},
+                                 label='encoder output dimension')
+
+# %%
+import matplotlib.pyplot as plt
+
+fig, ax = plt.subplots(figsize=(5, 3))
+ax.plot(history)
+ax.set(xlabel='training step', ylabel='$L_{RR}$ (centred, $\\lambda = 1/D$)', yscale='log',
+       title='the RR loss of the toy encoder')
+fig.tight_layout()
 
 # %% [markdown]
 # ## Summary
@@ -155,3 +169,86 @@ before, after = dr2.mean_abs_offdiag(C_before).item(), dr2.mean_abs_offdiag(C_af
 print(f'mean |off-diagonal C|: {before:.3f} before, {after:.3f} after {steps} steps of L_RR alone')
 print(f'mean diagonal C: {C_before.diagonal().mean():.3f} before, {C_after.diagonal().mean():.3f} after')
 assert after < before
+
+# %% [markdown]
+# ## Exercises
+#
+# Try each before opening its solution (the collapsed cell below it; the test suite runs every solution,
+# so they stay correct).
+#
+# 1. **Drop the redundancy term.** Retrain the toy encoder with $\lambda = 0$ (invariance only), $1/D$ and
+#    $1$. *Predict first:* which ends with the largest mean |off-diagonal $C$|, and why would an encoder
+#    trained only to agree with itself across views do that?
+# 2. **Batch-normalised.** Show that multiplying one dimension of $z^A$ by a positive number leaves $C$
+#    unchanged, and that a negative number flips the sign of that row. What does this say about a
+#    representation whose dimensions have very different scales?
+# 3. **Batch size against width.** With $B$ samples, the centred $C$ of one view with itself has rank at most
+#    $B - 1$. Show it for $B = 4, D = 6$, and show that $L_{RR}$ with $\lambda = 1$ (then
+#    $\|C - I\|_F^2$) can never go below $D - (B - 1)$. The DMC agents here have $D = 50$; at which of the
+#    budgets' batch sizes (`dr2_lite.config.BUDGET_DEFAULTS`; `full` uses the agent's 512) does the limit
+#    bite?
+# 4. **Implement it.** Write the centred RR loss in a few lines of your own (subtract the batch mean,
+#    scale each column to unit norm, one matrix product, the two sums) and check it against
+#    `dr2.rr_loss(..., center=True)`.
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 1: without the redundancy term nothing stops the six dimensions from copying one view-invariant
+# signal (the easiest way to agree across views); any lambda > 0 keeps them apart.
+def train_toy(lam, n_steps, seed=SEED):
+    torch.manual_seed(seed)
+    mix, enc = torch.randn(3, 12), torch.nn.Linear(12, D)
+    optimiser = torch.optim.Adam(enc.parameters(), lr=1e-2)
+
+    def two_views():
+        x = torch.randn(512, 3) @ mix + 0.5 * torch.randn(512, 12)
+        return x + 0.1 * torch.randn_like(x), x + 0.1 * torch.randn_like(x)
+
+    for _ in range(n_steps):
+        loss = dr2.rr_loss(*[enc(v) for v in two_views()], lambda_offdiag=lam, center=True)
+        optimiser.zero_grad(); loss.backward(); optimiser.step()
+    with torch.no_grad():
+        return dr2.mean_abs_offdiag(dr2.cross_correlation(*[enc(v) for v in two_views()], center=True)).item()
+
+offdiag = {lam: train_toy(lam, steps) for lam in (0.0, 1 / D, 1.0)}
+print(', '.join(f'lambda {lam:.3g}: mean |off-diagonal C| {v:.3f}' for lam, v in offdiag.items()))
+assert offdiag[0.0] > 5 * max(offdiag[1 / D], offdiag[1.0])
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 2: each column is divided by its own norm, so a column's scale cancels; its sign does not.
+# The RR loss is blind to per-dimension scale: a loud dimension and a quiet one count the same.
+scale = torch.ones(D)
+scale[2] = 7.0
+torch.testing.assert_close(dr2.cross_correlation(z_a * scale, z_b), dr2.cross_correlation(z_a, z_b))
+scale[2] = -7.0
+flipped, original = dr2.cross_correlation(z_a * scale, z_b), dr2.cross_correlation(z_a, z_b)
+torch.testing.assert_close(flipped[2], -original[2])
+torch.testing.assert_close(flipped[3:], original[3:])
+print('positive scale: C unchanged; negative scale: row 2 flips sign')
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 3: centring removes one direction, so C = U^T U with U of rank <= B - 1; C - I then has at least
+# D - (B - 1) eigenvalues equal to -1. At D = 50 the limit bites for batches of 50 or fewer: the ci budget's.
+from dr2_lite.config import BUDGET_DEFAULTS
+
+small_b, wide_d = 4, 6
+for seed in range(5):
+    zs = torch.randn(small_b, wide_d, generator=torch.Generator().manual_seed(seed))
+    C_small = dr2.cross_correlation(zs, zs, center=True)
+    assert torch.linalg.matrix_rank(C_small) <= small_b - 1
+    assert dr2.rr_loss(zs, zs, lambda_offdiag=1.0, center=True) >= wide_d - (small_b - 1) - 1e-4
+print(f'B = {small_b}, D = {wide_d}: rank <= {small_b - 1}, L_RR (lambda = 1) >= {wide_d - (small_b - 1)}')
+for name, settings in BUDGET_DEFAULTS.items():
+    batch = settings['batch_size'] or 512
+    floor = max(0, 50 - (batch - 1))
+    print(f'budget {name!r}: batch {batch}, D = 50: L_RR (lambda = 1) >= {floor}'
+          + (' (the limit bites)' if floor else ''))
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 4
+def my_rr_loss(a, b, lam):
+    a, b = a - a.mean(0), b - b.mean(0)
+    c = (a / a.norm(dim=0)).T @ (b / b.norm(dim=0))
+    return (1 - c.diagonal()).pow(2).sum() + lam * (c - torch.diag(c.diagonal())).pow(2).sum()
+
+torch.testing.assert_close(my_rr_loss(z_a, z_b, 1 / D), dr2.rr_loss(z_a, z_b, lambda_offdiag=1 / D, center=True))
+print('my_rr_loss agrees with dr2.rr_loss(center=True)')

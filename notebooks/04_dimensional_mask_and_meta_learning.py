@@ -111,9 +111,13 @@ assert torch.nn.functional.cosine_similarity(modes['finite_difference'], exact, 
 # %% [markdown]
 # ## The mask finds planted confounders
 #
-# Four informative input dimensions and four loud noise dimensions (the toy of notebook 02). $\theta$
+# Four informative input dimensions and four loud noise dimensions (a toy
+# regression problem; notebook 02's planted confounder is a different toy). $\theta$
 # trains on the loss with $\omega$ frozen (Eq. 4), and $\omega$ only through the meta step (Eq. 5-6).
 # The noise dimensions hurt the trial step's loss, so their weights fall.
+#
+# **Predict first:** all eight weights start at 0.5. Where will the informative ones and the noise ones end
+# after the run, and will any noise weight reach 0?
 
 # %%
 torch.manual_seed(SEED)
@@ -151,3 +155,99 @@ final = trace[-1]
 print(f'after {steps} meta steps: informative weights {final[:d_inf].round(2)}, noise weights {final[d_inf:].round(2)}')
 assert final[d_inf:].max() < final[:d_inf].min()
 print('every noise weight ended below every informative weight')
+
+# %% [markdown]
+# ## Exercises
+#
+# Try each before opening its solution (the collapsed cell below it; the test suite runs every solution).
+#
+# 1. **How second-order is the second-order step?** On the tiny linear model, compute the relative size of
+#    the second-order correction, $\|g_{2nd} - g_{1st}\| / \|g_{2nd}\|$, for trial-step sizes
+#    $\ell \in \{10^{-3}, 10^{-2}, 10^{-1}, 1\}$. *Predict first:* how does it scale with $\ell$? DR2's
+#    default `meta_lr` is $10^{-3}$: what does that say about the default step (see
+#    `data/results/trial_step/` for the same question on the trained agents)?
+# 2. **Informative "noise".** Rerun the confounder toy with a target that also depends on the loud
+#    dimensions, `y = signal.sum(1) + noise.sum(1) / 3` (each loud dimension then carries as much of `y` as
+#    an informative one). *Predict first:* do their weights still fall below the informative ones?
+# 3. **Where the mask starts.** `DimensionalMask(D)` starts every weight at 0.5, `DimensionalMask(D, scale=2)`
+#    at 1. Show what each does to the output of a network at initialisation, and explain why a DR2 agent
+#    with the default mask does not start from the same function as its base (the rescaling that
+#    `data/results/mask_design/` measured).
+# 4. **Implement the first-order mode.** Compute the trial weights without keeping the graph, then the
+#    gradient of $L(\theta', \omega)$ in the logits with $\theta'$ held fixed, and check it against
+#    `mode='first_order'`.
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 1: the correction is first order in the trial step (theta' - theta = -lr * grad), so it grows
+# about linearly with lr while lr is small: at 1e-3 it is about a thousandth of the meta-gradient here.
+torch.manual_seed(SEED)
+tiny = torch.nn.Linear(5, 1)
+x_t, y_t = torch.randn(32, 5), torch.randn(32, 1)
+
+def tiny_loss(p, lg):
+    return (torch.func.functional_call(tiny, p, (x_t * torch.sigmoid(lg),)) - y_t).pow(2).mean()
+
+correction = {}
+for step_size in (1e-3, 1e-2, 1e-1, 1.0):
+    g2, g1 = (dr2.mask_meta_grad(tiny_loss, dict(tiny.named_parameters()), torch.zeros(5), step_size, mode=m)
+              for m in ('second_order', 'first_order'))
+    correction[step_size] = ((g2 - g1).norm() / g2.norm()).item()
+print(', '.join(f'lr {k:g}: {v:.4f}' for k, v in correction.items()))
+values = list(correction.values())
+assert all(a < b for a, b in zip(values, values[1:]))
+assert correction[1e-3] < 0.01 < correction[1e-1]
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 2: the loud dimensions' weights rise compared with when they were pure noise, but can stay below
+# the informative ones: the meta-gradient also sees how well one SGD step fits a dimension, and a dimension
+# with 3x the scale is fitted less well by the same step. The mask weighs usefulness to the trial step,
+# not relevance alone.
+def confounder_toy(n_steps, loud_informative):
+    torch.manual_seed(SEED)
+    model, m = torch.nn.Linear(d_inf + d_noise, 1), dr2.DimensionalMask(d_inf + d_noise)
+    o_theta, o_mask = torch.optim.SGD(model.parameters(), lr=0.01), torch.optim.Adam(m.parameters(), lr=0.02)
+    for _ in range(n_steps):
+        sig, loud = torch.randn(128, d_inf), 3.0 * torch.randn(128, d_noise)
+        xs = torch.cat([sig, loud], 1)
+        ys = sig.sum(1, keepdim=True) + (loud.sum(1, keepdim=True) / 3 if loud_informative else 0.0)
+        fit = (model(xs * m.weights().detach()) - ys).pow(2).mean()
+        o_theta.zero_grad(); fit.backward(); o_theta.step()
+
+        def toy_loss(p, lg):
+            return (torch.func.functional_call(model, p, (xs * m.weights(lg),)) - ys).pow(2).mean()
+        o_mask.zero_grad()
+        m.logits.grad = dr2.mask_meta_grad(toy_loss, dict(model.named_parameters()), m.logits, 0.01)
+        o_mask.step()
+    return m.weights().detach().numpy()
+
+pure, informative = confounder_toy(steps, False), confounder_toy(steps, True)
+print(f'loud dims as noise: {pure[d_inf:].round(2)}; loud dims informative: {informative[d_inf:].round(2)}; '
+      f'informative dims: {informative[:d_inf].round(2)}')
+assert informative[d_inf:].mean() > pure[d_inf:].mean()
+below = informative[d_inf:].max() < informative[:d_inf].min()
+print('the loud weights still end below the informative ones' if below else
+      'the loud weights now reach the informative ones')
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 3: scale 1 halves every feature, so a masked network computes W (h / 2) + b, not W h + b:
+# a different function from the base at step 0. scale 2 starts at exactly the base's function.
+torch.manual_seed(SEED)
+head, feats = torch.nn.Linear(6, 1), torch.randn(10, 6)
+half, whole = dr2.DimensionalMask(6), dr2.DimensionalMask(6, scale=2.0)
+torch.testing.assert_close(head(whole(feats)), head(feats))
+torch.testing.assert_close(head(half(feats)) - head.bias, 0.5 * (head(feats) - head.bias))
+print('scale 2: same output as the unmasked network at init; scale 1: the bias-free part halved')
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 4
+def first_order_by_hand(loss_fn, params, lg, step_size):
+    theta = {k: v.detach().requires_grad_(True) for k, v in params.items()}
+    grads = torch.autograd.grad(loss_fn(theta, lg), list(theta.values()))
+    fixed = {k: (v - step_size * g).detach() for (k, v), g in zip(theta.items(), grads)}
+    w = lg.detach().requires_grad_(True)
+    return torch.autograd.grad(loss_fn(fixed, w), w)[0]
+
+mine = first_order_by_hand(tiny_loss, dict(tiny.named_parameters()), torch.zeros(5), 0.1)
+torch.testing.assert_close(mine, dr2.mask_meta_grad(tiny_loss, dict(tiny.named_parameters()), torch.zeros(5), 0.1,
+                                                    mode='first_order'))
+print('first_order_by_hand agrees with mode="first_order"')

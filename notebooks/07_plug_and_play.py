@@ -25,8 +25,10 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # representation to, and how to compare each base with and without it.
 #
 # **How long:** `ci` about 3 minutes (4 runs of 1000 env steps); `small` 2 bases × 2 variants × 1 seed on
-# cartpole_swingup at 40k env steps, about 8 CPU-hours; the playvirtual runs are those of notebook 06's
-# sweep (`runs/ablations-small`), so only CURL's two are trained here; `full` a cluster job.
+# cartpole_swingup at 40k env steps, 4.6 CPU-hours measured (`wall_time.csv` of `data/results/curl_small`,
+# CURL 53-59 min a run, and of `data/results/ablations_small`, PlayVirtual 73-89 min); the playvirtual runs
+# are those of notebook 06's sweep (`runs/ablations-small`), so only CURL's two (1.9 h) are trained here;
+# `full` a cluster job.
 
 # %% [markdown]
 # What each base hands to DR2 (see `docs/implementation-details.md`): the 50-d encoder output `h` that

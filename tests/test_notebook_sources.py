@@ -7,6 +7,8 @@ through ``notebooks/jupytext.toml``; from an editor, change the ``.py`` and run 
 pair disagrees, so that an edit made on one side only cannot be committed.
 """
 import ast
+import re
+import tomllib
 from pathlib import Path
 
 import jupytext
@@ -15,6 +17,10 @@ import pytest
 
 NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
 NAMES = sorted(p.stem for p in NOTEBOOKS.glob("*.ipynb"))
+#: Notebooks from 01 on that do not yet end with exercises (issue 25); this list only shrinks.
+WITHOUT_EXERCISES = {"01_dimensional_redundancy", "02_dimensional_confounders", "04b_confounder_lab",
+                     "05_dr2_on_dmc", "06_ablations", "07_plug_and_play", "08_atari_100k",
+                     "09_what_the_mask_sees", "10_reproduction_report"}
 
 
 def cells(nb) -> list[tuple[str, str]]:
@@ -37,6 +43,10 @@ def test_notebook_and_its_source_agree(name):
     assert cells(have) == cells(want), (
         f"notebooks/{name}.ipynb and notebooks/{name}.py differ from cell {first} on; edit the .py and run "
         "`make notebooks`")
+    filters = {k: v for k, v in tomllib.loads((NOTEBOOKS / "jupytext.toml").read_text()).items() if k != "formats"}
+    assert have.metadata.get("jupytext") == filters, (
+        f"{name}.ipynb records other jupytext filters than notebooks/jupytext.toml: delete its 'jupytext' "
+        "metadata and run `make notebooks`")
     first_cell = have.cells[0]
     assert first_cell.metadata.get("tags") == ["parameters"] and "BUDGET = dr2.budget()" in first_cell.source
     for cell in have.cells:
@@ -44,3 +54,28 @@ def test_notebook_and_its_source_agree(name):
             assert cell.outputs == [] and cell.execution_count is None, \
                 f"{name}: commit it with outputs cleared (`make clean-notebooks`)"
 
+
+
+def exercises(nb) -> tuple[int, list]:
+    """How many exercises the notebook's "## Exercises" cell lists, and the solution cells after it."""
+    heads = [i for i, c in enumerate(nb.cells) if c.cell_type == "markdown" and c.source.startswith("## Exercises")]
+    if not heads:
+        return 0, []
+    listed = len(re.findall(r"^\d+\. ", nb.cells[heads[0]].source, flags=re.M))
+    return listed, [c for c in nb.cells[heads[0] + 1:] if "solution" in c.metadata.get("tags", [])]
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_exercises_end_the_notebook_with_a_hidden_solution_each(name):
+    """3-5 exercises from notebook 01 on, each with a solution cell collapsed out of the student's view;
+    nbval runs the solutions with the rest, so a solution that stops working fails the suite."""
+    nb = nbformat.read(NOTEBOOKS / f"{name}.ipynb", as_version=4)
+    listed, solutions = exercises(nb)
+    if name.startswith("00") or name in WITHOUT_EXERCISES:
+        assert listed == 0, f"{name} has exercises now: take it off WITHOUT_EXERCISES"
+        return
+    assert 3 <= listed <= 5, f"{name}: {listed} exercises"
+    assert len(solutions) == listed, f"{name}: {listed} exercises, {len(solutions)} solution cells"
+    for cell in solutions:
+        assert cell.cell_type == "code" and cell.metadata.get("jupyter", {}).get("source_hidden") is True
+        assert cell.source.startswith("# Solution"), cell.source[:40]
