@@ -128,13 +128,19 @@ def random_masks(dim: int, ratio: float, n: int, seed: int = 0) -> np.ndarray:
 
 
 def masked_evaluation(agent, env, ratios=(0.0, 0.1, 0.2, 0.3, 0.5), masks_per_ratio: int = 5,
-                      episodes: int = 1, seed: int = 0) -> pd.DataFrame:
+                      episodes: int = 1, seed: int = 0, unmasked_repeats: int = 1) -> pd.DataFrame:
     """Fig. 2: evaluate ``agent`` with random subsets of its representation zeroed at test time.
 
-    For each ratio, ``masks_per_ratio`` random masks (ratio 0: the unmasked agent, once); every mask
-    is evaluated on the same seeded episodes. Returns one row per mask: ``ratio, mask, episode_return``
-    (mean over ``episodes``), ``dims_zeroed`` and ``beats_unmasked``.
+    For each ratio, ``masks_per_ratio`` random masks; every mask is evaluated on the same seeded
+    episodes (``seed``). Ratio 0 is the unmasked agent: once on those episodes (``mask`` 0), and, for
+    ``unmasked_repeats > 1``, again on other seeds (``seed + r``, ``mask`` r): the spread of those
+    returns is the evaluation noise, the band a masked return must leave to mean anything. Returns one
+    row per evaluation: ``ratio, mask, episode_return`` (mean over ``episodes``), ``dims_zeroed``,
+    ``beats_unmasked`` (above the unmasked return on the same episodes) and ``beats_band`` (above every
+    unmasked return).
     """
+    if unmasked_repeats < 1:
+        raise ValueError(f"unmasked_repeats must be >= 1, got {unmasked_repeats}")
     dim = agent.cfg.feature_dim
     rows = []
     try:
@@ -144,11 +150,17 @@ def masked_evaluation(agent, env, ratios=(0.0, 0.1, 0.2, 0.3, 0.5), masks_per_ra
                 agent.test_mask = torch.from_numpy(mask)
                 ret = float(evaluate(agent, env, episodes, seed=seed).mean())
                 rows.append({"ratio": ratio, "mask": i, "dims_zeroed": int((mask == 0).sum()), "episode_return": ret})
+            if ratio == 0:
+                agent.test_mask = None
+                rows += [{"ratio": 0.0, "mask": r, "dims_zeroed": 0,
+                          "episode_return": float(evaluate(agent, env, episodes, seed=seed + r).mean())}
+                         for r in range(1, unmasked_repeats)]
     finally:
         agent.test_mask = None
     df = pd.DataFrame(rows)
     unmasked = df.loc[df["ratio"] == 0, "episode_return"]
     df["beats_unmasked"] = df["episode_return"] > (unmasked.iloc[0] if len(unmasked) else np.inf)
+    df["beats_band"] = df["episode_return"] > (unmasked.max() if len(unmasked) else np.inf)
     return df
 
 

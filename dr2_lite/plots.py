@@ -184,7 +184,9 @@ def correlation_heatmaps(matrices: dict, label: str = "latent dimension"):
 
 
 def masked_evaluation_scatter(df: pd.DataFrame, ax=None):
-    """Fig. 2: return of each randomly masked agent against its mask ratio, unmasked return dashed.
+    """Fig. 2: return of each randomly masked agent against its mask ratio, the unmasked return on the
+    same episodes dashed, and the band the unmasked agent's returns span over several evaluations shaded
+    (when ``df`` holds more than one).
 
     ``df``: rows of :func:`analysis.masked_evaluation` with an ``agent`` column.
     """
@@ -192,11 +194,15 @@ def masked_evaluation_scatter(df: pd.DataFrame, ax=None):
     fig, ax = (ax.figure, ax) if ax is not None else plt.subplots(figsize=(6, 4))
     palette = sns.color_palette(n_colors=df["agent"].nunique())
     for color, (name, group) in zip(palette, df.groupby("agent")):
-        jitter = np.random.default_rng(0).uniform(-0.01, 0.01, len(group))
-        ax.scatter(group["ratio"] + jitter, group["episode_return"], color=color, alpha=0.7, label=name)
+        masked = group[group["ratio"] > 0]
+        jitter = np.random.default_rng(0).uniform(-0.01, 0.01, len(masked))
+        ax.scatter(masked["ratio"] + jitter, masked["episode_return"], color=color, alpha=0.7, label=name)
         unmasked = group.loc[group["ratio"] == 0, "episode_return"]
         if len(unmasked):
             ax.axhline(unmasked.iloc[0], color=color, ls="--", lw=1)
+        if len(unmasked) > 1:
+            ax.axhspan(unmasked.min(), unmasked.max(), color=color, alpha=0.15, lw=0,
+                       label=f"{name}: unmasked, {len(unmasked)} evaluations")
     ax.set_xlabel("share of representation dimensions zeroed at test time")
     ax.set_ylabel("evaluation return")
     ax.legend()

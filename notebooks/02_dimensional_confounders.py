@@ -30,8 +30,8 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # **How long:** at `small` (the default) the agents shipped in `data/agents/` (`sac` and `sac + DR2` on
 # `cartpole_swingup`, seed 1, 40k env steps; `data/agents/README.md` gives the command that trained each)
 # load in seconds; what takes time is evaluating each under 10 masks, 2 episodes per mask (a pixel episode
-# renders 125 frames, about 10 s here): about 7 minutes (403 s measured from a fresh clone,
-# `data/results/notebooks_small/timing.csv`).
+# renders 125 frames, about 10 s here): about 9 minutes (403 s measured from a fresh clone before the
+# noise band was added, `data/results/notebooks_small/timing.csv`; the band's 12 more episodes add about 2).
 # `TRAIN = True` trains the agents here first (1-2 hours each, shared with notebooks 00, 01, 05 and 09).
 # `ci` about 2 minutes (the agents trained for 2000 env steps, 1 episode per mask); `full` trains and
 # evaluates more.
@@ -82,7 +82,14 @@ print(f'those masks zeroed noise dims {better[:, 4:].size - better[:, 4:].sum():
 # ## Fig. 2 on trained agents
 #
 # `dr2.analysis.masked_evaluation` evaluates an agent with a fixed random subset of its 50 representation
-# dimensions zeroed (on top of DR2's own mask), for several mask ratios, on the same seeded episodes.
+# dimensions zeroed (on top of DR2's own mask), for several mask ratios, on the same seeded episodes. It also
+# evaluates the *unmasked* agent on a few other episode seeds (`unmasked_repeats`): how much its return moves
+# between evaluations is the noise band. A mask that "beats" the unmasked agent by less than that band
+# beats it by luck of the episodes, not by removing a confounder.
+#
+# **Predict first:** how many of the random masks will beat the unmasked agent on the same episodes, and
+# how many will still beat it once they must clear the whole band? Do you expect DR2's agent (whose mask
+# already weighs its dimensions) to gain more or less from random masking than the base?
 
 # %%
 import pandas as pd
@@ -91,9 +98,10 @@ from dr2_lite.envs import make_env
 from dr2_lite.experiments import trained_agents
 
 agents = trained_agents(BUDGET, runs='../runs/trained', train=TRAIN)  # prints where each agent comes from
-settings = {'ci': dict(ratios=(0.0, 0.1, 0.3), masks_per_ratio=3, episodes=1),
-            'small': dict(ratios=(0.0, 0.1, 0.3, 0.5), masks_per_ratio=3, episodes=2),
-            'full': dict(ratios=(0.0, 0.1, 0.2, 0.3, 0.4, 0.5), masks_per_ratio=10, episodes=5)}[BUDGET]
+settings = {'ci': dict(ratios=(0.0, 0.1, 0.3), masks_per_ratio=3, episodes=1, unmasked_repeats=2),
+            'small': dict(ratios=(0.0, 0.1, 0.3, 0.5), masks_per_ratio=3, episodes=2, unmasked_repeats=4),
+            'full': dict(ratios=(0.0, 0.1, 0.2, 0.3, 0.4, 0.5), masks_per_ratio=10, episodes=5,
+                         unmasked_repeats=5)}[BUDGET]
 results = {}
 for variant, agent in agents.items():
     env = make_env('cartpole_swingup', seed=SEED)
@@ -116,9 +124,18 @@ source = 'shipped in data/agents' if agents['base'].shipped else 'trained here'
 print(f"agents trained at budget {trained.budget!r} ({trained.env_steps} env steps; {source}); masks evaluated "
       f"over {settings['episodes']} episode(s) each")
 for name, group in masked.groupby('agent'):
-    unmasked = group.loc[group['ratio'] == 0, 'episode_return'].iloc[0]
+    unmasked = group.loc[group['ratio'] == 0, 'episode_return']
     masked_rows = group[group['ratio'] > 0]
-    print(f"  {name}: unmasked return {unmasked:.1f}; {int(masked_rows['beats_unmasked'].sum())} of "
-          f"{len(masked_rows)} random masks beat it")
-print('With 1-2 episodes per mask, a mask that beats the unmasked agent by a little may be episode noise;'
-      ' the full budget evaluates more episodes.')
+    paired, beyond = int(masked_rows['beats_unmasked'].sum()), int(masked_rows['beats_band'].sum())
+    print(f"  {name}: unmasked return {unmasked.iloc[0]:.1f} on the masks' episodes, {unmasked.min():.1f} to "
+          f"{unmasked.max():.1f} over {len(unmasked)} evaluations; of {len(masked_rows)} random masks {paired} "
+          f"beat the first, {beyond} clear the whole band")
+    if beyond == 0:
+        print(f'    reading: no random mask beats {name} by more than its evaluation noise; this run shows no '
+              'confounder that zeroing removes.')
+    elif beyond < paired:
+        print(f'    reading: {paired - beyond} of the {paired} wins are inside the noise band; '
+              f'{beyond} clear it, a hint (one agent, {settings["episodes"]} episode(s) per mask), not evidence.')
+    else:
+        print(f'    reading: every win clears the noise band; with one agent and {settings["episodes"]} '
+              'episode(s) per mask still a hint, not evidence.')

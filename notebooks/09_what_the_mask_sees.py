@@ -27,8 +27,9 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 #
 # **How long:** at `small` (the default) the agents shipped in `data/agents/` (`sac` and `sac + DR2` on
 # `cartpole_swingup`, seed 1, 40k env steps; `data/agents/README.md` gives the command that trained each)
-# load in seconds, and the Grad-CAM maps and 9 evaluation episodes take under 2 minutes (95 s measured from a
-# fresh clone, `data/results/notebooks_small/timing.csv`). `TRAIN = True` trains them here
+# load in seconds, and the Grad-CAM maps and 21 evaluation episodes take about 4 minutes (95 s measured from a
+# fresh clone with 9 episodes, `data/results/notebooks_small/timing.csv`; the 12 episodes of the random
+# yardstick add about 2 minutes). `TRAIN = True` trains them here
 # first (1-2 hours each, shared with notebooks 00, 01, 02 and 05). `ci` about a minute with the agents of
 # notebook 01 (trained for 2000 env steps, so the mask has barely moved); `full` trains at that budget first.
 
@@ -69,8 +70,14 @@ fig, axes = grad_cam_grid(frames, maps)
 # %% [markdown]
 # ## Which dimensions the mask keeps
 #
-# DR2's mask weights, sorted. Zeroing the dimensions it weights lowest should hurt the policy less than
-# zeroing those it weights highest, if the mask has learned which dimensions matter.
+# DR2's mask weights, sorted. *If* the mask has learned which dimensions matter, zeroing the dimensions it
+# weights lowest should hurt the policy less than zeroing those it weights highest. Zeroing the same number
+# of dimensions picked at random is the yardstick (notebook 02's Fig. 2 experiment at one mask size): a
+# mask that knows nothing puts "lowest" and "highest" among the random ones. Every setting plays the same
+# seeded episodes, so the comparison is paired.
+#
+# **Predict first:** the weights below span a narrow range (look at the bar chart first). Do you expect the
+# hypothesis to hold in this run, and by more than the episode-to-episode noise?
 
 # %%
 from dr2_lite.evaluate import evaluate
@@ -80,13 +87,18 @@ omega = agents['dr2'].dr2.mask.weights().detach().numpy()
 fig, ax = mask_weights_bar(omega, title='DR2 mask weights (sorted)')
 order = np.argsort(omega)
 k = {'ci': 10, 'small': 10, 'full': 10}[BUDGET]
-episodes = {'ci': 1, 'small': 3, 'full': 5}[BUDGET]
-returns = {}
-for name, dims in {'none': [], f'lowest {k}': order[:k], f'highest {k}': order[-k:]}.items():
+episodes = {'ci': 2, 'small': 3, 'full': 5}[BUDGET]
+n_random = {'ci': 1, 'small': 4, 'full': 8}[BUDGET]
+rng = np.random.default_rng(SEED)
+settings = {'none': [], f'lowest {k}': order[:k], f'highest {k}': order[-k:],
+            **{f'random {k} #{i + 1}': rng.choice(len(omega), k, replace=False) for i in range(n_random)}}
+per_episode = {}
+for name, dims in settings.items():
     keep = torch.ones(len(omega)); keep[list(dims)] = 0
     agents['dr2'].test_mask = keep
-    returns[name] = float(evaluate(agents['dr2'], env, episodes, seed=SEED).mean())
+    per_episode[name] = evaluate(agents['dr2'], env, episodes, seed=SEED)
 agents['dr2'].test_mask = None
+returns = {name: float(r.mean()) for name, r in per_episode.items()}
 returns
 
 # %% [markdown]
@@ -99,7 +111,24 @@ print(f"agents trained at budget {trained.budget!r} ({trained.env_steps} env ste
       "per setting")
 print(f"mask weights span [{omega.min():.3f}, {omega.max():.3f}]")
 for name, value in returns.items():
-    print(f'  dims zeroed: {name:<12} return {value:.1f}')
+    print(f'  dims zeroed: {name:<12} return {value:.1f} (episodes {np.round(per_episode[name], 1).tolist()})')
 spread = omega.max() - omega.min()
 if spread < 0.05:
     print('The mask barely moved from 0.5 in this run: it cannot have selected dimensions yet.')
+# The reading: the paired per-episode difference (highest zeroed - lowest zeroed) against its noise band.
+lo, hi = per_episode[f'lowest {k}'], per_episode[f'highest {k}']
+diff = hi - lo
+band = 2 * diff.std(ddof=1) / np.sqrt(len(diff))  # about a 95 % band on the mean paired difference
+random_means = [v for n, v in returns.items() if n.startswith('random')]
+print(f'highest zeroed - lowest zeroed: {diff.mean():+.1f} +- {band:.1f} (2 standard errors, {len(diff)} paired episodes)')
+if diff.mean() < -band:
+    print('Held: zeroing the highest-weighted dimensions hurt more than zeroing the lowest-weighted, beyond the noise.')
+elif diff.mean() > band:
+    print('The opposite held: zeroing the highest-weighted dimensions hurt less, beyond the noise; '
+          'the weights do not rank the dimensions by how much the policy needs them in this run.')
+else:
+    print('Not shown: the difference is inside the noise band, so this run cannot tell the mask\'s ranking '
+          'from no ranking.')
+inside = [n for n in (f'lowest {k}', f'highest {k}') if min(random_means) <= returns[n] <= max(random_means)]
+print(f'random {k}-dim masks: {min(random_means):.1f} to {max(random_means):.1f}; '
+      + (f"{' and '.join(inside)} fall inside that range" if inside else 'both fall outside that range'))

@@ -79,6 +79,19 @@ def test_masked_evaluation_rows_and_restores_the_agent():
     assert list(df["ratio"]) == [0.0, 0.5, 0.5, 0.5] and list(df["dims_zeroed"]) == [0, 25, 25, 25]
     assert agent.test_mask is None
     assert df["episode_return"].nunique() > 1  # different masks, different actions
+    assert list(df["beats_band"]) == list(df["beats_unmasked"])  # one unmasked evaluation: the band is that one
+
+
+def test_masked_evaluation_unmasked_band():
+    agent = tiny_agent()
+    df = analysis.masked_evaluation(agent, _Env(), ratios=(0.0, 0.5), masks_per_ratio=4, episodes=1,
+                                    unmasked_repeats=3)
+    unmasked = df[df["ratio"] == 0]
+    assert list(unmasked["mask"]) == [0, 1, 2] and (unmasked["dims_zeroed"] == 0).all()
+    assert (df["episode_return"] > unmasked["episode_return"].max()).tolist() == df["beats_band"].tolist()
+    assert not (df["beats_band"] & ~df["beats_unmasked"]).any()  # beyond the band is beyond the paired one
+    with pytest.raises(ValueError, match="unmasked_repeats must be >= 1"):
+        analysis.masked_evaluation(agent, _Env(), ratios=(0.0,), unmasked_repeats=0)
 
 
 @pytest.mark.parametrize("training", [True, False])

@@ -25,7 +25,11 @@ def test_analysis_plots_return_figure_and_axes():
     assert len(axes) == 1
     df = pd.DataFrame({"agent": ["x"] * 3, "ratio": [0.0, 0.5, 0.5], "episode_return": [1.0, 2.0, 0.5]})
     fig, ax = plots.masked_evaluation_scatter(df)
-    assert len(ax.collections) == 1 and len(ax.lines) == 1  # the points and the unmasked line
+    assert len(ax.collections) == 1 and len(ax.lines) == 1  # the masked points and the unmasked line
+    assert len(ax.collections[0].get_offsets()) == 2 and not ax.patches  # one unmasked evaluation: no band
+    banded = pd.concat([df, pd.DataFrame({"agent": ["x"], "ratio": [0.0], "episode_return": [1.5]})])
+    fig, ax = plots.masked_evaluation_scatter(banded)
+    assert len(ax.patches) == 1 and ax.patches[0].get_y() == 1.0 and ax.patches[0].get_height() == 0.5
     logs = pd.DataFrame({"env_step": [1, 2], "critic_loss": [1.0, 0.5], "mask_mean": [0.5, 0.4]})
     fig, axes = plots.training_logs(logs, ["critic_loss", "mask_mean", "not_logged"])
     assert len(axes) == 2
