@@ -129,6 +129,8 @@ elif diff.mean() > band:
 else:
     print('Not shown: the difference is inside the noise band, so this run cannot tell the mask\'s ranking '
           'from no ranking.')
+if len(diff) < 5:
+    print(f'({len(diff)} episodes per setting: the band itself is rough; the full budget plays 5.)')
 inside = [n for n in (f'lowest {k}', f'highest {k}') if min(random_means) <= returns[n] <= max(random_means)]
 print(f'random {k}-dim masks: {min(random_means):.1f} to {max(random_means):.1f}; '
       + (f"{' and '.join(inside)} fall inside that range" if inside else 'both fall outside that range'))

@@ -2,7 +2,10 @@
 folders and tabulates, per run, every evaluation's raw score, human-normalised score (Table 1's Human and
 Random), episode length and the greedy policy's most frequent action's share (1.0 = a held action),
 beside the uniform-random policy measured here and Table 1's DrQ at 100k agent steps (four times the
-``small`` budget). Writes ``comparison.csv`` into ``--out`` and prints a reading computed from it.
+``small`` budget). Writes ``comparison.csv`` into ``--out`` and prints a reading computed from it: one
+line per run, then, for every agent whose base and ``+dr2`` runs both finished on a game and seed, DR2's
+difference from its base against two standard errors of the difference of their evaluation means (one
+seed's evaluation noise, not the noise between seeds).
 
     .venv/bin/python scripts/atari_base_choice.py RUN_TREE [RUN_TREE ...] --random data/results/atari_small/random_policy.csv \
         --out data/results/atari_base_choice
@@ -17,7 +20,6 @@ import pandas as pd
 
 from dr2_lite.paper import human_normalized_score, paper_table
 from dr2_lite.results import run_dirs, run_finished
-
 
 
 def recipe(record: dict) -> str:
@@ -43,10 +45,12 @@ def main() -> None:
         game = record["config"]["task"]
         evals = pd.read_csv(d / "eval.csv")
         for _, e in evals.iterrows():
-            rows.append({"recipe": recipe(record), "game": game, "seed": record["config"]["seed"],
+            rows.append({"recipe": recipe(record), "agent": record["config"]["agent"],
+                         "variant": record["config"]["variant"], "game": game, "seed": record["config"]["seed"],
                          "run_dir": str(d), "finished": run_finished(d), "env_step": int(e["env_step"]),
                          "score": float(e["episode_return"]), "score_std": float(e["return_std"]),
                          "hns": float(human_normalized_score(float(e["episode_return"]), game)),
+                         "eval_episodes": int(e["eval_episodes"]),
                          "episode_length": float(e["episode_length"]) if "episode_length" in e else float("nan"),
                          "top_action_share": float(e["top_action_share"]) if "top_action_share" in e else float("nan"),
                          "random_here": float(random.get(game, float("nan"))),
@@ -62,6 +66,27 @@ def main() -> None:
         print(f"{r['game']} {r['recipe']} seed {r['seed']}: {r['score']:.1f} +- {r['score_std']:.1f} at {r['env_step']} "
               f"env steps{'' if r['finished'] else ' (stopped there)'} (HNS {r['hns']:.3f}{share}); {verdict} the random "
               f"policy's {r['random_here']:.1f}; Table 1's DrQ at 100k agent steps: {r['drq_table1_100k_agent_steps']:.1f}")
+    print_dr2_against_base(last)
+
+
+def print_dr2_against_base(last: pd.DataFrame) -> None:
+    """DR2 minus its base at the final evaluation, per agent, game and seed, where both finished."""
+    plain = last[last["recipe"].isin(last["agent"]) | last["recipe"].eq(last["agent"] + "+dr2")]
+    plain = plain[plain["finished"]]
+    for (agent, game, seed), g in plain.groupby(["agent", "game", "seed"]):
+        runs = g.set_index("variant")
+        if not {"base", "dr2"} <= set(runs.index):
+            continue
+        b, d = runs.loc["base"], runs.loc["dr2"]
+        diff = d["score"] - b["score"]
+        se = (b["score_std"] ** 2 / b["eval_episodes"] + d["score_std"] ** 2 / d["eval_episodes"]) ** 0.5
+        if abs(diff) <= 2 * se:
+            verdict = "inside two standard errors: this seed does not tell them apart"
+        else:
+            verdict = f"DR2 {'above' if diff > 0 else 'below'} its base beyond two standard errors of the evaluation"
+        print(f"{game} {agent}: +dr2 {d['score']:.1f} vs base {b['score']:.1f}, difference {diff:+.1f} "
+              f"(2 SE {2 * se:.1f}, seed {seed}, {int(b['eval_episodes'])} and {int(d['eval_episodes'])} games): {verdict}; "
+              "one seed, so a direction at most")
 
 
 if __name__ == "__main__":
