@@ -179,7 +179,9 @@ print('every noise weight ended below every informative weight')
 
 # %% tags=["solution"] jupyter={"source_hidden": true}
 # Solution 1: the correction is first order in the trial step (theta' - theta = -lr * grad), so it grows
-# about linearly with lr while lr is small: at 1e-3 it is about a thousandth of the meta-gradient here.
+# about linearly with lr while lr is small: at 1e-3 it is about a thousandth of the meta-gradient on this
+# linear toy. On the trained agents it is not small at the same lr (data/results/trial_step/ reads
+# 112-156 % of the meta-gradient): a toy's curvature is not an agent's, so measure before you assume.
 torch.manual_seed(SEED)
 tiny = torch.nn.Linear(5, 1)
 x_t, y_t = torch.randn(32, 5), torch.randn(32, 1)

@@ -40,8 +40,26 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # 2. TD target from the target encoder and target critic (the masked target features);
 # 3. **Eq. 4**: the critic/encoder step on `L_TD + beta * L_RR`, with `z^A = projector(encoder(aug1(obs)))`,
 #    `z^B = target_projector(target_encoder(aug2(obs)))`, and the mask frozen;
-# 4. **Eq. 5-6**: the meta step: trial weights from the TD loss, and the mask from the TD loss at them;
+# 4. **Eq. 5-6**: the meta step: trial weights from the TD loss, and the mask from the TD loss at them.
+#    Notebook 04 took $\theta$ to be every weight; here `DR2Config.meta_scope='head'` (the default) puts only
+#    the weights *after* the conv stack (encoder trunk, its LayerNorm, the twin critic) into the trial
+#    step, holding this update's conv features as constants. That keeps the meta step at about 1.4 base
+#    updates instead of 3.2 (`docs/implementation-details.md`, row "theta of the trial step");
+#    `meta_scope='all'` is the whole encoder and critic;
 # 5. actor and temperature every 2 updates on the (detached) masked features; soft target updates.
+#
+# The data flow of one update (`~` marks an augmentation, `'` a target network, `[x]` what is frozen in
+# that step):
+#
+# ```
+#  obs ~aug1~> conv -> trunk -> h --(x omega [frozen])--> critic Q(h~, a) --> L_TD ----------+
+#                               |                          actor pi(h~) (detached h~)         |
+#                               +--> projector --> z^A --+                                    +--> Eq. 4: theta
+#  obs ~aug2~> conv' -> trunk' -> h' --> projector' --> z^B +--> C (Eq. 2) --> beta * L_RR --+
+#
+#  meta step (Eq. 5-6): theta' = theta_head - lr * grad L_TD(theta_head, omega)   [conv features held]
+#                       omega <- omega - mask_lr * d/d omega L_TD(theta'(omega), omega)
+# ```
 #
 # The same code runs from the command line: `python -m dr2_lite train --agent sac --dr2 --task cartpole_swingup`.
 
@@ -65,6 +83,11 @@ logs = load_run(run, 'train')
 evals = load_run(run, 'eval')
 logs[['env_step', 'episode_return', 'critic_loss', 'rr_invariance', 'rr_redundancy', 'rr_mean_abs_offdiag',
       'mask_min', 'mask_mean', 'mask_max', 'mask_below_half_max']].tail()
+
+# %% [markdown]
+# **Predict first:** will the mean |off-diagonal C| fall steadily once updates start, or can it rise again
+# while the critic's loss grows? Will the mask's mean weight stay near its start of 0.5? The summary below
+# reads the whole curves, not only their ends.
 
 # %%
 from dr2_lite.plots import training_logs
@@ -95,6 +118,17 @@ print(f"budget {BUDGET!r} ({source}): {int(last['env_step'])} env steps, {int(ev
 print(f"from the first episode with updates (env step {int(first['env_step'])}) to the last: "
       f"RR invariance {first['rr_invariance']:.2f} -> {last['rr_invariance']:.2f}; "
       f"mean |off-diag C| {first['rr_mean_abs_offdiag']:.3f} -> {last['rr_mean_abs_offdiag']:.3f}")
+for col in ('rr_mean_abs_offdiag', 'critic_loss'):  # the whole curve: where it bottomed out, where it peaked after
+    series = updating.set_index('env_step')[col].dropna()
+    low_step = series.idxmin()
+    after = series.loc[low_step:]
+    high_step = after.idxmax()
+    line = (f"  {col}: min {series.min():.3f} at env step {int(low_step)}, then max {after.max():.3f} at "
+            f"{int(high_step)}, last {series.iloc[-1]:.3f}")
+    if after.max() > 2 * series.min() and col == 'rr_mean_abs_offdiag':
+        line += (f"; it rose again after its minimum (critic loss there "
+                 f"{updating.set_index('env_step')['critic_loss'].get(high_step, float('nan')):.2f})")
+    print(line)
 print(f"mask weights now in [{omega.min():.3f}, {omega.max():.3f}], mean {omega.mean():.3f}")
 print(f"final evaluation return {evals['episode_return'].iloc[-1]:.1f} (random policy: see notebook 00's floor)")
 if BUDGET == 'ci':
