@@ -117,6 +117,8 @@ display(training.to_frame('late training return'), final_mask)
 # ## Summary
 
 # %%
+import pandas as pd
+
 last = evals[evals['env_step'] == evals['env_step'].max()]
 frames = int(last['env_step'].max())
 print(f'budget {BUDGET!r}: {frames} frames = {frames // 4} agent steps per run (Atari-100k is 100k agent steps)')
@@ -124,6 +126,22 @@ for row in last.groupby(['task', 'variant'])[['episode_return', 'hns']].mean().i
     print(f'  {row.Index[0]} der/{row.Index[1]}: raw score {row.episode_return:.1f}, HNS {row.hns:.3f}')
 for game in games:
     print(f"  paper, {game}: PlayVirtual {ref.loc[game, 'PlayVirtual']}, DR2 {ref.loc[game, 'DR2']} at 100k agent steps")
+# Table 1's headline numbers: mean and median HNS over games (here: the games this notebook ran).
+ours = last.groupby(['task', 'variant'])['hns'].mean().unstack('variant')
+paper_hns = pd.DataFrame({m: [dr2.human_normalized_score(ref.loc[g, m], g) for g in ours.index]
+                          for m in ('PlayVirtual', 'DR2')}, index=ours.index)
+everything = pd.Series({m: np.mean([dr2.human_normalized_score(ref.loc[g, m], g) for g in ref.index])
+                        for m in ('PlayVirtual', 'DR2')})
+for name, col in [*((f'der/{v} (ours)', ours[v]) for v in ours.columns),
+                  *((f'{m} (Table 1)', paper_hns[m]) for m in paper_hns.columns)]:
+    print(f'  {name}: mean HNS {col.mean():.3f}, median {col.median():.3f} over {len(col)} game(s)')
+print(f"  Table 1 over all {len(ref.index)} games: mean HNS PlayVirtual {everything['PlayVirtual']:.3f}, "
+      f"DR2 {everything['DR2']:.3f}")
+if {'base', 'dr2'} <= set(ours.columns):
+    for game, row in ours.iterrows():
+        caveat = (f'{len(seeds)} seed: a direction, not evidence' if len(seeds) == 1 else
+                  f'{len(seeds)} seeds: compare with rliable intervals before reading it')
+        print(f'  {game}: DR2 - base {row["dr2"] - row["base"]:+.3f} HNS ({caveat})')
 for (task, variant), r in training.items():
     print(f'  {task} der/{variant}: clipped training reward per life, last 10% of agent steps: {r:.2f}')
 for task, m in final_mask.iterrows():

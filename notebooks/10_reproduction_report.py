@@ -45,8 +45,17 @@ table
 # %%
 from dr2_lite.report import write_report
 
+import re
+
+from IPython.display import Image, Markdown, display
+
 report = write_report(RUNS, f'../runs/report-{BUDGET}', reps={'ci': 200, 'small': 2000, 'full': 2000}[BUDGET])
-print(Path(report).read_text()[:1500])
+text = Path(report).read_text()
+figures = re.findall(r'!\[[^]]*\]\(([^)]+\.png)\)', text)
+display(Markdown(re.sub(r'!\[[^]]*\]\([^)]+\.png\)', '', text)))  # the report's text and tables
+for name in figures:  # and its figures, shown here rather than only saved beside report.md
+    display(Image(filename=str(Path(report).parent / name)))
+print(f'{report}: {len(text.splitlines())} lines, {len(figures)} figure(s)')
 
 # %%
 from dr2_lite.plots import learning_curves
@@ -83,6 +92,18 @@ paper_rows[['Random', 'Human', 'PlayVirtual', 'DR2']]
 
 # %%
 results.format_score_table(atari_ours, value='hns', digits=3)
+
+# %% [markdown]
+# ## Table 3: generalisation (DMC-GB), and why nothing of ours stands beside it yet
+#
+# Table 3 trains SVEA and SVEA + DR2 on clean DMC frames and evaluates them on DMC-GB's `video_easy` and
+# `video_hard` settings, where the background is replaced by natural videos. Those videos are a download
+# this package may not make at run time, and SVEA is not among its agents yet (issue 26 plans a proxy
+# background and the SVEA base). The paper's numbers, for reference:
+
+# %%
+gb = dr2.paper_table('dmcgb')
+gb.pivot_table(index=['setting', 'task'], columns='method', values='mean')
 
 # %% [markdown]
 # ## Summary
