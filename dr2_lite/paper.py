@@ -116,3 +116,24 @@ def hns_aggregates(scores: pd.DataFrame) -> pd.DataFrame:
     stats = pd.DataFrame({"mean_hns": by_method.mean(), "median_hns": by_method.median()})
     long = stats.reset_index().melt(id_vars="method", var_name="statistic", value_name="value")
     return long.reset_index(drop=True)
+
+
+def dr2_gap(tasks, benchmark: str = "dmc100k", base: str = "PlayVirtual") -> pd.DataFrame:
+    """What the paper reports for DR2 against its base on DMC ``tasks`` (Table 2): one row per task it
+    tabulates, ``task, base_mean, base_std, dr2_mean, dr2_std, gap`` (DR2 minus base) and ``within_std``
+    (the gap is no larger than the larger of the two seed stds: the paper shows no gain there). Tasks the
+    table lacks are left out. The context a small-budget DR2-vs-base result should be read in."""
+    dmc = paper_table("dmc")
+    if benchmark not in set(dmc["benchmark"]):
+        raise ValueError(f"unknown benchmark {benchmark!r}; Table 2 has {', '.join(sorted(set(dmc['benchmark'])))}")
+    rows = dmc[(dmc["benchmark"] == benchmark) & dmc["task"].isin(list(tasks))]
+    out = []
+    for task, r in rows.groupby("task"):
+        r = r.set_index("method")
+        if not {base, "DR2"} <= set(r.index):
+            continue
+        gap = float(r.loc["DR2", "mean"] - r.loc[base, "mean"])
+        out.append({"task": task, "base_mean": float(r.loc[base, "mean"]), "base_std": float(r.loc[base, "std"]),
+                    "dr2_mean": float(r.loc["DR2", "mean"]), "dr2_std": float(r.loc["DR2", "std"]), "gap": gap,
+                    "within_std": abs(gap) <= max(float(r.loc[base, "std"]), float(r.loc["DR2", "std"]))})
+    return pd.DataFrame(out, columns=["task", "base_mean", "base_std", "dr2_mean", "dr2_std", "gap", "within_std"])

@@ -49,10 +49,26 @@ evals = run_grid(grid['agents'], variants, grid['tasks'], grid['seeds'], BUDGET,
 table = final_scores(evals)
 table
 
+# %% [markdown]
+# **Predict first:** before reading the table, rank the four variants. Then look at what the paper itself
+# reports on the task(s) this budget runs (next cell): if Table 2 shows no DR2 gain there, which ranking
+# would you expect from two seeds at 40 % of its env steps?
+
 # %%
+from dr2_lite.paper import dr2_gap
+
+for r in dr2_gap(grid['tasks']).itertuples():
+    print(f"Table 2 (DMC-100k, 5 seeds), {r.task}: PlayVirtual {r.base_mean:.0f} ± {r.base_std:.0f}, "
+          f"DR2 {r.dr2_mean:.0f} ± {r.dr2_std:.0f}: " + ('the paper shows no DR2 gain on this task (the gap is '
+          'inside one std)' if r.within_std else f'the paper shows a gap of {r.gap:+.0f}'))
+
+# %%
+from dr2_lite.evaluate import random_policy_returns
 from dr2_lite.plots import learning_curves_by_task
 
-fig, axes = learning_curves_by_task(evals, title=f"ablations, budget {BUDGET}")
+floors = {t: float(random_policy_returns(t, {'ci': 1, 'small': 5, 'full': 10}[BUDGET], seed=SEED).mean())
+          for t in grid['tasks']}  # a uniform random policy's mean return: the floor every curve is read against
+fig, axes = learning_curves_by_task(evals, title=f"ablations, budget {BUDGET}", floors=floors, show_seeds=True)
 
 # %% [markdown]
 # ## What the DR2 terms did to the representation

@@ -73,3 +73,9 @@ for agent, group in table.groupby('agent'):
     print(f"{agent}: base {scores['base']:.1f}, +DR2 {scores['dr2']:.1f} "
           f"(budget {BUDGET!r}, {len(seeds)} seed(s), {int(group['env_step'].max())} env steps)")
 print('A single seed at a small budget shows the plug-in runs on every base; it cannot show an improvement.')
+from dr2_lite.paper import dr2_gap
+
+for r in dr2_gap(['cartpole_swingup']).itertuples():
+    print(f"Context: on {r.task} Table 2 itself reports PlayVirtual {r.base_mean:.0f} ± {r.base_std:.0f} and DR2 "
+          f"{r.dr2_mean:.0f} ± {r.dr2_std:.0f}" + (', no DR2 gain: a +DR2 gap here is not what the paper predicts '
+          'for this task.' if r.within_std else f', a gap of {r.gap:+.0f}.'))

@@ -125,3 +125,15 @@ def test_missing_paper_dir_is_a_clear_error(tmp_path, monkeypatch):
             paper.paper_table("dmc")
     finally:
         paper._read.cache_clear()
+
+
+def test_dr2_gap_reads_table_2():
+    gap = paper.dr2_gap(["cartpole_swingup", "finger_spin", "not_a_task"])
+    dmc = paper.paper_table("dmc").query("benchmark == 'dmc100k' and task == 'cartpole_swingup'").set_index("method")
+    row = gap.set_index("task").loc["cartpole_swingup"]
+    assert list(gap["task"]) == ["cartpole_swingup", "finger_spin"]  # a task Table 2 lacks is left out
+    assert (row["base_mean"], row["dr2_mean"]) == (dmc.loc["PlayVirtual", "mean"], dmc.loc["DR2", "mean"])
+    assert row["gap"] == dmc.loc["DR2", "mean"] - dmc.loc["PlayVirtual", "mean"]
+    assert row["within_std"] == (abs(row["gap"]) <= max(row["base_std"], row["dr2_std"]))
+    with pytest.raises(ValueError, match="unknown benchmark 'dmc1m'"):
+        paper.dr2_gap(["cartpole_swingup"], benchmark="dmc1m")
