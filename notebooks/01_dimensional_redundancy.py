@@ -95,6 +95,42 @@ stats = pd.DataFrame({f'sac/{v}': analysis.redundancy_stats(z) for v, z in embed
 stats
 
 # %% [markdown]
+# ## `h` is not `z`: what DR2's loss decorrelates
+#
+# Everything above reads $h$, the 50-d representation the policy reads. DR2's RR loss (Eq. 1, notebook 03)
+# acts on $z$, the *projector's* output computed from $h$. Decorrelating $z$ decorrelates $h$ only
+# indirectly, through the encoder's gradient, and a projector can absorb most of it.
+#
+# **Predict first:** if DR2's RR loss drives $z$'s mean |off-diagonal correlation| close to 0, how much
+# lower do you expect $h$'s to be than the base agent's?
+#
+# A shipped policy keeps only what acting needs (no projector), so with shipped agents the next cell reads
+# the confounder lab's committed 5-seed measurement instead; with agents trained here it draws the three
+# matrices side by side.
+
+# %%
+from dr2_lite import lab_analysis
+from dr2_lite.augment import center_crop
+
+if agents['dr2'].shipped:
+    lab = pd.read_csv('../data/results/lab_small/correlation.csv')
+    summary_hz = lab[lab['method'].isin(['base', 'dr2'])].groupby(['method', 'of'])['mean_abs_offdiag'].agg(
+        ['mean', 'min', 'max', 'count'])
+    display(summary_hz)
+    hz = {f'{m}: {o}': row['mean'] for (m, o), row in summary_hz.iterrows()}
+    hz_source = 'the confounder lab (data/results/lab_small/correlation.csv, 5 seeds each)'
+else:
+    obs = center_crop(torch.from_numpy(np.ascontiguousarray(frames)), 84).float()
+    mats = {'base: h': lab_analysis.correlations(agents['base'], obs)['h'],
+            **{f'dr2: {k}': c for k, c in lab_analysis.correlations(agents['dr2'], obs).items()}}
+    fig, axes = correlation_heatmaps(mats)
+    hz = {k: lab_analysis.mean_abs_offdiagonal(c) for k, c in mats.items()}
+    hz_source = f'the agents trained here ({n_obs} observations)'
+print(f'mean |off-diagonal correlation| from {hz_source}: ' + ', '.join(f'{k} {v:.3f}' for k, v in hz.items()))
+print(f"DR2's z is {hz['dr2: h'] / hz['dr2: z']:.1f}x less correlated than its h; its h is "
+      f"{hz['dr2: h'] / hz['base: h']:.2f}x the base's h.")
+
+# %% [markdown]
 # ## Summary
 
 # %%
@@ -105,5 +141,59 @@ print(f'{n_obs} observations of cartpole_swingup; agents trained at budget {trai
 for name, row in stats.iterrows():
     print(f"  {name}: mean |off-diagonal corr| {row['mean_abs_offdiag_corr']:.3f}, "
           f"effective rank {row['effective_rank']:.1f} of {int(row['dims'])}, dead dims {int(row['dead_dims'])}")
-lower = stats['mean_abs_offdiag_corr'].idxmin()
-print(f'Lower redundancy here: {lower}. One seed and one task: a description of these two agents, not a general claim.')
+values = stats['mean_abs_offdiag_corr']
+if values.max() - values.min() < 0.1 * values.max():
+    print(f'The two are within 10 % of each other ({values.min():.3f} to {values.max():.3f}): no difference in '
+          'redundancy to read here. One seed and one task.')
+else:
+    print(f'Lower redundancy here: {values.idxmin()}. One seed and one task: a description of these two agents, '
+          'not a general claim.')
+
+# %% [markdown]
+# ## Exercises
+#
+# Try each before opening its solution (the collapsed cell below it; the test suite runs every solution).
+#
+# 1. **Perfect redundancy.** Build a 50-d "representation" whose dimensions are 5 signals each repeated 10
+#    times (plus a little noise). *Predict first:* its effective rank and mean |off-diagonal correlation|.
+#    Check with `analysis.redundancy_stats`.
+# 2. **Scale does not hide redundancy.** Multiply each dimension of the base agent's embeddings by its own
+#    random positive factor. Which of the two statistics changes, and why (look at how each is defined)?
+# 3. **How many observations?** Recompute the base agent's mean |off-diagonal correlation| from the first
+#    50, 100 and all observations. Independent noise dimensions would give about $\sqrt{2/(\pi N)}$ at $N$
+#    samples: how far above that floor is the agent at each size?
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 1: 5 independent signals span 5 directions, so the effective rank is a little above 5 (the 45
+# small noise directions add to the entropy); each dimension has 9 near-copies among its 49 partners, and
+# the 40 others are correlated only by sampling noise, about sqrt(2 / (pi N)) each (exercise 3).
+rng = np.random.default_rng(SEED)
+n_copies = 1000
+copies = np.repeat(rng.normal(size=(n_copies, 5)), 10, axis=1) + 0.01 * rng.normal(size=(n_copies, 50))
+copy_stats = analysis.redundancy_stats(copies)
+expected = (9 + 40 * np.sqrt(2 / (np.pi * n_copies))) / 49
+print(f"effective rank {copy_stats['effective_rank']:.2f}; mean |off-diag corr| {copy_stats['mean_abs_offdiag_corr']:.3f} "
+      f"(expected {expected:.3f})")
+assert 5.0 < copy_stats['effective_rank'] < 7.0
+assert abs(copy_stats['mean_abs_offdiag_corr'] - expected) < 0.01
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 2: the correlation divides each dimension by its own spread, so it does not move; the effective
+# rank uses the singular values of the raw embeddings, so loud dimensions dominate them and it moves.
+z_base = embeddings['base'].astype(np.float64)
+scaled = z_base * np.random.default_rng(SEED).uniform(0.1, 10.0, size=z_base.shape[1])
+before_s, after_s = analysis.redundancy_stats(z_base), analysis.redundancy_stats(scaled)
+print(f"mean |off-diag corr| {before_s['mean_abs_offdiag_corr']:.3f} -> {after_s['mean_abs_offdiag_corr']:.3f}; "
+      f"effective rank {before_s['effective_rank']:.2f} -> {after_s['effective_rank']:.2f}")
+assert abs(before_s['mean_abs_offdiag_corr'] - after_s['mean_abs_offdiag_corr']) < 1e-9
+assert abs(before_s['effective_rank'] - after_s['effective_rank']) > 1e-3
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 3: the noise floor falls as 1 / sqrt(N); an agent's correlations are a property of what it
+# encodes, so they settle near their value as N grows and stay well above the floor.
+for n in (50, 100, len(z_base)):
+    measured = analysis.redundancy_stats(z_base[:n])['mean_abs_offdiag_corr']
+    floor = np.sqrt(2 / (np.pi * n))
+    print(f'N = {n:4d}: mean |off-diag corr| {measured:.3f}, independent-noise floor {floor:.3f}')
+noise_only = analysis.redundancy_stats(np.random.default_rng(SEED).normal(size=(len(z_base), 50)))
+assert abs(noise_only['mean_abs_offdiag_corr'] - np.sqrt(2 / (np.pi * len(z_base)))) < 0.01
