@@ -3,6 +3,7 @@ in-process grids the notebooks run, and the trained agents notebooks 00, 01, 02,
 (shipped in ``data/agents`` at ``small``, trained in-process otherwise)."""
 from __future__ import annotations
 
+import dataclasses
 import shutil
 import sys
 from pathlib import Path
@@ -120,8 +121,18 @@ def use_shipped(budget: str, train: bool = False, task: str = "cartpole_swingup"
     return not missing
 
 
+def run_label(variant: str, dr2_args: dict | None = None, overrides: dict | None = None) -> str:
+    """The folder name of a :func:`trained_agents` run: ``sac-<variant>``, then ``@key=value,...`` for every
+    setting changed from the defaults (DR2's only on the variants that have DR2), so that a changed knob
+    trains into a folder of its own instead of clashing with the default run's recorded config."""
+    changed = {**(overrides or {}), **({} if variant == "base" else (dr2_args or {}))}
+    suffix = ",".join(f"{k}={changed[k]}" for k in sorted(changed))
+    return f"sac-{variant}" + (f"@{suffix}" if suffix else "")
+
+
 def trained_agents(budget: str, task: str = "cartpole_swingup", seed: int = 1, variants=("base", "dr2"),
-                   runs: str | Path = "runs/trained", progress: bool = False, train: bool = False) -> dict:
+                   runs: str | Path = "runs/trained", progress: bool = False, train: bool = False,
+                   dr2_args: dict | None = None, **overrides) -> dict:
     """``{variant: trained sac agent}`` for notebooks that study a trained agent (01, 02, 05, 09).
 
     At ``small``, unless ``train``, these are the shipped agents of ``data/agents`` (loaded in seconds;
@@ -131,8 +142,17 @@ def trained_agents(budget: str, task: str = "cartpole_swingup", seed: int = 1, v
     loaded back. At ``ci`` these agents have seen 2000 env steps: enough to exercise every analysis, not to
     show what a trained agent's representation looks like. Each agent has ``run_dir`` (the folder of its
     ``eval.csv`` and ``train.csv``), ``train_config`` and ``provenance`` (with the command that trained it).
+
+    ``dr2_args`` (DR2Config fields, e.g. ``{"beta_rr": 0.5}``) and ``overrides`` (TrainConfig fields,
+    e.g. ``env_steps=1000``) change the runs: the shipped agents were trained with neither, so these
+    train here, each into its own folder (:func:`run_label`).
     """
-    if use_shipped(budget, train, task, seed, variants):
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    fixed = {"agent", "task", "variant", "seed", "budget", "dr2_args"}  # arguments of their own, or not sac's
+    bad = sorted(k for k in overrides if k in fixed or k not in {f.name for f in dataclasses.fields(TrainConfig)})
+    if bad:
+        raise ValueError(f"not a TrainConfig field trained_agents can change: {', '.join(bad)}")
+    if not (dr2_args or overrides) and use_shipped(budget, train, task, seed, variants):
         agents = {v: shipped_agent(v, task, seed) for v in variants}
         for v, agent in agents.items():
             p, where = agent.provenance, Path(agent.run_dir).relative_to(pretrained.AGENTS_DIR.parent.parent)
@@ -142,8 +162,9 @@ def trained_agents(budget: str, task: str = "cartpole_swingup", seed: int = 1, v
         return agents
     agents = {}
     for variant in variants:
-        run = Path(runs) / budget / f"sac-{variant}" / task / f"seed{seed}"
-        cfg = TrainConfig(agent="sac", task=task, variant=variant, seed=seed, budget=budget)
+        run = Path(runs) / budget / run_label(variant, dr2_args, overrides) / task / f"seed{seed}"
+        cfg = TrainConfig(agent="sac", task=task, variant=variant, seed=seed, budget=budget, **overrides,
+                          dr2_args={} if variant == "base" else dict(dr2_args or {}))
         loop.train(cfg, run, progress=progress)
         agents[variant] = load_policy(export_policy(run, run / "policy.pt", command=train_command(cfg, str(run))))
         agents[variant].run_dir = run

@@ -97,7 +97,7 @@ import pandas as pd
 from dr2_lite.envs import make_env
 from dr2_lite.experiments import trained_agents
 
-agents = trained_agents(BUDGET, runs='../runs/trained', train=TRAIN)  # prints where each agent comes from
+agents = trained_agents(BUDGET, seed=SEED, runs='../runs/trained', train=TRAIN)  # prints where each agent comes from
 settings = {'ci': dict(ratios=(0.0, 0.1, 0.3), masks_per_ratio=3, episodes=1, unmasked_repeats=2),
             'small': dict(ratios=(0.0, 0.1, 0.3, 0.5), masks_per_ratio=3, episodes=2, unmasked_repeats=4),
             'full': dict(ratios=(0.0, 0.1, 0.2, 0.3, 0.4, 0.5), masks_per_ratio=10, episodes=5,

@@ -15,6 +15,8 @@ import dr2_lite as dr2
 SEED = 1
 BUDGET = dr2.budget()  # DR2_BUDGET=ci|small|full; default small
 TRAIN = False  # small: load the agents shipped in data/agents; True: train them here (1-2 h). ci/full always train
+DR2_ARGS = {}  # DR2Config fields to turn, e.g. {'beta_rr': 0.5, 'mask_lr': 3e-3, 'meta_mode': 'first_order'}:
+#   a changed knob trains here (1-2 h at small), into a folder of its own
 torch.manual_seed(SEED)
 np.random.seed(SEED)
 print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
@@ -71,7 +73,8 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # %%
 from dr2_lite.experiments import trained_agents
 
-agent = trained_agents(BUDGET, variants=('dr2',), runs='../runs/trained', train=TRAIN)['dr2']
+agent = trained_agents(BUDGET, seed=SEED, variants=('dr2',), runs='../runs/trained', train=TRAIN,
+                       dr2_args=DR2_ARGS)['dr2']
 run = agent.run_dir
 print(f'run folder: {run}')
 print(agent.train_config)

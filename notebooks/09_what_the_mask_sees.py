@@ -45,7 +45,7 @@ from dr2_lite import analysis
 from dr2_lite.envs import make_env
 from dr2_lite.experiments import trained_agents
 
-agents = trained_agents(BUDGET, runs='../runs/trained', train=TRAIN)  # prints where each agent comes from
+agents = trained_agents(BUDGET, seed=SEED, runs='../runs/trained', train=TRAIN)  # prints where each agent comes from
 env = make_env('cartpole_swingup', seed=SEED)
 frames = analysis.collect_observations(agents['dr2'], env, 60, seed=SEED)[[10, 30, 50]]
 

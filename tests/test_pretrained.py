@@ -240,3 +240,23 @@ def test_notebooks_load_the_shipped_agents_at_small_without_training():
     assert experiments.use_shipped("small")
     agents = experiments.trained_agents("small")
     assert {v: a.run_dir for v, a in agents.items()} == {v: pretrained.shipped_dir(v) for v in ("base", "dr2")}
+
+
+def test_a_changed_knob_trains_into_its_own_folder(tmp_path):
+    """Notebook 05's DR2_ARGS: the default run and a run with another beta_rr live side by side (no
+    RunConflict), the recorded configs say what each used, and a shipped agent is never taken for them."""
+    assert experiments.run_label("dr2") == "sac-dr2"
+    assert experiments.run_label("dr2", {"beta_rr": 0.5}, {"env_steps": 200}) == "sac-dr2@beta_rr=0.5,env_steps=200"
+    assert experiments.run_label("base", {"beta_rr": 0.5}) == "sac-base"  # the base has no DR2 knob
+    tiny = dict(env_steps=80, eval_every=80, eval_episodes=1, init_agent_steps=4, batch_size=4)
+    runs = {}
+    for beta in (None, 0.5):
+        agent = experiments.trained_agents("small", variants=("dr2",), runs=tmp_path, seed=2,
+                                           dr2_args=None if beta is None else {"beta_rr": beta}, **tiny)["dr2"]
+        runs[beta] = agent.run_dir
+        assert agent.train_config.dr2_args == ({} if beta is None else {"beta_rr": 0.5})
+        assert agent.train_config.seed == 2 and not agent.shipped
+    assert runs[None] != runs[0.5] and runs[0.5].parent.parent.name == "sac-dr2@batch_size=4,beta_rr=0.5," \
+        "env_steps=80,eval_episodes=1,eval_every=80,init_agent_steps=4"
+    with pytest.raises(ValueError, match="not a TrainConfig field trained_agents can change: lr, variant"):
+        experiments.trained_agents("ci", runs=tmp_path, lr=1e-3, variant="dr2")
