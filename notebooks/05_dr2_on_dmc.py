@@ -136,3 +136,53 @@ print(f"mask weights now in [{omega.min():.3f}, {omega.max():.3f}], mean {omega.
 print(f"final evaluation return {evals['episode_return'].iloc[-1]:.1f} (random policy: see notebook 00's floor)")
 if BUDGET == 'ci':
     print('ci budget: the numbers only show the logging works.')
+
+# %% [markdown]
+# ## Exercises
+#
+# Try each before opening its solution (the collapsed cell below it; the test suite runs every solution).
+#
+# 1. **Read $\lambda$ off the logs.** `train.csv` logs `rr_loss`, `rr_invariance` and `rr_redundancy` per
+#    episode (means over its updates). Recover the $\lambda$ the agent used from them, and check it against
+#    `agent.dr2.lambda_offdiag`.
+# 2. **Which term dominates?** Plot the redundancy term's share of the RR loss,
+#    $\lambda\,\text{redundancy} / L_{RR}$, over training. *Predict first:* the invariance term starts near
+#    its maximum $D$ when the projector is random; does the redundancy term's share rise as the views come
+#    to agree, or do both terms fall together?
+# 3. **How fast does RR act?** Find the first logged episode at which the mean |off-diagonal C| is below
+#    half its first logged value, and how many updates that took.
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 1: each logged value is a mean over the episode's updates, and L_RR is linear in the two terms,
+# so rr_loss = rr_invariance + lambda * rr_redundancy holds for the means too.
+rr_rows = logs.dropna(subset=['rr_loss', 'rr_invariance', 'rr_redundancy'])
+lam_logged = ((rr_rows['rr_loss'] - rr_rows['rr_invariance']) / rr_rows['rr_redundancy']).median()
+print(f'lambda from the logs {lam_logged:.5f}; agent.dr2.lambda_offdiag {agent.dr2.lambda_offdiag:.5f}')
+assert abs(lam_logged - agent.dr2.lambda_offdiag) < 1e-3 * agent.dr2.lambda_offdiag + 1e-6
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 2: both terms fall; which falls faster is a property of the run, so read it off the curve rather
+# than assume it (the shipped small run's share drifts down, a ci run's up).
+import matplotlib.pyplot as plt
+
+share = agent.dr2.lambda_offdiag * rr_rows['rr_redundancy'] / rr_rows['rr_loss']
+fig, ax = plt.subplots(figsize=(5, 3))
+ax.plot(rr_rows['env_step'], share)
+ax.set(xlabel='env step', ylabel='redundancy share of $L_{RR}$', ylim=(0, 1))
+trend = 'rose' if share.iloc[-1] > share.iloc[0] + 0.05 else 'fell' if share.iloc[-1] < share.iloc[0] - 0.05 else 'stayed'
+print(f'redundancy share: first {share.iloc[0]:.2f}, last {share.iloc[-1]:.2f}: it {trend} '
+      '(by more than 0.05)' if trend != 'stayed' else f'redundancy share: first {share.iloc[0]:.2f}, '
+      f'last {share.iloc[-1]:.2f}: within 0.05, both terms fell together')
+assert ((share >= 0) & (share <= 1)).all()
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 3
+offdiag = rr_rows.set_index('env_step')['rr_mean_abs_offdiag']
+below = offdiag[offdiag < offdiag.iloc[0] / 2]
+if len(below):
+    step = int(below.index[0])
+    updates_then = int(rr_rows.loc[rr_rows['env_step'] <= step, 'updates'].sum())
+    print(f'mean |off-diag C| fell below half its first value ({offdiag.iloc[0]:.3f}) at env step {step}, '
+          f'after {updates_then} updates')
+else:
+    print(f'mean |off-diag C| never fell below half its first value ({offdiag.iloc[0]:.3f}) in this run')
