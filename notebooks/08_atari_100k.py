@@ -152,3 +152,46 @@ for (task, variant), row in policy.groupby(level=['task', 'variant']).tail(1).dr
           f'{row.top_action:.0f} on {row.top_action_share:.0%} of steps ({held}), entropy '
           f'{row.action_entropy:.2f} of {row.uniform_entropy:.2f} nats')
 print('Our runs are far shorter than the paper\'s and use the simpler der base: compare trends, not numbers.')
+
+# %% [markdown]
+# ## Exercises
+#
+# Try each before opening its solution (the collapsed cell below it; the test suite runs every solution).
+#
+# 1. **Table 1's last rows.** Recompute the mean and median HNS of PlayVirtual and DR2 over the 26 games from
+#    the per-game scores (`dr2.paper.hns_aggregates`) and check them against the printed aggregates
+#    (`dr2.paper_table('atari100k_aggregates')`, three decimals).
+# 2. **Why report the median too?** Drop, for each method, the one game with its highest HNS and recompute
+#    both statistics. *Predict first:* which moves more, the mean or the median, and does DR2 still lead?
+# 3. **Whose random?** Table 1's Random row scores 0 HNS by definition. Compute the HNS of the uniform-random
+#    policy measured here under this package's protocol (`data/results/atari_small/random_policy.csv`, 10
+#    games each). Why is it not exactly 0, and what does that mean for reading an HNS near 0?
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 1
+two = table1[table1['method'].isin(['PlayVirtual', 'DR2'])]
+recomputed = dr2.paper.hns_aggregates(two).set_index(['method', 'statistic'])['value']
+printed = dr2.paper_table('atari100k_aggregates').set_index(['method', 'statistic'])['value']
+for key, value in recomputed.items():
+    print(f'{key[0]:>11} {key[1]}: recomputed {value:.4f}, printed {printed[key]:.3f}')
+    assert abs(value - printed[key]) <= 5e-4 + 1e-9
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 2: one very high HNS pulls the mean far more than the median (the median only moves to a
+# neighbouring game); so the mean can be led by one game, and Table 1 prints both.
+per_game = dr2.paper.hns_table(two).pivot(index='game', columns='method', values='hns')
+for method in per_game.columns:
+    col = per_game[method]
+    rest = col.drop(col.idxmax())
+    print(f'{method:>11}: mean {col.mean():.3f} -> {rest.mean():.3f} without {col.idxmax()} (HNS {col.max():.2f}); '
+          f'median {col.median():.3f} -> {rest.median():.3f}')
+    assert abs(col.mean() - rest.mean()) > abs(col.median() - rest.median())
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 3: Table 1's Random comes from other papers' protocol and seeds; ours is 10 games under ours, so
+# it sits a little off 0 either way. An HNS within that distance of 0 is "as good as random", not "learned".
+measured = pd.read_csv('../data/results/atari_small/random_policy.csv')
+for row in measured.itertuples():
+    print(f'{row.task}: our random policy {row.mean_return:.1f} ({row.episodes} games), Table 1 Random '
+          f"{ref.loc[row.task, 'Random']}: HNS {dr2.human_normalized_score(row.mean_return, row.task):+.4f}")
+    assert dr2.human_normalized_score(ref.loc[row.task, 'Random'], row.task) == 0.0

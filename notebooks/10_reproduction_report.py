@@ -127,3 +127,45 @@ for game in games:
     print(f"paper (Table 1, 100k agent steps), {game}: PlayVirtual {paper_rows.loc[game, 'PlayVirtual']}, "
           f"DR2 {paper_rows.loc[game, 'DR2']}, HNS of DR2 {dr2.human_normalized_score(paper_rows.loc[game, 'DR2'], game):.3f}")
 print('Ours is the simpler der base at a quarter of the paper\'s agent steps, one seed: a pipeline and trend check.')
+
+# %% [markdown]
+# ## Exercises
+#
+# Try each before opening its solution (the collapsed cell below it; the test suite runs every solution).
+#
+# 1. **How often does the paper itself show a DR2 gain?** With `dr2.paper.dr2_gap`, count the DMC-100k and
+#    DMC-500k tasks of Table 2 on which DR2's gap over PlayVirtual is larger than one seed std. *Predict
+#    first:* most, half, or few?
+# 2. **Ours against our spread.** In the committed ablation runs (`ablations`), is `dr2` above `base` by more
+#    than the larger of their two seed stds?
+# 3. **What a budget can show.** The committed `small` Atari runs have one seed. Using Table 1's DR2 and
+#    PlayVirtual scores on the same games, compute the paper's HNS gap per game and say why one seed of ours
+#    cannot confirm or refute a gap of that size.
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 1
+tasks = sorted(dmc['task'].unique())
+for bench in ('dmc100k', 'dmc500k'):
+    g = dr2.paper.dr2_gap(tasks, benchmark=bench)
+    print(f'{bench}: DR2 ahead by more than one std on {int((~g.within_std & (g.gap > 0)).sum())} of {len(g)} '
+          f'tasks; inside one std on {int(g.within_std.sum())}')
+    assert len(g) > 0
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 2
+abl = ablations.set_index('variant')
+gap_here = abl.loc['dr2', 'mean'] - abl.loc['base', 'mean']
+spread = max(abl.loc['dr2', 'std'], abl.loc['base', 'std'])
+print(f'ours: dr2 - base = {gap_here:+.1f}, larger seed std {spread:.1f} over {int(abl["seeds"].min())} seeds: '
+      + ('beyond it' if abs(gap_here) > spread else 'inside it: no difference to read')
+      + ('; with fewer than 5 seeds a std is itself a rough number, so this is a hint at most'
+         if abl['seeds'].min() < 5 else ''))
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 3: with one seed we have no between-seed spread at all, so no gap of ours can be set against
+# noise of the kind Table 1 averages over (it reports the mean of many runs per game).
+for game in games:
+    hns_gap = (dr2.human_normalized_score(paper_rows.loc[game, 'DR2'], game)
+               - dr2.human_normalized_score(paper_rows.loc[game, 'PlayVirtual'], game))
+    print(f'{game}: Table 1 HNS gap DR2 - PlayVirtual {hns_gap:+.3f}')
+print(f"our Atari runs: {int(atari_ours['seeds'].max())} seed(s) per (method, game)")
