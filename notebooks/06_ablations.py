@@ -104,3 +104,47 @@ for (agent, variant), runs in at_end.groupby(level=['agent', 'variant']):
         parts.append(f"mask weights in [{runs['mask_min'].min():.2f}, {runs['mask_max'].max():.2f}], "
                      f"mean {runs['mask_mean'].mean():.2f}")
     print(f'  {agent}/{variant} at the end ({len(runs)} run(s)): ' + '; '.join(parts))
+
+# %% [markdown]
+# ## Exercises
+#
+# Try each before opening its solution (the collapsed cell below it; the test suite runs every solution).
+#
+# 1. **Seeds against variants.** For each variant, list its final return per seed. Is the spread between
+#    seeds of one variant larger than the gaps between the variants' means?
+# 2. **What each ablation isolates.** `dr2 - dr2_no_rr` is what the RR loss adds on top of the mask, and
+#    `dr2 - dr2_no_mask` what the mask adds on top of the RR loss. Compute both, with the number of seeds
+#    beside them.
+# 3. **A confound in Fig. 4.** `dr2` and `dr2_no_rr` start with every mask weight at 0.5, so their actor and
+#    critic read half-size features; `base` and `dr2_no_mask` do not. Check this in the first logged
+#    `mask_mean` of each variant, and name the ablation that would remove the confound
+#    (`docs/implementation-details.md`, row "Mask parameterisation").
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 1
+final = evals.sort_values('env_step').groupby(['variant', 'seed'])['episode_return'].last().unstack('seed')
+display(final.round(1))
+within = (final.max(axis=1) - final.min(axis=1)).max()
+between = final.mean(axis=1).max() - final.mean(axis=1).min()
+if final.shape[1] < 2:
+    print('one seed per variant: no spread between seeds to compare with')
+else:
+    print(f'largest spread between seeds of one variant {within:.1f}; largest gap between variant means '
+          f'{between:.1f}: ' + ('the seeds differ more than the variants' if within >= between else
+                                'the variants differ more than the seeds, over only a few seeds'))
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 2
+means = table.groupby('variant')['mean'].mean()
+n_seeds = int(table['seeds'].min())
+for other, what in (('dr2_no_rr', 'the RR loss'), ('dr2_no_mask', 'the mask')):
+    print(f'dr2 - {other} = {means["dr2"] - means[other]:+.1f}: what {what} adds ({n_seeds} seed(s))')
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 3: the variants with a mask log mask_mean from their first update on, at 0.5; the others log
+# none. `--dr2-set mask_scale=2` starts every weight at 1, so a masked agent starts with the base's features.
+first_mask = logs.dropna(subset=['rr_loss', 'mask_mean'], how='all').groupby('variant')['mask_mean'].first()
+print(first_mask.round(3).to_string())
+for v in ('dr2', 'dr2_no_rr'):
+    assert abs(first_mask[v] - 0.5) < 0.05, (v, first_mask[v])
+assert first_mask.reindex(['base', 'dr2_no_mask']).isna().all()

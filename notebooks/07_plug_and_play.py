@@ -79,3 +79,45 @@ for r in dr2_gap(['cartpole_swingup']).itertuples():
     print(f"Context: on {r.task} Table 2 itself reports PlayVirtual {r.base_mean:.0f} ± {r.base_std:.0f} and DR2 "
           f"{r.dr2_mean:.0f} ± {r.dr2_std:.0f}" + (', no DR2 gain: a +DR2 gap here is not what the paper predicts '
           'for this task.' if r.within_std else f', a gap of {r.gap:+.0f}.'))
+
+# %% [markdown]
+# ## Exercises
+#
+# Try each before opening its solution (the collapsed cell below it; the test suite runs every solution).
+#
+# 1. **Same sign?** Compute DR2's final-return difference from its base for each base. *Predict first:* if
+#    DR2 helps "any" base, both differences share a sign; with one seed, what would a shared sign prove?
+# 2. **What the plug-in costs.** From each run folder's logs (`dr2_lite.results.run_wall_time`), compute the
+#    wall time of each `+DR2` run over its base's. Which base pays more for DR2, and why might it (look at
+#    what each base's own auxiliary loss already computes)?
+# 3. **Above the floor, when?** For each run, find the first evaluation whose return is at least twice a
+#    uniform-random policy's mean return on the task.
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 1: a shared sign over two bases and one seed is two coin flips: it proves nothing either way.
+diffs = {agent: g.set_index('variant')['mean'] for agent, g in table.groupby('agent')}
+diffs = {agent: m['dr2'] - m['base'] for agent, m in diffs.items()}
+print(', '.join(f'{a}: DR2 - base {d:+.1f}' for a, d in diffs.items()))
+print('same sign' if len({np.sign(d) for d in diffs.values()}) == 1 else 'opposite signs')
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 2: the ratio is measured in this run folder on this machine; compare ratios, not seconds.
+from dr2_lite.results import run_wall_time
+
+walls = {}
+for (agent, variant), g in evals.groupby(['agent', 'variant']):
+    walls[agent, variant] = np.mean([run_wall_time(d)['total_s'] for d in g['run_dir'].unique()])
+for agent in sorted({a for a, _ in walls}):
+    ratio = walls[agent, 'dr2'] / walls[agent, 'base']
+    print(f'{agent}: +DR2 run took {ratio:.2f}x its base here')
+    assert ratio > 0
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 3
+from dr2_lite.evaluate import random_policy_returns
+
+floor = float(random_policy_returns('cartpole_swingup', {'ci': 1, 'small': 5, 'full': 10}[BUDGET], seed=SEED).mean())
+for method, g in evals.sort_values('env_step').groupby('method'):
+    above = g[g['episode_return'] >= 2 * floor]
+    print(f'{method}: ' + (f"first at least 2x the random floor ({floor:.1f}) at env step {int(above['env_step'].iloc[0])}"
+                           if len(above) else f'never at 2x the random floor ({floor:.1f}) in this run'))

@@ -18,9 +18,7 @@ import pytest
 NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
 NAMES = sorted(p.stem for p in NOTEBOOKS.glob("*.ipynb"))
 #: Notebooks from 01 on that do not yet end with exercises (issue 25); this list only shrinks.
-WITHOUT_EXERCISES = {"02_dimensional_confounders", "04b_confounder_lab",
-                     "06_ablations", "07_plug_and_play",
-                     "09_what_the_mask_sees"}
+WITHOUT_EXERCISES = {"02_dimensional_confounders", "04b_confounder_lab", "09_what_the_mask_sees"}
 
 
 def cells(nb) -> list[tuple[str, str]]:
