@@ -139,3 +139,44 @@ for name, group in masked.groupby('agent'):
     else:
         print(f'    reading: every win clears the noise band; with one agent and {settings["episodes"]} '
               'episode(s) per mask still a hint, not evidence.')
+
+# %% [markdown]
+# ## Exercises
+#
+# Try each before opening its solution (the collapsed cell below it; the test suite runs every solution).
+#
+# 1. **Does more data fix it?** Refit the toy's linear model on 40, 200, 1000 and 10000 training samples
+#    (still with the spurious echo) and compare the test error with and without the confounding dims zeroed.
+#    *Predict first:* does the benefit of zeroing vanish as the training set grows?
+# 2. **Which ratio?** In the toy, draw 30 random masks at each ratio 1/8, 1/4 and 1/2 and count how many beat
+#    the unmasked model. Why does the share fall as the ratio grows?
+# 3. **Wins per ratio.** From the agents' `masked` table, count per agent and ratio the masks that beat the
+#    unmasked return on the same episodes and those that clear the whole noise band.
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 1: the echo is a property of the training distribution, not of its size: every training set
+# carries it, so least squares keeps weight on the noise dims and zeroing them keeps helping. More data
+# cures overfitting, not a confounder.
+gains = {}
+for n in (40, 200, 1000, 10000):
+    xs, ys = make(n, spurious=True)
+    wn, *_ = np.linalg.lstsq(xs, ys, rcond=None)
+    err = lambda keep: float(np.mean((x_test @ (wn * keep) - y_test) ** 2))  # noqa: E731
+    gains[n] = err(np.ones(8)) - err(np.r_[np.ones(4), np.zeros(4)])
+    print(f'n = {n:5d}: weight on the noise dims {np.abs(wn[4:]).mean():.2f}; zeroing them lowers the test MSE by '
+          f'{gains[n]:.3f}')
+assert all(g > 0 for g in gains.values())
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 2: a larger mask is more likely to also zero informative dims, and each informative dim carries
+# a quarter of the signal.
+for ratio in (1 / 8, 1 / 4, 1 / 2):
+    ms = analysis.random_masks(8, ratio, 30, seed=SEED)
+    wins = int(sum(test_error(m) < full for m in ms))
+    print(f'ratio {ratio:.3f}: {wins} of 30 random masks beat the unmasked model')
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 3
+per_ratio = masked[masked['ratio'] > 0].groupby(['agent', 'ratio'])[['beats_unmasked', 'beats_band']].sum()
+display(per_ratio.astype(int))
+assert (per_ratio['beats_band'] <= per_ratio['beats_unmasked']).all()

@@ -182,3 +182,48 @@ if BUDGET == 'ci':
     print('At ci the agents have seen 2000 env steps: this checks the pipeline, not what DR2 does.')
 print('Committed 5-seed comparison (small budget):')
 print(lab_analysis.reading({'iqm': iqm, 'final': pd.read_csv(COMMITTED / 'final_returns.csv')}))
+
+# %% [markdown]
+# ## Exercises
+#
+# Try each before opening its solution (the collapsed cell below it; the test suite runs every solution).
+# They read the committed 5-seed comparison (`data/results/lab_small/`), so they answer the same at every
+# budget.
+#
+# 1. **Overlap.** On the shifted distribution, do DR2's and the base's 95 % IQM intervals overlap? What would
+#    you need before calling one better?
+# 2. **How much is there to win?** The oracle sees no confounders. What share of the oracle's advantage over
+#    the base on the shifted distribution does each DR2 variant recover,
+#    $(\mathrm{IQM}_v - \mathrm{IQM}_{base}) / (\mathrm{IQM}_{oracle} - \mathrm{IQM}_{base})$?
+# 3. **Did the mask tell the kinds apart?** From `input_gain.csv`, average DR2's effective weight per kind of
+#    observation dimension over the 5 seeds. *Predict first:* if the mask had found the confounders, how
+#    would the spurious and noise weights compare with the state's?
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 1: overlapping intervals do not say the two are equal, only that 5 seeds cannot order them;
+# more seeds (narrower intervals) or a paired test would be needed.
+shifted = iqm[iqm['distribution'] == 'shifted evaluation'].set_index('method')
+b, d = shifted.loc['base'], shifted.loc['dr2']
+overlap = d['low'] <= b['high'] and b['low'] <= d['high']
+print(f"shifted IQM: base {b['iqm']:.1f} [{b['low']:.1f}, {b['high']:.1f}], DR2 {d['iqm']:.1f} "
+      f"[{d['low']:.1f}, {d['high']:.1f}]: " + ('the intervals overlap' if overlap else 'the intervals do not overlap'))
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 2
+room = shifted.loc['oracle', 'iqm'] - shifted.loc['base', 'iqm']
+print(f"oracle - base on the shifted distribution: {room:.1f}")
+for v in ('dr2', 'dr2_no_rr', 'dr2_no_mask'):
+    share_won = (shifted.loc[v, 'iqm'] - shifted.loc['base', 'iqm']) / room
+    print(f'  {v}: recovers {share_won:+.0%} of it')
+assert room != 0
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 3: a mask that found the confounders would give the spurious (and noise) dims a clearly lower
+# effective weight than the state dims; ratios near 1 mean it weighs every kind about alike.
+committed_gain = pd.read_csv(COMMITTED / 'input_gain.csv')
+per_kind = committed_gain[committed_gain['method'] == 'dr2'].groupby('kind')['effective_weight'].mean()
+print(per_kind.round(3).to_string())
+for kind in ('noise', 'spurious'):
+    ratio = per_kind[kind] / per_kind['state']
+    print(f'{kind}/state effective weight {ratio:.3f}: ' + ('lower' if ratio < 0.95 else 'about the same' if ratio < 1.05
+                                                            else 'higher'))

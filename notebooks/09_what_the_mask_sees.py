@@ -134,3 +134,68 @@ if len(diff) < 5:
 inside = [n for n in (f'lowest {k}', f'highest {k}') if min(random_means) <= returns[n] <= max(random_means)]
 print(f'random {k}-dim masks: {min(random_means):.1f} to {max(random_means):.1f}; '
       + (f"{' and '.join(inside)} fall inside that range" if inside else 'both fall outside that range'))
+
+# %% [markdown]
+# ## Exercises
+#
+# Try each before opening its solution (the collapsed cell below it; the test suite runs every solution).
+#
+# 1. **Do the two agents look at the same place?** For each of the three frames, compute the correlation
+#    between the base agent's and DR2's Grad-CAM maps. *Predict first:* near 1, near 0, or in between?
+# 2. **What does the mask weigh?** Over 60 observations, compute each dimension's standard deviation in the
+#    *unmasked* representation, and its Spearman rank correlation with DR2's mask weights. Does the mask
+#    turn down the dimensions that vary least?
+# 3. **Is Grad-CAM telling the truth?** A deletion test: set to 0 the 10 % of pixels that DR2's map marks
+#    hottest in one frame, and measure how far the greedy action moves; compare with zeroing 10 % of the
+#    pixels at random (5 draws). A faithful map moves the action more.
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 1
+for i, (m_base, m_dr2) in enumerate(zip(maps['sac/base'], maps['sac/dr2'])):
+    if m_base.std() == 0 or m_dr2.std() == 0:
+        print(f'frame {i}: one map is all zero (no positive evidence for the action): no correlation')
+        continue
+    print(f'frame {i}: correlation of the two maps {np.corrcoef(m_base.ravel(), m_dr2.ravel())[0, 1]:+.2f}')
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 2: encode() returns the masked representation h * omega, so dividing by omega gives h back.
+import pandas as pd
+
+obs60 = analysis.collect_observations(agents['dr2'], env, 60, seed=SEED)
+unmasked = analysis.encode(agents['dr2'], obs60) / omega
+spread = pd.Series(unmasked.std(axis=0))
+rho = spread.corr(pd.Series(omega), method='spearman')
+print(f'Spearman correlation of the mask weights with the dimensions\' std: {rho:+.2f} over {len(omega)} dims'
+      + ('' if abs(rho) > 0.3 else ' (weak: the mask is not simply a variance filter here)'))
+assert -1.0 <= rho <= 1.0
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 3
+from dr2_lite.augment import center_crop
+
+x0 = center_crop(torch.from_numpy(np.ascontiguousarray(frames[:1])), 84)
+
+
+def greedy(agent, x):
+    with torch.no_grad():
+        return agent.actor(agent.policy_features(x), deterministic=True)[0][0]
+
+
+def zero_pixels(x, flat_idx):
+    y = x.clone().reshape(1, x.shape[1], -1)
+    y[..., flat_idx] = 0
+    return y.reshape(x.shape)
+
+
+cam0 = maps['sac/dr2'][0]
+n_zero = int(0.1 * cam0.size)
+hot = np.argsort(cam0.ravel())[-n_zero:]
+a0 = greedy(agents['dr2'], x0)
+moved_hot = float((greedy(agents['dr2'], zero_pixels(x0, hot)) - a0).norm())
+draws = np.random.default_rng(SEED)
+moved_random = [float((greedy(agents['dr2'], zero_pixels(x0, draws.choice(cam0.size, n_zero, replace=False))) - a0).norm())
+                for _ in range(5)]
+print(f'action moved {moved_hot:.3f} with the hottest 10 % zeroed, {np.mean(moved_random):.3f} '
+      f'(range {min(moved_random):.3f}-{max(moved_random):.3f}) with random 10 %: '
+      + ('the map passes the deletion test on this frame' if moved_hot > max(moved_random) else
+         'the map does not beat random pixels on this frame'))

@@ -17,8 +17,6 @@ import pytest
 
 NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
 NAMES = sorted(p.stem for p in NOTEBOOKS.glob("*.ipynb"))
-#: Notebooks from 01 on that do not yet end with exercises (issue 25); this list only shrinks.
-WITHOUT_EXERCISES = {"02_dimensional_confounders", "04b_confounder_lab", "09_what_the_mask_sees"}
 
 
 def cells(nb) -> list[tuple[str, str]]:
@@ -69,8 +67,7 @@ def test_exercises_end_the_notebook_with_a_hidden_solution_each(name):
     nbval runs the solutions with the rest, so a solution that stops working fails the suite."""
     nb = nbformat.read(NOTEBOOKS / f"{name}.ipynb", as_version=4)
     listed, solutions = exercises(nb)
-    if name.startswith("00") or name in WITHOUT_EXERCISES:
-        assert listed == 0, f"{name} has exercises now: take it off WITHOUT_EXERCISES"
+    if name.startswith("00"):  # the quickstart is a tour, not a lesson
         return
     assert 3 <= listed <= 5, f"{name}: {listed} exercises"
     assert len(solutions) == listed, f"{name}: {listed} exercises, {len(solutions)} solution cells"
