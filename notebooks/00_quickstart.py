@@ -68,14 +68,14 @@ assert dr2.rr_loss(decorrelated, decorrelated, lambda_offdiag=1.0).item() < 1e-6
 # with DR2, on `cartpole_swingup`. Step counts are **environment steps** (agent steps × action repeat 8).
 # At `small` this cell reads the shipped runs (`data/agents/sac-{base,dr2}/cartpole_swingup/seed1/`: each
 # run's `eval.csv` and the provenance of its policy); with `TRAIN = True`, or at `ci`/`full`,
-# `dr2.experiments.demo` trains both here (resumable: rerunning this cell skips finished runs).
+# `run_grid` trains both here at seed `SEED` (resumable: rerunning this cell skips finished runs).
 
 # %%
 from dr2_lite import pretrained
-from dr2_lite.experiments import demo, final_scores, use_shipped
+from dr2_lite.experiments import final_scores, run_grid, use_shipped
 from dr2_lite.results import load_results
 
-shipped = use_shipped(BUDGET, TRAIN)
+shipped = use_shipped(BUDGET, TRAIN, seed=SEED)
 if shipped:  # the committed runs: nothing is trained
     for run in pretrained.shipped_table().itertuples():
         print(f'{run.agent}/{run.variant} ({run.task}, seed {run.seed}): {run.env_steps} env steps at budget '
@@ -83,9 +83,11 @@ if shipped:  # the committed runs: nothing is trained
     evals = load_results(pretrained.AGENTS_DIR)
     evals = evals[(evals['task'] == 'cartpole_swingup') & (evals['seed'] == SEED)]
     table = final_scores(evals)
-else:  # trained here, into the folder notebooks 01, 02, 05 and 09 read when they train
-    table = demo(budget=BUDGET, seeds=1, out=f'../runs/trained/{BUDGET}', task='cartpole_swingup', progress=False)
-    evals = load_results(f'../runs/trained/{BUDGET}')
+else:  # trained here, into the folders notebooks 01, 02, 05 and 09 read when they train
+    out = f'../runs/trained/{BUDGET}'
+    run_grid(['sac'], ['base', 'dr2'], ['cartpole_swingup'], [SEED], BUDGET, out)
+    evals = load_results([f'{out}/sac-{v}/cartpole_swingup/seed{SEED}' for v in ('base', 'dr2')])  # these two only
+    table = final_scores(evals)
 
 # %%
 from dr2_lite.plots import learning_curves

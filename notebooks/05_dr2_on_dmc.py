@@ -99,6 +99,11 @@ fig, axes = training_logs(logs, ['episode_return', 'critic_loss', 'rr_invariance
                                  'mask_mean', 'meta_grad_norm'])
 
 # %% [markdown]
+# Note what the logged C is about: the projector's output $z$, not the representation $h$ the critic, the
+# actor and the mask read. A falling mean |off-diagonal C| says the *projector's* dimensions decorrelate;
+# notebook 01 (section "`h` is not `z`") and notebook 04b set $h$'s and $z$'s correlations side by side,
+# and in the confounder lab DR2's $h$ stays about as correlated as the base's.
+#
 # The mask itself after training: one weight per representation dimension, read from the exported policy
 # (its logits are stored in fp16, about 3 significant digits). `mask_below_half_max` counts dimensions the
 # mask has pushed below half of its largest weight.
