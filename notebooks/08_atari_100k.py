@@ -130,8 +130,8 @@ for game in games:
 ours = last.groupby(['task', 'variant'])['hns'].mean().unstack('variant')
 paper_hns = pd.DataFrame({m: [dr2.human_normalized_score(ref.loc[g, m], g) for g in ours.index]
                           for m in ('PlayVirtual', 'DR2')}, index=ours.index)
-everything = pd.Series({m: np.mean([dr2.human_normalized_score(ref.loc[g, m], g) for g in ref.index])
-                        for m in ('PlayVirtual', 'DR2')})
+everything = dr2.paper.hns_aggregates(table1[table1['method'].isin(['PlayVirtual', 'DR2'])]).query(
+    "statistic == 'mean_hns'").set_index('method')['value']  # the library's Table 1 aggregate, all games
 for name, col in [*((f'der/{v} (ours)', ours[v]) for v in ours.columns),
                   *((f'{m} (Table 1)', paper_hns[m]) for m in paper_hns.columns)]:
     print(f'  {name}: mean HNS {col.mean():.3f}, median {col.median():.3f} over {len(col)} game(s)')
