@@ -34,18 +34,17 @@ def compare_rendering(task: str, shadow_size: int, steps: int, seed: int = 0) ->
     rng = np.random.default_rng(seed)
     diffs = []
     try:
-        frames = {name: env.reset() for name, env in envs.items()}
+        frames = {name: env.reset()[0] for name, env in envs.items()}
         for i in range(steps):
             diffs.append(np.abs(frames["default"].astype(np.int16) - frames["small"]))
             action = envs["default"].random_action(rng)
             order = ("default", "small") if i % 2 == 0 else ("small", "default")  # alternate: drift cancels
             for name in order:
                 start = time.perf_counter()
-                step = envs[name].step(action)
+                frames[name], _, terminated, truncated, _ = envs[name].step(action)
                 seconds[name] += time.perf_counter() - start
-                frames[name] = step.frame
-            if step.last:
-                frames = {name: env.reset() for name, env in envs.items()}
+            if terminated or truncated:
+                frames = {name: env.reset()[0] for name, env in envs.items()}
     finally:
         for env in envs.values():
             env.close()

@@ -103,15 +103,14 @@ def collect_observations(agent, env, n: int, seed: int = 0) -> np.ndarray:
     """``n`` stacked observations ``(n, k*C, H, W)`` uint8 visited by ``agent`` (deterministic) in ``env``."""
     from .envs import FrameStack
 
-    env.seed(seed)
     stack = FrameStack(env.frame_stack)
-    obs, frames = stack.reset(env.reset()), []
+    obs, frames = stack.reset(env.reset(seed=seed)[0]), []
     with _keeping_mode(agent):
         agent.eval()
         while len(frames) < n:
             frames.append(obs)
-            step = env.step(agent.act(obs, deterministic=True))
-            obs = stack.reset(env.reset()) if step.last else stack.push(step.frame)
+            frame, _, terminated, truncated, _ = env.step(agent.act(obs, deterministic=True))
+            obs = stack.reset(env.reset()[0]) if terminated or truncated else stack.push(frame)
     return np.stack(frames)
 
 

@@ -15,7 +15,10 @@ The protocol, each part with its source (``spr:`` is mila-iqia/spr:src/rlpyt_ata
 - ``mode="train"``: a lost life ends the *episode* (``terminal`` and ``last``) but not the game: the
   next :meth:`AtariEnv.reset` continues from there (rlpyt's ``episodic_lives``); rewards are
   ``sign(r)`` (spr: 72, 150-156). ``mode="eval"``: full games, raw game score.
-  Every :class:`AtariStep` also carries ``raw_reward`` (the game score) and ``life_lost``.
+  Every step's ``info`` carries ``raw_reward`` (the game score) and ``life_lost``.
+
+:class:`AtariEnv` is a ``gymnasium.Env`` (``gymnasium.make("dr2_lite/RoadRunner-v0")``, see ``envs.py``):
+``terminated`` is the no-bootstrap end (game over; a lost life in train mode), ``truncated`` the length cap.
 
 gymnasium's ``AtariPreprocessing`` is not used: it resizes with INTER_AREA (SPR: INTER_LINEAR) and its
 ``terminal_on_life_loss`` resets the whole game on the next ``reset()``, which is not the protocol.
@@ -26,9 +29,10 @@ Ground floor: imports nothing of ours (``envs.make_env`` dispatches here).
 from __future__ import annotations
 
 import base64
-from dataclasses import dataclass
 
+import gymnasium as gym
 import numpy as np
+from gymnasium import spaces
 
 #: The 26 games of the paper's Table 1, in its order, spelled as ALE's ``ALE/<Game>-v5`` ids
 #: (``tests/test_atari.py`` checks this tuple against ``data/paper/atari100k.csv``).
@@ -53,21 +57,7 @@ def check_game(name: str) -> str:
     return name
 
 
-@dataclass
-class AtariStep:
-    """One agent step. ``reward`` is what the agent learns from (clipped in train mode), ``raw_reward``
-    the game score; ``terminal``: no bootstrap (game over, or a lost life in train mode); ``last``:
-    the episode is over (also at the length cap, which is not terminal)."""
-
-    frame: np.ndarray
-    reward: float
-    terminal: bool
-    last: bool
-    raw_reward: float = 0.0
-    life_lost: bool = False
-
-
-class AtariEnv:
+class AtariEnv(gym.Env):
     """One Atari game as ``(1, 84, 84)`` uint8 grayscale frames, 4 frames per agent step.
 
     Args:
@@ -78,16 +68,20 @@ class AtariEnv:
             and in the ``ci`` budget's evaluation.
         noop_max: at most this many NOOP frames after a reset (at least 1; protocol 30; 0 turns them off).
         image_size: output size (84, as SPR).
+        render_mode: ``"rgb_array"`` or None; :meth:`render` gives the ALE's RGB screen either way.
     """
 
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 15}
     kind = "discrete"
     action_repeat = FRAME_SKIP
     frame_stack = 4
     action_shape = ()
 
     def __init__(self, game: str, seed: int = 0, mode: str = "train", max_agent_steps: int = EPISODE_AGENT_STEPS,
-                 noop_max: int = NOOP_MAX, image_size: int = 84):
+                 noop_max: int = NOOP_MAX, image_size: int = 84, render_mode: str | None = None):
         check_game(game)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         if mode not in MODES:
             raise ValueError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
         if max_agent_steps < 1:
@@ -108,6 +102,9 @@ class AtariEnv:
         self._actions = list(self._env.unwrapped._action_set)
         self.num_actions = len(self._actions)
         self.frame_shape = (1, image_size, image_size)
+        self.render_mode = render_mode
+        self.observation_space = spaces.Box(0, 255, self.frame_shape, np.uint8)
+        self.action_space = spaces.Discrete(self.num_actions)
         h, w = self._ale.getScreenDims()
         self._screens = np.zeros((2, h, w), np.uint8)
         self._rng = np.random.default_rng(seed)
@@ -130,13 +127,19 @@ class AtariEnv:
         return self._frame(np.maximum(self._screens[0], self._screens[1])), reward
 
     # ---------------------------------------------------------------- episodes
-    def reset(self) -> np.ndarray:
-        """Start an episode; returns its first frame.
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
+        """Start an episode: ``(first frame, {"lives": ...})``.
 
         After a lost life (train mode) the game goes on: one NOOP agent step moves past the life-loss
         screen (as gym's ``EpisodicLifeEnv``; rlpyt takes one NOOP frame). Otherwise the game restarts
-        with 1 to ``noop_max`` NOOP frames.
+        with 1 to ``noop_max`` NOOP frames. ``seed`` re-seeds the no-op starts and starts a new game.
         """
+        super().reset(seed=seed)
+        if seed is not None:
+            self._reseed(seed)
+        return self._start(), {"lives": int(self._ale.lives())}
+
+    def _start(self) -> np.ndarray:
         if self._continue:
             self._continue = False
             frame, _ = self._repeat(self._actions[0])
@@ -154,8 +157,10 @@ class AtariEnv:
         self._ale.getScreenGrayscale(self._screens[0])
         return self._frame(self._screens[0])
 
-    def step(self, action) -> AtariStep:
-        """Apply discrete ``action`` in ``[0, num_actions)`` for 4 frames."""
+    def step(self, action) -> tuple[np.ndarray, float, bool, bool, dict]:
+        """Apply discrete ``action`` in ``[0, num_actions)`` for 4 frames: ``(frame, reward, terminated,
+        truncated, {"raw_reward", "life_lost"})``; ``reward`` is what the agent learns from (clipped in
+        train mode), ``raw_reward`` the game score; truncated: the length cap, when not terminated."""
         a = int(action)
         if a != action or not 0 <= a < self.num_actions:
             raise ValueError(f"{self.name} expects an integer action in [0, {self.num_actions}), got {action!r}")
@@ -172,12 +177,18 @@ class AtariEnv:
             reward = float(np.sign(raw))
         else:
             terminal, reward = game_over, raw
-        return AtariStep(frame, reward, terminal, terminal or capped, raw, life_lost)
+        return frame, reward, bool(terminal), bool(capped and not terminal), \
+            {"raw_reward": float(raw), "life_lost": bool(life_lost)}
+
+    def render(self) -> np.ndarray:
+        """The ALE's current ``(210, 160, 3)`` RGB screen."""
+        return self._ale.getScreenRGB()
 
     def random_action(self, rng: np.random.Generator) -> int:
+        """A uniform action drawn from ``rng`` (the loop's own stream, saved in its checkpoints)."""
         return int(rng.integers(self.num_actions))
 
-    def seed(self, seed: int) -> None:
+    def _reseed(self, seed: int) -> None:
         """Re-seed the no-op starts; the next :meth:`reset` starts a new game."""
         self._rng = np.random.default_rng(seed)
         self._continue = False

@@ -180,7 +180,8 @@ def agent_steps_per_s(env, agent_steps: int) -> float:
     rng = np.random.default_rng(0)
     start = time.perf_counter()
     for _ in range(agent_steps):
-        if env.step(env.random_action(rng)).last:
+        _, _, terminated, truncated, _ = env.step(env.random_action(rng))
+        if terminated or truncated:
             env.reset()
     return agent_steps / (time.perf_counter() - start)
 

@@ -3,15 +3,24 @@
 Budgets in this package are counted in **environment steps** (simulator steps): one agent step
 (one policy decision) is ``action_repeat`` env steps. An episode is 1000 env steps, so
 ``1000 / action_repeat`` agent steps. Time-limit ends are not terminal (no MDP terminal exists in
-these tasks), so the agent bootstraps through them (CURL ``train.py``; DrQ ``train.py``).
+these tasks), so the agent bootstraps through them (CURL ``train.py``; DrQ ``train.py``): ``step``
+returns ``truncated=True`` there, never ``terminated``.
 Atari games live in ``atari.py``; :func:`make_env` builds either from a name.
+
+Every environment here is a ``gymnasium.Env`` (``reset(seed=, options=)`` -> ``(frame, info)``, the
+5-tuple ``step``, ``render``), and the training loop uses these same classes. Each is registered with
+Gymnasium under our namespace (:func:`register_envs`, run on import): ``gymnasium.make("dr2_lite/cartpole_swingup-v0")``,
+``"dr2_lite/RoadRunner-v0"``, ``"dr2_lite/cartpole_swingup-states-v0"`` (``noise=8, spurious=5`` as keyword
+arguments give a confounder-lab task). An observation is one frame; stacking is the caller's
+(the loop's :class:`FrameStack`, or Gymnasium's ``FrameStackObservation``).
 """
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
 
+import gymnasium as gym
 import numpy as np
+from gymnasium import spaces
 
 from . import gl
 from .atari import ATARI_GAMES, FRAME_SKIP, AtariEnv
@@ -30,6 +39,9 @@ TASKS = {
     "walker_stand": ("walker", "stand", 2),
 }
 EPISODE_ENV_STEPS = 1000
+NAMESPACE = "dr2_lite"
+RENDER_SIZE = 256
+"""Side of the RGB image ``render()`` returns for a DMC task (the observation stays ``image_size``)."""
 
 
 class UnknownTaskError(ValueError):
@@ -46,17 +58,7 @@ def check_task(name: str) -> tuple[str, str, int]:
     return TASKS[name]
 
 
-@dataclass
-class Step:
-    """What one agent step returns. ``terminal``: MDP end (no bootstrap); ``last``: episode over."""
-
-    frame: np.ndarray
-    reward: float
-    terminal: bool
-    last: bool
-
-
-class DMCEnv:
+class DMCEnv(gym.Env):
     """A dm_control task rendered to ``(3, size, size)`` uint8 frames from camera 0, with action repeat.
 
     Args:
@@ -67,13 +69,18 @@ class DMCEnv:
         shadow_size: MuJoCo's shadow-map size for rendering; None keeps dm_control's 2048 (the paper's
             pixels). 256 makes an agent step 1.6-2x faster; frames differ by under 0.1 intensity levels on
             average, more at shadow edges (``benchmarks/render_quality.py``, docs/implementation-details.md).
+        render_mode: ``"rgb_array"`` or None (Gymnasium's convention; :meth:`render` works either way).
+
+    Actions are in ``[-1, 1]^A`` (rescaled to the task's bounds); ``step`` sums the reward over the repeat.
     """
 
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
     kind = "continuous"
 
     def __init__(self, task: str, seed: int = 0, image_size: int = 84, action_repeat: int | None = None,
-                 camera_id: int = 0, shadow_size: int | None = None):
+                 camera_id: int = 0, shadow_size: int | None = None, render_mode: str | None = None):
         domain, task_name, default_repeat = check_task(task)
+        check_render_mode(render_mode, self.metadata)
         if shadow_size is not None and shadow_size <= 0:
             raise ValueError(f"shadow_size must be a positive number of texels, got {shadow_size}")
         gl.ensure_backend()
@@ -91,25 +98,38 @@ class DMCEnv:
         self.frame_shape = (3, image_size, image_size)
         self.frame_stack = 3
         self.num_actions = None
+        self.render_mode = render_mode
+        self.observation_space = spaces.Box(0, 255, self.frame_shape, np.uint8)
+        self.action_space = spaces.Box(-1.0, 1.0, self.action_shape, np.float32)
 
     def _render(self) -> np.ndarray:
         pixels = self._env.physics.render(self.image_size, self.image_size, camera_id=self.camera_id)
         return np.ascontiguousarray(pixels.transpose(2, 0, 1))
 
-    def reset(self) -> np.ndarray:
-        """Start an episode; returns its first frame."""
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
+        """Start an episode: ``(first frame, {})``. ``seed`` re-seeds the initial states of this and the
+        following episodes (without one they go on from the constructor's seed)."""
+        super().reset(seed=seed)
+        if seed is not None:
+            self._reseed(seed)
         self._env.reset()
-        return self._render()
+        return self._render(), {}
 
-    def step(self, action: np.ndarray) -> Step:
-        """Apply ``action`` in ``[-1, 1]^A`` for ``action_repeat`` env steps; rewards are summed."""
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        """Apply ``action`` in ``[-1, 1]^A`` for ``action_repeat`` env steps, rewards summed:
+        ``(frame, reward, terminated=False, truncated, {})``, truncated at the 1000-env-step time limit."""
         _, reward, last = repeat_action(self, action)
-        return Step(self._render(), reward, False, last)
+        return self._render(), reward, False, last, {}
+
+    def render(self) -> np.ndarray:
+        """The scene as an ``(RENDER_SIZE, RENDER_SIZE, 3)`` uint8 RGB image, from the observation's camera."""
+        return self._env.physics.render(RENDER_SIZE, RENDER_SIZE, camera_id=self.camera_id)
 
     def random_action(self, rng: np.random.Generator) -> np.ndarray:
+        """A uniform action drawn from ``rng`` (the loop's own stream, saved in its checkpoints)."""
         return rng.uniform(-1.0, 1.0, self.action_shape).astype(np.float32)
 
-    def seed(self, seed: int) -> None:
+    def _reseed(self, seed: int) -> None:
         """Re-seed the random initial states of the following episodes."""
         self._env.task.random.seed(seed)
 
@@ -123,7 +143,15 @@ class DMCEnv:
         self._env.task.random.set_state((name, np.array(keys, np.uint32), pos, has_gauss, cached))
 
     def close(self) -> None:
-        self._env.physics.free()
+        if self._env is not None:
+            self._env.physics.free()
+            self._env = None
+
+
+def check_render_mode(render_mode: str | None, metadata: dict) -> None:
+    """A clear error for a render mode the env does not offer."""
+    if render_mode is not None and render_mode not in metadata["render_modes"]:
+        raise ValueError(f"render_mode must be one of {metadata['render_modes']} or None, got {render_mode!r}")
 
 
 def repeat_action(env, action: np.ndarray):
@@ -192,3 +220,34 @@ class FrameStack:
 
     def observation(self) -> np.ndarray:
         return np.concatenate(list(self._frames), axis=0)
+
+
+def env_id(task: str) -> str:
+    """The Gymnasium id of a task name: ``dr2_lite/<task>-v0`` (a DMC task, an Atari game, or
+    ``<dmc task>-states`` for the proprioceptive tasks, whose confounders are keyword arguments)."""
+    if is_lab_task(task):
+        lab = parse_lab_task(task)
+        return f"{NAMESPACE}/{lab.oracle}-v0"
+    if task not in TASKS and task not in ATARI_GAMES:
+        raise UnknownTaskError(f"unknown DMC task or Atari game {task!r}; valid DMC tasks: {', '.join(TASKS)}; "
+                               f"valid Atari games: {', '.join(ATARI_GAMES)}; confounder-lab tasks: {FORMS}")
+    return f"{NAMESPACE}/{task}-v0"
+
+
+def register_envs() -> list[str]:
+    """Register every task with Gymnasium (idempotent; ``import dr2_lite`` runs it); returns the ids.
+
+    ``gymnasium.make(id, seed=, mode=, ...)`` passes its keyword arguments to the class: :class:`DMCEnv`,
+    :class:`dr2_lite.atari.AtariEnv` (``mode="train"`` is the training protocol, ``"eval"`` full games) or
+    :func:`dr2_lite.lab.state_env` (``noise=``, ``spurious=``, ``mode=``). Episodes end inside the envs
+    themselves, so no ``TimeLimit`` is added."""
+    entries = ([(f"{NAMESPACE}/{t}-v0", "dr2_lite.envs:DMCEnv", {"task": t}) for t in TASKS]
+               + [(f"{NAMESPACE}/{g}-v0", "dr2_lite.atari:AtariEnv", {"game": g}) for g in ATARI_GAMES]
+               + [(f"{NAMESPACE}/{t}-states-v0", "dr2_lite.lab:state_env", {"base": t}) for t in TASKS])
+    for env_name, entry_point, kwargs in entries:
+        if env_name not in gym.registry:
+            gym.register(env_name, entry_point=entry_point, kwargs=kwargs)
+    return [e[0] for e in entries]
+
+
+register_envs()

@@ -24,22 +24,21 @@ class Episode:
 
 def play_episode(agent, env, seed: int, deterministic: bool = True, max_agent_steps: int | None = None) -> Episode:
     """One episode of ``agent`` in ``env`` started from seed ``seed``."""
-    env.seed(seed)
     discrete = getattr(env, "kind", "continuous") == "discrete"
     counts = np.zeros(env.num_actions, np.int64) if discrete else None
     stack = FrameStack(env.frame_stack)
-    obs = stack.reset(env.reset())
+    obs = stack.reset(env.reset(seed=seed)[0])
     total, steps = 0.0, 0
     while True:
         action = agent.act(obs, deterministic=deterministic)
         if discrete:
             counts[int(action)] += 1
-        step = env.step(action)
-        total += step.reward
+        frame, reward, terminated, truncated, _ = env.step(action)
+        total += reward
         steps += 1
-        if step.last or (max_agent_steps is not None and steps >= max_agent_steps):
+        if terminated or truncated or (max_agent_steps is not None and steps >= max_agent_steps):
             return Episode(total, steps, counts)
-        obs = stack.push(step.frame)
+        obs = stack.push(frame)
 
 
 @dataclass

@@ -23,7 +23,9 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
+import gymnasium as gym
 import numpy as np
+from gymnasium import spaces
 
 NOISE_STD = 1.0
 """Standard deviation of a noise dimension: as large as the cart's position spread, "loud"."""
@@ -88,24 +90,28 @@ def parse_lab_task(name: str) -> LabTask:
     return LabTask(base, **counts)
 
 
-class StateEnv:
+class StateEnv(gym.Env):
     """A DMC task observed through its state vector (flattened in dm_control's key order) plus the
-    confounder dimensions of a lab task. Same interface as :class:`dr2_lite.envs.DMCEnv`; a "frame" is
-    the float32 observation vector and ``frame_stack`` is 1.
+    confounder dimensions of a lab task. Same interface as :class:`dr2_lite.envs.DMCEnv` (a
+    ``gymnasium.Env``); a "frame" is the float32 observation vector and ``frame_stack`` is 1.
 
     ``mode='train'`` or ``'eval'``: the spurious dimensions track their state dimensions in training and
     are inverted in evaluation. The confounders' generator is seeded with the task (``seed``) and saved
     in :meth:`get_state`, so runs resume exactly.
     """
 
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
     kind = "continuous"
     frame_stack = 1
     frame_dtype = np.float32
     num_actions = None
 
-    def __init__(self, task: str, seed: int = 0, mode: str = "train", action_repeat: int | None = None):
+    def __init__(self, task: str, seed: int = 0, mode: str = "train", action_repeat: int | None = None,
+                 render_mode: str | None = None):
         from . import gl
-        from .envs import TASKS
+        from .envs import TASKS, check_render_mode
+
+        check_render_mode(render_mode, self.metadata)
 
         try:  # nothing is rendered, but dm_control picks a GL backend when imported
             gl.ensure_backend()
@@ -131,6 +137,9 @@ class StateEnv:
         self.layout = ([f"state:{n}" for n in names] + ["noise"] * self.lab.noise
                        + [f"spurious:{names[j % self.state_dim]}" for j in range(self.lab.spurious)])
         self.frame_shape = (len(self.layout),)
+        self.camera_id, self.render_mode = 0, render_mode
+        self.observation_space = spaces.Box(-np.inf, np.inf, self.frame_shape, np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, self.action_shape, np.float32)
 
     def kinds(self) -> np.ndarray:
         """The kind of every observation dimension: ``state``, ``noise`` or ``spurious``."""
@@ -144,19 +153,32 @@ class StateEnv:
         spurious = sign * tracked + self.rng.normal(0.0, SPURIOUS_NOISE_STD, self.lab.spurious)
         return np.concatenate([state, noise, spurious]).astype(np.float32)
 
-    def reset(self) -> np.ndarray:
-        return self._observe(self._env.reset())
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
+        """Start an episode: ``(first observation, {})``; ``seed`` re-seeds as :meth:`dr2_lite.envs.DMCEnv.reset`."""
+        super().reset(seed=seed)
+        if seed is not None:
+            self._reseed(seed)
+        return self._observe(self._env.reset()), {}
 
-    def step(self, action: np.ndarray):
-        from .envs import Step, repeat_action
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        """As :meth:`dr2_lite.envs.DMCEnv.step`, observing the state and confounder vector."""
+        from .envs import repeat_action
 
         ts, reward, last = repeat_action(self, action)
-        return Step(self._observe(ts), reward, False, last)
+        return self._observe(ts), reward, False, last, {}
+
+    def render(self) -> np.ndarray:
+        """The scene as an RGB image (nothing the agent sees; :meth:`dr2_lite.envs.DMCEnv.render`)."""
+        from .envs import DMCEnv
+
+        return DMCEnv.render(self)
 
     def random_action(self, rng: np.random.Generator) -> np.ndarray:
-        return rng.uniform(-1.0, 1.0, self.action_shape).astype(np.float32)
+        from .envs import DMCEnv
 
-    def seed(self, seed: int) -> None:
+        return DMCEnv.random_action(self, rng)
+
+    def _reseed(self, seed: int) -> None:
         """Re-seed the initial states and the confounders of the following episodes."""
         self._env.task.random.seed(seed)
         self.rng = np.random.default_rng([seed, 1])
@@ -173,4 +195,12 @@ class StateEnv:
         self.rng.bit_generator.state = state["confounder_random"]
 
     def close(self) -> None:
-        self._env.physics.free()
+        from .envs import DMCEnv
+
+        DMCEnv.close(self)
+
+
+def state_env(base: str, noise: int = 0, spurious: int = 0, **kwargs) -> StateEnv:
+    """The lab task ``<base>-states[+noise<k>][+spurious<k>]`` (what ``gymnasium.make("dr2_lite/<base>-states-v0",
+    noise=, spurious=)`` builds); other keyword arguments go to :class:`StateEnv`."""
+    return StateEnv(LabTask(base, noise, spurious).name, **kwargs)

@@ -33,11 +33,13 @@ class CsvLog:
 
     Each row is flushed and fsynced. A new column (a loss that first appears later) rewrites the
     file atomically with the wider header. :meth:`truncate` drops torn rows and rows past a step,
-    so a resumed run appends without duplicates.
+    so a resumed run appends without duplicates. ``mirror``, if given, is called with every row once
+    it is written (the optional TensorBoard log, :mod:`dr2_lite.tblog`).
     """
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, mirror=None):
         self.path = Path(path)
+        self.mirror = mirror
         self.columns: list[str] = []
         if self.path.exists():
             self.columns = self._read()[0]
@@ -76,6 +78,8 @@ class CsvLog:
             csv.DictWriter(f, self.columns, extrasaction="ignore").writerow(row)
             f.flush()
             os.fsync(f.fileno())
+        if self.mirror is not None:
+            self.mirror(row)
 
     def truncate(self, max_env_step: int) -> None:
         """Keep only complete rows with ``env_step <= max_env_step``."""

@@ -27,6 +27,7 @@ from .agents import agent_config, agent_spec, make_agent
 from .checkpoint import checkpoint_dir, load_checkpoint, save_checkpoint
 from .config import ConfigError, TrainConfig, eval_max_env_steps, typed_overrides
 from .envs import FrameStack, make_env
+from .tblog import TensorBoardLog, require_tensorboard
 from .lab import is_lab_task
 from .evaluate import evaluate, evaluate_episodes
 from .perf import tune_allocator
@@ -151,12 +152,17 @@ def _finished(out: Path, record: dict) -> bool:
 
 
 def train(cfg: TrainConfig, out: str | Path, progress: bool = True,
-          on_step: Callable[[int], None] | None = None) -> Path:
+          on_step: Callable[[int], None] | None = None, tensorboard: bool = False) -> Path:
     """Train (or resume, or skip if finished) the run ``cfg`` in folder ``out``; returns ``out``.
+
+    ``tensorboard``: also write the CSVs' scalars under ``out/tensorboard`` (:mod:`dr2_lite.tblog`; a
+    logging choice, not part of the run: a run may resume with it on or off).
 
     ``on_step(env_step)``, if given, is called after every agent step, once its logging and any
     checkpoint are done (a progress sink, or a fault injected by the tests: ``tests/crashing_cli.py``)."""
     cfg = check_config(cfg)
+    if tensorboard:
+        require_tensorboard()  # fails before anything is built
     acfg = agent_config(cfg.agent, cfg.task, cfg.agent_args, cfg.batch_size)
     record = run_record(cfg, acfg)
     out = Path(out)
@@ -184,7 +190,7 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True,
                 raise RunConflict(reason)
             if not (out / "config.json").exists():
                 write_json_atomic(out / "config.json", record)
-            _train(cfg, out, env, eval_env, agent, ckpt, progress, train_dist_env, on_step)
+            _train(cfg, out, env, eval_env, agent, ckpt, progress, train_dist_env, on_step, tensorboard)
     finally:
         for e in (env, eval_env, train_dist_env):
             if e is not None:
@@ -214,16 +220,28 @@ def make_replay(env, agent, capacity: int, total_agent_steps: int, seed: int) ->
 
 
 def _train(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None, progress: bool,
-           train_dist_env=None, on_step: Callable[[int], None] | None = None) -> None:
+           train_dist_env=None, on_step: Callable[[int], None] | None = None, tensorboard: bool = False) -> None:
     """The loop itself, in a folder this process holds (:func:`train`), from checkpoint ``ckpt`` if not None.
     ``train_dist_env``: a second evaluation env on the training distribution (lab tasks), scored in
-    ``eval.csv``'s ``train_dist_return``."""
+    ``eval.csv``'s ``train_dist_return``; ``tensorboard``: mirror the train and eval rows there."""
+    tb = TensorBoardLog(out) if tensorboard else None
+    try:
+        _loop(cfg, out, env, eval_env, agent, ckpt, progress, train_dist_env, on_step, tb)
+    finally:
+        if tb is not None:
+            tb.close()
+
+
+def _loop(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None, progress: bool, train_dist_env,
+          on_step: Callable[[int], None] | None, tb: TensorBoardLog | None) -> None:
     repeat = env.action_repeat
     total_agent_steps = math.ceil(cfg.env_steps / repeat)
     transitions = min(cfg.replay_size, total_agent_steps)
     replay = make_replay(env, agent, transitions + transitions // 50 + 2, total_agent_steps, cfg.seed)
     rng = np.random.default_rng(cfg.seed + 1)  # uniform exploration actions
-    train_log, eval_log, mask_log = CsvLog(out / "train.csv"), CsvLog(out / "eval.csv"), CsvLog(out / "mask.csv")
+    train_log = CsvLog(out / "train.csv", mirror=tb.mirror("train") if tb else None)
+    eval_log = CsvLog(out / "eval.csv", mirror=tb.mirror("eval") if tb else None)
+    mask_log = CsvLog(out / "mask.csv")
     ident = dict(agent=cfg.agent, variant=cfg.variant, task=cfg.task, seed=cfg.seed)
 
     state = dict(agent_step=0, episode=0, next_eval=0, next_checkpoint=cfg.eval_every)
@@ -261,7 +279,7 @@ def _train(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None,
         state["next_eval"] = cfg.eval_every
     while state["agent_step"] < total_agent_steps:
         if obs is None:
-            frame = env.reset()
+            frame, _ = env.reset()
             obs = stack.reset(frame)
             replay.start_episode(frame)
             ep_return = 0.0
@@ -269,10 +287,11 @@ def _train(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None,
             action = env.random_action(rng)
         else:
             action = agent.act(obs)
-        step = env.step(action)
-        replay.add(action, step.reward, step.frame, terminal=step.terminal, episode_end=step.last)
-        obs = stack.push(step.frame)
-        ep_return += step.reward
+        frame, reward, terminated, truncated, _ = env.step(action)
+        last = terminated or truncated  # a time-limit end (truncated) is bootstrapped through
+        replay.add(action, reward, frame, terminal=terminated, episode_end=last)
+        obs = stack.push(frame)
+        ep_return += reward
         state["agent_step"] += 1
         env_step = state["agent_step"] * repeat
         bar.update(repeat)
@@ -288,7 +307,7 @@ def _train(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None,
         if env_step >= state["next_eval"] or finished:
             run_eval(env_step)
             state["next_eval"] += cfg.eval_every
-        if step.last:
+        if last:
             state["episode"] += 1
             elapsed = time.time() - t_start
             train_log.append({**ident, "env_step": env_step, "agent_step": state["agent_step"],
@@ -297,7 +316,7 @@ def _train(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None,
                               **{k: total / count for k, (total, count) in sums.items()}})
             bar.set_postfix_str(f"return {ep_return:.1f}, {n_updates / max(elapsed, 1e-9):.2f} upd/s")
             obs, sums, n_updates, t_start = None, {}, 0, time.time()
-        if (step.last and env_step >= state["next_checkpoint"]) or finished:
+        if (last and env_step >= state["next_checkpoint"]) or finished:
             state["next_checkpoint"] = env_step + cfg.eval_every
             save_checkpoint(out, agent, replay, {**state, "rng": rng.bit_generator.state, "env": env.get_state()})
         if on_step is not None:

@@ -54,9 +54,9 @@ episodes = {}
 for mode in ('train', 'eval'):
     env = make_env(TASK, seed=SEED, mode=mode)
     rng = np.random.default_rng(SEED)
-    obs = [env.reset()]
+    obs = [env.reset()[0]]
     for _ in range(125):  # one episode: 1000 env steps at action repeat 8
-        obs.append(env.step(env.random_action(rng)).frame)
+        obs.append(env.step(env.random_action(rng))[0])  # (frame, reward, terminated, truncated, info)
     episodes[mode] = np.array(obs)
 print(f'{TASK}: {env.frame_shape[0]} dims = ' + ', '.join(f'{k} x{n}' for k, n in
       zip(*np.unique(env.kinds(), return_counts=True))))

@@ -62,15 +62,11 @@ class _Env:
     """A one-step env whose reward is the action: returns reveal the test-time mask's effect."""
     frame_stack = 3
 
-    def seed(self, s):
-        pass
-
-    def reset(self):
-        return np.zeros((3, 84, 84), np.uint8)
+    def reset(self, *, seed=None, options=None):
+        return np.zeros((3, 84, 84), np.uint8), {}
 
     def step(self, action):
-        from dr2_lite.envs import Step
-        return Step(np.zeros((3, 84, 84), np.uint8), float(action[0]), False, True)
+        return np.zeros((3, 84, 84), np.uint8), float(action[0]), False, True, {}
 
 
 def test_masked_evaluation_rows_and_restores_the_agent():

@@ -3,6 +3,7 @@ import math
 import os
 import subprocess
 import sys
+from types import SimpleNamespace
 
 import cv2
 import numpy as np
@@ -20,6 +21,13 @@ from dr2_lite.replay import PrioritizedReplayBuffer
 from dr2_lite.train import make_replay
 
 
+def take(env, action):
+    """One ``env.step`` as named fields: frame, reward, terminated, truncated, last, raw_reward, life_lost."""
+    frame, reward, terminated, truncated, info = env.step(action)
+    return SimpleNamespace(frame=frame, reward=reward, terminated=terminated, truncated=truncated,
+                           last=terminated or truncated, **info)
+
+
 def test_games_are_table_1():
     assert list(ATARI_GAMES) == paper.atari_games() and len(ATARI_GAMES) == 26
 
@@ -33,8 +41,8 @@ def test_unknown_game_lists_valid_names():
 
 def test_shapes_and_dispatch():
     env = make_env("Pong", seed=0)
-    frame = env.reset()
-    assert isinstance(env, AtariEnv) and task_kind("Pong") == "discrete" and task_kind("cartpole_swingup") == "continuous"
+    frame, info = env.reset()
+    assert info == {"lives": 0} and isinstance(env, AtariEnv) and task_kind("Pong") == "discrete" and task_kind("cartpole_swingup") == "continuous"
     assert frame.shape == (1, 84, 84) and frame.dtype == np.uint8
     assert (env.kind, env.action_repeat, env.frame_stack, env.action_shape, env.num_actions) == ("discrete", 4, 4, (), 6)
     with pytest.raises(ValueError, match="integer action"):
@@ -52,7 +60,7 @@ def test_frame_skip_and_max_pool_match_raw_ale():
                    obs_type="grayscale", max_num_frames_per_episode=0)
     first, _ = raw.reset(seed=4)
     env = AtariEnv("Pong", seed=4, mode="eval", noop_max=0)
-    np.testing.assert_array_equal(env.reset()[0], cv2.resize(first, (84, 84), interpolation=cv2.INTER_LINEAR))
+    np.testing.assert_array_equal(env.reset()[0][0], cv2.resize(first, (84, 84), interpolation=cv2.INTER_LINEAR))
     actions = np.random.default_rng(0).integers(6, size=60)
     for a in actions:
         total, screens = 0.0, []
@@ -61,7 +69,7 @@ def test_frame_skip_and_max_pool_match_raw_ale():
             total += r
             screens.append(obs)
         expected = cv2.resize(np.maximum(screens[2], screens[3]), (84, 84), interpolation=cv2.INTER_LINEAR)
-        step = env.step(a)
+        step = take(env, a)
         np.testing.assert_array_equal(step.frame[0], expected)
         assert step.raw_reward == total
     raw.close()
@@ -86,7 +94,7 @@ def test_noop_starts():
 def _play_to_life_loss(env, seed=0, limit=2000):
     rng = np.random.default_rng(seed)
     for _ in range(limit):
-        step = env.step(int(rng.integers(env.num_actions)))
+        step = take(env, int(rng.integers(env.num_actions)))
         if step.life_lost or step.last:
             return step
     raise AssertionError("no life lost")
@@ -96,8 +104,8 @@ def test_life_loss_is_terminal_in_training_only():
     train, evaluation = AtariEnv("Breakout", seed=2, mode="train"), AtariEnv("Breakout", seed=2, mode="eval")
     train.reset(), evaluation.reset()
     s_train, s_eval = _play_to_life_loss(train), _play_to_life_loss(evaluation)
-    assert s_train.life_lost and s_train.terminal and s_train.last
-    assert s_eval.life_lost and not s_eval.terminal and not s_eval.last
+    assert s_train.life_lost and s_train.terminated and s_train.last
+    assert s_eval.life_lost and not s_eval.terminated and not s_eval.last
     lives = train._ale.lives()
     train.reset()  # carries on with the same game: no lives restored
     assert train._ale.lives() == lives < 5
@@ -109,7 +117,7 @@ def test_reward_clipping_in_training_only():
     rng = np.random.default_rng(1)
     for _ in range(1000):
         a = int(rng.integers(train.num_actions))
-        st, se = train.step(a), evaluation.step(a)
+        st, se = take(train, a), take(evaluation, a)
         assert st.raw_reward == se.raw_reward == se.reward and st.reward == np.sign(se.raw_reward)
         if se.raw_reward > 1:
             break
@@ -120,8 +128,8 @@ def test_reward_clipping_in_training_only():
 def test_episode_cap_is_not_terminal():
     env = AtariEnv("Pong", seed=0, max_agent_steps=10)
     env.reset()
-    steps = [env.step(0) for _ in range(10)]
-    assert [s.last for s in steps] == [False] * 9 + [True] and not steps[-1].terminal
+    steps = [take(env, 0) for _ in range(10)]
+    assert [s.last for s in steps] == [False] * 9 + [True] and steps[-1].truncated and not steps[-1].terminated
     env.reset()  # a new game
     assert env._ale.getEpisodeFrameNumber() <= 30
     capped = make_env("Pong", mode="eval", eval_max_env_steps=2000)
@@ -136,16 +144,16 @@ def test_state_resumes_after_a_lost_life():
     assert state["continue"] and state["ale"] is not None
     b = AtariEnv("Breakout", seed=99)
     b.set_state(state)
-    np.testing.assert_array_equal(a.reset(), b.reset())
+    np.testing.assert_array_equal(a.reset()[0], b.reset()[0])
     for action in (1, 2, 3, 1, 0):
-        np.testing.assert_array_equal(a.step(action).frame, b.step(action).frame)
+        np.testing.assert_array_equal(a.step(action)[0], b.step(action)[0])
 
 
 def test_seeding_reproduces_episodes():
     a, b = AtariEnv("MsPacman", seed=5), AtariEnv("MsPacman", seed=5)
-    np.testing.assert_array_equal(a.reset(), b.reset())
+    np.testing.assert_array_equal(a.reset()[0], b.reset()[0])
     for action in (1, 2, 3, 4):
-        np.testing.assert_array_equal(a.step(action).frame, b.step(action).frame)
+        np.testing.assert_array_equal(a.step(action)[0], b.step(action)[0])
 
 
 def test_hns_against_table_1():

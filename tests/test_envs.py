@@ -13,16 +13,16 @@ def cartpole():
 
 
 def test_shapes_and_action_repeat(cartpole):
-    frame = cartpole.reset()
-    assert frame.shape == (3, 84, 84) and frame.dtype == np.uint8
+    frame, info = cartpole.reset()
+    assert info == {} and frame.shape == (3, 84, 84) and frame.dtype == np.uint8
     assert cartpole.action_repeat == 8 and cartpole.action_shape == (1,)
     steps = 0
     while True:
-        step = cartpole.step(np.zeros(1, np.float32))
+        _, reward, terminated, truncated, _ = cartpole.step(np.zeros(1, np.float32))
         steps += 1
-        assert 0.0 <= step.reward <= 8.0  # at most 1 per env step, 8 env steps per agent step
-        assert not step.terminal
-        if step.last:
+        assert 0.0 <= reward <= 8.0  # at most 1 per env step, 8 env steps per agent step
+        assert not terminated  # the time limit truncates; DMC tasks have no terminal state
+        if truncated:
             break
     assert steps == 1000 // 8
 
@@ -30,15 +30,16 @@ def test_shapes_and_action_repeat(cartpole):
 def test_seeding_reproduces_episodes():
     a, b = make_env("cartpole_swingup", seed=5), make_env("cartpole_swingup", seed=5)
     c = make_env("cartpole_swingup", seed=6)
-    fa, fb, fc = a.reset(), b.reset(), c.reset()
+    fa, fb, fc = a.reset()[0], b.reset()[0], c.reset()[0]
     np.testing.assert_array_equal(fa, fb)
     assert not np.array_equal(fa, fc)
     action = np.array([0.7], np.float32)
-    np.testing.assert_array_equal(a.step(action).frame, b.step(action).frame)
+    np.testing.assert_array_equal(a.step(action)[0], b.step(action)[0])
     state = a.get_state()
-    first = a.reset()
+    first = a.reset()[0]
     a.set_state(state)
-    np.testing.assert_array_equal(a.reset(), first)
+    np.testing.assert_array_equal(a.reset()[0], first)
+    np.testing.assert_array_equal(c.reset(seed=5)[0], fa)  # reset(seed=) re-seeds as the constructor does
     for env in (a, b, c):
         env.close()
 
@@ -72,10 +73,10 @@ def test_frame_stack():
 
 def test_a_smaller_shadow_map_is_opt_in_and_changes_few_pixels():
     default, small = make_env("cartpole_swingup", seed=2), make_env("cartpole_swingup", seed=2, shadow_size=256)
-    frames = [(default.reset(), small.reset())]
+    frames = [(default.reset()[0], small.reset()[0])]
     for _ in range(4):
         action = np.array([0.5], np.float32)
-        frames.append((default.step(action).frame, small.step(action).frame))
+        frames.append((default.step(action)[0], small.step(action)[0]))
     diff = np.abs(np.stack([a for a, _ in frames]).astype(int) - np.stack([b for _, b in frames]))
     assert diff.max() > 0  # the option reaches the renderer
     assert diff.mean() < 1.0  # shadow edges move; the picture stays

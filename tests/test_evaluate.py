@@ -4,7 +4,6 @@ import math
 import numpy as np
 import pytest
 
-from dr2_lite.envs import Step
 from dr2_lite.evaluate import evaluate, evaluate_episodes
 
 
@@ -16,16 +15,15 @@ class CountdownEnv:
     def __init__(self, kind: str):
         self.kind, self.num_actions = kind, (4 if kind == "discrete" else None)
 
-    def seed(self, seed):
-        self.left = 5 + seed % 3
-
-    def reset(self):
-        return np.zeros(1, np.float32)
+    def reset(self, *, seed=None, options=None):
+        if seed is not None:
+            self.left = 5 + seed % 3
+        return np.zeros(1, np.float32), {}
 
     def step(self, action):
         self.left -= 1
         reward = float(action == 2) if self.kind == "discrete" else 1.0
-        return Step(np.zeros(1, np.float32), reward, False, self.left == 0)
+        return np.zeros(1, np.float32), reward, False, self.left == 0, {}
 
 
 class Scripted:

@@ -19,9 +19,9 @@ TASK = "cartpole_swingup-states+noise3+spurious5"
 
 def _episode(env, seed=0, steps=60):
     rng = np.random.default_rng(seed)
-    obs = [env.reset()]
+    obs = [env.reset()[0]]
     for _ in range(steps):
-        obs.append(env.step(env.random_action(rng)).frame)
+        obs.append(env.step(env.random_action(rng))[0])
     return np.array(obs)
 
 
@@ -84,14 +84,14 @@ def test_sac_learns_from_states_with_dr2_on_either_encoder(encoder):
     assert agent.dr2.mask.weights().shape == (width,)
     replay = ReplayBuffer(200, env.frame_shape, env.action_shape, 1, np.float32, frame_dtype=np.float32)
     rng = np.random.default_rng(0)
-    replay.start_episode(env.reset())
+    replay.start_episode(env.reset()[0])
     for _ in range(60):
-        replay.add(env.random_action(rng), 1.0, env.step(env.random_action(rng)).frame)
+        replay.add(env.random_action(rng), 1.0, env.step(env.random_action(rng))[0])
     before = agent.dr2.mask.weights().clone()
     logs = [agent.update(replay) for _ in range(4)]
     assert all(np.isfinite(v) for log in logs for v in log.values())
     assert not torch.equal(before, agent.dr2.mask.weights())
-    assert agent.act(env.reset()).shape == env.action_shape
+    assert agent.act(env.reset()[0]).shape == env.action_shape
 
 
 def test_pixel_only_agents_refuse_lab_tasks():
