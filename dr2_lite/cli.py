@@ -31,6 +31,31 @@ def _variant(args) -> str:
 
 
 _positive, _non_negative = int_at_least(1), int_at_least(0)
+BUDGET_NAMES = ("ci", "small", "full")
+TASK_HELP = "a DMC task, an Atari game or a confounder-lab task (`python -m dr2_lite tasks` lists them)"
+
+
+def task_name(text: str) -> str:
+    """An argparse ``type`` for a task name: the name if it is one, else a one-line refusal listing the valid ones."""
+    from .envs import UnknownTaskError, env_id
+    from .lab import UnknownLabTaskError
+
+    try:
+        env_id(text)  # every family's name, or an error that lists them all
+    except (UnknownTaskError, UnknownLabTaskError) as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+    return text
+
+
+def add_override_flags(parser, scope: str = "") -> None:
+    """``--shadow-size``, ``--set`` and ``--dr2-set`` (``train``; ``sweep`` with ``scope=", every run"``)."""
+    parser.add_argument("--shadow-size", type=_positive, dest="render_shadow_size", metavar="TEXELS",
+                        help=f"DMC: MuJoCo shadow-map size{scope} (default: 2048, the paper's pixels; 256 renders "
+                             f"1.6-2x faster)")
+    parser.add_argument("--set", action="append", metavar="KEY=VALUE",
+                        help=f"override an agent config field{scope}, e.g. lr=3e-4 (repeatable; default: none)")
+    parser.add_argument("--dr2-set", action="append", metavar="KEY=VALUE",
+                        help=f"override a DR2Config field{scope}, e.g. meta_every=4 (repeatable; default: none)")
 
 
 def _os_error(err: OSError) -> str:
@@ -50,53 +75,62 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="python -m dr2_lite", description="DR2 for pixel RL: train, evaluate, report.",
                      epilog=STEP_NOTE)
     parser.add_argument("--version", action="store_true", help="print the version and exit")
-    sub = parser.add_subparsers(dest="command", parser_class=_Parser)
+    sub = parser.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
+    from .agents import AGENTS
+
+    agent_names = list(AGENTS)
 
     t = sub.add_parser("train", help="train one agent on one task (resumes if interrupted)", epilog=STEP_NOTE)
-    t.add_argument("--agent", default="sac", help="agent name (see `agents`)")
-    t.add_argument("--task", default="cartpole_swingup", help="task name (see `tasks`)")
-    t.add_argument("--seed", type=_non_negative, default=1, help="run seed (>= 0; default 1)")
+    t.add_argument("--agent", default="sac", choices=agent_names, metavar="AGENT",
+                   help=f"one of {', '.join(agent_names)} (default: sac; `agents` describes them)")
+    t.add_argument("--task", default="cartpole_swingup", type=task_name, metavar="TASK",
+                   help=f"{TASK_HELP} (default: cartpole_swingup)")
+    t.add_argument("--seed", type=_non_negative, default=1, help="run seed, >= 0 (default: 1)")
     t.add_argument("--dr2", action="store_true", help="add DR2 (RR loss + meta-learned mask)")
     t.add_argument("--dr2-no-rr", action="store_true", help="DR2 without the RR loss (ablation)")
     t.add_argument("--dr2-no-mask", action="store_true", help="DR2 without the mask (ablation)")
-    t.add_argument("--budget", choices=("ci", "small", "full"), default=None,
+    t.add_argument("--budget", choices=BUDGET_NAMES, default=None,
                    help="preset sizes (default: $DR2_BUDGET, else small)")
-    t.add_argument("--env-steps", type=_positive, help="training length in ENVIRONMENT steps")
-    t.add_argument("--eval-every", type=_positive, help="evaluate every N ENVIRONMENT steps")
-    t.add_argument("--eval-episodes", type=_positive, help="episodes per evaluation (paper: 10)")
-    t.add_argument("--init-agent-steps", type=_non_negative, help="random-action AGENT steps before updates")
-    t.add_argument("--batch-size", type=_positive)
-    t.add_argument("--threads", type=_positive, help="torch threads")
-    t.add_argument("--shadow-size", type=_positive, dest="render_shadow_size",
-                   help="DMC: MuJoCo shadow-map size (default 2048 = the paper's pixels; 256 renders 1.6-2x faster)")
-    t.add_argument("--set", action="append", metavar="KEY=VALUE", help="override an agent config field")
-    t.add_argument("--dr2-set", action="append", metavar="KEY=VALUE",
-                   help="override a DR2Config field, e.g. meta_every=4")
-    t.add_argument("--out", help="run folder (default runs/AGENT-VARIANT/TASK/seedN)")
+    t.add_argument("--env-steps", type=_positive, metavar="N",
+                   help="training length in ENVIRONMENT steps (default: the budget's)")
+    t.add_argument("--eval-every", type=_positive, metavar="N",
+                   help="evaluate every N ENVIRONMENT steps (default: the budget's)")
+    t.add_argument("--eval-episodes", type=_positive, metavar="N",
+                   help="episodes per evaluation (paper: 10; default: the budget's)")
+    t.add_argument("--init-agent-steps", type=_non_negative, metavar="N",
+                   help="random-action AGENT steps before updates (default: the budget's)")
+    t.add_argument("--batch-size", type=_positive, metavar="N",
+                   help="minibatch size of every update (default: the budget's, else the agent's: sac 512, Atari agents 32)")
+    t.add_argument("--threads", type=_positive, metavar="N", help="torch threads (default: torch's own choice)")
+    add_override_flags(t)
+    t.add_argument("--out", help="run folder (default: runs/AGENT-VARIANT/TASK/seedN)")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
+    t.add_argument("--tensorboard", action="store_true",
+                   help="also log the CSVs' scalars for TensorBoard, under OUT/tensorboard (the tensorboard extra)")
 
     sub.add_parser("agents", help="list agents and DR2 variants")
     sub.add_parser("tasks", help="list tasks")
 
     d = sub.add_parser("demo", help="sac vs sac+DR2 in the confounder lab (minutes): table + PNGs")
-    d.add_argument("--budget", choices=("ci", "small", "full"), default=None,
+    d.add_argument("--budget", choices=BUDGET_NAMES, default=None,
                    help="default: $DR2_BUDGET, else small (minutes on a lab task; hours on pixels)")
-    d.add_argument("--task", default=None, help="default: the lab's cartpole_swingup-states+noise8+spurious5; "
-                                               "a pixel task such as cartpole_swingup takes hours at small")
-    d.add_argument("--seeds", type=_positive, default=1)
-    d.add_argument("--out", default="runs/demo")
+    d.add_argument("--task", default=None, type=task_name, metavar="TASK",
+                   help="default: the lab's cartpole_swingup-states+noise8+spurious5; a pixel task such as "
+                        "cartpole_swingup takes hours at small")
+    d.add_argument("--seeds", type=_positive, default=1, metavar="N", help="seeds 1..N of each agent (default: 1)")
+    d.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
 
     b = sub.add_parser("bench", help="measure update, env and replay speeds here, as ratios to a reference update")
     b.add_argument("--quick", action="store_true", help="a reduced set, under a minute")
-    b.add_argument("--json", default=None, help="also write the report (JSON) here")
+    b.add_argument("--json", default=None, metavar="PATH", help="also write the report (JSON) here (default: no file)")
     b.add_argument("--threads", type=_positive, default=None, help="torch threads (default: torch's)")
 
     r = sub.add_parser("report", help="write report.md + figures from a runs tree: ours beside the paper's "
                                       "(partial results are fine)")
     r.add_argument("runs", help="a run folder or a tree of them, e.g. runs/small")
     r.add_argument("--out", default="report", help="output folder (default: report)")
-    r.add_argument("--reps", type=_positive, default=2000, help="bootstrap replicates for the aggregate intervals")
-    r.add_argument("--seed", type=_non_negative, default=0, help="bootstrap seed")
+    r.add_argument("--reps", type=_positive, default=2000, help="bootstrap replicates for the aggregate intervals (default: 2000)")
+    r.add_argument("--seed", type=_non_negative, default=0, help="bootstrap seed (default: 0)")
 
     from .sweep_cli import add_parsers as add_sweep_parsers
     add_sweep_parsers(sub)
@@ -105,18 +139,18 @@ def build_parser() -> argparse.ArgumentParser:
                                             "(returns on both distributions, mask and probe per observation kind)")
     lab.add_argument("runs", nargs="+", help="run folders or trees of them (e.g. the confounded and oracle sweeps)")
     lab.add_argument("--out", required=True, help="output folder")
-    lab.add_argument("--reps", type=_positive, default=2000, help="bootstrap replicates")
-    lab.add_argument("--seed", type=_non_negative, default=0, help="bootstrap seed")
+    lab.add_argument("--reps", type=_positive, default=2000, help="bootstrap replicates (default: 2000)")
+    lab.add_argument("--seed", type=_non_negative, default=0, help="bootstrap seed (default: 0)")
 
     m = sub.add_parser("summarize", help="collect run folders: eval_all.csv, final_scores.csv, learning_curve.png")
     m.add_argument("runs", help="folder holding run folders (any depth)")
     m.add_argument("--out", default=None, help="where to write (default: the runs folder)")
-    m.add_argument("--title", default=None)
+    m.add_argument("--title", default=None, help="the learning curve's title (default: none)")
     m.add_argument("--copy-runs", action="store_true",
                    help="first copy the finished runs' CSVs and configs (no checkpoints) to OUT/runs, and "
                         "summarize those copies: what to commit under data/results/")
     m.add_argument("--random-episodes", type=_positive, default=10,
-                   help="episodes of the uniform-random policy drawn as the floor")
+                   help="episodes of the uniform-random policy drawn as the floor (default: 10)")
     return parser
 
 
@@ -136,7 +170,7 @@ def cmd_train(args) -> int:
 
     cfg = check_config(_train_config(args))
     out = args.out or f"runs/{cfg.agent}-{cfg.variant}/{cfg.task}/seed{cfg.seed}"
-    train(cfg, out, progress=not args.no_progress)
+    train(cfg, out, progress=not args.no_progress, tensorboard=args.tensorboard)
     print(f"done: {out}/eval.csv")
     return 0
 
@@ -222,9 +256,10 @@ def main(argv=None) -> int:
         from .version import __version__
         print(__version__)
         return 0
-    if args.command is None:
-        parser.print_help()
-        return 0
+    if args.command is None:  # as git and pip do: a usage line, exit status 2
+        parser.print_usage(sys.stderr)
+        print("dr2_lite: error: a command is required (see --help)", file=sys.stderr)
+        return 2
     from .agents import UnknownAgentError
     from .checkpoint import CheckpointError
     from .config import ConfigError

@@ -10,6 +10,8 @@
 """
 from __future__ import annotations
 
+import functools
+
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
@@ -18,10 +20,18 @@ import seaborn as sns
 BANDS = ("minmax", "std", "sem", None)
 
 
-def _theme():
-    sns.set_theme(style="whitegrid", context="notebook")
+def _styled(plot):
+    """Draw ``plot`` in seaborn's whitegrid / notebook theme, then give back the caller's matplotlib settings
+    as they were (``plt.rc_context``): a plot function here never changes a notebook's global style."""
+    @functools.wraps(plot)
+    def styled(*args, **kwargs):
+        with plt.rc_context():
+            sns.set_theme(style="whitegrid", context="notebook")
+            return plot(*args, **kwargs)
+    return styled
 
 
+@_styled
 def learning_curves(evals: pd.DataFrame, hue: str = "variant", ax=None, title: str | None = None,
                     band: str | None = "minmax", show_seeds: bool = False):
     """Evaluation return against environment steps, mean over seeds with a seed band.
@@ -36,7 +46,6 @@ def learning_curves(evals: pd.DataFrame, hue: str = "variant", ax=None, title: s
     if "task" in evals and evals["task"].nunique() > 1:
         raise ValueError(f"evals hold {evals['task'].nunique()} tasks, whose returns cannot be averaged; "
                          "plot them with learning_curves_by_task")
-    _theme()
     fig, ax = (ax.figure, ax) if ax is not None else plt.subplots(figsize=(6, 4))
     for name, group in evals.groupby(hue, sort=True):
         by_step = group.groupby("env_step")["episode_return"]
@@ -67,13 +76,13 @@ def learning_curves(evals: pd.DataFrame, hue: str = "variant", ax=None, title: s
     return fig, ax
 
 
+@_styled
 def learning_curves_by_task(evals: pd.DataFrame, hue: str = "variant", title: str | None = None,
                             floors: dict | None = None, **kwargs):
     """One :func:`learning_curves` panel per task, side by side; returns ``(fig, axes)`` (one axis per
     task, in sorted task order). ``floors``: optional ``{task: return}`` drawn as a dashed line (e.g.
     a random policy's mean return). Other keyword arguments go to :func:`learning_curves`."""
     tasks = sorted(evals["task"].unique())
-    _theme()
     fig, axes = plt.subplots(1, len(tasks), figsize=(4.5 * len(tasks) + 1.5, 4), squeeze=False)
     for task, ax in zip(tasks, axes[0]):
         learning_curves(evals[evals["task"] == task], hue=hue, ax=ax, title=task, **kwargs)
@@ -87,6 +96,7 @@ def learning_curves_by_task(evals: pd.DataFrame, hue: str = "variant", title: st
     return fig, axes[0]
 
 
+@_styled
 def aggregate_intervals(point_estimates: dict, interval_estimates: dict, metric_names,
                         xlabel: str = "normalized score"):
     """One panel per metric, one bar per method: bootstrap interval as a bar, point estimate as a tick.
@@ -95,7 +105,6 @@ def aggregate_intervals(point_estimates: dict, interval_estimates: dict, metric_
     as returned by :func:`dr2_lite.stats.interval_estimates`; ``metric_names``: the ``K`` titles.
     Returns ``(fig, axes)`` with ``axes`` an array of ``K`` Axes.
     """
-    _theme()
     methods = list(point_estimates)
     colors = dict(zip(methods, sns.color_palette("colorblind", n_colors=len(methods))))
     fig, axes = plt.subplots(1, len(metric_names), figsize=(3.2 * len(metric_names), 1.2 + 0.45 * len(methods)),
@@ -117,6 +126,7 @@ def aggregate_intervals(point_estimates: dict, interval_estimates: dict, metric_
     return fig, axes
 
 
+@_styled
 def paper_vs_here(df: pd.DataFrame, ax=None, title: str | None = None):
     """Grouped bars per task: our final return and the paper's, with std as error bars.
 
@@ -124,7 +134,6 @@ def paper_vs_here(df: pd.DataFrame, ax=None, title: str | None = None):
     env_step``). Each bar's legend entry names its source and env steps (``DR2, here @ 20,000 env
     steps`` beside ``DR2, paper @ 100,000 env steps``), so unequal budgets show on the plot itself.
     """
-    _theme()
     fig, ax = (ax.figure, ax) if ax is not None else plt.subplots(figsize=(7, 4))
     if df.empty:
         ax.text(0.5, 0.5, "no method with a paper counterpart", ha="center", va="center", transform=ax.transAxes)
@@ -150,11 +159,11 @@ def paper_vs_here(df: pd.DataFrame, ax=None, title: str | None = None):
 # ---- looking inside a representation (notebooks 01-05, 09) ----
 
 def _panels(n: int, width: float = 3.6, height: float = 3.4):
-    _theme()
     fig, axes = plt.subplots(1, n, figsize=(width * n, height), squeeze=False)
     return fig, axes[0]
 
 
+@_styled
 def embedding_images(images: dict, max_rows: int = 200):
     """Fig. 1: each ``(N, D/3, 3)`` image of :func:`analysis.embedding_image` side by side."""
     fig, axes = _panels(len(images), 3.0, 4.2)
@@ -168,6 +177,7 @@ def embedding_images(images: dict, max_rows: int = 200):
     return fig, axes
 
 
+@_styled
 def correlation_heatmaps(matrices: dict, label: str = "latent dimension"):
     """Correlation / cross-correlation matrices ``(D, D)`` as heat maps on a shared [-1, 1] scale;
     ``label`` names what rows and columns index."""
@@ -183,6 +193,7 @@ def correlation_heatmaps(matrices: dict, label: str = "latent dimension"):
     return fig, axes
 
 
+@_styled
 def masked_evaluation_scatter(df: pd.DataFrame, ax=None):
     """Fig. 2: return of each randomly masked agent against its mask ratio, the unmasked return on the
     same episodes dashed, and the band the unmasked agent's returns span over several evaluations shaded
@@ -190,7 +201,6 @@ def masked_evaluation_scatter(df: pd.DataFrame, ax=None):
 
     ``df``: rows of :func:`analysis.masked_evaluation` with an ``agent`` column.
     """
-    _theme()
     fig, ax = (ax.figure, ax) if ax is not None else plt.subplots(figsize=(6, 4))
     palette = sns.color_palette(n_colors=df["agent"].nunique())
     for color, (name, group) in zip(palette, df.groupby("agent")):
@@ -210,6 +220,7 @@ def masked_evaluation_scatter(df: pd.DataFrame, ax=None):
     return fig, ax
 
 
+@_styled
 def training_logs(logs: pd.DataFrame, columns: list[str], x: str = "env_step"):
     """Per-episode training logs (``train.csv``) against env steps, one small panel per column."""
     present = [c for c in columns if c in logs]
@@ -222,9 +233,9 @@ def training_logs(logs: pd.DataFrame, columns: list[str], x: str = "env_step"):
     return fig, axes
 
 
+@_styled
 def mask_weights_bar(omega, ax=None, title: str | None = None):
     """DR2's mask weights ``omega (D,)`` sorted, with the half-of-max line."""
-    _theme()
     omega = np.asarray(omega)
     fig, ax = (ax.figure, ax) if ax is not None else plt.subplots(figsize=(7, 3))
     order = np.argsort(omega)
@@ -240,9 +251,9 @@ def mask_weights_bar(omega, ax=None, title: str | None = None):
     return fig, ax
 
 
+@_styled
 def mask_trajectories(trace, groups: dict, ax=None):
     """Mask weights over meta steps, ``trace: (steps, D)``, coloured by named groups of dimensions."""
-    _theme()
     trace = np.asarray(trace)
     fig, ax = (ax.figure, ax) if ax is not None else plt.subplots(figsize=(6, 3.5))
     for color, (name, dims) in zip(sns.color_palette(n_colors=len(groups)), groups.items()):
@@ -255,10 +266,10 @@ def mask_trajectories(trace, groups: dict, ax=None):
     return fig, ax
 
 
+@_styled
 def grad_cam_grid(frames, maps: dict):
     """Fig. 6: the newest RGB frame of each stacked observation ``(k*3, H, W)`` (top row) and, for each
     named agent, its Grad-CAM maps over them."""
-    _theme()
     frames = np.asarray(frames)
     rows, cols = 1 + len(maps), len(frames)
     fig, axes = plt.subplots(rows, cols, figsize=(2.4 * cols, 2.4 * rows), squeeze=False)
@@ -282,6 +293,7 @@ def grad_cam_grid(frames, maps: dict):
 
 # ---- the confounder lab (lab.py, lab_analysis.py) ----
 
+@_styled
 def lab_returns(evals: pd.DataFrame):
     """Two panels: return on the training distribution (``train_dist_return``) and on the shifted
     evaluation distribution (``episode_return``) against env steps, a curve per ``method``."""
@@ -298,9 +310,9 @@ def lab_returns(evals: pd.DataFrame):
     return fig, axes
 
 
+@_styled
 def lab_kind_bars(df: pd.DataFrame, value: str, ylabel: str, ax=None):
     """A bar per (method, observation kind) of ``value`` (mean over dims and seeds, seed range as error bars)."""
-    _theme()
     fig, ax = (ax.figure, ax) if ax is not None else plt.subplots(figsize=(6, 3.6))
     per_seed = df.groupby(["method", "kind", "seed"], as_index=False)[value].mean()
     sns.barplot(per_seed, x="method", y=value, hue="kind", ax=ax, errorbar=("pi", 100),
@@ -311,12 +323,12 @@ def lab_kind_bars(df: pd.DataFrame, value: str, ylabel: str, ax=None):
     return fig, ax
 
 
+@_styled
 def lab_figures(evals: pd.DataFrame, tables: dict) -> dict:
     """The lab report's figures: ``lab_returns``, and where the tables have them ``lab_mask`` (the mask's
     effective weight per observation kind over training) and ``lab_probe``."""
     figs = {"lab_returns": lab_returns(evals)[0]}
     if "mask_over_training" in tables:
-        _theme()
         fig, ax = plt.subplots(figsize=(6, 3.6))
         sns.lineplot(tables["mask_over_training"], x="env_step", y="weight", hue="kind", style="method", ax=ax,
                      errorbar=("pi", 100), marker="o")

@@ -7,11 +7,15 @@ from pathlib import Path
 
 import pandas as pd
 
+from .cli import add_override_flags, task_name
 from .config import BUDGETS, budget, int_at_least, parse_pairs
 from .results import read_json
 from .sweep import STATES, _say, sweep, sweep_status
 from .sweep_slurm import SLURM_TIME_MIN
 
+DESCRIPTION = ("Run agents x variants x tasks x seeds, each run in its own folder under --out, through submitit "
+               "(local processes or a Slurm job array). Rerunning continues: finished runs are skipped, "
+               "interrupted ones resume from their last checkpoint, failed ones are retried.")
 _positive = int_at_least(1)  # --jobs, --threads-per-job
 
 
@@ -24,34 +28,61 @@ def _time_min(text: str) -> int:
     return hours * 60 + minutes + (1 if seconds else 0)
 
 
+def _comma_list(what: str, valid=None, check=None):
+    """An argparse ``type`` for a comma-separated list whose every item is in ``valid`` (or passes ``check``);
+    the refusal names the first bad item and the valid ones, in one line."""
+    def parse(text: str) -> str:
+        items = [item.strip() for item in text.split(",")]
+        for item in items:
+            if valid is not None and item not in valid:
+                raise argparse.ArgumentTypeError(f"unknown {what} {item!r}; valid: {', '.join(valid)}")
+            if check is not None:
+                check(item)
+        return ",".join(items)
+    return parse
+
+
+def _slurm_time_default() -> str:
+    return ", ".join(f"{name} {minutes // 60} h" if minutes >= 60 else f"{name} {minutes} min"
+                     for name, minutes in SLURM_TIME_MIN.items())
+
+
 def add_parsers(subparsers) -> None:
     """Add the ``sweep`` and ``sweep-status`` subcommands to ``subparsers`` (an argparse subparsers
     action); each parser's default ``handler`` is :func:`main_sweep` or :func:`main_status`."""
+    from .agents import AGENTS
+    from .plugin import VARIANTS
+
     s = subparsers.add_parser("sweep", help="agents x variants x tasks x seeds through submitit (local or Slurm)",
-                              description=__doc__.split("\n\n")[0])
+                              description=DESCRIPTION)
     s.add_argument("--out", required=True, help="sweep folder, e.g. runs/NAME (rerun with only --out to continue)")
-    s.add_argument("--agents", help="comma-separated agents (default: sac)")
-    s.add_argument("--variants", help="comma-separated variants (default: base,dr2)")
-    s.add_argument("--tasks", help="comma-separated tasks (default: cartpole_swingup)")
+    s.add_argument("--agents", type=_comma_list("agent", list(AGENTS)), metavar="A[,A...]",
+                   help=f"comma-separated, from {', '.join(AGENTS)} (default: sac)")
+    s.add_argument("--variants", type=_comma_list("variant", list(VARIANTS)), metavar="V[,V...]",
+                   help=f"comma-separated, from {', '.join(VARIANTS)} (default: base,dr2)")
+    s.add_argument("--tasks", type=_comma_list("task", check=task_name), metavar="T[,T...]",
+                   help="comma-separated; each a DMC task, an Atari game or a confounder-lab task "
+                        "(`python -m dr2_lite tasks`; default: cartpole_swingup)")
     s.add_argument("--seeds", help="1-5, 1,3,7 or 1-3,10 (default: 1-3)")
     s.add_argument("--budget", choices=BUDGETS, help="default: $DR2_BUDGET, else small")
-    s.add_argument("--executor", choices=("local", "slurm"), default="local")
-    s.add_argument("--jobs", type=_positive, help="local: runs at a time (default: CPUs // threads-per-job)")
-    s.add_argument("--threads-per-job", type=_positive, default=1, help="torch threads of each run (default 1)")
+    s.add_argument("--executor", choices=("local", "slurm"), default="local",
+                   help="local processes on this machine, or a Slurm job array (default: local)")
+    s.add_argument("--jobs", type=_positive, metavar="N",
+                   help="local: runs at a time (default: CPUs // threads-per-job)")
+    s.add_argument("--threads-per-job", type=_positive, default=1, metavar="N",
+                   help="torch threads of each run (default: 1)")
     for flag in ("--env-steps", "--eval-every", "--eval-episodes", "--init-agent-steps", "--batch-size"):
-        s.add_argument(flag, type=int, help="as for `train`, for every run")
-    s.add_argument("--shadow-size", type=int, dest="render_shadow_size", help="as for `train`, for every run")
-    s.add_argument("--set", action="append", metavar="KEY=VALUE", help="agent config override, every run")
-    s.add_argument("--dr2-set", action="append", metavar="KEY=VALUE", help="DR2Config override, every run")
+        s.add_argument(flag, type=int, metavar="N", help="as for `train`, for every run (default: the budget's)")
+    add_override_flags(s, scope=", every run")
     g = s.add_argument_group("slurm (with --executor slurm)")
-    g.add_argument("--partition")
-    g.add_argument("--time", type=_time_min, help="per-run time limit, minutes or H:MM[:SS] "
-                   f"(default by budget: {SLURM_TIME_MIN})")
-    g.add_argument("--cpus-per-task", type=int, help="default: --threads-per-job")
-    g.add_argument("--mem-gb", type=float)
-    g.add_argument("--array-parallelism", type=int, help="array tasks running at once (default 256)")
+    g.add_argument("--partition", help="Slurm partition (default: the cluster's)")
+    g.add_argument("--time", type=_time_min, metavar="MIN|H:MM[:SS]",
+                   help=f"per-run time limit (default by budget: {_slurm_time_default()})")
+    g.add_argument("--cpus-per-task", type=int, metavar="N", help="default: --threads-per-job")
+    g.add_argument("--mem-gb", type=float, metavar="GB", help="memory per run (default: the cluster's)")
+    g.add_argument("--array-parallelism", type=int, metavar="N", help="array tasks running at once (default: 256)")
     g.add_argument("--slurm", action="append", metavar="KEY=VALUE",
-                   help="other submitit Slurm parameter (qos=high) or raw sbatch flag (mail-type=END)")
+                   help="other submitit Slurm parameter (qos=high) or raw sbatch flag (mail-type=END) (repeatable; default: none)")
     g.add_argument("--wait", action="store_true", help="wait until every Slurm job has ended")
     s.set_defaults(handler=main_sweep)
 

@@ -1,4 +1,5 @@
 """The real CLI at the ci budget: smoke runs, resume == uninterrupted, and bad input."""
+import argparse
 import json
 import os
 import shutil
@@ -86,7 +87,7 @@ def test_a_config_written_before_a_field_existed_is_the_same_run(base_run, tmp_p
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--agent", "dqn"], "unknown agent"),
+    (["--agent", "dqn"], "invalid choice: 'dqn'"),
     (["--task", "cartpole_balance"], "unknown DMC task"),
     (["--env-steps", "0"], "positive"),
     (["--env-steps", "-5"], "positive"),
@@ -132,6 +133,47 @@ def test_help_and_listings():
     assert cli("--version").stdout.strip()
     result = cli("fly", check=False)
     assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1
+    result = cli(check=False)  # no command: a usage line and exit status 2, as git and pip do
+    assert result.returncode == 2 and result.stderr.startswith("usage: python -m dr2_lite") and not result.stdout
+
+
+def _parsers(parser, name="python -m dr2_lite"):
+    """Every (name, parser) of the CLI, subcommands included."""
+    yield name, parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub_name, sub in action.choices.items():
+                yield from _parsers(sub, f"{name} {sub_name}")
+
+
+def test_every_flag_has_help_with_its_default_and_no_markup():
+    from dr2_lite.cli import build_parser
+
+    for name, parser in _parsers(build_parser()):
+        text = parser.format_help()
+        assert "``" not in text and ":func:" not in text and "{'" not in text, (name, text)
+        for action in parser._actions:
+            if isinstance(action, (argparse._HelpAction, argparse._SubParsersAction)) or not action.option_strings:
+                continue
+            flag = action.option_strings[-1]
+            assert action.help, f"{name} {flag} has no help"
+            shows_default = "default" in action.help or action.choices or action.required
+            if not isinstance(action, argparse._StoreTrueAction):  # a switch's default is off
+                assert shows_default, f"{name} {flag}: help does not say its default: {action.help!r}"
+            if action.dest != flag.lstrip("-").replace("-", "_") and action.nargs != 0:  # e.g. --shadow-size
+                assert action.metavar, f"{name} {flag} shows its internal name {action.dest.upper()}"
+
+
+@pytest.mark.parametrize("args, message", [
+    (["train", "--agent", "dqn"], "invalid choice: 'dqn'"),
+    (["train", "--task", "Pacman"], "valid Atari games"),
+    (["sweep", "--out", "x", "--agents", "sac,dqn"], "unknown agent 'dqn'"),
+    (["sweep", "--out", "x", "--variants", "dr3"], "unknown variant 'dr3'"),
+    (["sweep", "--out", "x", "--tasks", "cartpole_swingup,Pacman"], "unknown DMC task or Atari game 'Pacman'"),
+])
+def test_names_are_checked_where_they_are_parsed(args, message):
+    result = cli(*args, check=False)
+    assert result.returncode == 2 and message in result.stderr and len(result.stderr.strip().splitlines()) == 1
 
 
 def test_exported_policy_acts_like_the_checkpoint(base_run, tmp_path):

@@ -52,3 +52,19 @@ def test_learning_curves_never_average_across_tasks():
     # panel b: the two variants' curves (its own returns, not a mean with a) and the floor
     ys = [tuple(line.get_ydata()) for line in axes[1].lines]
     assert (100, 300) in ys and (200, 400) in ys and (50.0, 50.0) in ys
+
+
+def test_plot_functions_leave_the_callers_matplotlib_settings_as_they_were():
+    plt.style.use("classic")  # anything but seaborn's theme, so that a leak would show
+    try:
+        before = dict(plt.rcParams)
+        z = np.random.default_rng(0).normal(size=(20, 4))
+        fig, ax = plots.mask_weights_bar(np.array([0.2, 0.9]))
+        plots.correlation_heatmaps({"c": analysis.correlation_matrix(z)})
+        plots.learning_curves(pd.DataFrame({"env_step": [0, 1], "episode_return": [0.0, 1.0], "variant": "base",
+                                            "seed": 1}))
+        after = dict(plt.rcParams)
+        assert {k: v for k, v in after.items() if before.get(k) != v} == {}
+        assert ax.xaxis.get_gridlines()[0].get_visible()  # the plot itself was drawn in the whitegrid theme
+    finally:
+        plt.style.use("default")
