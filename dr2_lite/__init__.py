@@ -8,10 +8,18 @@ Use it as ``import dr2_lite as dr2``. From the ground up:
 - ``envs``, ``replay``, ``augment``, ``nets``: the pixel-RL pipeline; ``agents``: the agents;
 - ``train``: the one training loop; ``cli``: ``python -m dr2_lite``;
 - ``paper``: the paper's Tables 1-3 (from ``data/paper/``) and the human-normalised score.
+
+For notebooks, at the top level: ``dr2.train(...)`` trains one run and returns it read back,
+``dr2.load_run(path)`` reads a run folder (config, logs, the agent), ``dr2.plots`` draws and
+``dr2.report`` writes the report (both imported on first use). Importing the package registers every
+task with Gymnasium (``gymnasium.make("dr2_lite/cartpole_swingup-v0")``, ``dr2_lite/envs.py``).
 """
+import importlib
+
 from .version import __version__
 
-from . import paper
+from . import envs, paper  # envs: registers the Gymnasium ids
+from .api import Run, load_run, train  # after every import of the dr2_lite.train module: ``dr2.train`` is this function
 from .config import BUDGETS, ConfigError, TrainConfig, budget
 from .mask import DimensionalMask, mask_meta_grad, trial_weights
 from .plugin import DR2, VARIANTS, DR2Config, MetaObjective
@@ -24,4 +32,12 @@ __all__ = [
     "DR2", "VARIANTS", "DR2Config", "MetaObjective",
     "cross_correlation", "mean_abs_offdiag", "rr_loss", "rr_terms",
     "paper", "human_normalized_score", "paper_table",
+    "Run", "load_run", "train", "envs", "plots", "report",
 ]
+_LAZY = ("plots", "report")  # matplotlib and seaborn load when first used, not on ``import dr2_lite``
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

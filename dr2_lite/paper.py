@@ -15,8 +15,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-#: ``data/paper/`` beside the package (the repo layout: ``dr2_lite/`` and ``data/`` are siblings).
-PAPER_DIR = Path(__file__).resolve().parent.parent / "data" / "paper"
+#: The tables ship inside the package (package data, so an installed wheel has them); in a checkout
+#: ``data/paper`` is a link to this folder.
+PAPER_DIR = Path(__file__).resolve().parent / "data" / "paper"
 
 #: Table name -> file in PAPER_DIR, and what it holds.
 TABLES = {

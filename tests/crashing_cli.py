@@ -5,11 +5,13 @@ The fault is injected from the test side, through ``dr2_lite.train.train``'s ``o
 the package itself has no test hook.
 """
 import functools
+import importlib
 import os
 import sys
 
-from dr2_lite import train as train_module
 from dr2_lite.cli import main
+
+train_module = importlib.import_module("dr2_lite.train")  # the module (``dr2_lite.train`` itself is dr2.train)
 
 
 def crash_at(step: int, env_step: int) -> None:
