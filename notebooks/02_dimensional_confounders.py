@@ -30,8 +30,8 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # **How long:** at `small` (the default) the agents shipped in `data/agents/` (`sac` and `sac + DR2` on
 # `cartpole_swingup`, seed 1, 40k env steps; `data/agents/README.md` gives the command that trained each)
 # load in seconds; what takes time is evaluating each under 10 masks, 2 episodes per mask (a pixel episode
-# renders 125 frames, about 10 s here): about 9 minutes (403 s measured from a fresh clone before the
-# noise band was added, `data/results/notebooks_small/timing.csv`; the band's 12 more episodes add about 2).
+# renders 125 frames, about 10 s here): about 9 minutes (569 s measured from a fresh clone, noise band
+# included, with an Atari training run sharing the two cores: `data/results/notebooks_small/timing.csv`).
 # `TRAIN = True` trains the agents here first (1-2 hours each, shared with notebooks 00, 01, 05 and 09).
 # `ci` about 2 minutes (the agents trained for 2000 env steps, 1 episode per mask); `full` trains and
 # evaluates more.

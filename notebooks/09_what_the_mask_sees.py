@@ -27,9 +27,9 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 #
 # **How long:** at `small` (the default) the agents shipped in `data/agents/` (`sac` and `sac + DR2` on
 # `cartpole_swingup`, seed 1, 40k env steps; `data/agents/README.md` gives the command that trained each)
-# load in seconds, and the Grad-CAM maps and 21 evaluation episodes take about 4 minutes (95 s measured from a
-# fresh clone with 9 episodes, `data/results/notebooks_small/timing.csv`; the 12 episodes of the random
-# yardstick add about 2 minutes). `TRAIN = True` trains them here
+# load in seconds, and the Grad-CAM maps, 21 evaluation episodes and the random-mask yardstick take about
+# 4 minutes (235 s measured from a fresh clone with an Atari training run sharing the two cores,
+# `data/results/notebooks_small/timing.csv`). `TRAIN = True` trains them here
 # first (1-2 hours each, shared with notebooks 00, 01, 02 and 05). `ci` about a minute with the agents of
 # notebook 01 (trained for 2000 env steps, so the mask has barely moved); `full` trains at that budget first.
 
