@@ -18,7 +18,7 @@ from .evaluate import random_policy_returns
 from . import pretrained
 from .pretrained import (SHIPPED_BUDGET, export_policy, load_policy, recreate_hint, shipped_agent,
                          shipped_missing, train_command)
-from . import train as loop  # the module: ``train`` is also trained_agents' flag
+from .train import train as train_run  # ``train`` is also trained_agents' flag
 from .train import train
 
 
@@ -165,7 +165,7 @@ def trained_agents(budget: str, task: str = "cartpole_swingup", seed: int = 1, v
         run = Path(runs) / budget / run_label(variant, dr2_args, overrides) / task / f"seed{seed}"
         cfg = TrainConfig(agent="sac", task=task, variant=variant, seed=seed, budget=budget, **overrides,
                           dr2_args={} if variant == "base" else dict(dr2_args or {}))
-        loop.train(cfg, run, progress=progress)
+        train_run(cfg, run, progress=progress)
         agents[variant] = load_policy(export_policy(run, run / "policy.pt", command=train_command(cfg, str(run))))
         agents[variant].run_dir = run
     return agents

@@ -67,8 +67,9 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 
 # %% [markdown]
 # `trained_agents` loads the shipped run at `small` (unless `TRAIN`) and otherwise trains it here with
-# `dr2_lite.train.train`, into the folder notebooks 00, 01, 02 and 09 share. Either way `agent.run_dir` is the
-# run folder whose logs we read, and `agent.provenance['command']` the command that trained it.
+# the one training loop (`dr2.train(...)` from Python), into the folder notebooks 00, 01, 02 and 09 share.
+# Either way `agent.run_dir` is the run folder whose logs we read, and `agent.provenance['command']` the
+# command that trained it.
 
 # %%
 from dr2_lite.experiments import trained_agents
