@@ -62,6 +62,12 @@ class Run:
                 f"{last}; {'finished' if self.finished else 'not finished'})")
 
 
+def default_out(config: TrainConfig) -> Path:
+    """Where a run goes when no folder is given (``train`` from Python and the CLI alike):
+    ``runs/AGENT-VARIANT/TASK/seedN``."""
+    return Path("runs") / f"{config.agent}-{config.variant}" / config.task / f"seed{config.seed}"
+
+
 def load_run(path: str | Path) -> Run:
     """Read the run folder ``path`` (one that :func:`train` or ``python -m dr2_lite train`` wrote).
 
@@ -94,14 +100,7 @@ def train(config: TrainConfig | None = None, out: str | Path | None = None, prog
     """
     if config is not None and fields:
         raise TypeError(f"give a TrainConfig or its fields as keywords, not both (got {', '.join(sorted(fields))})")
-    if config is None:
-        names = {f.name for f in dataclasses.fields(TrainConfig)}
-        unknown = sorted(set(fields) - names)
-        if unknown:
-            raise ConfigError(f"unknown TrainConfig field(s) {', '.join(unknown)}; valid: {', '.join(sorted(names))}")
-        config = TrainConfig(**fields)
-    config = check_config(config)
-    out = Path(out) if out is not None else Path("runs") / f"{config.agent}-{config.variant}" / config.task / \
-        f"seed{config.seed}"
+    config = check_config(config if config is not None else TrainConfig.from_dict(fields))
+    out = Path(out) if out is not None else default_out(config)
     train_loop(config, out, progress=progress, tensorboard=tensorboard)
     return load_run(out)

@@ -46,6 +46,12 @@ NOOP_MAX = 30
 MODES = ("train", "eval")
 
 
+def check_render_mode(render_mode: str | None, metadata: dict) -> None:
+    """A clear error for a render mode an env does not offer (every env of this package uses it)."""
+    if render_mode is not None and render_mode not in metadata["render_modes"]:
+        raise ValueError(f"render_mode must be one of {metadata['render_modes']} or None, got {render_mode!r}")
+
+
 class UnknownGameError(ValueError):
     """A name that is not one of :data:`ATARI_GAMES`."""
 
@@ -80,8 +86,7 @@ class AtariEnv(gym.Env):
     def __init__(self, game: str, seed: int = 0, mode: str = "train", max_agent_steps: int = EPISODE_AGENT_STEPS,
                  noop_max: int = NOOP_MAX, image_size: int = 84, render_mode: str | None = None):
         check_game(game)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        check_render_mode(render_mode, self.metadata)
         if mode not in MODES:
             raise ValueError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
         if max_agent_steps < 1:

@@ -10,7 +10,7 @@ import errno
 import sys
 from pathlib import Path
 
-from .config import int_at_least, parse_pairs
+from .config import BUDGETS, int_at_least, parse_pairs
 
 STEP_NOTE = ("All step counts are ENVIRONMENT steps (simulator steps) = agent steps x action repeat, "
              "as DMC-100k counts them: cartpole_swingup (action repeat 8) at 100000 env steps is 12500 "
@@ -31,7 +31,6 @@ def _variant(args) -> str:
 
 
 _positive, _non_negative = int_at_least(1), int_at_least(0)
-BUDGET_NAMES = ("ci", "small", "full")
 TASK_HELP = "a DMC task, an Atari game or a confounder-lab task (`python -m dr2_lite tasks` lists them)"
 
 
@@ -89,7 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--dr2", action="store_true", help="add DR2 (RR loss + meta-learned mask)")
     t.add_argument("--dr2-no-rr", action="store_true", help="DR2 without the RR loss (ablation)")
     t.add_argument("--dr2-no-mask", action="store_true", help="DR2 without the mask (ablation)")
-    t.add_argument("--budget", choices=BUDGET_NAMES, default=None,
+    t.add_argument("--budget", choices=BUDGETS, default=None,
                    help="preset sizes (default: $DR2_BUDGET, else small)")
     t.add_argument("--env-steps", type=_positive, metavar="N",
                    help="training length in ENVIRONMENT steps (default: the budget's)")
@@ -112,7 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("tasks", help="list tasks")
 
     d = sub.add_parser("demo", help="sac vs sac+DR2 in the confounder lab (minutes): table + PNGs")
-    d.add_argument("--budget", choices=BUDGET_NAMES, default=None,
+    d.add_argument("--budget", choices=BUDGETS, default=None,
                    help="default: $DR2_BUDGET, else small (minutes on a lab task; hours on pixels)")
     d.add_argument("--task", default=None, type=task_name, metavar="TASK",
                    help="default: the lab's cartpole_swingup-states+noise8+spurious5; a pixel task such as "
@@ -168,8 +167,10 @@ def _train_config(args):
 def cmd_train(args) -> int:
     from .train import check_config, train
 
+    from .api import default_out
+
     cfg = check_config(_train_config(args))
-    out = args.out or f"runs/{cfg.agent}-{cfg.variant}/{cfg.task}/seed{cfg.seed}"
+    out = args.out or str(default_out(cfg))
     train(cfg, out, progress=not args.no_progress, tensorboard=args.tensorboard)
     print(f"done: {out}/eval.csv")
     return 0

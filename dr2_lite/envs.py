@@ -23,7 +23,7 @@ import numpy as np
 from gymnasium import spaces
 
 from . import gl
-from .atari import ATARI_GAMES, FRAME_SKIP, AtariEnv
+from .atari import ATARI_GAMES, FRAME_SKIP, AtariEnv, check_render_mode
 from .lab import FORMS, StateEnv, is_lab_task, parse_lab_task
 
 # name -> (domain, task, action repeat). Action repeats of PlaNet / CURL / PlayVirtual
@@ -148,12 +148,6 @@ class DMCEnv(gym.Env):
             self._env = None
 
 
-def check_render_mode(render_mode: str | None, metadata: dict) -> None:
-    """A clear error for a render mode the env does not offer."""
-    if render_mode is not None and render_mode not in metadata["render_modes"]:
-        raise ValueError(f"render_mode must be one of {metadata['render_modes']} or None, got {render_mode!r}")
-
-
 def repeat_action(env, action: np.ndarray):
     """Step a dm_control-backed env (``env._env``, with ``_low``/``_high``, ``action_shape``, ``action_repeat``)
     with ``action`` in ``[-1, 1]^A`` rescaled to the task's bounds, ``action_repeat`` times or until the
@@ -189,9 +183,14 @@ def make_env(task: str, seed: int = 0, mode: str = "train", eval_max_env_steps: 
     if is_lab_task(task):
         return StateEnv(task, seed=seed, mode=mode, action_repeat=kwargs.get("action_repeat"))
     if task not in TASKS:
-        raise UnknownTaskError(f"unknown DMC task or Atari game {task!r}; valid DMC tasks: {', '.join(TASKS)}; "
-                               f"valid Atari games: {', '.join(ATARI_GAMES)}; confounder-lab tasks: {FORMS}")
+        raise unknown_task(task)
     return DMCEnv(task, seed=seed, **kwargs)
+
+
+def unknown_task(task: str) -> UnknownTaskError:
+    """The error for a name that is no DMC task, Atari game or lab task: it lists all three."""
+    return UnknownTaskError(f"unknown DMC task or Atari game {task!r}; valid DMC tasks: {', '.join(TASKS)}; "
+                            f"valid Atari games: {', '.join(ATARI_GAMES)}; confounder-lab tasks: {FORMS}")
 
 
 def task_kind(task: str) -> str:
@@ -229,8 +228,7 @@ def env_id(task: str) -> str:
         lab = parse_lab_task(task)
         return f"{NAMESPACE}/{lab.oracle}-v0"
     if task not in TASKS and task not in ATARI_GAMES:
-        raise UnknownTaskError(f"unknown DMC task or Atari game {task!r}; valid DMC tasks: {', '.join(TASKS)}; "
-                               f"valid Atari games: {', '.join(ATARI_GAMES)}; confounder-lab tasks: {FORMS}")
+        raise unknown_task(task)
     return f"{NAMESPACE}/{task}-v0"
 
 

@@ -109,7 +109,8 @@ class StateEnv(gym.Env):
     def __init__(self, task: str, seed: int = 0, mode: str = "train", action_repeat: int | None = None,
                  render_mode: str | None = None):
         from . import gl
-        from .envs import TASKS, check_render_mode
+        from .atari import check_render_mode
+        from .envs import TASKS
 
         check_render_mode(render_mode, self.metadata)
 
