@@ -3,8 +3,10 @@
 - :func:`learning_curves`: evaluation return against env steps, mean over seeds with a seed band,
   for one task; :func:`learning_curves_by_task`: one such panel per task (returns differ in scale
   between tasks, so they are never averaged across tasks);
-- :func:`aggregate_intervals`: rliable-style IQM / mean / median / optimality gap with bootstrap
-  intervals (the output of :func:`dr2_lite.stats.interval_estimates`);
+- :func:`aggregate_intervals`: IQM / mean / median / optimality gap with bootstrap intervals (the
+  output of :func:`dr2_lite.stats.interval_estimates`), drawn by ``rliable.plot_utils``;
+- :func:`performance_profiles`: fraction of runs above each score threshold with bootstrap bands
+  (the output of :func:`dr2_lite.stats.performance_profile`), drawn by ``rliable.plot_utils``;
 - :func:`paper_vs_here`: our final scores beside the paper's (the output of
   :func:`dr2_lite.results.compare_with_paper`), env steps named in the legend.
 """
@@ -16,6 +18,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 import seaborn as sns
+from rliable import plot_utils as rly_plot
 
 BANDS = ("minmax", "std", "sem", None)
 
@@ -99,31 +102,52 @@ def learning_curves_by_task(evals: pd.DataFrame, hue: str = "variant", title: st
 @_styled
 def aggregate_intervals(point_estimates: dict, interval_estimates: dict, metric_names,
                         xlabel: str = "normalized score"):
-    """One panel per metric, one bar per method: bootstrap interval as a bar, point estimate as a tick.
+    """One panel per metric, one bar per method: bootstrap interval as a bar, point estimate as a tick
+    (``rliable.plot_utils.plot_interval_estimates``).
 
     ``point_estimates[method]``: ``(K,)``; ``interval_estimates[method]``: ``(2, K)`` (lower, upper),
     as returned by :func:`dr2_lite.stats.interval_estimates`; ``metric_names``: the ``K`` titles.
-    Returns ``(fig, axes)`` with ``axes`` an array of ``K`` Axes.
+    Returns ``(fig, axes)`` with ``axes`` an array of ``K`` Axes. The x label sits below the panels:
+    save with ``bbox_inches="tight"``.
     """
-    methods = list(point_estimates)
-    colors = dict(zip(methods, sns.color_palette("colorblind", n_colors=len(methods))))
-    fig, axes = plt.subplots(1, len(metric_names), figsize=(3.2 * len(metric_names), 1.2 + 0.45 * len(methods)),
-                             squeeze=False)
-    axes = axes[0]
-    for k, (ax, metric) in enumerate(zip(axes, metric_names)):
-        for i, method in enumerate(methods):
-            low, high = np.asarray(interval_estimates[method])[:, k]
-            ax.barh(i, high - low, left=low, height=0.6, color=colors[method], alpha=0.75)
-            ax.vlines(np.asarray(point_estimates[method])[k], i - 0.3, i + 0.3, color="k", alpha=0.6)
-        ax.set_yticks(range(len(methods)))
-        ax.set_yticklabels(methods if k == 0 else [])
-        ax.set_title(metric)
-        ax.xaxis.set_major_locator(plt.MaxNLocator(4))
-        ax.grid(True, axis="x", alpha=0.3)
+    metric_names = list(metric_names)
+    if not point_estimates:
+        raise ValueError("aggregate_intervals needs at least one method")
+    widths = {len(np.atleast_1d(v)) for v in point_estimates.values()}
+    if widths != {len(metric_names)}:
+        raise ValueError(f"{len(metric_names)} metric names for point estimates of length {sorted(widths)}")
+    row_height = max(0.6, 2.4 / len(point_estimates))
+    fig, axes = rly_plot.plot_interval_estimates(  # figure height row_height * methods, in inches
+        {m: np.atleast_1d(np.asarray(v, dtype=float)) for m, v in point_estimates.items()},
+        {m: np.asarray(v, dtype=float).reshape(2, -1) for m, v in interval_estimates.items()},
+        metric_names=metric_names, xlabel=xlabel, row_height=row_height,
+        xlabel_y_coordinate=-0.6 / (row_height * len(point_estimates)))  # ~0.6 inch below, under the ticks
+    axes = np.atleast_1d(axes)
+    for ax in axes:
         ax.grid(False, axis="y")
-    fig.supxlabel(xlabel)
-    fig.tight_layout()
     return fig, axes
+
+
+@_styled
+def performance_profiles(profiles: dict, taus, intervals: dict | None = None, ax=None,
+                         xlabel: str = r"normalized score ($\tau$)"):
+    """Performance profiles: for each method, the fraction of runs x tasks scoring above each
+    threshold ``tau``, with its bootstrap band (``rliable.plot_utils.plot_performance_profiles``).
+
+    ``profiles[method]``: ``(T,)`` for the ``T`` thresholds ``taus``; ``intervals[method]``: ``(2, T)``,
+    both as returned by :func:`dr2_lite.stats.performance_profile`. A curve lying above another
+    over every ``tau`` is stochastically dominant. Returns ``(fig, ax)``.
+    """
+    taus = np.asarray(taus, dtype=float)
+    bad = {m: np.shape(p) for m, p in profiles.items() if np.shape(p) != taus.shape}
+    if not profiles or bad:
+        raise ValueError(f"profiles must hold one value per tau ({taus.shape}); got {bad or 'no method'}")
+    fig, ax = (ax.figure, ax) if ax is not None else plt.subplots(figsize=(6, 4))
+    rly_plot.plot_performance_profiles(profiles, taus, performance_profile_cis=intervals, ax=ax,
+                                       xlabel=xlabel, ylabel=r"fraction of runs with score $> \tau$",
+                                       labelsize="large", ticklabelsize="medium")
+    ax.legend(loc="best", fontsize="small")
+    return fig, ax
 
 
 @_styled

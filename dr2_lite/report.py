@@ -14,6 +14,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib.pyplot as plt
+import numpy as np
 import pandas as pd
 
 from . import plots, results, stats
@@ -194,10 +195,20 @@ def _aggregate_group(g: pd.DataFrame, budget: str, step: int, several: bool, out
                                        xlabel=f"normalised score, budget {budget} at {step:,} env steps")
     fig.savefig(out / f"{name}.png", dpi=120, bbox_inches="tight")
     plt.close(fig)
+    taus = np.linspace(0.0, max(1.0, float(sub["normalized"].max())), 41)
+    profiles, bands = stats.performance_profile(matrices, taus, reps=reps, seed=seed)
+    fig, _ = plots.performance_profiles(profiles, taus, bands,
+                                        xlabel=rf"normalised score $\tau$, budget {budget} at {step:,} env steps")
+    profile_name = name.replace("aggregates", "profiles", 1)
+    fig.savefig(out / f"{profile_name}.png", dpi=120, bbox_inches="tight")
+    plt.close(fig)
     lines += [f"Budget {budget}, {len(tasks)} task(s) ({', '.join(tasks)}) at {step:,} env steps"
               + (f"; left out task(s) not run by every method: {', '.join(dropped)}" if dropped else "")
               + (f"; left out with fewer than 2 finished seeds on a task: {', '.join(few)}" if few else "")
-              + ".", "", f"![aggregates {budget}]({name}.png)", ""]
+              + ".", "", f"![aggregates {budget}]({name}.png)", "",
+              "Performance profiles (fraction of runs x tasks scoring above each threshold, 95% bootstrap "
+              "band): a curve above another at every threshold is better everywhere, not just on average.", "",
+              f"![profiles {budget}]({profile_name}.png)", ""]
     return rows
 
 

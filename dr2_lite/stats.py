@@ -10,31 +10,32 @@ the optimality gap's threshold ``gamma`` and the mean over tasks mean little.
     m = score_matrix(final, method_cols=("agent", "variant"), score_col="normalized")
     points, intervals = interval_estimates(m, reps=2000, seed=0)   # IQM, mean, median, opt. gap
 
-The metrics (``METRICS``) are rliable's own (``rliable.metrics``, which needs only numpy and
-scipy). ``rliable.library`` (``get_interval_estimates``, ``create_performance_profile``) cannot be
-used with this environment's pins, so the stratified bootstrap and the score distributions of
-performance profiles are written here on numpy, following rliable's definitions:
+The metrics (``METRICS``) are rliable's own (``rliable.metrics``); the intervals and performance
+profiles are ``rliable.library``'s (``get_interval_estimates``, ``create_performance_profile``: a
+stratified bootstrap through ``arch``, percentile intervals by default). Two things this module adds:
 
-- ``rliable.library`` imports ``arch``; every arch before 8.0 fails to import under pandas 3
-  (``pandas.util._decorators.deprecate_kwarg`` changed its signature): TypeError at import;
-- arch 8.0 imports, but rliable 1.2.0 (the newest release) passes ``random_state=`` to arch's
-  ``IIDBootstrap``, which arch 8.0 dropped (it takes ``seed=`` and treats other keywords as data):
-  TypeError on every interval; and every rliable release requires ``arch<8``, so pinning arch 8.0
-  makes ``pip install -r environment.txt`` unresolvable. ``environment.txt`` keeps arch 7.2.0;
-- rliable draws its resampling indices from numpy's global generator, so its ``random_state`` never
-  seeded them anyway; here every draw comes from the ``seed`` (or ``RandomState``) you pass.
+- seeding. rliable draws its resampling indices with ``np.random.choice``, i.e. from numpy's
+  *global* generator; the ``random_state`` it passes to ``arch`` never reaches those draws. So each
+  call here seeds the global generator with ``seed`` for the duration of the call and puts the
+  caller's global state back afterwards: a fixed ``seed`` fixes every interval, and nobody else's
+  random stream moves;
+- checks. A score matrix must be 2-D with at least one run and one task (rliable would fail later
+  with an index error).
 
-The resampling is rliable's default (``task_bootstrap=False``): each replicate redraws, for every
-task separately, ``runs`` runs with replacement from that task's column; intervals are percentile
-intervals (rliable's default ``method="percentile"``) of the metric over the replicates.
+Pins. ``rliable.library`` imports ``arch``, and every arch before 8.0 fails to import under
+pandas 3 (``pandas.util._decorators.deprecate_kwarg`` changed its signature), while arch 8.0 drops
+the ``random_state=`` keyword that rliable 1.2.0 passes and every rliable release requires
+``arch<8``. ``environment.txt`` therefore pins pandas 2.3.3 (the last 2.x) with arch 7.2.0.
 Ground floor: imports nothing of ours.
 """
 from __future__ import annotations
 
+import contextlib
 from typing import Callable, Mapping
 
 import numpy as np
-from rliable import metrics as rly_metrics  # rliable.metrics imports numpy and scipy only
+from rliable import library as rly_library
+from rliable import metrics as rly_metrics
 
 #: Metric name -> function of a score matrix (runs, tasks) -> float, in rliable's plotting order.
 METRICS: dict[str, Callable[[np.ndarray], float]] = {
@@ -46,21 +47,17 @@ METRICS: dict[str, Callable[[np.ndarray], float]] = {
 METRIC_NAMES = tuple(METRICS)
 
 
-def score_distribution(scores, taus) -> np.ndarray:
-    """Fraction of all runs x tasks scores above each ``tau``: ``(T,)`` (rliable's score distribution)."""
-    scores = _check(scores)
-    return (scores.reshape(-1, 1) > np.asarray(taus, dtype=float).reshape(1, -1)).mean(axis=0)
-
-
-def average_score_distribution(scores, taus) -> np.ndarray:
-    """Fraction of tasks whose mean over runs is above each ``tau``: ``(T,)`` (rliable's average
-    score distribution)."""
-    task_means = _check(scores).mean(axis=0)
-    return (task_means.reshape(-1, 1) > np.asarray(taus, dtype=float).reshape(1, -1)).mean(axis=0)
-
-
-def _rng(seed) -> np.random.RandomState:
-    return seed if isinstance(seed, np.random.RandomState) else np.random.RandomState(seed)
+@contextlib.contextmanager
+def _global_seed(seed: int):
+    """numpy's global generator seeded with ``seed`` inside the block, the caller's state after it."""
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
+        raise TypeError(f"seed must be an int (rliable draws from numpy's global generator); got {seed!r}")
+    saved = np.random.get_state()
+    np.random.seed(int(seed))
+    try:
+        yield
+    finally:
+        np.random.set_state(saved)
 
 
 def _check(scores) -> np.ndarray:
@@ -82,58 +79,45 @@ def aggregate_metrics(scores, gamma: float = 1.0) -> np.ndarray:
                      rly_metrics.aggregate_optimality_gap(scores, gamma)], dtype=float)
 
 
-def stratified_bootstrap(scores, func: Callable[[np.ndarray], np.ndarray], reps: int = 2000,
-                         seed=0) -> np.ndarray:
-    """``func`` on ``reps`` stratified bootstrap replicates of ``scores: (runs, tasks)``.
-
-    Replicate ``r`` is ``scores[idx[r, n, m], m]`` with ``idx`` drawn uniformly from ``range(runs)``
-    independently for every (run, task) cell, i.e. runs resampled within each task (rliable's
-    ``StratifiedBootstrap``). ``func`` maps a matrix to a scalar or a 1-D array of ``K`` values;
-    returns ``(reps, K)``. ``seed``: an int or a ``numpy.random.RandomState`` (advanced in place).
-    """
-    scores = _check(scores)
-    runs, tasks = scores.shape
-    idx = _rng(seed).randint(0, runs, size=(reps, runs, tasks))
-    cols = np.arange(tasks)
-    return np.stack([np.atleast_1d(np.asarray(func(scores[idx[r], cols]), dtype=float))
-                     for r in range(reps)])
-
-
 def interval_estimates(score_dict: Mapping[str, np.ndarray], func: Callable | None = None,
-                       reps: int = 2000, confidence: float = 0.95, seed=0, gamma: float = 1.0):
-    """Point estimates and stratified-bootstrap percentile intervals, per method.
+                       reps: int = 2000, confidence: float = 0.95, seed: int = 0, gamma: float = 1.0,
+                       method: str = "percentile"):
+    """Point estimates and stratified-bootstrap intervals per method: ``rliable.library.get_interval_estimates``.
 
     ``score_dict``: ``{method: (runs, tasks)}``. ``func`` maps a matrix to ``K`` values (default:
-    :func:`aggregate_metrics`, ``K = 4``, with ``gamma``). Returns ``(points, intervals)``:
-    ``points[method]`` has shape ``(K,)``, ``intervals[method]`` shape ``(2, K)`` (row 0 lower, row 1
-    upper bound), the layout of ``rliable.library.get_interval_estimates``. One ``RandomState``
-    made from ``seed`` serves the methods in ``score_dict`` order, so a fixed seed fixes every
-    interval.
+    :func:`aggregate_metrics`, ``K = 4``, with ``gamma``). Each replicate redraws, for every task
+    separately, ``runs`` runs with replacement from that task's column (rliable's default,
+    ``task_bootstrap=False``); ``method`` is rliable's interval method (``percentile``, ``basic``,
+    ``bc``, ``bca``). Returns ``(points, intervals)``: ``points[method]`` of shape ``(K,)``,
+    ``intervals[method]`` of shape ``(2, K)`` (row 0 lower, row 1 upper bound). ``seed`` seeds the
+    whole call (methods in ``score_dict`` order), so a fixed seed fixes every interval.
     """
     func = func or (lambda s: aggregate_metrics(s, gamma))
-    rng = _rng(seed)
-    tail = 100 * (1 - confidence) / 2
-    points, intervals = {}, {}
-    for method, scores in score_dict.items():
-        points[method] = np.atleast_1d(np.asarray(func(_check(scores)), dtype=float))
-        boot = stratified_bootstrap(scores, func, reps, rng)
-        intervals[method] = np.percentile(boot, [tail, 100 - tail], axis=0)
-    return points, intervals
+    checked = {name: _check(scores) for name, scores in score_dict.items()}
+    with _global_seed(seed):
+        points, intervals = rly_library.get_interval_estimates(
+            checked, lambda s: np.atleast_1d(np.asarray(func(s), dtype=float)), method=method,
+            reps=reps, confidence_interval_size=confidence)
+    return ({k: np.atleast_1d(np.asarray(v, dtype=float)) for k, v in points.items()},
+            {k: np.asarray(v, dtype=float).reshape(2, -1) for k, v in intervals.items()})
 
 
 def performance_profile(score_dict: Mapping[str, np.ndarray], taus, use_score_distribution: bool = True,
-                        reps: int = 2000, confidence: float = 0.95, seed=0):
-    """Performance profiles (rliable's ``create_performance_profile``) with bootstrap intervals.
+                        reps: int = 2000, confidence: float = 0.95, seed: int = 0):
+    """Performance profiles with bootstrap intervals: ``rliable.library.create_performance_profile``.
 
     For each threshold ``tau`` in ``taus: (T,)`` the profile is the fraction of all runs x tasks
     scores above ``tau`` (``use_score_distribution=True``, rliable's default) or the fraction of
     tasks whose mean over runs is above ``tau``. Returns ``(profiles, intervals)``:
     ``profiles[method]`` of shape ``(T,)``, ``intervals[method]`` of shape ``(2, T)``.
     """
-    taus = np.asarray(taus, dtype=float)
-    dist = score_distribution if use_score_distribution else average_score_distribution
-    return interval_estimates(score_dict, func=lambda s: dist(s, taus), reps=reps,
-                              confidence=confidence, seed=seed)
+    checked = {name: _check(scores) for name, scores in score_dict.items()}
+    with _global_seed(seed):
+        profiles, intervals = rly_library.create_performance_profile(
+            checked, np.asarray(taus, dtype=float), use_score_distribution=use_score_distribution,
+            reps=reps, confidence_interval_size=confidence)
+    return ({k: np.asarray(v, dtype=float) for k, v in profiles.items()},
+            {k: np.asarray(v, dtype=float) for k, v in intervals.items()})
 
 
 def score_matrix(df, method_cols=("agent", "variant"), score_col: str = "episode_return",

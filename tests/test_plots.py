@@ -68,3 +68,21 @@ def test_plot_functions_leave_the_callers_matplotlib_settings_as_they_were():
         assert ax.xaxis.get_gridlines()[0].get_visible()  # the plot itself was drawn in the whitegrid theme
     finally:
         plt.style.use("default")
+
+
+def test_rliable_plots_draw_the_intervals_and_profiles_they_are_given():
+    points = {"a": np.array([0.3, 0.5]), "b": np.array([0.6, 0.4])}
+    intervals = {"a": np.array([[0.2, 0.4], [0.4, 0.6]]), "b": np.array([[0.5, 0.3], [0.7, 0.5]])}
+    fig, axes = plots.aggregate_intervals(points, intervals, ["IQM", "Mean"])
+    assert [ax.get_title() for ax in axes] == ["IQM", "Mean"]
+    bars = sorted((p.get_x(), p.get_x() + p.get_width()) for p in axes[1].patches)
+    assert bars == [pytest.approx((0.3, 0.5)), pytest.approx((0.4, 0.6))]  # each method's Mean interval
+    with pytest.raises(ValueError, match="3 metric names"):
+        plots.aggregate_intervals(points, intervals, ["IQM", "Mean", "Median"])
+    taus = np.array([0.0, 0.5, 1.0])
+    profiles = {"a": np.array([1.0, 0.5, 0.0])}
+    fig, ax = plots.performance_profiles(profiles, taus, {"a": np.array([[1.0, 0.4, 0.0], [1.0, 0.6, 0.1]])})
+    np.testing.assert_array_equal(ax.lines[0].get_ydata(), [1.0, 0.5, 0.0])
+    assert len(ax.collections) == 1  # the bootstrap band
+    with pytest.raises(ValueError, match="one value per tau"):
+        plots.performance_profiles({"a": np.ones(2)}, taus)

@@ -41,7 +41,7 @@ def test_report_on_partial_tree(runs, tmp_path):
     path = report.write_report(runs, out, reps=50, seed=0)
     assert path == out / "report.md"
     text = path.read_text()
-    for png in ("paper_vs_here.png", "aggregates_small.png", "learning_curves_finger_spin.png",
+    for png in ("paper_vs_here.png", "aggregates_small.png", "profiles_small.png", "learning_curves_finger_spin.png",
                 "learning_curves_cartpole_swingup.png"):
         assert (out / png).stat().st_size > 0, png
         assert f"({png})" in text

@@ -49,17 +49,25 @@ def test_bootstrap_two_runs_one_task_spans_both():
     np.testing.assert_array_equal(intervals["a"][:, 0], [0.0, 1.0])
 
 
-def test_bootstrap_is_stratified_and_seeded():
+def test_intervals_are_rliables_stratified_bootstrap_seeded_without_moving_the_global_rng():
+    from rliable import library
     scores = np.array([[0.0, 10.0], [1.0, 11.0], [0.5, 12.0]])
-    boot = stats.stratified_bootstrap(scores, lambda s: s.mean(axis=0), reps=200, seed=1)
-    assert boot.shape == (200, 2)
-    assert boot[:, 0].min() >= 0 and boot[:, 0].max() <= 1  # task 0 only ever sees its own runs
-    assert boot[:, 1].min() >= 10 and boot[:, 1].max() <= 12
-    again = stats.stratified_bootstrap(scores, lambda s: s.mean(axis=0), reps=200,
-                                       seed=np.random.RandomState(1))
-    np.testing.assert_array_equal(boot, again)
-    other = stats.stratified_bootstrap(scores, lambda s: s.mean(axis=0), reps=200, seed=2)
-    assert not np.array_equal(boot, other)
+    per_task_mean = lambda s: s.mean(axis=0)  # noqa: E731
+    np.random.seed(123)
+    before = np.random.get_state()[1].copy()
+    points, intervals = stats.interval_estimates({"a": scores}, func=per_task_mean, reps=300, seed=1)
+    np.testing.assert_array_equal(np.random.get_state()[1], before)  # the caller's stream did not move
+    lo, hi = intervals["a"]
+    assert 0 <= lo[0] <= hi[0] <= 1 and 10 <= lo[1] <= hi[1] <= 12  # each task only ever sees its own runs
+    np.random.seed(1)  # the same call straight to rliable, seeded the way stats seeds it
+    _, direct = library.get_interval_estimates({"a": scores}, per_task_mean, reps=300)
+    np.testing.assert_array_equal(intervals["a"], direct["a"])
+    _, again = stats.interval_estimates({"a": scores}, func=per_task_mean, reps=300, seed=1)
+    _, other = stats.interval_estimates({"a": scores}, func=per_task_mean, reps=300, seed=2)
+    np.testing.assert_array_equal(intervals["a"], again["a"])
+    assert not np.array_equal(intervals["a"], other["a"])
+    with pytest.raises(TypeError, match="seed must be an int"):
+        stats.interval_estimates({"a": scores}, seed=np.random.RandomState(0))
 
 
 def test_performance_profile_by_hand():
@@ -102,8 +110,3 @@ def test_score_matrix_says_what_is_missing():
 def test_bad_shape():
     with pytest.raises(ValueError, match=r"\(runs, tasks\)"):
         stats.aggregate_metrics(np.zeros(3))
-
-
-def test_score_distributions_by_hand():
-    np.testing.assert_allclose(stats.score_distribution(S, [0.5]), [3 / 12])  # .9, .9 and 2 are > .5
-    np.testing.assert_allclose(stats.average_score_distribution(S, [0.4, 0.5]), [2 / 3, 1 / 3])
