@@ -7,6 +7,8 @@
 - :func:`random_crop`: CURL/RAD's random crop (e.g. 100 -> 84).
 - :func:`center_crop`: the deterministic crop used when acting and evaluating.
 - :func:`intensity`: SPR/PlayVirtual's intensity jitter ``x * (1 + 0.05 * clip(N(0,1), -2, 2))``.
+- :func:`random_overlay` and :func:`random_conv`: SVEA's strong augmentations (float output): an image
+  blended over every frame of a sample, or a random 3x3 convolution per sample (``agents/svea.py``).
 
 Random draws use torch's global generator, so a seeded run is reproducible.
 """
@@ -61,6 +63,44 @@ def intensity(x: torch.Tensor, scale: float = 0.05) -> torch.Tensor:
     """Per-sample brightness jitter of SPR/PlayVirtual: ``x * (1 + scale * clip(N(0,1), -2, 2))`` (float input)."""
     noise = torch.randn(x.shape[0], 1, 1, 1, device=x.device).clamp_(-2.0, 2.0)
     return x * (1.0 + scale * noise)
+
+
+def random_overlay(x: torch.Tensor, images: torch.Tensor, alpha: float = 0.5) -> torch.Tensor:
+    """``(1 - alpha) * x + alpha * image`` per sample (SODA/SVEA's random overlay, mixing factor 0.5).
+
+    ``x (B, k*3, H, W)`` (uint8 or float in [0, 255]); ``images (N, 3, S, S)`` float in [0, 255] with
+    ``S >= H, W``. Each sample gets one image (the same over its ``k`` stacked frames, as in SODA), an
+    ``H x W`` window at a random place of it, flipped left-right with probability 1/2. Returns float.
+    """
+    b, c, h, w = x.shape
+    n, _, s_h, s_w = images.shape
+    if c % 3 or s_h < h or s_w < w:
+        raise ValueError(f"random_overlay needs RGB stacks (k*3 channels) and images at least {h}x{w}; "
+                         f"got {c} channels, images {s_h}x{s_w}")
+    pick = images[torch.randint(0, n, (b,), device=x.device)]
+    top = torch.randint(0, s_h - h + 1, (b,), device=x.device)
+    left = torch.randint(0, s_w - w + 1, (b,), device=x.device)
+    window = _gather_window(pick, top, left, h, w, clamp=False)
+    flip = torch.rand(b, device=x.device) < 0.5
+    window = torch.where(flip[:, None, None, None], window.flip(-1), window)
+    return (1.0 - alpha) * x.float() + alpha * window.repeat(1, c // 3, 1, 1)
+
+
+def random_conv(x: torch.Tensor) -> torch.Tensor:
+    """SVEA's random convolution (its official strong augmentation): per sample one random 3x3 conv
+    ``RGB -> RGB`` (weights ``N(0, 1)``, replicate padding) on every stacked frame, through a sigmoid.
+
+    ``x (B, k*3, H, W)`` in [0, 255]; returns float in [0, 255].
+    """
+    b, c, h, w = x.shape
+    if c % 3:
+        raise ValueError(f"random_conv needs RGB stacks (k*3 channels), got {c}")
+    k = c // 3
+    weights = torch.randn(b * 3, 3, 3, 3, device=x.device)
+    frames = (x.float() / 255.0).reshape(b, k, 3, h, w).transpose(0, 1).reshape(k, b * 3, h, w)
+    frames = torch.nn.functional.pad(frames, (1, 1, 1, 1), mode="replicate")
+    out = torch.sigmoid(torch.nn.functional.conv2d(frames, weights, groups=b)) * 255.0
+    return out.reshape(k, b, 3, h, w).transpose(0, 1).reshape(b, c, h, w)
 
 
 AUGMENTATIONS = ("shift", "crop", "none")  # names accepted by augment()

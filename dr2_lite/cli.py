@@ -141,6 +141,21 @@ def build_parser() -> argparse.ArgumentParser:
     lab.add_argument("--reps", type=_positive, default=2000, help="bootstrap replicates (default: 2000)")
     lab.add_argument("--seed", type=_non_negative, default=0, help="bootstrap seed (default: 0)")
 
+    from .distractions import CLEAN, DISTRACTIONS
+    from .sweep_cli import _comma_list
+
+    e = sub.add_parser("evaluate", help="evaluate trained DMC runs under test-time distractions (DMC-GB-style "
+                                        "colours, video proxies): rows in each run's distraction_eval.csv")
+    e.add_argument("runs", nargs="+", help="run folders or trees of them (e.g. a sweep's --out)")
+    e.add_argument("--distraction", type=_comma_list("distraction", (CLEAN, *DISTRACTIONS)),
+                   default=",".join((CLEAN, *DISTRACTIONS)), metavar="NAMES",
+                   help=f"comma-separated, from {CLEAN}, {', '.join(DISTRACTIONS)} (default: all of them)")
+    e.add_argument("--episodes", type=_positive, default=10, metavar="N",
+                   help="episodes per distraction (paper: 10; default: 10)")
+    e.add_argument("--seed", type=_non_negative, default=0,
+                   help="evaluation seed: episode i starts from seed*1000+i under every distraction (default: 0)")
+    e.add_argument("--no-progress", action="store_true", help="no progress bar")
+
     m = sub.add_parser("summarize", help="collect run folders: eval_all.csv, final_scores.csv, learning_curve.png")
     m.add_argument("runs", help="folder holding run folders (any depth)")
     m.add_argument("--out", default=None, help="where to write (default: the runs folder)")
@@ -238,6 +253,23 @@ def cmd_lab_report(args) -> int:
     return 0
 
 
+def cmd_evaluate(args) -> int:
+    from .generalization import DISTRACTION_FILE, evaluate_distracted
+    from .results import run_dirs
+
+    runs = run_dirs(args.runs)
+    if not runs:
+        raise FileNotFoundError(f"no run folder under {', '.join(args.runs)}")
+    names = args.distraction.split(",")
+    for run in runs:
+        rows = evaluate_distracted(run, names, episodes=args.episodes, seed=args.seed,
+                                   progress=not args.no_progress)
+        cells = ", ".join(f"{d} {r:.1f}" for d, r in zip(rows["distraction"], rows["episode_return"]))
+        print(f"{run}: {cells} (mean of {args.episodes} episodes at {int(rows['env_step'].iloc[0]):,} env "
+              f"steps) -> {DISTRACTION_FILE}")
+    return 0
+
+
 def cmd_report(args) -> int:
     from .report import main as report_main
 
@@ -269,7 +301,7 @@ def main(argv=None) -> int:
     from .train import RunConflict, TrainingDiverged
 
     handlers = {"train": cmd_train, "agents": cmd_agents, "tasks": cmd_tasks, "demo": cmd_demo,
-                "summarize": cmd_summarize, "bench": cmd_bench,
+                "summarize": cmd_summarize, "bench": cmd_bench, "evaluate": cmd_evaluate,
                 "report": cmd_report, "lab-report": cmd_lab_report}
     from .sweep_cli import main_status, main_sweep
     handlers.update({"sweep": main_sweep, "sweep-status": main_status})

@@ -7,6 +7,8 @@
   output of :func:`dr2_lite.stats.interval_estimates`), drawn by ``rliable.plot_utils``;
 - :func:`performance_profiles`: fraction of runs above each score threshold with bootstrap bands
   (the output of :func:`dr2_lite.stats.performance_profile`), drawn by ``rliable.plot_utils``;
+- :func:`frames_side_by_side`, :func:`distraction_returns`: a state under each test-time distraction,
+  and the returns there (``distractions.py``, ``generalization.py``);
 - :func:`paper_vs_here`: our final scores beside the paper's (the output of
   :func:`dr2_lite.results.compare_with_paper`), env steps named in the legend.
 """
@@ -313,6 +315,47 @@ def grad_cam_grid(frames, maps: dict):
         ax.grid(False)
     fig.tight_layout()
     return fig, axes
+
+
+# ---- generalisation (distractions.py, generalization.py) ----
+
+@_styled
+def frames_side_by_side(frames: dict):
+    """One panel per named frame ``(3, H, W)`` or ``(k*3, H, W)`` (its newest RGB frame is shown): e.g. the
+    same state clean and under each distraction."""
+    fig, axes = _panels(len(frames), 2.6, 2.9)
+    for ax, (name, frame) in zip(axes, frames.items()):
+        ax.imshow(np.asarray(frame)[-3:].transpose(1, 2, 0))
+        ax.set_title(name, fontsize="small")
+        ax.set_xticks([]), ax.set_yticks([])
+        ax.grid(False)
+    fig.tight_layout()
+    return fig, axes
+
+
+@_styled
+def distraction_returns(df: pd.DataFrame, hue: str = "variant", ax=None, title: str | None = None):
+    """Bars of evaluation return per distraction (x) and ``hue`` (bars), mean over the rows' seeds with the
+    seeds' range as error bars; ``df`` has ``distraction``, ``episode_return`` and ``hue`` (rows of
+    :func:`dr2_lite.generalization.distracted_evaluation` or ``distraction_eval.csv``)."""
+    fig, ax = (ax.figure, ax) if ax is not None else plt.subplots(figsize=(7, 3.6))
+    order = list(dict.fromkeys(df["distraction"]))
+    hues = sorted(df[hue].unique())
+    width = 0.8 / len(hues)
+    colors = sns.color_palette("colorblind", n_colors=len(hues))
+    for j, name in enumerate(hues):
+        g = df[df[hue] == name].groupby("distraction")["episode_return"].agg(["mean", "min", "max"]).reindex(order)
+        x = np.arange(len(order)) - 0.4 + width * (j + 0.5)
+        ax.bar(x, g["mean"], width, color=colors[j], label=str(name),
+               yerr=[g["mean"] - g["min"], g["max"] - g["mean"]], capsize=3)
+    ax.set_xticks(np.arange(len(order)))
+    ax.set_xticklabels(order, rotation=15)
+    ax.set_ylabel("evaluation return")
+    ax.legend(fontsize="small")
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    return fig, ax
 
 
 # ---- the confounder lab (lab.py, lab_analysis.py) ----

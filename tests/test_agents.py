@@ -57,10 +57,11 @@ TINY = ["train", "--budget", "ci", "--task", "cartpole_swingup", "--seed", "2", 
         "--eval-every", "1000", "--eval-episodes", "1", "--init-agent-steps", "100", "--batch-size", "16",
         "--set", "hidden_dim=64", "--no-progress"]
 VARIANT_FLAGS = {"base": [], "dr2": ["--dr2"], "dr2_no_rr": ["--dr2-no-rr"], "dr2_no_mask": ["--dr2-no-mask"]}
-OWN_LOGS = {"sac": [], "curl": ["curl_loss"], "playvirtual": ["fp_loss", "vc_loss"]}
+OWN_LOGS = {"sac": [], "curl": ["curl_loss"], "playvirtual": ["fp_loss", "vc_loss"], "svea": ["svea_strong_loss"]}
 MATRIX = [(a, v) for a, spec in AGENTS.items() if spec.kind == "continuous" for v in VARIANT_FLAGS
-          if (a, v) not in {("sac", "base"), ("sac", "dr2")}]
-# (sac base and sac dr2 run in test_cli.py; the Atari agents and their variants in test_atari.py)
+          if (a, v) not in {("sac", "base"), ("sac", "dr2"), ("svea", "dr2")}]
+# (sac base and sac dr2 run in test_cli.py, svea dr2 in test_distractions.py; the Atari agents and their
+# variants in test_atari.py)
 
 
 def test_matrix_covers_every_continuous_agent():

@@ -86,3 +86,16 @@ def test_rliable_plots_draw_the_intervals_and_profiles_they_are_given():
     assert len(ax.collections) == 1  # the bootstrap band
     with pytest.raises(ValueError, match="one value per tau"):
         plots.performance_profiles({"a": np.ones(2)}, taus)
+
+
+def test_distraction_plots():
+    frames = {"clean": np.zeros((9, 84, 84), np.uint8), "color_hard": np.full((3, 84, 84), 200, np.uint8)}
+    fig, axes = plots.frames_side_by_side(frames)
+    assert [ax.get_title() for ax in axes] == ["clean", "color_hard"]
+    assert axes[1].images[0].get_array().shape == (84, 84, 3)
+    df = pd.DataFrame({"variant": ["base", "base", "dr2", "dr2", "base"],
+                       "distraction": ["clean", "color_hard", "clean", "color_hard", "clean"],
+                       "episode_return": [100.0, 50.0, 120.0, 90.0, 200.0]})
+    fig, ax = plots.distraction_returns(df)
+    heights = [p.get_height() for p in ax.patches]
+    assert heights == pytest.approx([150.0, 50.0, 120.0, 90.0])  # base: mean of its two clean seeds

@@ -11,7 +11,7 @@ from dr2_lite.agents import AGENTS
 from dr2_lite.replay import ReplayBuffer
 
 SMALL = dict(batch_size=8, hidden_dim=32, num_filters=8, actor_update_every=1, target_update_every=1)
-DMC_AGENTS = ("sac", "curl", "playvirtual")
+DMC_AGENTS = ("sac", "curl", "playvirtual", "svea")
 
 
 def small_config(name="sac"):

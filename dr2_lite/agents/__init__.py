@@ -13,6 +13,7 @@ from ..lab import is_lab_task
 from .sac import STATE_OVERRIDES as SAC_STATE_OVERRIDES
 from .sac import TASK_OVERRIDES as SAC_TASK_OVERRIDES
 from .sac import SACAgent, SACConfig
+from .svea import SVEAAgent, SVEAConfig
 
 
 @dataclass(frozen=True)
@@ -38,6 +39,9 @@ AGENTS = {
     "playvirtual": AgentSpec(PlayVirtualAgent, PlayVirtualConfig, "continuous",
                              "PlayVirtual: SAC + K-step latent prediction + cycle-consistent virtual "
                              "trajectories (the paper's DMC base)", SAC_TASK_OVERRIDES),
+    "svea": AgentSpec(SVEAAgent, SVEAConfig, "continuous",
+                      "SVEA: SAC whose critic also learns from a strongly augmented view (random overlay), "
+                      "Q targets from the shifted view only (the paper's DMC-GB base)", {}),
     "der": AgentSpec(DERAgent, DERConfig, "discrete",
                      "DER-lite: SPR's Rainbow (dueling noisy C51, double Q, n-step 10) with shift+intensity "
                      "augmentation, no auxiliary loss", {}),

@@ -156,6 +156,13 @@ class SACAgent(Agent):
         """
         return None, {}
 
+    def critic_loss(self, h_masked: torch.Tensor, action, target_q, obs) -> tuple[torch.Tensor, dict]:
+        """The critic's loss on the (masked) online representation ``h_masked`` of the augmented ``obs``:
+        the TD loss of both Q heads here; SVEA adds the TD loss of a strongly augmented view."""
+        q1, q2 = self.critic(h_masked, action)
+        loss = twin_td_loss((q1, q2), target_q)
+        return loss, {"critic_loss": loss.item(), "q_mean": q1.mean().item()}
+
     # ------------------------------------------------------------------ acting
     test_mask: torch.Tensor | None = None
     """A fixed 0/1 (or any) weight per representation dimension applied when acting, on top of DR2's
@@ -197,10 +204,7 @@ class SACAgent(Agent):
         conv = self.encoder.forward_conv(obs)
         h = self.encoder.forward_head(conv)
         h_masked = self.masked(h)
-        q1, q2 = self.critic(h_masked, action)
-        critic_loss = F.mse_loss(q1, target_q) + F.mse_loss(q2, target_q)
-        logs = {"critic_loss": critic_loss.item(), "q_mean": q1.mean().item()}
-        loss = critic_loss
+        loss, logs = self.critic_loss(h_masked, action, target_q, obs)
         aux, aux_logs = self.auxiliary_loss(h, h_target[n:] if second_view else None, replay, env_step)
         if aux is not None:
             loss = loss + aux

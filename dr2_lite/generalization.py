@@ -1,0 +1,144 @@
+"""Evaluating trained DMC runs under test-time distractions (Table 3's protocol, ``distractions.py``).
+
+``evaluate_distracted(run, ["clean", "color_hard", ...], episodes=10)`` loads the run's agent (its last
+checkpoint, or an exported ``policy.pt``), plays ``episodes`` deterministic episodes per distraction on
+the run's evaluation env (seeded as in training: the run's seed + ``EVAL_SEED_OFFSET``) and appends one
+row per distraction to the run's ``distraction_eval.csv``: the columns of ``eval.csv`` (``agent, variant,
+task, seed, env_step, episode_return, return_std, eval_episodes, budget, episode_length``) plus
+``distraction`` and ``eval_seed``. Episode ``i`` of every distraction starts from the same seed
+(``eval_seed * 1000 + i``), so clean and distracted returns are paired episode by episode.
+A row for the same (env_step, distraction, eval_episodes, eval_seed) is replaced, not repeated.
+
+The CLI: ``python -m dr2_lite evaluate RUN [RUN ...] --distraction color_hard,video_easy_proxy``
+(a run folder or a tree of them, e.g. a sweep's ``--out``).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+from tqdm.auto import tqdm
+
+from .distractions import CLEAN, DISTRACTIONS, DistractedEnv, UnknownDistractionError, check_distraction
+from .evaluate import evaluate_episodes
+
+DISTRACTION_FILE = "distraction_eval.csv"
+ALL = (CLEAN, *DISTRACTIONS)
+_KEY = ["env_step", "distraction", "eval_episodes", "eval_seed"]
+
+
+def check_distractable(task: str) -> None:
+    """Refuse a task the distractions cannot act on (an Atari game, a confounder-lab state task)."""
+    from .envs import TASKS
+
+    if task not in TASKS:
+        raise UnknownDistractionError(f"distractions act on DMC pixel tasks ({', '.join(TASKS)}); "
+                                      f"{task!r} is not one (Atari games and the lab's state tasks have none)")
+
+
+def distracted_evaluation(agent, cfg, distractions=ALL, episodes: int = 10, seed: int = 0,
+                          progress: bool = True) -> pd.DataFrame:
+    """``agent`` (trained under the resolved run config ``cfg``) on the run's evaluation env under each of
+    ``distractions``: one row per distraction (module docstring), nothing written."""
+    from .train import make_eval_env
+
+    names = [check_distraction(d) for d in distractions]
+    if not names:
+        raise ValueError("name at least one distraction (or 'clean')")
+    if episodes <= 0:
+        raise ValueError(f"episodes must be positive, got {episodes}")
+    check_distractable(cfg.task)
+    rows = []
+    for name in tqdm(names, desc=f"{cfg.agent}/{cfg.variant} {cfg.task} s{cfg.seed}", disable=not progress):
+        env = make_eval_env(cfg, agent.cfg.render_size)
+        if name != CLEAN:
+            env = DistractedEnv(env, name, seed=seed)
+        try:
+            evaluation = evaluate_episodes(agent, env, episodes, seed=seed)
+        finally:
+            env.close()
+        returns = evaluation.returns
+        rows.append({"agent": cfg.agent, "variant": cfg.variant, "task": cfg.task, "seed": cfg.seed,
+                     "distraction": name, "episode_return": float(returns.mean()),
+                     "return_std": float(returns.std()), "eval_episodes": episodes, "eval_seed": seed,
+                     "budget": cfg.budget, **evaluation.columns()})
+    return pd.DataFrame(rows)
+
+
+def evaluate_distracted(run_dir: str | Path, distractions=ALL, episodes: int = 10, seed: int = 0,
+                        progress: bool = True) -> pd.DataFrame:
+    """Evaluate one run under each of ``distractions`` (``clean`` included if named): the new rows
+    (module docstring), also appended to ``run_dir/distraction_eval.csv``."""
+    from .api import load_run
+
+    for name in distractions:
+        check_distraction(name)
+    run = load_run(run_dir)
+    cfg = run.config.resolved()
+    check_distractable(cfg.task)
+    if run.eval.empty:
+        raise ValueError(f"{run.path} has no evaluation yet: nothing trained to evaluate")
+    env_step = int(run.eval["env_step"].iloc[-1])
+    new = distracted_evaluation(run.agent(), cfg, distractions, episodes, seed, progress)
+    new.insert(4, "env_step", env_step)
+    path = Path(run_dir) / DISTRACTION_FILE
+    if path.exists():
+        old = pd.read_csv(path)
+        keep = ~old.set_index(_KEY).index.isin(new.set_index(_KEY).index)
+        new_all = pd.concat([old[keep], new], ignore_index=True)
+    else:
+        new_all = new
+    tmp = path.with_suffix(".csv.tmp")
+    new_all.to_csv(tmp, index=False)
+    tmp.replace(path)
+    return new
+
+
+def paired_observations(agent, cfg, distraction: str, steps: int = 100, seed: int = 0):
+    """The same states seen clean and under ``distraction``: ``(clean, distracted)``, each ``(steps, k*3, H, W)``
+    uint8. The agent acts in the clean env; its actions are replayed in the distracted one, which (same
+    seed, same actions) goes through the same physics, so row ``t`` of both is one state."""
+    import numpy as np
+
+    from .envs import FrameStack
+    from .train import make_eval_env
+
+    check_distractable(cfg.task)
+    envs = [make_eval_env(cfg, agent.cfg.render_size) for _ in range(2)]
+    envs[1] = DistractedEnv(envs[1], check_distraction(distraction), seed=seed)
+    stacks = [FrameStack(e.frame_stack) for e in envs]
+    obs = [s.reset(e.reset(seed=seed)[0]) for s, e in zip(stacks, envs)]
+    clean, distracted = [], []
+    try:
+        for _ in range(steps):
+            clean.append(obs[0]), distracted.append(obs[1])
+            action = agent.act(obs[0], deterministic=True)
+            out = [e.step(action) for e in envs]
+            if out[0][3] or out[0][2]:
+                obs = [s.reset(e.reset()[0]) for s, e in zip(stacks, envs)]
+            else:
+                obs = [s.push(o[0]) for s, o in zip(stacks, out)]
+    finally:
+        for e in envs:
+            e.close()
+    return np.stack(clean), np.stack(distracted)
+
+
+def representation_shift(agent, clean, distracted):
+    """How far each representation dimension moves when the same states are distracted:
+    ``mean_t |h_i(distracted_t) - h_i(clean_t)| / std_t h_i(clean_t)``, shape ``(feature_dim,)`` (the unmasked
+    encoder output ``h``, so it can be read against DR2's mask weight on each dimension)."""
+    import torch
+
+    with torch.no_grad():
+        h_c = agent.encoder(torch.from_numpy(clean)).numpy()
+        h_d = agent.encoder(torch.from_numpy(distracted)).numpy()
+    return abs(h_d - h_c).mean(axis=0) / (h_c.std(axis=0) + 1e-6)
+
+
+def load_distracted(paths) -> pd.DataFrame:
+    """Every ``distraction_eval.csv`` under ``paths`` (run folders or trees), concatenated."""
+    from .results import run_dirs
+
+    frames = [pd.read_csv(d / DISTRACTION_FILE) for d in run_dirs(paths) if (d / DISTRACTION_FILE).is_file()]
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()

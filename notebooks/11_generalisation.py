@@ -1,0 +1,206 @@
+# ---
+# jupyter:
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% tags=["parameters"]
+import numpy as np
+import torch
+
+import dr2_lite as dr2
+
+SEED = 1
+BUDGET = dr2.budget()  # DR2_BUDGET=ci|small|full; default small
+TRAIN = False  # small: load the agents shipped in data/agents; True: train them here (1-2 h). ci/full always train
+torch.manual_seed(SEED)
+np.random.seed(SEED)
+print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
+
+# %% [markdown]
+# # 11 · Generalisation: the same task behind distracting pixels (Table 3)
+#
+# **You will learn** what DMC-GB's test-time distractions do to an observation, how to evaluate a
+# trained agent under them, and how to ask whether DR2's mask turns down the dimensions a distraction
+# moves. A changed background is the plainest "dimensional confounder" there is: it changes many pixels
+# and nothing about the task.
+#
+# **How long:** at `small` (the default) the shipped `sac` and `sac + DR2` agents of `data/agents/`
+# (cartpole_swingup, seed 1, 40k env steps) load in seconds; the evaluations (2 agents x 5 conditions x
+# `EPISODES` episodes of 125 agent steps) take a few minutes. `ci` trains 2000-env-step agents first
+# (about a minute each) and plays one episode per condition.
+#
+# **What this can show.** The paper's Table 3 trains SVEA and SVEA + DR2 for 500k frames and evaluates
+# them on DMC-GB's real videos. Here: SAC agents (the `svea` agent exists, `python -m dr2_lite train
+# --agent svea --dr2`, but is not shipped), one seed, a few episodes, and *proxies* for the videos, which
+# cannot be downloaded (`docs/implementation-details.md`, "SVEA and the test-time distractions"). A gap
+# between two agents here is a reading of two agents, not of two methods.
+
+# %% [markdown]
+# ## What each distraction changes
+#
+# `color_easy` / `color_hard` redraw the floor, sky and body colours at every reset (DMC-GB's colour
+# levels); `video_easy_proxy` paints a moving texture over the sky, `video_hard_proxy` over the sky and
+# the floor. The physics underneath are untouched: the same seed and actions give the same states and
+# rewards (`tests/test_distractions.py`), so every panel below is *the same state*.
+
+# %%
+from dr2_lite import distractions, plots
+from dr2_lite.envs import make_env
+
+TASK = 'cartpole_swingup'
+frames = {}
+for name in (distractions.CLEAN, *distractions.DISTRACTIONS):
+    env = make_env(TASK, seed=SEED, mode='eval')
+    if name != distractions.CLEAN:
+        env = distractions.DistractedEnv(env, name, seed=SEED)
+    frame, _ = env.reset(seed=SEED)
+    for _ in range(20):  # a few steps in, so the pole has moved and the video has panned
+        frame, *_ = env.step(np.full(env.action_shape, 0.5, np.float32))
+    frames[name] = frame
+    env.close()
+fig, _ = plots.frames_side_by_side(frames)
+changed = {n: float((f != frames['clean']).any(axis=0).mean()) for n, f in frames.items() if n != 'clean'}
+print('share of pixels changed:', {n: f'{v:.0%}' for n, v in changed.items()})
+
+# %% [markdown]
+# ## The paper's Table 3 on this task
+#
+# Only the video settings are tabulated (`data/paper/dmcgb.csv`); SVEA is the base, DR2 is SVEA + DR2.
+
+# %%
+table3 = dr2.paper_table('dmcgb')
+table3[(table3.task == TASK) & table3.method.isin(['SVEA', 'DR2'])].pivot(index='method', columns='setting',
+                                                                          values='mean')
+
+# %% [markdown]
+# ## Our agents under each distraction
+#
+# Episode `i` starts from the same seed under every condition, so the clean and distracted returns of
+# one agent are paired episode by episode. `dr2_lite.generalization.distracted_evaluation` does it for
+# an agent in memory; `python -m dr2_lite evaluate RUN --distraction ...` does it for run folders and
+# writes `distraction_eval.csv` beside `eval.csv`.
+
+# %%
+import pandas as pd
+
+from dr2_lite.experiments import trained_agents
+from dr2_lite.generalization import distracted_evaluation
+
+EPISODES = {'ci': 1, 'small': 3, 'full': 10}[BUDGET]
+agents = trained_agents(BUDGET, seed=SEED, runs='../runs/trained', train=TRAIN)
+rows = pd.concat([distracted_evaluation(agent, agent.train_config.resolved(), episodes=EPISODES, seed=SEED,
+                                        progress=False)
+                  for agent in agents.values()], ignore_index=True)
+fig, ax = plots.distraction_returns(rows, title=f'{TASK}, seed {SEED}, {EPISODES} episode(s) per bar')
+wide = rows.pivot(index='variant', columns='distraction', values='episode_return')[rows['distraction'].unique()]
+wide.round(1)
+
+# %% [markdown]
+# **Reading** (computed from the table above): the share of its clean return each agent keeps under each
+# distraction.
+
+# %%
+kept = wide.drop(columns='clean').div(wide['clean'], axis=0)
+for variant, row in kept.iterrows():
+    worst = row.idxmin()
+    print(f'{variant}: keeps {row.min():.0%} of its clean return {wide.loc[variant, "clean"]:.1f} under {worst} '
+          f'(the hardest here), {row.max():.0%} under {row.idxmax()}')
+if {'base', 'dr2'} <= set(kept.index):
+    better = [d for d in kept.columns if kept.loc['dr2', d] > kept.loc['base', d]]
+    print(f'DR2 keeps more of its clean return than the base under {len(better)} of {kept.shape[1]} distractions'
+          f'{" (" + ", ".join(better) + ")" if better else ""}; with 1 seed and {EPISODES} episode(s) per cell this '
+          'is a reading of two agents, not a measured difference between methods.')
+
+# %% [markdown]
+# ## What the mask does under a distraction
+#
+# Same states, two renderings: play the DR2 agent in the clean env, replay its actions in the distracted
+# one, encode both and measure how far each representation dimension moves (in units of its own spread
+# over the clean states). If the mask had learned to turn down what a background changes, the dimensions
+# that move most would carry the smallest weights: a negative rank correlation between the shift and the
+# weight.
+
+# %%
+from scipy.stats import spearmanr
+
+from dr2_lite.generalization import paired_observations, representation_shift
+
+agent = agents['dr2']
+omega = agent.dr2.mask.weights().detach().numpy()
+STEPS = {'ci': 30, 'small': 120, 'full': 250}[BUDGET]
+shift_rows = []
+for name in distractions.DISTRACTIONS:
+    clean, distracted = paired_observations(agent, agent.train_config.resolved(), name, steps=STEPS, seed=SEED)
+    shift = representation_shift(agent, clean, distracted)
+    rho = spearmanr(shift, omega).statistic
+    masked_share = float((shift * omega).sum() / (shift.sum() * omega.mean()))
+    shift_rows.append({'distraction': name, 'median_shift': float(np.median(shift)), 'max_shift': float(shift.max()),
+                       'spearman_shift_vs_weight': rho, 'masked_vs_uniform': masked_share})
+shifts = pd.DataFrame(shift_rows)
+shifts.round(3)
+
+# %% [markdown]
+# `masked_vs_uniform` is the shift that survives the mask, over what a uniform mask of the same mean would
+# let through: below 1 means the mask weighs the distraction-sensitive dimensions down.
+
+# %%
+for _, r in shifts.iterrows():
+    verdict = ('turns the moved dimensions down' if r.masked_vs_uniform < 0.95 and r.spearman_shift_vs_weight < 0
+               else 'does not single out the moved dimensions')
+    print(f'{r.distraction}: median shift {r.median_shift:.2f} spreads; rank correlation with the weight '
+          f'{r.spearman_shift_vs_weight:+.2f}; masked / uniform {r.masked_vs_uniform:.2f}: the mask {verdict}')
+print(f'(mask weights from {omega.min():.2f} to {omega.max():.2f}; the agent saw no distraction in training)')
+
+# %% [markdown]
+# ## Exercises
+#
+# Try each before opening its solution (the collapsed cell below it; the test suite runs every solution).
+#
+# 1. **Is the base agent's representation moved as much?** Measure `representation_shift` for the base agent
+#    under `video_hard_proxy` and compare its median with DR2's. *Predict first:* does the RR loss, which
+#    decorrelates dimensions, make the representation more or less sensitive to a background?
+# 2. **Does the return follow the pixels?** Across the four distractions, rank-correlate the share of pixels
+#    each one changes (`changed`, above) with the share of its clean return the base agent keeps (`kept`).
+# 3. **Switch the moved dimensions off.** Zero the 10 % of DR2's dimensions that `video_hard_proxy` moves
+#    most (`agent.test_mask`, as in notebook 02) and play one episode under that distraction. Does the
+#    return go up (they carried the distraction) or down (they carried the task too)?
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 1
+base_agent = agents['base']
+pair = paired_observations(base_agent, base_agent.train_config.resolved(), 'video_hard_proxy', steps=STEPS, seed=SEED)
+base_shift = representation_shift(base_agent, *pair)
+dr2_shift = shifts.set_index('distraction').loc['video_hard_proxy', 'median_shift']
+print(f'median shift under video_hard_proxy: base {np.median(base_shift):.2f}, DR2 {dr2_shift:.2f} (spreads of each '
+      'agent\'s own clean representation; one seed each)')
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 2
+pixels = pd.Series(changed)
+kept_base = kept.loc['base', pixels.index] if 'base' in kept.index else kept.iloc[0][pixels.index]
+rho_pixels = pixels.corr(kept_base, method='spearman')
+print(f'Spearman(share of pixels changed, share of clean return kept) = {rho_pixels:+.2f} over {len(pixels)} '
+      'distractions' + (': more changed pixels, less return kept' if rho_pixels < 0 else ''))
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 3
+from dr2_lite.evaluate import evaluate
+
+shift_hard = representation_shift(agent, *paired_observations(agent, agent.train_config.resolved(),
+                                                              'video_hard_proxy', steps=STEPS, seed=SEED))
+top = np.argsort(shift_hard)[-max(1, len(shift_hard) // 10):]
+cfg = agent.train_config.resolved()
+from dr2_lite.train import make_eval_env
+
+env = distractions.DistractedEnv(make_eval_env(cfg, agent.cfg.render_size), 'video_hard_proxy', seed=SEED)
+before = evaluate(agent, env, 1, seed=SEED)[0]
+agent.test_mask = torch.ones(len(shift_hard))
+agent.test_mask[torch.from_numpy(top)] = 0.0
+after = evaluate(agent, env, 1, seed=SEED)[0]
+agent.test_mask = None
+env.close()
+print(f'video_hard_proxy, one episode: {before:.1f} as trained, {after:.1f} with the {len(top)} most-moved '
+      f'dimensions zeroed ({"up" if after > before else "down"})')
