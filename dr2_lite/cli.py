@@ -261,12 +261,22 @@ def cmd_evaluate(args) -> int:
     if not runs:
         raise FileNotFoundError(f"no run folder under {', '.join(args.runs)}")
     names = args.distraction.split(",")
+    done = 0
     for run in runs:
-        rows = evaluate_distracted(run, names, episodes=args.episodes, seed=args.seed,
-                                   progress=not args.no_progress)
+        try:
+            rows = evaluate_distracted(run, names, episodes=args.episodes, seed=args.seed,
+                                       progress=not args.no_progress)
+        except (ValueError, FileNotFoundError) as err:
+            if len(runs) == 1:
+                raise
+            print(f"skipped: {err}", file=sys.stderr)  # a tree may hold Atari runs, or runs without weights
+            continue
+        done += 1
         cells = ", ".join(f"{d} {r:.1f}" for d, r in zip(rows["distraction"], rows["episode_return"]))
         print(f"{run}: {cells} (mean of {args.episodes} episodes at {int(rows['env_step'].iloc[0]):,} env "
               f"steps) -> {DISTRACTION_FILE}")
+    if not done:
+        raise ValueError(f"none of the {len(runs)} runs could be evaluated (each skipped line above says why)")
     return 0
 
 

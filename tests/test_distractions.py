@@ -159,3 +159,12 @@ def test_svea_dr2_ci_run_evaluated_under_distractions(tmp_path):
         rows.set_index("distraction").loc["color_hard", "episode_return"])
     bad = _cli("evaluate", str(run), "--distraction", "video_hard", check=False)
     assert bad.returncode == 2 and "valid: clean, color_easy" in bad.stderr
+    logs_only = tmp_path / "copy" / "svea-dr2"  # a committed-style copy: logs, no weights
+    logs_only.mkdir(parents=True)
+    for name in ("config.json", "eval.csv"):
+        (logs_only / name).write_bytes((run / name).read_bytes())
+    tree = _cli("evaluate", str(tmp_path), "--distraction", "clean", "--episodes", "1", "--no-progress")
+    assert "skipped:" in tree.stderr and "no checkpoint/ and no policy.pt" in tree.stderr  # the copy, named
+    alone = _cli("evaluate", str(logs_only), "--distraction", "clean", check=False)
+    assert alone.returncode == 1 and "Traceback" not in alone.stderr  # one run asked for: refused in one line
+    assert alone.stderr.strip().splitlines()[-1].startswith("dr2_lite: error:")
