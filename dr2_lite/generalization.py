@@ -134,11 +134,3 @@ def representation_shift(agent, clean, distracted):
         h_c = agent.encoder(torch.from_numpy(clean)).numpy()
         h_d = agent.encoder(torch.from_numpy(distracted)).numpy()
     return abs(h_d - h_c).mean(axis=0) / (h_c.std(axis=0) + 1e-6)
-
-
-def load_distracted(paths) -> pd.DataFrame:
-    """Every ``distraction_eval.csv`` under ``paths`` (run folders or trees), concatenated."""
-    from .results import run_dirs
-
-    frames = [pd.read_csv(d / DISTRACTION_FILE) for d in run_dirs(paths) if (d / DISTRACTION_FILE).is_file()]
-    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()

@@ -133,10 +133,10 @@ from dr2_lite.generalization import paired_observations, representation_shift
 agent = agents['dr2']
 omega = agent.dr2.mask.weights().detach().numpy()
 STEPS = {'ci': 30, 'small': 120, 'full': 250}[BUDGET]
-shift_rows = []
+shift_rows, shift_by = [], {}
 for name in distractions.DISTRACTIONS:
     clean, distracted = paired_observations(agent, agent.train_config.resolved(), name, steps=STEPS, seed=SEED)
-    shift = representation_shift(agent, clean, distracted)
+    shift = shift_by[name] = representation_shift(agent, clean, distracted)
     rho = spearmanr(shift, omega).statistic
     masked_share = float((shift * omega).sum() / (shift.sum() * omega.mean()))
     shift_rows.append({'distraction': name, 'median_shift': float(np.median(shift)), 'max_shift': float(shift.max()),
@@ -191,8 +191,7 @@ print(f'Spearman(share of pixels changed, share of clean return kept) = {rho_pix
 # Solution 3
 from dr2_lite.evaluate import evaluate
 
-shift_hard = representation_shift(agent, *paired_observations(agent, agent.train_config.resolved(),
-                                                              'video_hard_proxy', steps=STEPS, seed=SEED))
+shift_hard = shift_by['video_hard_proxy']  # measured above
 top = np.argsort(shift_hard)[-max(1, len(shift_hard) // 10):]
 cfg = agent.train_config.resolved()
 from dr2_lite.train import make_eval_env
