@@ -11,9 +11,11 @@ setup:
 demo: setup
 	$(PY) -m dr2_lite demo
 
+# one pytest-xdist worker per CPU (at most 4), one torch thread each; --dist loadfile keeps each test module
+# (its module fixtures) and each notebook (its cells, in order, in one kernel) on one worker
 test: setup
-	DR2_BUDGET=ci MPLBACKEND=Agg $(PY) -m pytest -q tests notebooks --nbval-lax \
-		--nbval-sanitize-with notebooks/sanitize.cfg --nbval-current-env
+	DR2_BUDGET=ci MPLBACKEND=Agg OMP_NUM_THREADS=1 $(PY) -m pytest -q -n logical --maxprocesses 4 --dist loadfile \
+		--durations 25 tests notebooks --nbval-lax --nbval-sanitize-with notebooks/sanitize.cfg --nbval-current-env
 
 # the notebooks' sources are notebooks/NN_*.py (Jupytext percent format): rewrite each .ipynb from its .py,
 # keeping its cell ids (tests/test_notebook_sources.py checks that every pair agrees)

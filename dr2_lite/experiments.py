@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import shutil
 import sys
+import time
 from pathlib import Path
 
 import pandas as pd
@@ -18,8 +19,32 @@ from .evaluate import random_policy_returns
 from . import pretrained
 from .pretrained import (SHIPPED_BUDGET, export_policy, load_policy, recreate_hint, shipped_agent,
                          shipped_missing, train_command)
-from .train import train as train_run  # ``train`` is also trained_agents' flag
-from .train import train
+from .runfolder import FolderBusy
+from .train import train as _train_now
+
+
+WAIT_POLL_S = 5.0
+"""How often :func:`train` looks again at a run folder that another process is training."""
+
+
+def train(cfg: TrainConfig, out: str | Path, progress: bool = False) -> Path:
+    """:func:`dr2_lite.train.train`, except that a run folder another process is training (a second notebook
+    kernel opened on the same shared run, or a test worker beside it) is waited for, with one line saying so,
+    instead of refused: once that process lets go, the run is loaded if it finished, resumed otherwise. The
+    command line keeps refusing at once (``train --out`` names a folder of its own)."""
+    said = False
+    while True:
+        try:
+            return _train_now(cfg, out, progress=progress)
+        except FolderBusy as busy:
+            if not said:
+                print(f"waiting: {str(busy).split('; ')[0]}; this goes on when it lets go", file=sys.stderr,
+                      flush=True)
+                said = True
+            time.sleep(WAIT_POLL_S)
+
+
+train_run = train  # ``train`` is also trained_agents' flag
 
 
 def final_scores(evals: pd.DataFrame) -> pd.DataFrame:

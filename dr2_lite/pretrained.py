@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import shlex
 from pathlib import Path
 
@@ -25,6 +26,7 @@ import torch
 
 from .agents import agent_config, make_agent
 from .config import TrainConfig
+from .results import write_json_atomic
 from .envs import make_env
 
 KEEP = ("encoder.", "actor.", "dr2.mask.")
@@ -71,15 +73,22 @@ def export_policy(run_dir: str | Path, path: str | Path, command: str = "") -> P
     blob = torch.load(run_dir / "checkpoint" / "agent.pt", map_location="cpu", weights_only=True)["agent"]
     state = {k: (v.half() if v.is_floating_point() else v) for k, v in blob.items() if k.startswith(KEEP)}
     path.parent.mkdir(parents=True, exist_ok=True)
-    torch.save({"config": cfg.to_dict(), "state": state}, path)
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")  # renamed whole: two notebooks may export one run at once
+    try:
+        torch.save({"config": cfg.to_dict(), "state": state}, tmp)
+        size, digest = tmp.stat().st_size, file_sha256(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     evals = (run_dir / "eval.csv").read_text().strip().splitlines()
     last = dict(zip(evals[0].split(","), evals[-1].split(",")))
     provenance = {"config": cfg.to_dict(), "trained_env_steps": int(last["env_step"]),
                   "final_eval_return": float(last["episode_return"]),
                   "eval_episodes": int(last["eval_episodes"]), "command": command,
                   "stored": "encoder, actor and DR2 mask weights in fp16 (no critic)",
-                  "policy_bytes": path.stat().st_size, "policy_sha256": file_sha256(path)}
-    Path(f"{path}.json").write_text(json.dumps(provenance, indent=2) + "\n")
+                  "policy_bytes": size, "policy_sha256": digest}
+    write_json_atomic(f"{path}.json", provenance)
     return path
 
 

@@ -181,9 +181,10 @@ def read_json(path: str | Path, default=None, strict: bool = True):
 
 def write_json_atomic(path: str | Path, data) -> None:
     """Write ``data`` as JSON to ``path`` through a fsynced temporary file and a rename, so a reader
-    sees the old file or the whole new one, never an empty or torn one."""
+    sees the old file or the whole new one, never an empty or torn one (the temporary file is this
+    process's own, so two processes writing the same file at once each rename a whole one)."""
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
     try:
         with open(tmp, "w") as f:
             json.dump(data, f, indent=2)

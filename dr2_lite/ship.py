@@ -28,6 +28,7 @@ from . import pretrained
 from .pretrained import (export_policy, load_policy, read_provenance, run_path, ship_command, shipped_dir,
                          shipped_table, train_command)
 from .results import read_csv, run_finished
+from .runfolder import cpu_name
 from .train import make_eval_env
 
 FP32_RTOL = 1e-6
@@ -128,7 +129,7 @@ def ship_run(run_dir: str | Path, root: str | Path | None = None, log=print) -> 
         provenance.update({
             "ship_command": ship_command(run), "shipped_from": str(run_dir.resolve()),
             "threads": torch.get_num_threads(),
-            "final_evaluation": {"env_step": env_step, "seed": final_eval_seed(cfg, env_step),
+            "final_evaluation": {"env_step": env_step, "seed": final_eval_seed(cfg, env_step), "cpu": cpu_name(),
                                  "episodes": cfg.eval_episodes, "eval_csv_mean": recorded,
                                  "fp32_returns": fp32.tolist(), "fp16_returns": fp16.tolist(),
                                  "fp32_mean": float(fp32.mean()), "fp16_mean": float(fp16.mean())}})

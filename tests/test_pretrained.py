@@ -3,9 +3,12 @@ replayed end to end, and every committed agent replaying the final evaluation re
 
 Tolerances of the replays (first 2 episodes of the run's final evaluation, same eval env and seeds):
 
-- fp16 policy against the fp16 returns recorded at shipping: ``REPLAY_ATOL`` = 0.01 return per episode. On
-  the machine that shipped it the replay is exact; the slack is for another CPU, whose float sums may round
-  differently (1e-5 of the 0-1000 return range, far below any difference between agents).
+- fp16 policy against the fp16 returns recorded at shipping, on the CPU kind that recorded them (its
+  ``final_evaluation.cpu``, else the run's ``status.json``): ``REPLAY_ATOL`` = 0.01 return per episode, with
+  the shipping thread count. There the replay is exact; the slack is 1e-5 of the 0-1000 return range.
+- the same on another CPU kind: ``FP16_ATOL`` (below). Another vector unit sums floats in another order, and
+  1000 steps of a swing-up carry the rounding into the trajectory: on the AMD EPYC (AVX2) of 2026-12-17 the
+  two shipped agents' Intel-recorded (AVX-512) episodes replayed 0.8-23.3 return apart.
 - fp16 policy against the fp32 checkpoint's returns: ``FP16_ATOL`` = 50 per episode, 5 % of the return
   range. fp16 keeps ~3 significant digits of each weight, so actions move by ~1e-3 and a swing-up can
   be a step early or late; on a `small` sac checkpoint at 16k env steps the 5 episodes differed by at
@@ -14,6 +17,9 @@ Tolerances of the replays (first 2 episodes of the run's final evaluation, same 
 import json
 import shlex
 import shutil
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,6 +28,7 @@ import torch
 from dr2_lite import cli, experiments, pretrained, ship
 from dr2_lite.config import TrainConfig
 from dr2_lite.pretrained import KEEP, PolicyFileError, load_policy, shipped_agent
+from dr2_lite.runfolder import cpu_name
 from dr2_lite.train import check_config, train
 
 REPLAY_EPISODES, REPLAY_ATOL, FP16_ATOL = 2, 0.01, 50.0
@@ -169,10 +176,19 @@ def test_notebooks_train_where_nothing_is_shipped(tmp_path, monkeypatch, capsys)
 
 # ------------------------------------------------------------------ replaying a final evaluation
 def check_replay(agent) -> None:
-    """``agent`` (shipped) replays the first episodes of the final evaluation its provenance recorded."""
+    """``agent`` (shipped) replays the first episodes of the final evaluation its provenance recorded: exactly
+    on the CPU kind that recorded it, within ``FP16_ATOL`` on another (module docstring)."""
     ev = agent.provenance["final_evaluation"]
-    replay = ship.final_evaluation(agent, agent.train_config, ev["env_step"], episodes=REPLAY_EPISODES)
-    np.testing.assert_allclose(replay, ev["fp16_returns"][:REPLAY_EPISODES], rtol=0, atol=REPLAY_ATOL)
+    status = json.loads((Path(agent.run_dir) / "status.json").read_text())
+    same_cpu = ev.get("cpu", status["provenance"].get("cpu")) == cpu_name()
+    threads = torch.get_num_threads()
+    torch.set_num_threads(agent.provenance.get("threads", threads))
+    try:
+        replay = ship.final_evaluation(agent, agent.train_config, ev["env_step"], episodes=REPLAY_EPISODES)
+    finally:
+        torch.set_num_threads(threads)
+    np.testing.assert_allclose(replay, ev["fp16_returns"][:REPLAY_EPISODES], rtol=0,
+                               atol=REPLAY_ATOL if same_cpu else FP16_ATOL)
     np.testing.assert_allclose(replay, ev["fp32_returns"][:REPLAY_EPISODES], rtol=0, atol=FP16_ATOL)
 
 
@@ -260,3 +276,22 @@ def test_a_changed_knob_trains_into_its_own_folder(tmp_path):
         "env_steps=80,eval_episodes=1,eval_every=80,init_agent_steps=4"
     with pytest.raises(ValueError, match="not a TrainConfig field trained_agents can change: lr, variant"):
         experiments.trained_agents("ci", runs=tmp_path, lr=1e-3, variant="dr2")
+
+
+def test_a_run_another_process_is_training_is_waited_for_not_refused(tmp_path, monkeypatch, capfd):
+    """Two notebooks sharing ``runs/trained`` (or two test workers): the second waits, says so once, and
+    trains (or loads) when the first lets go; the CLI's ``train`` still refuses at once (test_reliability)."""
+    tiny = dict(env_steps=80, eval_every=80, eval_episodes=1, init_agent_steps=4, batch_size=4)
+    run = tmp_path / "ci" / experiments.run_label("dr2", None, tiny) / "cartpole_swingup" / "seed1"
+    run.mkdir(parents=True)
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from dr2_lite.runfolder import FolderLock\n"
+                               "with FolderLock(sys.argv[1], 'training'):\n print('held', flush=True); time.sleep(2)",
+                               str(run / "run.lock")], stdout=subprocess.PIPE, text=True)
+    assert holder.stdout.readline().strip() == "held"
+    monkeypatch.setattr(experiments, "WAIT_POLL_S", 0.2)
+    agent = experiments.trained_agents("ci", variants=("dr2",), runs=tmp_path, **tiny)["dr2"]
+    assert holder.poll() == 0, "trained_agents returned while the other process still held the run"
+    assert agent.run_dir == run and (run / "policy.pt").exists()
+    waits = [line for line in capfd.readouterr().err.splitlines() if line.startswith("waiting:")]
+    assert waits == [f"waiting: another training process (pid {holder.pid}) is working in {run}; "
+                     "this goes on when it lets go"]
