@@ -26,6 +26,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from .agents import AGENTS
 from .augment import augment
+from .device import describe, on_device, resolve_device
 from .envs import TASKS, make_env
 from .perf import tune_allocator
 from .plugin import DR2Config
@@ -44,13 +45,20 @@ DR2_SETTINGS = {
 }
 
 
-def _rate(fn, n: int, warmup: int = 2) -> float:
-    """Calls per second of ``fn`` over ``n`` calls after ``warmup`` untimed ones."""
+CPU = torch.device("cpu")
+
+
+def _rate(fn, n: int, warmup: int = 2, device: torch.device = CPU) -> float:
+    """Calls per second of ``fn`` over ``n`` calls after ``warmup`` untimed ones (on a GPU, timed up to the
+    end of the work they queued)."""
+    sync = (lambda: torch.cuda.synchronize(device)) if device.type == "cuda" else (lambda: None)
     for _ in range(warmup):
         fn()
+    sync()
     start = time.perf_counter()
     for _ in range(n):
         fn()
+    sync()
     return n / (time.perf_counter() - start)
 
 
@@ -76,44 +84,47 @@ def filled_replay(transitions: int, frame_shape=(3, 84, 84), episode: int = 125,
     return buf
 
 
-def matmul_peak(n: int = 2048, reps: int = 5) -> float:
-    """Dense fp32 matmul GFLOP/s: the practical peak the update is compared with."""
-    a, b = torch.randn(n, n), torch.randn(n, n)
-    return 2 * n ** 3 * _rate(lambda: a @ b, reps) / 1e9
+def matmul_peak(n: int = 2048, reps: int = 5, device: torch.device = CPU) -> float:
+    """Dense fp32 matmul GFLOP/s on ``device``: the practical peak the update is compared with."""
+    a, b = torch.randn(n, n, device=device), torch.randn(n, n, device=device)
+    return 2 * n ** 3 * _rate(lambda: a @ b, reps, device=device) / 1e9
 
 
-def reference_speed(batch: int, n: int) -> tuple[float, float]:
-    """(updates/s, GFLOP per update) of the plain reference update."""
+def reference_speed(batch: int, n: int, device: torch.device = CPU) -> tuple[float, float]:
+    """(updates/s, GFLOP per update) of the plain reference update on ``device``."""
     from . import reference_update as ref
 
     torch.manual_seed(0)
-    model, data = ref.ReferenceSAC(), ref.random_batch(batch)
-    return _rate(lambda: model.update(*data), n), _flops(lambda: model.update(*data)) / 1e9
+    model, data = ref.ReferenceSAC().to(device), [t.to(device) for t in ref.random_batch(batch)]
+    return _rate(lambda: model.update(*data), n, device=device), _flops(lambda: model.update(*data)) / 1e9
 
 
 ATARI_BENCH_ACTIONS = 6  # a mid-sized action set (Pong, Seaquest-like games have 6-18)
 
 
-def build_agent(name: str, dr2: dict | None, batch: int, **agent_args):
+def build_agent(name: str, dr2: dict | None, batch: int, device: torch.device = CPU, **agent_args):
     """Agent ``name`` on DMC-shaped (9x84x84, 1 action dim) or Atari-shaped (4x84x84, 6 actions) input."""
     spec = AGENTS[name]
     cfg = spec.config(batch_size=batch, **agent_args)
     torch.manual_seed(0)
     dr2_cfg = None if dr2 is None else DR2Config(**dr2)
     if spec.kind == "discrete":
-        return spec.cls((4, 84, 84), (), cfg, dr2_cfg, num_actions=ATARI_BENCH_ACTIONS)
-    return spec.cls((9, 84, 84), (1,), cfg, dr2_cfg)
+        agent = spec.cls((4, 84, 84), (), cfg, dr2_cfg, num_actions=ATARI_BENCH_ACTIONS)
+    else:
+        agent = spec.cls((9, 84, 84), (1,), cfg, dr2_cfg)
+    return agent if device.type == "cpu" else agent.to(device)
 
 
-def agent_speed(name: str, dr2: dict | None, batch: int, replays: dict, n: int,
+def agent_speed(name: str, dr2: dict | None, batch: int, replays: dict, n: int, device: torch.device = CPU,
                 **agent_args) -> tuple[float, float]:
-    """(updates/s, GFLOP per update) of agent ``name`` (with DR2 settings ``dr2``, None = base).
-    ``replays`` maps a render size (DMC) or ``"atari"`` to a filled buffer (:func:`_bench_replays`)."""
-    agent = build_agent(name, dr2, batch, **agent_args)
-    replay = replays["atari" if AGENTS[name].kind == "discrete" else agent.cfg.render_size]
+    """(updates/s, GFLOP per update) of agent ``name`` (with DR2 settings ``dr2``, None = base) on ``device``
+    (the replay stays on the host, as in training). ``replays`` maps a render size (DMC) or ``"atari"`` to a
+    filled buffer (:func:`_bench_replays`)."""
+    agent = build_agent(name, dr2, batch, device, **agent_args)
+    replay = on_device(replays["atari" if AGENTS[name].kind == "discrete" else agent.cfg.render_size], device)
     step = iter(range(10 ** 9))
     update = lambda: agent.update(replay, batch, env_step=60_000 + next(step))  # noqa: E731 (after PlayVirtual's warm-up)
-    return _rate(update, n), _flops(update) / 1e9
+    return _rate(update, n, device=device), _flops(update) / 1e9
 
 
 def compile_speed(batch: int, n: int) -> dict:
@@ -227,12 +238,15 @@ def replay_memory(transitions: int, frame_shape: tuple[int, ...], action_shape, 
             "peak_rss_MB": round(after / 1024, 1), "peak_rss_increase_MB": round((after - before) / 1024, 1)}
 
 
-def bench(quick: bool = False, threads: int | None = None, log=print) -> dict:
+def bench(quick: bool = False, threads: int | None = None, log=print, device: str = "auto") -> dict:
     """Run every measurement; returns the report dict (see the module docstring).
 
     Every DR2 setting is timed at the CPU preset's batch (128); at the paper's batch (512) only base
     and DR2, to keep the full run near 10 minutes. ``quick``: batch 32, sac only, under a minute.
+    ``device`` (``auto``, ``cpu``, ``cuda``): where the updates (and their reference) run; the env,
+    replay and memory figures are the host's.
     """
+    dev = resolve_device(device)
     tune_allocator()
     if threads:
         torch.set_num_threads(threads)
@@ -240,7 +254,8 @@ def bench(quick: bool = False, threads: int | None = None, log=print) -> dict:
     batches = [32] if quick else [128, 512]
     agents = ["sac"] if quick else [a for a, s in AGENTS.items() if s.kind == "continuous"]
     report = {"machine": cpu_name(), "python": sys.version.split()[0],
-              "torch": torch.__version__, "torch_threads": torch.get_num_threads(), "quick": quick}
+              "torch": torch.__version__, "torch_threads": torch.get_num_threads(), "quick": quick,
+              "device": describe(dev)}
 
     # Memory first, while the process is small.
     report["memory"] = {
@@ -253,31 +268,31 @@ def bench(quick: bool = False, threads: int | None = None, log=print) -> dict:
             log(f"replay {k:<24} {v['transitions']:>7} transitions: frames {v['frames_MB']} MB, "
                 f"process peak RSS {v['peak_rss_MB']} MB (+{v['peak_rss_increase_MB']} MB for the buffer)")
 
-    peak = matmul_peak(1024 if quick else 2048)
+    peak = matmul_peak(1024 if quick else 2048, device=dev)
     report["matmul_peak_gflops"] = round(peak, 1)
-    log(f"dense fp32 matmul: {peak:.1f} GFLOP/s")
+    log(f"dense fp32 matmul on {report['device']}: {peak:.1f} GFLOP/s")
 
     replays = _bench_replays()
     report["updates"] = {}
     for batch in batches:
         settings = ["base", "dr2"] if quick or batch > 128 else list(DR2_SETTINGS)
-        ref_a, ref_flop = reference_speed(batch, n_upd)
+        ref_a, ref_flop = reference_speed(batch, n_upd, dev)
         rows = {}
         for agent in agents:
             base_rate = None
             for setting in settings:
-                rate, flop = agent_speed(agent, DR2_SETTINGS[setting], batch, replays, n_upd)
+                rate, flop = agent_speed(agent, DR2_SETTINGS[setting], batch, replays, n_upd, dev)
                 base_rate = rate if setting == "base" else base_rate
                 rows[f"{agent} {setting}"] = {"updates_per_s": round(rate, 3), "gflop_per_update": round(flop, 2),
                                               "achieved_gflops": round(rate * flop, 1),
                                               "dr2_cost_ratio": round(base_rate / rate, 3)}
         if batch <= 128:  # bf16 autocast of the convs: only worth it on CPUs with AMX / AVX512-BF16
-            rate, flop = agent_speed("sac", None, batch, replays, n_upd, bf16_convs=True)
+            rate, flop = agent_speed("sac", None, batch, replays, n_upd, dev, bf16_convs=True)
             base = rows["sac base"]["updates_per_s"]
             rows["sac base bf16_convs"] = {"updates_per_s": round(rate, 3), "gflop_per_update": round(flop, 2),
                                            "achieved_gflops": round(rate * flop, 1),
                                            "dr2_cost_ratio": 1.0, "bf16_speedup": round(rate / base, 3)}
-        ref_b, _ = reference_speed(batch, n_upd)  # again at the end: the mean of both brackets the agents
+        ref_b, _ = reference_speed(batch, n_upd, dev)  # again at the end: the mean of both brackets the agents
         ref = (ref_a + ref_b) / 2
         for name, row in rows.items():
             row["update_ratio"] = round(row["updates_per_s"] / ref, 3)
@@ -286,7 +301,7 @@ def bench(quick: bool = False, threads: int | None = None, log=print) -> dict:
                           "achieved_gflops": round(ref * ref_flop, 1), "update_ratio": 1.0,
                           "fraction_of_matmul_peak": round(ref * ref_flop / peak, 3)},
             **rows}
-        log(f"\nbatch {batch}: reference {ref:.2f} upd/s ({ref * ref_flop:.1f} GFLOP/s)")
+        log(f"\nbatch {batch} on {report['device']}: reference {ref:.2f} upd/s ({ref * ref_flop:.1f} GFLOP/s)")
         for name, row in rows.items():
             log(f"  {name:<34} {row['updates_per_s']:6.2f} upd/s  {row['update_ratio']:5.2f}x reference  "
                 f"{row['achieved_gflops']:6.1f} GFLOP/s  DR2 cost {row['dr2_cost_ratio']:.2f}x base")
@@ -354,7 +369,7 @@ def _atari_speed(quick: bool, log) -> dict:
 
 def main(args) -> int:
     """``python -m dr2_lite bench [--quick] [--json FILE]`` (parser in ``cli.py``)."""
-    report = bench(quick=args.quick, threads=args.threads)
+    report = bench(quick=args.quick, threads=args.threads, device=args.device)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(report, indent=2))

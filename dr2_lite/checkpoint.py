@@ -50,6 +50,9 @@ def save_checkpoint(run_dir: Path, agent, replay, state: dict) -> None:
     blob = {"agent": agent.state_dict(),
             "optimizers": {k: o.state_dict() for k, o in agent.optimizers().items()},
             "torch_rng": torch.get_rng_state()}
+    device = getattr(agent, "device", torch.device("cpu"))
+    if device.type == "cuda":  # the GPU's own generator draws the augmentations there
+        blob["cuda_rng"] = torch.cuda.get_rng_state(device)
     try:
         tmp.mkdir(parents=True)
         _write_synced(tmp / "agent.pt", lambda f: torch.save(blob, f))
@@ -93,6 +96,9 @@ def load_checkpoint(path: Path, agent, replay) -> dict:
             opt.load_state_dict(blob["optimizers"][name])
         replay.load(path / "replay.npz")
         torch.set_rng_state(blob["torch_rng"])
+        device = getattr(agent, "device", torch.device("cpu"))
+        if device.type == "cuda" and "cuda_rng" in blob:  # a CPU checkpoint resumed on a GPU starts its stream anew
+            torch.cuda.set_rng_state(blob["cuda_rng"], device)
     except Exception as err:  # any failure to read means the checkpoint cannot be trusted
         raise CheckpointError(f"checkpoint {path} is unreadable ({type(err).__name__}: {err}); move the run "
                               f"folder away to start over (its rows cannot be resumed without it)") from err

@@ -46,6 +46,23 @@ def task_name(text: str) -> str:
     return text
 
 
+def device_name(text: str) -> str:
+    """An argparse ``type`` for ``--device``: auto, cpu, cuda or cuda:N (whether it is there is checked
+    where the run starts: a sweep may be submitted from a machine without the GPU its nodes have)."""
+    from .config import ConfigError, check_device_name
+
+    try:
+        return check_device_name(text)
+    except ConfigError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+
+
+def add_device_flag(parser, what: str = "the networks") -> None:
+    parser.add_argument("--device", type=device_name, default="auto", metavar="auto|cpu|cuda",
+                        help=f"where {what} run: auto (a CUDA GPU when torch sees one, else the CPU), cpu, "
+                             f"cuda or cuda:N (default: auto)")
+
+
 def add_override_flags(parser, scope: str = "") -> None:
     """``--shadow-size``, ``--set`` and ``--dr2-set`` (``train``; ``sweep`` with ``scope=", every run"``)."""
     parser.add_argument("--shadow-size", type=_positive, dest="render_shadow_size", metavar="TEXELS",
@@ -101,6 +118,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--batch-size", type=_positive, metavar="N",
                    help="minibatch size of every update (default: the budget's, else the agent's: sac 512, Atari agents 32)")
     t.add_argument("--threads", type=_positive, metavar="N", help="torch threads (default: torch's own choice)")
+    add_device_flag(t)
     add_override_flags(t)
     t.add_argument("--out", help="run folder (default: runs/AGENT-VARIANT/TASK/seedN)")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -123,6 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--quick", action="store_true", help="a reduced set, under a minute")
     b.add_argument("--json", default=None, metavar="PATH", help="also write the report (JSON) here (default: no file)")
     b.add_argument("--threads", type=_positive, default=None, help="torch threads (default: torch's)")
+    add_device_flag(b, "the updates and their reference (env, replay and memory figures are the host's)")
 
     r = sub.add_parser("report", help="write report.md + figures from a runs tree: ours beside the paper's "
                                       "(partial results are fine)")
@@ -176,7 +195,7 @@ def _train_config(args):
                        eval_episodes=args.eval_episodes, init_agent_steps=args.init_agent_steps,
                        batch_size=args.batch_size, agent_args=parse_pairs(args.set, "--set"),
                        dr2_args=parse_pairs(args.dr2_set, "--dr2-set"), threads=args.threads,
-                       render_shadow_size=args.render_shadow_size)
+                       render_shadow_size=args.render_shadow_size, device=args.device)
 
 
 def cmd_train(args) -> int:

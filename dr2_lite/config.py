@@ -102,6 +102,21 @@ def budget(default: str = "small") -> str:
     return value
 
 
+HOW_NOT_WHICH = ("threads", "device")
+"""TrainConfig fields that say how a run is computed, not which run it is: a resume may change them, and
+they name no folder of their own (``experiments.run_label``)."""
+
+DEVICES = ("auto", "cpu", "cuda")
+"""What ``--device`` takes (``cuda:N`` picks GPU ``N``); ``dr2_lite.device`` resolves them."""
+
+
+def check_device_name(name) -> str:
+    """``name`` if it is one of :data:`DEVICES` or ``cuda:N``; :class:`ConfigError` otherwise."""
+    if isinstance(name, str) and (name in DEVICES or (name.startswith("cuda:") and name[5:].isdigit())):
+        return name
+    raise ConfigError(f"device must be one of {', '.join(DEVICES)} or cuda:N, got {name!r}")
+
+
 @dataclass
 class TrainConfig:
     """Everything that defines a training run. ``None`` fields take the budget's default."""
@@ -134,6 +149,10 @@ class TrainConfig:
     """Overrides of DR2Config fields (beta_rr, meta_every, meta_mode, ...)."""
     threads: int | None = None
     """torch intra-op threads; None keeps torch's default."""
+    device: str = "auto"
+    """Where the networks run: ``auto`` (the first CUDA GPU torch sees, else the CPU), ``cpu``, ``cuda`` or
+    ``cuda:N`` (``dr2_lite.device``). Like ``threads``, not part of the run's identity: a run resumes on
+    any device."""
     render_shadow_size: int | None = None
     """DMC only: MuJoCo's shadow-map size for training and evaluation frames. None keeps dm_control's
     2048 (the paper's pixels); 256 makes an agent step (mostly rendering) 1.6-2x faster for under 0.1
@@ -157,6 +176,7 @@ class TrainConfig:
                 raise ConfigError(f"render_shadow_size is a MuJoCo rendering option; {cfg.task} is an Atari game")
             if cfg.render_shadow_size <= 0:
                 raise ConfigError(f"render_shadow_size must be positive, got {cfg.render_shadow_size}")
+        check_device_name(cfg.device)
         if cfg.batch_size is not None and cfg.batch_size < 2:
             raise ConfigError(f"batch_size must be >= 2, got {cfg.batch_size}")
         return cfg

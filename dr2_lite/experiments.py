@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from .config import BUDGET_DEFAULTS, TrainConfig
+from .config import BUDGET_DEFAULTS, HOW_NOT_WHICH, TrainConfig
 from .plots import learning_curves_by_task
 from .results import (final_score_table, list_runs, load_results, method_label, run_dirs, run_finished,
                       run_wall_time)
@@ -150,7 +150,8 @@ def run_label(variant: str, dr2_args: dict | None = None, overrides: dict | None
     """The folder name of a :func:`trained_agents` run: ``sac-<variant>``, then ``@key=value,...`` for every
     setting changed from the defaults (DR2's only on the variants that have DR2), so that a changed knob
     trains into a folder of its own instead of clashing with the default run's recorded config."""
-    changed = {**(overrides or {}), **({} if variant == "base" else (dr2_args or {}))}
+    changed = {k: v for k, v in (overrides or {}).items() if k not in HOW_NOT_WHICH}
+    changed.update({} if variant == "base" else (dr2_args or {}))
     suffix = ",".join(f"{k}={changed[k]}" for k in sorted(changed))
     return f"sac-{variant}" + (f"@{suffix}" if suffix else "")
 
@@ -170,14 +171,16 @@ def trained_agents(budget: str, task: str = "cartpole_swingup", seed: int = 1, v
 
     ``dr2_args`` (DR2Config fields, e.g. ``{"beta_rr": 0.5}``) and ``overrides`` (TrainConfig fields,
     e.g. ``env_steps=1000``) change the runs: the shipped agents were trained with neither, so these
-    train here, each into its own folder (:func:`run_label`).
+    train here, each into its own folder (:func:`run_label`). ``device="cuda"`` (or ``threads``) changes
+    only where a run trains, not which run it is: same folder, and the shipped agents still load.
     """
     overrides = {k: v for k, v in overrides.items() if v is not None}
     fixed = {"agent", "task", "variant", "seed", "budget", "dr2_args"}  # arguments of their own, or not sac's
     bad = sorted(k for k in overrides if k in fixed or k not in {f.name for f in dataclasses.fields(TrainConfig)})
     if bad:
         raise ValueError(f"not a TrainConfig field trained_agents can change: {', '.join(bad)}")
-    if not (dr2_args or overrides) and use_shipped(budget, train, task, seed, variants):
+    changes_the_run = set(overrides) - set(HOW_NOT_WHICH)
+    if not (dr2_args or changes_the_run) and use_shipped(budget, train, task, seed, variants):
         agents = {v: shipped_agent(v, task, seed) for v in variants}
         for v, agent in agents.items():
             p, where = agent.provenance, Path(agent.run_dir).relative_to(pretrained.AGENTS_DIR.parent.parent)

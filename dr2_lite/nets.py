@@ -63,13 +63,15 @@ class Encoder(nn.Module):
         self.to(memory_format=torch.channels_last)
 
     bf16 = False
-    """Run the convs under bf16 autocast (AMX on recent Xeons); weights, trunk and losses stay fp32."""
+    """Run the convs under bf16 autocast (AMX on recent Xeons, or a bf16 GPU); weights, trunk and losses
+    stay fp32."""
 
     def conv_maps(self, obs: torch.Tensor) -> torch.Tensor:
         """The last conv layer's activations ``(B, filters, 35, 35)`` (what Grad-CAM looks at)."""
-        x = torch.addcmul(torch.tensor(-0.5), obs.float(), torch.tensor(1.0 / 255.0))
+        dev = obs.device
+        x = torch.addcmul(torch.tensor(-0.5, device=dev), obs.float(), torch.tensor(1.0 / 255.0, device=dev))
         x = x.contiguous(memory_format=torch.channels_last)
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
+        with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=self.bf16):
             for conv in self.convs:
                 x = torch.relu(conv(x))
         return x.float()

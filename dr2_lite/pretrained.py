@@ -173,6 +173,8 @@ def train_command(cfg: TrainConfig, out: str) -> str:
         words += ["--threads", str(cfg.threads)]
     if cfg.render_shadow_size is not None:
         words += ["--shadow-size", str(cfg.render_shadow_size)]
+    if cfg.device != "auto":
+        words += ["--device", cfg.device]
     return shlex.join([*words, "--out", out])
 
 
@@ -263,7 +265,7 @@ def shipped_agent(variant: str, task: str = "cartpole_swingup", seed: int = 1, a
             diff = ", ".join(f"{k} {found[k]!r} (wanted {v!r})" for k, v in wanted.items() if found[k] != v)
             raise PolicyFileError(f"{meta} describes another run: {diff}")
         policy = load_policy(path)
-        if policy.train_config.to_dict() != cfg:
+        if policy.train_config != TrainConfig.from_dict(cfg):  # fields added since take their defaults on both sides
             raise PolicyFileError(f"{path} holds another config than its provenance {meta.name}")
     except PolicyFileError as err:
         raise PolicyFileError(f"{err}; {recreate_hint(variant, task, seed, agent, budget, provenance)}") from None

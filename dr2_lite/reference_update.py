@@ -25,10 +25,10 @@ def grid_sample_shift(x: torch.Tensor, pad: int = 4) -> torch.Tensor:
     n, _, h, w = x.shape
     x = F.pad(x, (pad,) * 4, mode="replicate")
     eps = 1.0 / (h + 2 * pad)
-    arange = torch.linspace(-1.0 + eps, 1.0 - eps, h + 2 * pad)[:h]
+    arange = torch.linspace(-1.0 + eps, 1.0 - eps, h + 2 * pad, device=x.device)[:h]
     arange = arange.unsqueeze(0).repeat(h, 1).unsqueeze(2)
     base = torch.cat([arange, arange.transpose(1, 0)], dim=2).unsqueeze(0).repeat(n, 1, 1, 1)
-    shift = torch.randint(0, 2 * pad + 1, (n, 1, 1, 2)).float() * 2.0 / (h + 2 * pad)
+    shift = torch.randint(0, 2 * pad + 1, (n, 1, 1, 2), device=x.device).float() * 2.0 / (h + 2 * pad)
     return F.grid_sample(x, base + shift, padding_mode="zeros", align_corners=False)
 
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from .cli import add_override_flags, task_name
+from .cli import add_override_flags, device_name, task_name
 from .config import BUDGETS, budget, int_at_least, parse_pairs
 from .results import read_json
 from .sweep import STATES, _say, sweep, sweep_status
@@ -74,6 +74,9 @@ def add_parsers(subparsers) -> None:
     for flag in ("--env-steps", "--eval-every", "--eval-episodes", "--init-agent-steps", "--batch-size"):
         s.add_argument(flag, type=int, metavar="N", help="as for `train`, for every run (default: the budget's)")
     add_override_flags(s, scope=", every run")
+    s.add_argument("--device", type=device_name, metavar="auto|cpu|cuda",
+                   help="where every run's networks run, as for `train` (default: auto); on a Slurm cluster's GPU "
+                        "nodes ask for the GPU too, e.g. --slurm gpus_per_node=1")
     g = s.add_argument_group("slurm (with --executor slurm)")
     g.add_argument("--partition", help="Slurm partition (default: the cluster's)")
     g.add_argument("--time", type=_time_min, metavar="MIN|H:MM[:SS]",
@@ -95,7 +98,8 @@ def _sweep_kwargs(args) -> dict:
     """Keyword arguments of :func:`sweep` from parsed flags; flags left out come from ``sweep.json``."""
     manifest = read_json(Path(args.out) / "sweep.json", {})
     overrides = {k: getattr(args, k) for k in ("env_steps", "eval_every", "eval_episodes", "init_agent_steps",
-                                               "batch_size", "render_shadow_size") if getattr(args, k) is not None}
+                                               "batch_size", "render_shadow_size", "device")
+                 if getattr(args, k) is not None}
     if args.set:
         overrides["agent_args"] = parse_pairs(args.set, "--set")
     if args.dr2_set:

@@ -25,7 +25,7 @@ from tqdm.auto import tqdm
 from .version import __version__
 from .agents import agent_config, agent_spec, make_agent
 from .checkpoint import checkpoint_dir, load_checkpoint, save_checkpoint
-from .config import ConfigError, TrainConfig, eval_max_env_steps, typed_overrides
+from .config import HOW_NOT_WHICH, ConfigError, TrainConfig, eval_max_env_steps, typed_overrides
 from .envs import FrameStack, make_env
 from .tblog import TensorBoardLog, require_tensorboard
 from .lab import is_lab_task
@@ -34,6 +34,7 @@ from .perf import tune_allocator
 from .plugin import DR2Config
 from .replay import PrioritizedReplayBuffer, ReplayBuffer
 from .results import CsvLog, run_finished, write_json_atomic
+from .device import describe, on_device, resolve_device
 from .runfolder import FolderLock, provenance
 
 EVAL_SEED_OFFSET = 10_000
@@ -63,7 +64,7 @@ def make_eval_env(cfg: TrainConfig, render_size: int, **overrides):
 
 
 def _comparable(cfg: dict) -> dict:
-    return {**_ADDED_FIELDS, **{k: v for k, v in cfg.items() if k not in ("threads",)}}
+    return {**_ADDED_FIELDS, **{k: v for k, v in cfg.items() if k not in HOW_NOT_WHICH}}
 
 
 def run_record(cfg: TrainConfig, acfg) -> dict:
@@ -168,6 +169,8 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True,
     out = Path(out)
     if _finished(out, record):
         return out
+    device = resolve_device(cfg.device)  # a CUDA device that is not there fails before anything is built
+    record["provenance"]["device"] = describe(device)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     tune_allocator()
@@ -179,7 +182,7 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True,
     train_dist_env = make_eval_env(cfg, acfg.render_size, mode="train") if is_lab_task(cfg.task) else None
     try:
         torch.manual_seed(cfg.seed)
-        agent = make_agent(cfg.agent, env, cfg.variant, acfg, cfg.dr2_args)  # fails before the folder is touched
+        agent = make_agent(cfg.agent, env, cfg.variant, acfg, cfg.dr2_args, device)  # before the folder is touched
         out.mkdir(parents=True, exist_ok=True)
         with FolderLock(out / "run.lock", "training", "wait for it to end, or choose another --out"):
             if _finished(out, record):  # again: another process may have finished it meanwhile
@@ -238,6 +241,7 @@ def _loop(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None, 
     total_agent_steps = math.ceil(cfg.env_steps / repeat)
     transitions = min(cfg.replay_size, total_agent_steps)
     replay = make_replay(env, agent, transitions + transitions // 50 + 2, total_agent_steps, cfg.seed)
+    sampler = on_device(replay, agent.device)  # the buffer stays in host memory; batches go to the agent
     rng = np.random.default_rng(cfg.seed + 1)  # uniform exploration actions
     train_log = CsvLog(out / "train.csv", mirror=tb.mirror("train") if tb else None)
     eval_log = CsvLog(out / "eval.csv", mirror=tb.mirror("eval") if tb else None)
@@ -297,7 +301,7 @@ def _loop(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None, 
         bar.update(repeat)
 
         if state["agent_step"] > cfg.init_agent_steps:
-            logs = agent.update(replay, cfg.batch_size, env_step=env_step)
+            logs = agent.update(sampler, cfg.batch_size, env_step=env_step)
             _check_finite(logs, env_step, out)
             for k, v in logs.items():  # some logs (DR2's meta step) come only every few updates
                 total, count = sums.get(k, (0.0, 0))
@@ -323,7 +327,7 @@ def _loop(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None, 
             on_step(env_step)
     bar.close()
     write_json_atomic(out / "status.json", {"finished": True, "env_steps": state["agent_step"] * repeat,
-                                            "provenance": provenance(__version__)})
+                                            "provenance": {**provenance(__version__), "device": describe(agent.device)}})
 
 
 def check_config(cfg: TrainConfig) -> TrainConfig:

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import torch
+
 from ..config import apply_overrides
 from ..plugin import VARIANTS, DR2Config
 from .curl import CURLAgent, CURLConfig
@@ -92,8 +94,10 @@ def agent_config(name: str, task: str, agent_args: dict | None = None, batch_siz
     return apply_overrides(cfg, agent_args or {})
 
 
-def make_agent(name: str, env, variant: str = "base", agent_cfg=None, dr2_args: dict | None = None):
-    """Build agent ``name`` for ``env`` (which gives ``frame_shape``, ``frame_stack``, ``action_shape``)."""
+def make_agent(name: str, env, variant: str = "base", agent_cfg=None, dr2_args: dict | None = None,
+               device: torch.device | str | None = None):
+    """Build agent ``name`` for ``env`` (which gives ``frame_shape``, ``frame_stack``, ``action_shape``),
+    on ``device`` (a resolved torch device; None: the CPU)."""
     spec = agent_spec(name)
     if spec.kind != env.kind:
         raise UnknownAgentError(f"agent {name!r} is for {spec.kind} actions but task {env.name!r} "
@@ -101,4 +105,5 @@ def make_agent(name: str, env, variant: str = "base", agent_cfg=None, dr2_args: 
     dr2_cfg = DR2Config.for_variant(variant, **(dr2_args or {}))
     obs_shape = (env.frame_shape[0] * env.frame_stack, *env.frame_shape[1:])
     extra = {"num_actions": env.num_actions} if spec.kind == "discrete" else {}
-    return spec.cls(obs_shape, env.action_shape, agent_cfg or spec.config(), dr2_cfg, **extra)
+    agent = spec.cls(obs_shape, env.action_shape, agent_cfg or spec.config(), dr2_cfg, **extra)
+    return agent if device is None or torch.device(device).type == "cpu" else agent.to(device)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from ..device import module_device
 from ..plugin import DR2, DR2Config
 
 
@@ -21,6 +22,11 @@ class Agent(nn.Module):
     def __init__(self):
         super().__init__()
         self.num_updates = 0
+
+    @property
+    def device(self) -> torch.device:
+        """Where the agent's networks are (``--device``; the CPU unless a run moved them)."""
+        return module_device(self)
 
     def attach_dr2(self, feature_dim: int, cfg: DR2Config | None) -> DR2:
         """``self.dr2``: DR2 on a ``feature_dim``-wide representation (``cfg`` None: the no-op plug-in)."""

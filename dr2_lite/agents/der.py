@@ -283,7 +283,7 @@ class DERAgent(Agent):
             eps = self.train_epsilon()
             if eps > 0 and torch.rand(()).item() < eps:  # the training RNG (a checkpoint restores it)
                 return int(torch.randint(self.num_actions, ()))
-        out = self.head(self.masked(self.encoder(torch.from_numpy(obs)[None])))
+        out = self.head(self.masked(self.encoder(torch.from_numpy(obs)[None].to(self.device))))
         return int(self.q_values(out).argmax(-1))
 
     def train_epsilon(self) -> float:
@@ -336,7 +336,7 @@ class DERAgent(Agent):
         action = batch["action"].long()
         self.head.reset_noise()
         self.target_head.reset_noise()
-        rows = torch.arange(n)
+        rows = torch.arange(n, device=obs.device)
 
         # Double-DQN C51 target; one target-encoder pass also encodes DR2's second view (z^B).
         with torch.no_grad():
@@ -364,7 +364,7 @@ class DERAgent(Agent):
         logs["grad_norm"] = nn.utils.clip_grad_norm_(self.theta, cfg.grad_clip).item()
         self.optimizer.step()
         if "index" in batch:
-            replay.update_priorities(batch["index"].numpy(), per_sample.detach().numpy())
+            replay.update_priorities(batch["index"].cpu().numpy(), per_sample.detach().cpu().numpy())
 
         logs.update(dr2.meta_step(self.meta_objective(obs, h, action, target)))
         self.num_updates += 1
@@ -378,7 +378,7 @@ class DERAgent(Agent):
                              loss=self._taken_td_loss, loss_args=(action, target))
 
     def _taken_td_loss(self, out: torch.Tensor, action: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-        return self.td_loss(out[torch.arange(action.shape[0]), action], target).mean()
+        return self.td_loss(out[torch.arange(action.shape[0], device=action.device), action], target).mean()
 
     @torch.no_grad()
     def update_targets(self) -> None:

@@ -118,7 +118,7 @@ class PlayVirtualAgent(SACAgent):
 
         # Virtual cycle: M random action sequences, K steps forward, K steps back, onto y_0.
         zc = z0.repeat(m_virtual, 1)
-        virtual = torch.empty(m_virtual * b, k_steps, self.action_dim).uniform_(-1.0, 1.0)
+        virtual = torch.empty(m_virtual * b, k_steps, self.action_dim, device=z0.device).uniform_(-1.0, 1.0)
         for k in range(k_steps):
             zc = self.forward_model(zc, virtual[:, k])
         for k in reversed(range(k_steps)):

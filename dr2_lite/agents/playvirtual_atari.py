@@ -123,7 +123,7 @@ class PlayVirtualAtariAgent(DERAgent):
         # Virtual cycle: M random action sequences, K steps forward, K back, onto y_0.
         m_virtual = max(1, int(cfg.aug_num * self.num_actions))
         zc = z0.repeat(m_virtual, 1, 1, 1)
-        virtual = torch.randint(self.num_actions, (m_virtual * b, k_steps))
+        virtual = torch.randint(self.num_actions, (m_virtual * b, k_steps), device=z0.device)
         for k in range(k_steps):
             zc = self.forward_model(zc, virtual[:, k])
         for k in reversed(range(k_steps)):

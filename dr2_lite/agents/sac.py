@@ -176,10 +176,10 @@ class SACAgent(Agent):
     @torch.no_grad()
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         """Action in ``[-1, 1]^A`` for one stacked uint8 observation ``(k*C, H, W)`` (or a state vector)."""
-        x = torch.from_numpy(obs)[None]
+        x = torch.from_numpy(obs)[None].to(self.device)
         x = center_crop(x, 84) if x.ndim == 4 else x
         action, _ = self.actor(self.policy_features(x), deterministic=deterministic)
-        return action[0].numpy()
+        return action[0].cpu().numpy()
 
     def agent_optimizers(self) -> dict[str, torch.optim.Optimizer]:
         return {"critic": self.critic_optimizer, "actor": self.actor_optimizer, "alpha": self.alpha_optimizer}

@@ -70,6 +70,8 @@ class SVEAAgent(SACAgent):
 
             pool = image_pool("overlay")
             self._overlay_images = torch.from_numpy(pool.copy()).permute(0, 3, 1, 2).float().contiguous()
+        if self._overlay_images.device != self.device:  # the agent moved (``--device cuda``)
+            self._overlay_images = self._overlay_images.to(self.device)
         return self._overlay_images
 
     def strong(self, obs: torch.Tensor) -> torch.Tensor:

@@ -1,0 +1,90 @@
+"""Where the networks run: ``--device auto|cpu|cuda`` (``auto``: the first CUDA GPU torch sees, else the CPU).
+
+On the CPU nothing moves: the agents, their updates and the replay buffer are what they always were. On a
+GPU the agent's modules (and its optimisers' state) live on the device, the replay buffer stays in host
+memory, and each sampled batch crosses over through pinned memory (:class:`DeviceReplay`); acting moves one
+observation over and the action back. Results (``eval.csv``, checkpoints, exported policies) have the
+same format on both: a checkpoint is loaded onto whichever device the resumed run uses, and an exported
+policy always loads on the CPU. The device is not part of a run's identity (like ``threads``): a run started
+on a GPU resumes on a CPU and the other way round; ``config.json`` and ``status.json`` record the one used.
+
+Autocast: ``bf16_convs`` runs the encoder convs in bf16 on either device (on CUDA it needs a GPU with bf16,
+Ampere or later, and no loss scaler: bf16 has fp32's exponent range). No fp16 path is offered.
+"""
+from __future__ import annotations
+
+import torch
+
+from .config import DEVICES, ConfigError, check_device_name  # noqa: F401 (DEVICES: re-exported)
+
+
+def resolve_device(name: str = "auto") -> torch.device:
+    """The torch device ``name`` means on this machine; :class:`ConfigError` (one line) for a CUDA device
+    that is not there."""
+    name = check_device_name(name)
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cpu":
+        return torch.device("cpu")
+    if not torch.cuda.is_available():
+        build = f"CUDA {torch.version.cuda}" if torch.version.cuda else "CPU only"
+        raise ConfigError(f"device {name!r}: torch sees no CUDA GPU here (torch {torch.__version__}, built for "
+                          f"{build}); use --device cpu or auto")
+    device = torch.device(name)
+    if device.index is not None and device.index >= torch.cuda.device_count():
+        raise ConfigError(f"device {name!r}: this machine has {torch.cuda.device_count()} CUDA GPU(s)")
+    return device
+
+
+def describe(device: torch.device) -> str:
+    """``"cpu"`` or ``"cuda:0 (NVIDIA H100 80GB HBM3)"``: what ``config.json`` and ``bench`` record."""
+    if device.type != "cuda":
+        return device.type
+    index = device.index if device.index is not None else torch.cuda.current_device()
+    return f"cuda:{index} ({torch.cuda.get_device_name(index)})"
+
+
+def to_device(batch: dict, device: torch.device) -> dict:
+    """A sampled batch's tensors on ``device``: unchanged on the CPU; on a GPU through pinned host memory,
+    copied asynchronously (the copy overlaps the work already queued on the GPU)."""
+    if device.type == "cpu":
+        return batch
+    return {k: v.pin_memory().to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v
+            for k, v in batch.items()}
+
+
+class DeviceReplay:
+    """A replay buffer (kept in host memory) seen from an agent on ``device``: what it samples arrives
+    there (:func:`to_device`), priorities sent back are brought to the host first; everything else
+    (adding, checkpoints) is the buffer's own."""
+
+    def __init__(self, replay, device: torch.device):
+        self.replay, self.device = replay, device
+
+    def sample(self, *args, **kwargs) -> dict:
+        return to_device(self.replay.sample(*args, **kwargs), self.device)
+
+    def sample_sequences(self, *args, **kwargs) -> dict:
+        return to_device(self.replay.sample_sequences(*args, **kwargs), self.device)
+
+    def update_priorities(self, index, priorities) -> None:
+        host = [t.detach().cpu() if isinstance(t, torch.Tensor) else t for t in (index, priorities)]
+        self.replay.update_priorities(*host)
+
+    def __getattr__(self, name):
+        return getattr(self.replay, name)
+
+    def __len__(self) -> int:
+        return len(self.replay)
+
+
+def on_device(replay, device: torch.device):
+    """``replay`` itself on the CPU, else a :class:`DeviceReplay` view of it."""
+    return replay if device.type == "cpu" else DeviceReplay(replay, device)
+
+
+def module_device(module: torch.nn.Module) -> torch.device:
+    """The device of ``module``'s first parameter (the CPU for one without parameters)."""
+    for p in module.parameters():
+        return p.device
+    return torch.device("cpu")
