@@ -14,6 +14,8 @@ import dr2_lite as dr2
 
 SEED = 1
 BUDGET = dr2.budget()  # DR2_BUDGET=ci|small|full; default small
+AGENT = 'drq_eps'  # the Atari base that learns at small (issue 21); 'der' collapsed to a held action there
+TRAIN = False  # small: False reads the committed runs (data/results/atari_base_choice); True trains them here
 torch.manual_seed(SEED)
 np.random.seed(SEED)
 print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
@@ -26,15 +28,21 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # training only*), that "100k" means 100k **agent** steps = 400k frames, and how the human-normalised
 # score (HNS) of Table 1 is computed from the paper's own Human and Random rows.
 #
+# **The base.** `drq_eps` (DrQ(ε): a DQN with random-shift augmentation, n-step 10, ε-greedy, Adam) is the
+# base here. The first base, `der` (SPR's Rainbow without SPR's loss), scored exactly 0 on KungFuMaster and
+# RoadRunner at `small`, below a random policy, because its greedy policy held one action for the whole game
+# (`data/results/atari_small`, kept as the documented example in the last section); `drq_eps` learns on the
+# same games (`data/results/atari_base_choice/README.md` makes the case with numbers).
+#
 # **How long:** `ci` about 3 minutes (two runs of 1000 frames on Breakout: a pipeline check); `small`
-# 100k frames (25k agent steps) per run, `der` and `der --dr2` on three of the paper's ablation games,
-# about 2.5 hours on 2 cores (measured: `data/results/atari_small/wall_time.csv`): train them in the
-# background first with the sweep below (same folder; this notebook then only reads them); `full` the
-# protocol (400k frames, 26 games): a cluster job.
+# seconds, since it reads the committed runs (100k frames = 25k agent steps each, seed 1, the games run so
+# far: 1.4-2.3 hours per run on 2 shared cores, `data/results/atari_base_choice/wall_time.csv`). With
+# `TRAIN = True` it trains those games here into `runs/atari-small` (resumable; better started in the
+# background with the sweep below, same folder); `full` the protocol (400k frames, 26 games): a cluster job.
 #
 # ```
-# python -m dr2_lite sweep --out runs/atari-small --agents der --variants base,dr2 \
-#     --tasks KungFuMaster,Frostbite,RoadRunner --seeds 1 --budget small
+# python -m dr2_lite sweep --out runs/atari-small --agents drq_eps --variants base,dr2 \
+#     --tasks KungFuMaster,Frostbite,RoadRunner,Alien,MsPacman --seeds 1 --budget small
 # ```
 
 # %% [markdown]
@@ -53,20 +61,34 @@ assert abs(by_hand - dr2.human_normalized_score(alien['DR2'], 'Alien')) < 1e-12
 print(f"Alien: DR2 {alien['DR2']}, Human {alien['Human']}, Random {alien['Random']} -> HNS {by_hand:.3f}")
 
 # %%
+from pathlib import Path
+
+import pandas as pd
+
+from dr2_lite import results
 from dr2_lite.experiments import run_grid
 
-games = {'ci': ['Breakout'], 'small': ['KungFuMaster', 'Frostbite', 'RoadRunner'], 'full': list(ref.index)}[BUDGET]
+COMMITTED = Path('../data/results/atari_base_choice')
+committed = results.load_results(COMMITTED / 'runs')
+committed = committed[committed['agent'] == AGENT]
+games = {'ci': ['Breakout'], 'small': sorted(committed['task'].unique()), 'full': list(ref.index)}[BUDGET]
 seeds = {'ci': [1], 'small': [1], 'full': [1, 2, 3, 4, 5]}[BUDGET]
-steps = {'ci': 1000, 'small': None, 'full': None}[BUDGET]
-out = '../runs/nb08-ci' if BUDGET == 'ci' else f'../runs/atari-{BUDGET}'  # small/full: the sweep's folder
-evals = run_grid(['der'], ['base', 'dr2'], games, seeds, BUDGET, out, env_steps=steps)
+if BUDGET == 'small' and not TRAIN:  # the committed runs: nothing is trained
+    out, evals = COMMITTED / 'runs', committed
+    print(f'{AGENT} at small: the committed runs of {COMMITTED}/ (' + ', '.join(
+        f'{g}: {"+".join(sorted(v["variant"].unique()))}' for g, v in evals.groupby('task')) + ')')
+else:
+    out = '../runs/nb08-ci' if BUDGET == 'ci' else f'../runs/atari-{BUDGET}'  # small/full: the sweep's folder
+    evals = run_grid([AGENT], ['base', 'dr2'], games, seeds, BUDGET, out,
+                     env_steps={'ci': 1000}.get(BUDGET))
+evals = evals.copy()
 evals['hns'] = [dr2.human_normalized_score(r, g) for r, g in zip(evals['episode_return'], evals['task'])]
 evals.groupby(['task', 'variant', 'env_step'])[['episode_return', 'hns']].mean()
 
 # %%
 from dr2_lite.plots import learning_curves_by_task
 
-fig, axes = learning_curves_by_task(evals, title=f"der vs der+DR2, budget {BUDGET} (env steps = frames)")
+fig, axes = learning_curves_by_task(evals, title=f"{AGENT} vs {AGENT}+DR2, budget {BUDGET} (env steps = frames)")
 
 # %% [markdown]
 # ## What the greedy policy did
@@ -100,13 +122,13 @@ policy
 # %% [markdown]
 # ## What training saw
 #
-# Evaluation is the greedy policy; training acts with noisy nets and counts clipped rewards per life.
-# The training logs (`train.csv`) show whether an agent met rewards at all, and where DR2's mask ended.
+# Evaluation is the greedy policy (ε 0.001); training explores (`drq_eps`: ε-greedy, ε decayed from 1 to
+# 0.1 over the first 5000 agent steps; `der`: noisy nets) and counts clipped rewards per life. The training
+# logs (`train.csv`) show whether an agent met rewards at all, and where DR2's mask ended.
 
 # %%
-from dr2_lite import results
-
 logs = results.load_results(out, kind='train')
+logs = logs[logs['agent'] == AGENT]
 late = logs[logs['agent_step'] >= 0.9 * logs.groupby(['task', 'variant'])['agent_step'].transform('max')]
 training = late.groupby(['task', 'variant'])['episode_return'].mean()  # clipped reward per life
 mask_cols = [c for c in ('mask_min', 'mask_mean', 'mask_max') if c in logs]
@@ -114,16 +136,33 @@ final_mask = logs[logs['variant'] == 'dr2'].groupby('task')[mask_cols].last()
 display(training.to_frame('late training return'), final_mask)
 
 # %% [markdown]
+# ## The held-action collapse, kept as the example
+#
+# The first base, `der`, at the same budget and seed: its greedy policy held one action (the share of the
+# most frequent action near 1), and in these games a held action scores 0, below a random policy. Beside it,
+# `drq_eps` on the same games. These are the committed runs, whatever the budget of this notebook
+# (`comparison.csv`: every evaluation of both bases, with the uniform-random policy measured here).
+
+# %%
+comparison = pd.read_csv(COMMITTED / 'comparison.csv')
+final = comparison.sort_values('env_step').groupby(['recipe', 'variant', 'game']).tail(1)
+final = final[final['variant'] == 'base'].set_index(['game', 'recipe'])[
+    ['env_step', 'score', 'random_here', 'top_action_share']].sort_index()
+for (game, recipe), row in final.iterrows():
+    held = '' if np.isnan(row.top_action_share) else f', top action {row.top_action_share:.2f}'
+    verdict = 'above' if row.score > row.random_here else 'NOT above'
+    print(f'{game:>12} {recipe:<32} {row.score:7.1f} at {int(row.env_step):6d} frames{held}: {verdict} random '
+          f'({row.random_here:.1f})')
+
+# %% [markdown]
 # ## Summary
 
 # %%
-import pandas as pd
-
 last = evals[evals['env_step'] == evals['env_step'].max()]
 frames = int(last['env_step'].max())
 print(f'budget {BUDGET!r}: {frames} frames = {frames // 4} agent steps per run (Atari-100k is 100k agent steps)')
 for row in last.groupby(['task', 'variant'])[['episode_return', 'hns']].mean().itertuples():
-    print(f'  {row.Index[0]} der/{row.Index[1]}: raw score {row.episode_return:.1f}, HNS {row.hns:.3f}')
+    print(f'  {row.Index[0]} {AGENT}/{row.Index[1]}: raw score {row.episode_return:.1f}, HNS {row.hns:.3f}')
 for game in games:
     print(f"  paper, {game}: PlayVirtual {ref.loc[game, 'PlayVirtual']}, DR2 {ref.loc[game, 'DR2']} at 100k agent steps")
 # Table 1's headline numbers: mean and median HNS over games (here: the games this notebook ran).
@@ -132,26 +171,40 @@ paper_hns = pd.DataFrame({m: [dr2.human_normalized_score(ref.loc[g, m], g) for g
                           for m in ('PlayVirtual', 'DR2')}, index=ours.index)
 everything = dr2.paper.hns_aggregates(table1[table1['method'].isin(['PlayVirtual', 'DR2'])]).query(
     "statistic == 'mean_hns'").set_index('method')['value']  # the library's Table 1 aggregate, all games
-for name, col in [*((f'der/{v} (ours)', ours[v]) for v in ours.columns),
+for name, col in [*((f'{AGENT}/{v} (ours)', ours[v]) for v in ours.columns),
                   *((f'{m} (Table 1)', paper_hns[m]) for m in paper_hns.columns)]:
-    print(f'  {name}: mean HNS {col.mean():.3f}, median {col.median():.3f} over {len(col)} game(s)')
+    col = col.dropna()  # a variant not run on every game is averaged over its own games, named
+    print(f'  {name}: mean HNS {col.mean():.3f}, median {col.median():.3f} over {len(col)} game(s) '
+          f'({", ".join(col.index)})')
 print(f"  Table 1 over all {len(ref.index)} games: mean HNS PlayVirtual {everything['PlayVirtual']:.3f}, "
       f"DR2 {everything['DR2']:.3f}")
 if {'base', 'dr2'} <= set(ours.columns):
-    for game, row in ours.iterrows():
+    both = ours.dropna()  # the paired reading: only the games where both variants ran
+    print(f'  on the {len(both)} game(s) both variants ran ({", ".join(both.index)}): mean HNS base '
+          f'{both["base"].mean():.3f}, DR2 {both["dr2"].mean():.3f}')
+    for game, row in both.iterrows():
         caveat = (f'{len(seeds)} seed: a direction, not evidence' if len(seeds) == 1 else
                   f'{len(seeds)} seeds: compare with rliable intervals before reading it')
         print(f'  {game}: DR2 - base {row["dr2"] - row["base"]:+.3f} HNS ({caveat})')
 for (task, variant), r in training.items():
-    print(f'  {task} der/{variant}: clipped training reward per life, last 10% of agent steps: {r:.2f}')
+    print(f'  {task} {AGENT}/{variant}: clipped training reward per life, last 10% of agent steps: {r:.2f}')
 for task, m in final_mask.iterrows():
-    print(f'  {task} der/dr2 mask at the end: ' + ', '.join(f'{c[5:]} {m[c]:.2f}' for c in mask_cols))
+    print(f'  {task} {AGENT}/dr2 mask at the end: ' + ', '.join(f'{c[5:]} {m[c]:.2f}' for c in mask_cols))
 for (task, variant), row in policy.groupby(level=['task', 'variant']).tail(1).droplevel('env_step').iterrows():
     held = 'a held action' if row.top_action_share > 0.95 else 'more than one action'
-    print(f'  {task} der/{variant}, last evaluation: {row.episode_length:.0f} agent steps per game, action '
+    print(f'  {task} {AGENT}/{variant}, last evaluation: {row.episode_length:.0f} agent steps per game, action '
           f'{row.top_action:.0f} on {row.top_action_share:.0%} of steps ({held}), entropy '
           f'{row.action_entropy:.2f} of {row.uniform_entropy:.2f} nats')
-print('Our runs are far shorter than the paper\'s and use the simpler der base: compare trends, not numbers.')
+floor = pd.read_csv(COMMITTED / 'random_policy.csv').set_index('task')['mean_return']
+base = last[last['variant'] == 'base'].groupby('task')['episode_return'].mean()
+known = [g for g in base.index if g in floor.index]
+if known:
+    above = [g for g in known if base[g] > floor[g]]
+    print(f'  {AGENT} base above the random policy measured here on {len(above)} of {len(known)} game(s)'
+          + (f' (not on {", ".join(sorted(set(known) - set(above)))})' if len(above) < len(known) else '')
+          + f', {len(seeds)} seed(s); the goal of issue 21 is 4 of 5 games on every seed')
+print(f'Our runs are a quarter of Atari-100k (or less) and use the simpler {AGENT} base, not PlayVirtual: '
+      'compare trends, not numbers.')
 
 # %% [markdown]
 # ## Exercises
@@ -164,7 +217,7 @@ print('Our runs are far shorter than the paper\'s and use the simpler der base: 
 # 2. **Why report the median too?** Drop, for each method, the one game with its highest HNS and recompute
 #    both statistics. *Predict first:* which moves more, the mean or the median, and does DR2 still lead?
 # 3. **Whose random?** Table 1's Random row scores 0 HNS by definition. Compute the HNS of the uniform-random
-#    policy measured here under this package's protocol (`data/results/atari_small/random_policy.csv`, 10
+#    policy measured here under this package's protocol (`data/results/atari_base_choice/random_policy.csv`, 10
 #    games each). Why is it not exactly 0, and what does that mean for reading an HNS near 0?
 
 # %% tags=["solution"] jupyter={"source_hidden": true}
@@ -190,7 +243,7 @@ for method in per_game.columns:
 # %% tags=["solution"] jupyter={"source_hidden": true}
 # Solution 3: Table 1's Random comes from other papers' protocol and seeds; ours is 10 games under ours, so
 # it sits a little off 0 either way. An HNS within that distance of 0 is "as good as random", not "learned".
-measured = pd.read_csv('../data/results/atari_small/random_policy.csv')
+measured = pd.read_csv('../data/results/atari_base_choice/random_policy.csv')
 for row in measured.itertuples():
     print(f'{row.task}: our random policy {row.mean_return:.1f} ({row.episodes} games), Table 1 Random '
           f"{ref.loc[row.task, 'Random']}: HNS {dr2.human_normalized_score(row.mean_return, row.task):+.4f}")

@@ -78,12 +78,14 @@ ablations
 # %% [markdown]
 # ## Atari beside Table 1
 #
-# The committed `small` Atari runs (`der` and `der + DR2`, 25k agent steps = 100k frames, a quarter of
-# Atari-100k) in raw game score and human-normalised score, beside the paper's Table 1 rows for the
-# same games (PlayVirtual and DR2 at 100k agent steps, and the Human and Random references).
+# The committed `small` Atari runs of the base that learns here, `drq_eps` (and `drq_eps + DR2` where it has
+# run; 25k agent steps = 100k frames, a quarter of Atari-100k, seed 1), in raw game score and
+# human-normalised score, beside the paper's Table 1 rows for the same games (PlayVirtual and DR2 at 100k
+# agent steps, and the Human and Random references). The first base, `der`, held one action and scored 0
+# on two of these games (`data/results/atari_small`; notebook 08's last section keeps it as the example).
 
 # %%
-ATARI_RUNS = Path('../data/results/atari_small/runs')
+ATARI_RUNS = Path('../data/results/atari_base_choice/runs')
 atari_ours = results.final_score_table(results.load_results(ATARI_RUNS))
 games = sorted(atari_ours.task.unique())
 table1 = dr2.paper_table('atari100k')
@@ -98,8 +100,9 @@ results.format_score_table(atari_ours, value='hns', digits=3)
 #
 # Table 3 trains SVEA and SVEA + DR2 on clean DMC frames and evaluates them on DMC-GB's `video_easy` and
 # `video_hard` settings, where the background is replaced by natural videos. Those videos are a download
-# this package may not make at run time, and SVEA is not among its agents yet (issue 26 plans a proxy
-# background and the SVEA base). The paper's numbers, for reference:
+# this package may not make at run time; `svea` is an agent here and `python -m dr2_lite evaluate
+# --distraction` scores a trained run under colour shifts and local video-like proxies (notebook 11). The
+# SVEA runs at `small` are not committed yet (issue 26), so no number of ours stands beside these:
 
 # %%
 gb = dr2.paper_table('dmcgb')
@@ -126,7 +129,7 @@ for row in atari_ours.itertuples():
 for game in games:
     print(f"paper (Table 1, 100k agent steps), {game}: PlayVirtual {paper_rows.loc[game, 'PlayVirtual']}, "
           f"DR2 {paper_rows.loc[game, 'DR2']}, HNS of DR2 {dr2.human_normalized_score(paper_rows.loc[game, 'DR2'], game):.3f}")
-print('Ours is the simpler der base at a quarter of the paper\'s agent steps, one seed: a pipeline and trend check.')
+print('Ours is the simpler drq_eps base at a quarter of the paper\'s agent steps, one seed: a pipeline and trend check.')
 
 # %% [markdown]
 # ## Exercises
