@@ -109,6 +109,23 @@ def test_random_overlay_and_random_conv_by_hand():
         random_conv(torch.zeros(1, 4, 8, 8))
 
 
+def test_random_overlay_matches_a_per_sample_reference():
+    """Which image, which window, which flip: the same draws, computed sample by sample."""
+    torch.manual_seed(3)
+    x = torch.randint(0, 256, (4, 6, 84, 84), dtype=torch.uint8)
+    images = torch.rand(5, 3, 100, 100) * 255
+    torch.manual_seed(0)
+    out = random_overlay(x, images, alpha=0.3)
+    torch.manual_seed(0)
+    pick, top, left = torch.randint(0, 5, (4,)), torch.randint(0, 17, (4,)), torch.randint(0, 17, (4,))
+    flip = torch.rand(4) < 0.5
+    for i in range(4):
+        window = images[pick[i], :, top[i]:top[i] + 84, left[i]:left[i] + 84]
+        window = window.flip(-1) if flip[i] else window
+        torch.testing.assert_close(out[i], 0.7 * x[i].float() + 0.3 * window.repeat(2, 1, 1))
+    assert flip.any() and not flip.all() and len(set(pick.tolist())) > 1  # the draws exercise both branches
+
+
 def test_svea_loss_matches_a_hand_computation():
     from dr2_lite.agents.svea import SVEAAgent, SVEAConfig
 

@@ -1,0 +1,57 @@
+"""What a `svea` run costs here, before a sweep of them is planned (issue 26).
+
+    .venv/bin/python benchmarks/svea_cost.py [--threads 1] [--json FILE]
+
+Updates per second of `sac`, `svea` and `svea --dr2` at SVEA's batch (128), with the plain reference
+update of ``dr2_lite/reference_update.py`` timed before and after them in the same process (each rate is
+also given as a ratio to it, so figures from two machines compare only through the ratio), and what that
+makes of a `small` run's 4000 updates (40k env steps at action repeat 8, 1000 random steps first),
+updates alone: env steps and evaluations come on top.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import torch
+
+SMALL_UPDATES = 40_000 // 8 - 1000  # cartpole_swingup at small: agent steps after the random warm-up
+
+
+def svea_cost(threads: int = 1, n: int = 6, log=print) -> dict:
+    from dr2_lite.bench import _bench_replays, agent_speed, reference_speed
+    from dr2_lite.runfolder import cpu_name
+
+    torch.set_num_threads(threads)
+    replays = _bench_replays()
+    before, _ = reference_speed(128, n)
+    rows = {name: agent_speed(agent, dr2, 128, replays, n)[0]
+            for name, agent, dr2 in (("sac", "sac", None), ("svea", "svea", None), ("svea --dr2", "svea", {}))}
+    ref = (before + reference_speed(128, n)[0]) / 2
+    report = {"machine": cpu_name(), "torch_threads": threads, "batch": 128,
+              "reference_updates_per_s": round(ref, 3), "agents": {}}
+    for name, rate in rows.items():
+        report["agents"][name] = {"updates_per_s": round(rate, 3), "update_ratio": round(rate / ref, 3),
+                                  "small_run_update_hours": round(SMALL_UPDATES / rate / 3600, 2)}
+        log(f"{name:<11} {rate:6.3f} updates/s = {rate / ref:5.2f}x reference; a small run's {SMALL_UPDATES} "
+            f"updates: {SMALL_UPDATES / rate / 3600:.2f} h")
+    log(f"reference {ref:.3f} updates/s ({report['machine']}, {threads} thread(s))")
+    return report
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default: 1, as a sweep job runs)")
+    parser.add_argument("--json", help="also write the report here (default: no file)")
+    args = parser.parse_args(argv)
+    report = svea_cost(args.threads)
+    if args.json:
+        Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
