@@ -112,7 +112,7 @@ def build_agent(name: str, dr2: dict | None, batch: int, device: torch.device = 
         agent = spec.cls((4, 84, 84), (), cfg, dr2_cfg, num_actions=ATARI_BENCH_ACTIONS)
     else:
         agent = spec.cls((9, 84, 84), (1,), cfg, dr2_cfg)
-    return agent if device.type == "cpu" else agent.to(device)
+    return agent.to(device)
 
 
 def agent_speed(name: str, dr2: dict | None, batch: int, replays: dict, n: int, device: torch.device = CPU,

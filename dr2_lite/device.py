@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import torch
 
-from .config import DEVICES, ConfigError, check_device_name  # noqa: F401 (DEVICES: re-exported)
+from .config import ConfigError, check_device_name
 
 
 def resolve_device(name: str = "auto") -> torch.device:

@@ -21,6 +21,7 @@ from tqdm.auto import tqdm
 
 from .distractions import CLEAN, DISTRACTIONS, DistractedEnv, UnknownDistractionError, check_distraction
 from .evaluate import evaluate_episodes
+from .results import write_atomic
 
 DISTRACTION_FILE = "distraction_eval.csv"
 ALL = (CLEAN, *DISTRACTIONS)
@@ -88,9 +89,7 @@ def evaluate_distracted(run_dir: str | Path, distractions=ALL, episodes: int = 1
         new_all = pd.concat([old[keep], new], ignore_index=True)
     else:
         new_all = new
-    tmp = path.with_suffix(".csv.tmp")
-    new_all.to_csv(tmp, index=False)
-    tmp.replace(path)
+    write_atomic(path, lambda tmp: new_all.to_csv(tmp, index=False))
     return new
 
 

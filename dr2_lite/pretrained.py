@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import shlex
 from pathlib import Path
 
@@ -26,7 +25,7 @@ import torch
 
 from .agents import agent_config, make_agent
 from .config import TrainConfig
-from .results import write_json_atomic
+from .results import write_atomic, write_json_atomic
 from .envs import make_env
 
 KEEP = ("encoder.", "actor.", "dr2.mask.")
@@ -73,14 +72,11 @@ def export_policy(run_dir: str | Path, path: str | Path, command: str = "") -> P
     blob = torch.load(run_dir / "checkpoint" / "agent.pt", map_location="cpu", weights_only=True)["agent"]
     state = {k: (v.half() if v.is_floating_point() else v) for k, v in blob.items() if k.startswith(KEEP)}
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")  # renamed whole: two notebooks may export one run at once
-    try:
+    def save(tmp: Path) -> tuple[int, str]:  # renamed whole: two notebooks may export one run at once
         torch.save({"config": cfg.to_dict(), "state": state}, tmp)
-        size, digest = tmp.stat().st_size, file_sha256(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+        return tmp.stat().st_size, file_sha256(tmp)
+
+    size, digest = write_atomic(path, save)
     evals = (run_dir / "eval.csv").read_text().strip().splitlines()
     last = dict(zip(evals[0].split(","), evals[-1].split(",")))
     provenance = {"config": cfg.to_dict(), "trained_env_steps": int(last["env_step"]),

@@ -60,14 +60,13 @@ class CsvLog:
         return self._read()[1]
 
     def _rewrite(self, columns: list[str], rows: list[dict]) -> None:
-        tmp = self.path.with_suffix(".tmp")
-        with open(tmp, "w", newline="") as f:
-            writer = csv.DictWriter(f, columns, extrasaction="ignore")
-            writer.writeheader()
-            writer.writerows(rows)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, self.path)
+        def write(tmp: Path) -> None:
+            with open(tmp, "w", newline="") as f:
+                writer = csv.DictWriter(f, columns, extrasaction="ignore")
+                writer.writeheader()
+                writer.writerows(rows)
+
+        write_atomic(self.path, write)
         self.columns = columns
 
     def append(self, row: dict) -> None:
@@ -179,21 +178,27 @@ def read_json(path: str | Path, default=None, strict: bool = True):
     return data if strict or isinstance(data, dict) else default
 
 
-def write_json_atomic(path: str | Path, data) -> None:
-    """Write ``data`` as JSON to ``path`` through a fsynced temporary file and a rename, so a reader
-    sees the old file or the whole new one, never an empty or torn one (the temporary file is this
-    process's own, so two processes writing the same file at once each rename a whole one)."""
+def write_atomic(path: str | Path, write):
+    """Write ``path`` whole or not at all: ``write(tmp)`` fills a temporary file of this process's own
+    beside it, which is fsynced and renamed over ``path``, so a reader sees the old file or the whole new
+    one, never an empty or torn one, and two processes writing one file at once each rename a whole one.
+    Returns what ``write`` returned; a write that fails leaves no temporary file behind."""
     path = Path(path)
     tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
     try:
-        with open(tmp, "w") as f:
-            json.dump(data, f, indent=2)
-            f.flush()
+        out = write(tmp)
+        with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+    return out
+
+
+def write_json_atomic(path: str | Path, data) -> None:
+    """Write ``data`` as JSON to ``path`` through :func:`write_atomic`."""
+    write_atomic(path, lambda tmp: tmp.write_text(json.dumps(data, indent=2)))
 
 
 def run_finished(run_dir: str | Path) -> bool:

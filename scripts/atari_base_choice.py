@@ -5,7 +5,10 @@ beside the uniform-random policy measured here and Table 1's DrQ at 100k agent s
 ``small`` budget). Writes ``comparison.csv`` into ``--out`` and prints a reading computed from it: one
 line per run, then, for every agent whose base and ``+dr2`` runs both finished on a game and seed, DR2's
 difference from its base against two standard errors of the difference of their evaluation means (one
-seed's evaluation noise, not the noise between seeds).
+seed's evaluation noise, not the noise between seeds). Last, per plain recipe (an agent, or an agent
+``+dr2``) and seed, on how many of the games run it beat the random policy, and rliable's IQM and mean
+human-normalised score over issue 21's five games, on the seeds that finished all five, with 95 %
+stratified-bootstrap intervals once there are two such seeds (one seed per game leaves nothing to resample).
 
     .venv/bin/python scripts/atari_base_choice.py RUN_TREE [RUN_TREE ...] --random data/results/atari_small/random_policy.csv \
         --out data/results/atari_base_choice
@@ -20,6 +23,10 @@ import pandas as pd
 
 from dr2_lite.paper import human_normalized_score, paper_table
 from dr2_lite.results import run_dirs, run_finished
+from dr2_lite.stats import interval_estimates, score_matrix
+
+#: Issue 21's five games, over which the aggregate scores are taken.
+GAMES = ("Alien", "Frostbite", "KungFuMaster", "MsPacman", "RoadRunner")
 
 
 def recipe(record: dict) -> str:
@@ -67,13 +74,44 @@ def main() -> None:
               f"env steps{'' if r['finished'] else ' (stopped there)'} (HNS {r['hns']:.3f}{share}); {verdict} the random "
               f"policy's {r['random_here']:.1f}; Table 1's DrQ at 100k agent steps: {r['drq_table1_100k_agent_steps']:.1f}")
     print_dr2_against_base(last)
+    print_aggregates(last)
+
+
+def plain_finished(last: pd.DataFrame) -> pd.DataFrame:
+    """The final rows of finished runs of an agent or an agent + DR2 with its recorded settings."""
+    plain = last["recipe"].eq(last["agent"]) | last["recipe"].eq(last["agent"] + "+dr2")
+    return last[plain & last["finished"]]
+
+
+def print_aggregates(last: pd.DataFrame) -> None:
+    """Per recipe and seed: games above the random policy; over the five games: IQM and mean HNS."""
+    done = plain_finished(last)
+    for (recipe_, seed), g in done.groupby(["recipe", "seed"]):
+        above = g.loc[g["score"] > g["random_here"], "game"]
+        print(f"{recipe_} seed {seed}: above the random policy on {len(above)} of the {len(g)} games it finished "
+              f"({', '.join(sorted(above)) or 'none'})")
+    five = done[done["game"].isin(GAMES)]
+    for recipe_, g in five.groupby("recipe"):
+        try:
+            scores = score_matrix(g, method_cols="recipe", score_col="hns", task_col="game",
+                                  drop_incomplete=True, tasks=GAMES)[recipe_]
+        except ValueError:
+            print(f"{recipe_}: no IQM over the five games yet (games finished: {', '.join(sorted(set(g['game'])))})")
+            continue
+        points, intervals = interval_estimates({recipe_: scores}, reps=2000, seed=0)
+        iqm, mean = points[recipe_][:2]
+        if scores.shape[0] < 2:
+            print(f"{recipe_}: HNS over the five games, 1 seed: IQM {iqm:.3f}, mean {mean:.3f} (no interval "
+                  "from one seed per game)")
+            continue
+        (iqm_lo, mean_lo), (iqm_hi, mean_hi) = intervals[recipe_][0, :2], intervals[recipe_][1, :2]
+        print(f"{recipe_}: HNS over the five games, {scores.shape[0]} seeds: IQM {iqm:.3f} [{iqm_lo:.3f}, "
+              f"{iqm_hi:.3f}], mean {mean:.3f} [{mean_lo:.3f}, {mean_hi:.3f}] (95 % stratified bootstrap)")
 
 
 def print_dr2_against_base(last: pd.DataFrame) -> None:
     """DR2 minus its base at the final evaluation, per agent, game and seed, where both finished."""
-    plain = last[last["recipe"].isin(last["agent"]) | last["recipe"].eq(last["agent"] + "+dr2")]
-    plain = plain[plain["finished"]]
-    for (agent, game, seed), g in plain.groupby(["agent", "game", "seed"]):
+    for (agent, game, seed), g in plain_finished(last).groupby(["agent", "game", "seed"]):
         runs = g.set_index("variant")
         if not {"base", "dr2"} <= set(runs.index):
             continue

@@ -222,3 +222,32 @@ def test_final_scores_never_averages_runs_that_stopped_at_different_steps(tmp_pa
     assert capsys.readouterr().err.splitlines() == [
         "note: sac+base on cartpole_swingup: runs end at 16000 and 40000 env steps; shown as separate rows, "
         "not averaged"]
+
+
+def test_write_atomic_replaces_whole_or_keeps_the_old_file(tmp_path):
+    path = tmp_path / "x.json"
+    results.write_json_atomic(path, {"a": 1})
+    assert json.loads(path.read_text()) == {"a": 1}
+
+    def half_then_fail(tmp):
+        tmp.write_text('{"a": ')
+        raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        results.write_atomic(path, half_then_fail)
+    assert json.loads(path.read_text()) == {"a": 1}  # the old file, untouched
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.json"]  # no temporary file left
+    assert results.write_atomic(path, lambda tmp: tmp.write_text("{}") and "returned") == "returned"
+    assert path.read_text() == "{}"
+
+
+def test_csv_log_rewrite_goes_through_write_atomic(tmp_path, monkeypatch):
+    log = results.CsvLog(tmp_path / "eval.csv")
+    log.append({"a": 1})
+    seen = []
+    real = results.write_atomic
+    monkeypatch.setattr(results, "write_atomic", lambda path, write: seen.append(path) or real(path, write))
+    log.append({"a": 2, "b": 3})  # a new column rewrites the file
+    assert seen == [tmp_path / "eval.csv"]
+    assert [r["b"] for r in log.rows()] == ["", "3"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["eval.csv"]

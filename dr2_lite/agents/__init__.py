@@ -106,4 +106,4 @@ def make_agent(name: str, env, variant: str = "base", agent_cfg=None, dr2_args: 
     obs_shape = (env.frame_shape[0] * env.frame_stack, *env.frame_shape[1:])
     extra = {"num_actions": env.num_actions} if spec.kind == "discrete" else {}
     agent = spec.cls(obs_shape, env.action_shape, agent_cfg or spec.config(), dr2_cfg, **extra)
-    return agent if device is None or torch.device(device).type == "cpu" else agent.to(device)
+    return agent if device is None else agent.to(device)  # a no-op on the CPU

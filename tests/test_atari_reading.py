@@ -1,0 +1,64 @@
+"""scripts/atari_base_choice.py: the reading of issue 21's Atari runs, computed from run folders."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+GAMES = ("Alien", "Frostbite", "KungFuMaster", "MsPacman", "RoadRunner")
+RANDOM = {"Alien": 200.0, "Frostbite": 76.0, "KungFuMaster": 350.0, "MsPacman": 250.0, "RoadRunner": 30.0}
+
+
+def fake_run(root: Path, variant: str, game: str, seed: int, score: float, finished: bool = True) -> None:
+    d = root / f"drq_eps-{variant}" / game / f"seed{seed}"
+    d.mkdir(parents=True)
+    cfg = {"agent": "drq_eps", "task": game, "variant": variant, "seed": seed, "agent_args": {}}
+    (d / "config.json").write_text(json.dumps({"config": cfg}))
+    (d / "status.json").write_text(json.dumps({"finished": finished}))
+    (d / "eval.csv").write_text("env_step,episode_return,return_std,eval_episodes,episode_length,top_action_share\n"
+                                f"0,0.0,0.0,10,100,1.0\n100000,{score},10.0,10,500,0.3\n")
+
+
+def reading(tmp_path: Path) -> list[str]:
+    random = tmp_path / "random.csv"
+    random.write_text("task,mean_return\n" + "".join(f"{g},{v}\n" for g, v in RANDOM.items()))
+    out = subprocess.run([sys.executable, str(ROOT / "scripts" / "atari_base_choice.py"), str(tmp_path / "runs"),
+                          "--random", str(random), "--out", str(tmp_path / "out")],
+                         capture_output=True, text=True, check=True, cwd=ROOT).stdout
+    assert (tmp_path / "out" / "comparison.csv").exists()
+    return out.splitlines()
+
+
+def test_counts_games_above_random_and_aggregates_over_seeds(tmp_path):
+    runs = tmp_path / "runs"
+    for seed in (1, 2):
+        for i, game in enumerate(GAMES):
+            fake_run(runs, "base", game, seed, 1000.0 + 100 * i + seed if game != "MsPacman" else 10.0)
+    fake_run(runs, "dr2", "Alien", 1, 900.0)
+    fake_run(runs, "dr2", "Frostbite", 1, 50.0, finished=False)  # a stopped run counts nowhere
+    lines = reading(tmp_path)
+    for seed in (1, 2):
+        assert (f"drq_eps seed {seed}: above the random policy on 4 of the 5 games it finished "
+                "(Alien, Frostbite, KungFuMaster, RoadRunner)") in lines
+    assert "drq_eps+dr2 seed 1: above the random policy on 1 of the 1 games it finished (Alien)" in lines
+    assert "drq_eps+dr2: no IQM over the five games yet (games finished: Alien)" in lines
+    [agg] = [line for line in lines if line.startswith("drq_eps: HNS over the five games")]
+    assert "2 seeds" in agg and "95 % stratified bootstrap" in agg
+    iqm, lo, hi = (float(x.strip("[],")) for x in agg.split("IQM ")[1].split()[:3])
+    assert lo <= iqm <= hi and lo < hi
+
+
+def test_one_seed_gives_a_point_and_says_there_is_no_interval(tmp_path):
+    for game in GAMES:
+        fake_run(tmp_path / "runs", "base", game, 1, 2000.0)
+    [agg] = [line for line in reading(tmp_path) if line.startswith("drq_eps: HNS")]
+    assert "1 seed" in agg and "no interval" in agg
+
+
+def test_a_seed_missing_a_game_is_left_out_of_the_aggregate(tmp_path):
+    for seed in (1, 2):
+        for game in GAMES:
+            if not (seed == 2 and game == "MsPacman"):
+                fake_run(tmp_path / "runs", "base", game, seed, 2000.0 + seed)
+    [agg] = [line for line in reading(tmp_path) if line.startswith("drq_eps: HNS")]
+    assert "1 seed" in agg  # seed 2 has not finished the five games
