@@ -35,14 +35,14 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # same games (`data/results/atari_base_choice/README.md` makes the case with numbers).
 #
 # **How long:** `ci` about 3 minutes (two runs of 1000 frames on Breakout: a pipeline check); `small`
-# seconds, since it reads the committed runs (100k frames = 25k agent steps each, seed 1, the games run so
-# far: 1.4-2.3 hours per run on 2 shared cores, `data/results/atari_base_choice/wall_time.csv`). With
+# seconds, since it reads the committed runs (100k frames = 25k agent steps each, the games and seeds run so
+# far: 0.8-2.3 hours per run on 2 shared cores, `data/results/atari_base_choice/wall_time.csv`). With
 # `TRAIN = True` it trains those games here into `runs/atari-small` (resumable; better started in the
 # background with the sweep below, same folder); `full` the protocol (400k frames, 26 games): a cluster job.
 #
 # ```
 # python -m dr2_lite sweep --out runs/atari-small --agents drq_eps --variants base,dr2 \
-#     --tasks KungFuMaster,Frostbite,RoadRunner,Alien,MsPacman --seeds 1 --budget small
+#     --tasks KungFuMaster,Frostbite,RoadRunner,Alien,MsPacman --seeds 1,2 --budget small
 # ```
 
 # %% [markdown]
@@ -72,11 +72,14 @@ COMMITTED = Path('../data/results/atari_base_choice')
 committed = results.load_results(COMMITTED / 'runs')
 committed = committed[committed['agent'] == AGENT]
 games = {'ci': ['Breakout'], 'small': sorted(committed['task'].unique()), 'full': list(ref.index)}[BUDGET]
-seeds = {'ci': [1], 'small': [1], 'full': [1, 2, 3, 4, 5]}[BUDGET]
+seeds = {'ci': [1], 'small': [1, 2], 'full': [1, 2, 3, 4, 5]}[BUDGET]
 if BUDGET == 'small' and not TRAIN:  # the committed runs: nothing is trained
     out, evals = COMMITTED / 'runs', committed
-    print(f'{AGENT} at small: the committed runs of {COMMITTED}/ (' + ', '.join(
-        f'{g}: {"+".join(sorted(v["variant"].unique()))}' for g, v in evals.groupby('task')) + ')')
+    seeds = sorted(committed['seed'].unique())
+    print(f'{AGENT} at small: the committed runs of {COMMITTED}/ (' + '; '.join(
+        f'{g}: ' + ', '.join(f'{variant} seed {"+".join(map(str, sorted(r["seed"].unique())))}'
+                             for variant, r in v.groupby('variant'))
+        for g, v in evals.groupby('task')) + ')')
 else:
     out = '../runs/nb08-ci' if BUDGET == 'ci' else f'../runs/atari-{BUDGET}'  # small/full: the sweep's folder
     evals = run_grid([AGENT], ['base', 'dr2'], games, seeds, BUDGET, out,
@@ -132,7 +135,7 @@ logs = logs[logs['agent'] == AGENT]
 late = logs[logs['agent_step'] >= 0.9 * logs.groupby(['task', 'variant'])['agent_step'].transform('max')]
 training = late.groupby(['task', 'variant'])['episode_return'].mean()  # clipped reward per life
 mask_cols = [c for c in ('mask_min', 'mask_mean', 'mask_max') if c in logs]
-final_mask = logs[logs['variant'] == 'dr2'].groupby('task')[mask_cols].last()
+final_mask = logs[logs['variant'] == 'dr2'].groupby(['task', 'seed'])[mask_cols].last()
 display(training.to_frame('late training return'), final_mask)
 
 # %% [markdown]
@@ -165,8 +168,10 @@ for row in last.groupby(['task', 'variant'])[['episode_return', 'hns']].mean().i
     print(f'  {row.Index[0]} {AGENT}/{row.Index[1]}: raw score {row.episode_return:.1f}, HNS {row.hns:.3f}')
 for game in games:
     print(f"  paper, {game}: PlayVirtual {ref.loc[game, 'PlayVirtual']}, DR2 {ref.loc[game, 'DR2']} at 100k agent steps")
-# Table 1's headline numbers: mean and median HNS over games (here: the games this notebook ran).
-ours = last.groupby(['task', 'variant'])['hns'].mean().unstack('variant')
+# Table 1's headline numbers: mean and median HNS over games (here: the games this notebook ran, each game's
+# HNS the mean over the seeds it ran).
+per_run = last.groupby(['task', 'seed', 'variant'])['hns'].mean().unstack('variant')  # a row per game and seed
+ours = per_run.groupby(level='task').mean()
 paper_hns = pd.DataFrame({m: [dr2.human_normalized_score(ref.loc[g, m], g) for g in ours.index]
                           for m in ('PlayVirtual', 'DR2')}, index=ours.index)
 everything = dr2.paper.hns_aggregates(table1[table1['method'].isin(['PlayVirtual', 'DR2'])]).query(
@@ -178,31 +183,36 @@ for name, col in [*((f'{AGENT}/{v} (ours)', ours[v]) for v in ours.columns),
           f'({", ".join(col.index)})')
 print(f"  Table 1 over all {len(ref.index)} games: mean HNS PlayVirtual {everything['PlayVirtual']:.3f}, "
       f"DR2 {everything['DR2']:.3f}")
-if {'base', 'dr2'} <= set(ours.columns):
-    both = ours.dropna()  # the paired reading: only the games where both variants ran
-    print(f'  on the {len(both)} game(s) both variants ran ({", ".join(both.index)}): mean HNS base '
+if {'base', 'dr2'} <= set(per_run.columns):
+    both = per_run.dropna()  # the paired reading: only the (game, seed) pairs where both variants ran
+    pairs = ', '.join(f'{g} seed {s}' for g, s in both.index)
+    print(f'  on the {len(both)} game-seed pair(s) both variants ran ({pairs}): mean HNS base '
           f'{both["base"].mean():.3f}, DR2 {both["dr2"].mean():.3f}')
-    for game, row in both.iterrows():
-        caveat = (f'{len(seeds)} seed: a direction, not evidence' if len(seeds) == 1 else
-                  f'{len(seeds)} seeds: compare with rliable intervals before reading it')
-        print(f'  {game}: DR2 - base {row["dr2"] - row["base"]:+.3f} HNS ({caveat})')
+    for game, diff in (both['dr2'] - both['base']).groupby(level='task'):
+        n = len(diff)
+        caveat = ('1 seed: a direction, not evidence' if n == 1 else
+                  f'{n} seeds: compare with rliable intervals before reading it')
+        print(f'  {game}: DR2 - base {diff.mean():+.3f} HNS, mean over seeds ({caveat})')
 for (task, variant), r in training.items():
     print(f'  {task} {AGENT}/{variant}: clipped training reward per life, last 10% of agent steps: {r:.2f}')
-for task, m in final_mask.iterrows():
-    print(f'  {task} {AGENT}/dr2 mask at the end: ' + ', '.join(f'{c[5:]} {m[c]:.2f}' for c in mask_cols))
+for (task, seed), m in final_mask.iterrows():
+    print(f'  {task} seed {seed} {AGENT}/dr2 mask at the end: ' + ', '.join(f'{c[5:]} {m[c]:.2f}' for c in mask_cols))
 for (task, variant), row in policy.groupby(level=['task', 'variant']).tail(1).droplevel('env_step').iterrows():
     held = 'a held action' if row.top_action_share > 0.95 else 'more than one action'
     print(f'  {task} {AGENT}/{variant}, last evaluation: {row.episode_length:.0f} agent steps per game, action '
           f'{row.top_action:.0f} on {row.top_action_share:.0%} of steps ({held}), entropy '
           f'{row.action_entropy:.2f} of {row.uniform_entropy:.2f} nats')
 floor = pd.read_csv(COMMITTED / 'random_policy.csv').set_index('task')['mean_return']
-base = last[last['variant'] == 'base'].groupby('task')['episode_return'].mean()
-known = [g for g in base.index if g in floor.index]
-if known:
-    above = [g for g in known if base[g] > floor[g]]
-    print(f'  {AGENT} base above the random policy measured here on {len(above)} of {len(known)} game(s)'
-          + (f' (not on {", ".join(sorted(set(known) - set(above)))})' if len(above) < len(known) else '')
-          + f', {len(seeds)} seed(s); the goal of issue 21 is 4 of 5 games on every seed')
+base_runs = last[last['variant'] == 'base'].groupby(['seed', 'task'])['episode_return'].mean()
+for seed, base in base_runs.groupby(level='seed'):
+    base = base.droplevel('seed')
+    known = [g for g in base.index if g in floor.index]
+    if known:
+        above = [g for g in known if base[g] > floor[g]]
+        print(f'  {AGENT} base, seed {seed}: above the random policy measured here on {len(above)} of '
+              f'{len(known)} game(s)' + (f' (not on {", ".join(sorted(set(known) - set(above)))})'
+                                          if len(above) < len(known) else '')
+              + '; the goal of issue 21 is 4 of 5 games on every seed')
 print(f'Our runs are a quarter of Atari-100k (or less) and use the simpler {AGENT} base, not PlayVirtual: '
       'compare trends, not numbers.')
 

@@ -79,7 +79,7 @@ ablations
 # ## Atari beside Table 1
 #
 # The committed `small` Atari runs of the base that learns here, `drq_eps` (and `drq_eps + DR2` where it has
-# run; 25k agent steps = 100k frames, a quarter of Atari-100k, seed 1), in raw game score and
+# run; 25k agent steps = 100k frames, a quarter of Atari-100k; the `seeds` column counts them), in raw game score and
 # human-normalised score, beside the paper's Table 1 rows for the same games (PlayVirtual and DR2 at 100k
 # agent steps, and the Human and Random references). The first base, `der`, held one action and scored 0
 # on two of these games (`data/results/atari_small`; notebook 08's last section keeps it as the example).
@@ -129,7 +129,9 @@ for row in atari_ours.itertuples():
 for game in games:
     print(f"paper (Table 1, 100k agent steps), {game}: PlayVirtual {paper_rows.loc[game, 'PlayVirtual']}, "
           f"DR2 {paper_rows.loc[game, 'DR2']}, HNS of DR2 {dr2.human_normalized_score(paper_rows.loc[game, 'DR2'], game):.3f}")
-print('Ours is the simpler drq_eps base at a quarter of the paper\'s agent steps, one seed: a pipeline and trend check.')
+most = int(atari_ours['seeds'].max())
+print(f'Ours is the simpler drq_eps base at a quarter of the paper\'s agent steps, at most {most} seed(s) per game: '
+      'a pipeline and trend check.')
 
 # %% [markdown]
 # ## Exercises
@@ -141,9 +143,9 @@ print('Ours is the simpler drq_eps base at a quarter of the paper\'s agent steps
 #    first:* most, half, or few?
 # 2. **Ours against our spread.** In the committed ablation runs (`ablations`), is `dr2` above `base` by more
 #    than the larger of their two seed stds?
-# 3. **What a budget can show.** The committed `small` Atari runs have one seed. Using Table 1's DR2 and
-#    PlayVirtual scores on the same games, compute the paper's HNS gap per game and say why one seed of ours
-#    cannot confirm or refute a gap of that size.
+# 3. **What a budget can show.** The committed `small` Atari runs have one or two seeds per game. Using
+#    Table 1's DR2 and PlayVirtual scores on the same games, compute the paper's HNS gap per game and say why
+#    so few seeds of ours cannot confirm or refute a gap of that size.
 
 # %% tags=["solution"] jupyter={"source_hidden": true}
 # Solution 1
@@ -165,8 +167,8 @@ print(f'ours: dr2 - base = {gap_here:+.1f}, larger seed std {spread:.1f} over {i
          if abl['seeds'].min() < 5 else ''))
 
 # %% tags=["solution"] jupyter={"source_hidden": true}
-# Solution 3: with one seed we have no between-seed spread at all, so no gap of ours can be set against
-# noise of the kind Table 1 averages over (it reports the mean of many runs per game).
+# Solution 3: with one seed we have no between-seed spread at all, and with two a spread from two numbers,
+# so no gap of ours can be set against noise of the kind Table 1 averages over (the mean of many runs per game).
 for game in games:
     hns_gap = (dr2.human_normalized_score(paper_rows.loc[game, 'DR2'], game)
                - dr2.human_normalized_score(paper_rows.loc[game, 'PlayVirtual'], game))
