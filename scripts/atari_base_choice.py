@@ -9,6 +9,9 @@ seed's evaluation noise, not the noise between seeds). Last, per plain recipe (a
 ``+dr2``) and seed, on how many of the games run it beat the random policy, and rliable's IQM and mean
 human-normalised score over issue 21's five games, on the seeds that finished all five, with 95 %
 stratified-bootstrap intervals once there are two such seeds (one seed per game leaves nothing to resample).
+From the runs' ``train.csv``: per finished run, the clipped training reward per life by 20k-frame block, and
+for DR2 runs the weighted RR term against the RL loss, ``beta * L_RR / L_RL``, by the same blocks (how much
+of the encoder's objective is redundancy reduction).
 
     .venv/bin/python scripts/atari_base_choice.py RUN_TREE [RUN_TREE ...] --random data/results/atari_small/random_policy.csv \
         --out data/results/atari_base_choice
@@ -75,12 +78,31 @@ def main() -> None:
               f"policy's {r['random_here']:.1f}; Table 1's DrQ at 100k agent steps: {r['drq_table1_100k_agent_steps']:.1f}")
     print_dr2_against_base(last)
     print_aggregates(last)
+    print_training(last)
 
 
 def plain_finished(last: pd.DataFrame) -> pd.DataFrame:
     """The final rows of finished runs of an agent or an agent + DR2 with its recorded settings."""
     plain = last["recipe"].eq(last["agent"]) | last["recipe"].eq(last["agent"] + "+dr2")
     return last[plain & last["finished"]]
+
+
+BLOCK = 20_000  #: env steps (frames) per block of the training reading
+
+
+def print_training(last: pd.DataFrame) -> None:
+    """Per finished plain run: clipped reward per life by block; for DR2, beta * L_RR / L_RL by block."""
+    for _, r in plain_finished(last).iterrows():
+        d = Path(r["run_dir"])
+        train = pd.read_csv(d / "train.csv")
+        blocks = train.groupby(train["env_step"] // BLOCK)
+        per_life = ", ".join(f"{v:.2f}" for v in blocks["episode_return"].mean())
+        print(f"{r['game']} {r['recipe']} seed {r['seed']}: clipped training reward per life by {BLOCK // 1000}k-frame "
+              f"block: {per_life}")
+        if r["variant"] == "dr2" and {"rr_loss", "rl_loss"} <= set(train.columns):
+            beta = json.loads((d / "config.json").read_text())["dr2_config"]["beta_rr"]
+            ratio = ", ".join(f"{v:.1f}" for v in beta * blocks["rr_loss"].mean() / blocks["rl_loss"].mean())
+            print(f"{r['game']} {r['recipe']} seed {r['seed']}: beta * L_RR / L_RL (beta {beta}) by block: {ratio}")
 
 
 def print_aggregates(last: pd.DataFrame) -> None:

@@ -13,7 +13,10 @@ def fake_run(root: Path, variant: str, game: str, seed: int, score: float, finis
     d = root / f"drq_eps-{variant}" / game / f"seed{seed}"
     d.mkdir(parents=True)
     cfg = {"agent": "drq_eps", "task": game, "variant": variant, "seed": seed, "agent_args": {}}
-    (d / "config.json").write_text(json.dumps({"config": cfg}))
+    (d / "config.json").write_text(json.dumps({"config": cfg, "dr2_config": {"beta_rr": 0.1}}))
+    (d / "train.csv").write_text("env_step,episode_return,rl_loss,rr_loss\n"  # two lives per 20k-frame block
+                                 + "".join(f"{step},{step // 20000},0.5,{10.0 + step // 20000}\n"
+                                           for step in range(5000, 100001, 10000)))
     (d / "status.json").write_text(json.dumps({"finished": finished}))
     (d / "eval.csv").write_text("env_step,episode_return,return_std,eval_episodes,episode_length,top_action_share\n"
                                 f"0,0.0,0.0,10,100,1.0\n100000,{score},10.0,10,500,0.3\n")
@@ -62,3 +65,15 @@ def test_a_seed_missing_a_game_is_left_out_of_the_aggregate(tmp_path):
                 fake_run(tmp_path / "runs", "base", game, seed, 2000.0 + seed)
     [agg] = [line for line in reading(tmp_path) if line.startswith("drq_eps: HNS")]
     assert "1 seed" in agg  # seed 2 has not finished the five games
+
+
+def test_training_reading_by_block(tmp_path):
+    fake_run(tmp_path / "runs", "base", "Alien", 1, 900.0)
+    fake_run(tmp_path / "runs", "dr2", "Alien", 1, 800.0)
+    lines = reading(tmp_path)
+    for recipe in ("drq_eps", "drq_eps+dr2"):
+        assert (f"Alien {recipe} seed 1: clipped training reward per life by 20k-frame block: "
+                "0.00, 1.00, 2.00, 3.00, 4.00") in lines
+    # beta * rr / rl = 0.1 * (10 + block) / 0.5
+    assert "Alien drq_eps+dr2 seed 1: beta * L_RR / L_RL (beta 0.1) by block: 2.0, 2.2, 2.4, 2.6, 2.8" in lines
+    assert not any(line.startswith("Alien drq_eps seed 1: beta") for line in lines)  # no RR term in the base
