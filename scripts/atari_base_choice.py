@@ -26,7 +26,7 @@ import pandas as pd
 
 from dr2_lite.paper import human_normalized_score, paper_table
 from dr2_lite.results import run_dirs, run_finished
-from dr2_lite.stats import interval_estimates, score_matrix
+from dr2_lite.stats import aggregate_metrics, interval_estimates, score_matrix
 
 #: Issue 21's five games, over which the aggregate scores are taken.
 GAMES = ("Alien", "Frostbite", "KungFuMaster", "MsPacman", "RoadRunner")
@@ -120,12 +120,13 @@ def print_aggregates(last: pd.DataFrame) -> None:
         except ValueError:
             print(f"{recipe_}: no IQM over the five games yet (games finished: {', '.join(sorted(set(g['game'])))})")
             continue
-        points, intervals = interval_estimates({recipe_: scores}, reps=2000, seed=0)
-        iqm, mean = points[recipe_][:2]
         if scores.shape[0] < 2:
+            iqm, mean = aggregate_metrics(scores)[:2]
             print(f"{recipe_}: HNS over the five games, 1 seed: IQM {iqm:.3f}, mean {mean:.3f} (no interval "
                   "from one seed per game)")
             continue
+        points, intervals = interval_estimates({recipe_: scores}, reps=2000, seed=0)
+        iqm, mean = points[recipe_][:2]
         (iqm_lo, mean_lo), (iqm_hi, mean_hi) = intervals[recipe_][0, :2], intervals[recipe_][1, :2]
         print(f"{recipe_}: HNS over the five games, {scores.shape[0]} seeds: IQM {iqm:.3f} [{iqm_lo:.3f}, "
               f"{iqm_hi:.3f}], mean {mean:.3f} [{mean_lo:.3f}, {mean_hi:.3f}] (95 % stratified bootstrap)")
