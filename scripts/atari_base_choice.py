@@ -33,9 +33,10 @@ GAMES = ("Alien", "Frostbite", "KungFuMaster", "MsPacman", "RoadRunner")
 
 
 def recipe(record: dict) -> str:
-    """The agent and the agent settings a run changed from its agent's recorded defaults that matter here."""
+    """The agent, its variant, and the agent and DR2 settings the run overrode (e.g. ``drq_eps+dr2
+    (beta_rr=0.01)``): runs with overrides are read beside the plain ones but never pooled with them."""
     cfg = record["config"]
-    args = cfg.get("agent_args") or {}
+    args = {**(cfg.get("agent_args") or {}), **(cfg.get("dr2_args") or {})}
     extra = [f"{k}={v}" for k, v in sorted(args.items())]
     return cfg["agent"] + ("" if cfg["variant"] == "base" else f"+{cfg['variant']}") + (f" ({', '.join(extra)})" if extra else "")
 
@@ -57,7 +58,7 @@ def main() -> None:
         for _, e in evals.iterrows():
             rows.append({"recipe": recipe(record), "agent": record["config"]["agent"],
                          "variant": record["config"]["variant"], "game": game, "seed": record["config"]["seed"],
-                         "run_dir": str(d), "finished": run_finished(d), "env_step": int(e["env_step"]),
+                         "run_dir": shown(d), "finished": run_finished(d), "env_step": int(e["env_step"]),
                          "score": float(e["episode_return"]), "score_std": float(e["return_std"]),
                          "hns": float(human_normalized_score(float(e["episode_return"]), game)),
                          "eval_episodes": int(e["eval_episodes"]),
@@ -81,6 +82,15 @@ def main() -> None:
     print_training(last)
 
 
+def shown(path: Path) -> str:
+    """``path`` relative to the working directory where it lies below it (so a committed CSV names no
+    machine's folders), else absolute."""
+    try:
+        return str(path.relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
+
+
 def plain_finished(last: pd.DataFrame) -> pd.DataFrame:
     """The final rows of finished runs of an agent or an agent + DR2 with its recorded settings."""
     plain = last["recipe"].eq(last["agent"]) | last["recipe"].eq(last["agent"] + "+dr2")
@@ -91,8 +101,8 @@ BLOCK = 20_000  #: env steps (frames) per block of the training reading
 
 
 def print_training(last: pd.DataFrame) -> None:
-    """Per finished plain run: clipped reward per life by block; for DR2, beta * L_RR / L_RL by block."""
-    for _, r in plain_finished(last).iterrows():
+    """Per finished run: clipped reward per life by block; for DR2, beta * L_RR / L_RL by block."""
+    for _, r in last[last["finished"]].iterrows():
         d = Path(r["run_dir"])
         train = pd.read_csv(d / "train.csv")
         blocks = train.groupby(train["env_step"] // BLOCK)
@@ -133,21 +143,28 @@ def print_aggregates(last: pd.DataFrame) -> None:
 
 
 def print_dr2_against_base(last: pd.DataFrame) -> None:
-    """DR2 minus its base at the final evaluation, per agent, game and seed, where both finished."""
-    for (agent, game, seed), g in plain_finished(last).groupby(["agent", "game", "seed"]):
-        runs = g.set_index("variant")
-        if not {"base", "dr2"} <= set(runs.index):
+    """Each finished DR2 recipe (plain or with overrides) minus the plain base at the final evaluation, per
+    agent, game and seed."""
+    done = last[last["finished"]]
+    for (agent, game, seed), g in done.groupby(["agent", "game", "seed"]):
+        runs = g.set_index("recipe")
+        if agent not in runs.index:
             continue
-        b, d = runs.loc["base"], runs.loc["dr2"]
-        diff = d["score"] - b["score"]
-        se = (b["score_std"] ** 2 / b["eval_episodes"] + d["score_std"] ** 2 / d["eval_episodes"]) ** 0.5
-        if abs(diff) <= 2 * se:
-            verdict = "inside two standard errors: this seed does not tell them apart"
-        else:
-            verdict = f"DR2 {'above' if diff > 0 else 'below'} its base beyond two standard errors of the evaluation"
-        print(f"{game} {agent}: +dr2 {d['score']:.1f} vs base {b['score']:.1f}, difference {diff:+.1f} "
-              f"(2 SE {2 * se:.1f}, seed {seed}, {int(b['eval_episodes'])} and {int(d['eval_episodes'])} games): {verdict}; "
-              "one seed, so a direction at most")
+        for name, d in runs[runs["variant"].eq("dr2")].iterrows():
+            print_one_difference(agent, game, seed, name[len(agent):], runs.loc[agent], d)
+
+
+def print_one_difference(agent: str, game: str, seed: int, label: str, b: pd.Series, d: pd.Series) -> None:
+    """One line: a DR2 run's final score minus its base's, with two standard errors of the two means."""
+    diff = d["score"] - b["score"]
+    se = (b["score_std"] ** 2 / b["eval_episodes"] + d["score_std"] ** 2 / d["eval_episodes"]) ** 0.5
+    if abs(diff) <= 2 * se:
+        verdict = "inside two standard errors: this seed does not tell them apart"
+    else:
+        verdict = f"DR2 {'above' if diff > 0 else 'below'} its base beyond two standard errors of the evaluation"
+    print(f"{game} {agent}: {label} {d['score']:.1f} vs base {b['score']:.1f}, difference {diff:+.1f} "
+          f"(2 SE {2 * se:.1f}, seed {seed}, {int(b['eval_episodes'])} and {int(d['eval_episodes'])} games): {verdict}; "
+          "one seed, so a direction at most")
 
 
 if __name__ == "__main__":

@@ -9,11 +9,13 @@ GAMES = ("Alien", "Frostbite", "KungFuMaster", "MsPacman", "RoadRunner")
 RANDOM = {"Alien": 200.0, "Frostbite": 76.0, "KungFuMaster": 350.0, "MsPacman": 250.0, "RoadRunner": 30.0}
 
 
-def fake_run(root: Path, variant: str, game: str, seed: int, score: float, finished: bool = True) -> None:
-    d = root / f"drq_eps-{variant}" / game / f"seed{seed}"
+def fake_run(root: Path, variant: str, game: str, seed: int, score: float, finished: bool = True,
+             beta_rr: float | None = None) -> None:
+    d = root / (f"drq_eps-{variant}" + ("" if beta_rr is None else f"-beta{beta_rr}")) / game / f"seed{seed}"
     d.mkdir(parents=True)
-    cfg = {"agent": "drq_eps", "task": game, "variant": variant, "seed": seed, "agent_args": {}}
-    (d / "config.json").write_text(json.dumps({"config": cfg, "dr2_config": {"beta_rr": 0.1}}))
+    dr2_args = {} if beta_rr is None else {"beta_rr": beta_rr}
+    cfg = {"agent": "drq_eps", "task": game, "variant": variant, "seed": seed, "agent_args": {}, "dr2_args": dr2_args}
+    (d / "config.json").write_text(json.dumps({"config": cfg, "dr2_config": {"beta_rr": beta_rr or 0.1}}))
     (d / "train.csv").write_text("env_step,episode_return,rl_loss,rr_loss\n"  # two lives per 20k-frame block
                                  + "".join(f"{step},{step // 20000},0.5,{10.0 + step // 20000}\n"
                                            for step in range(5000, 100001, 10000)))
@@ -77,3 +79,22 @@ def test_training_reading_by_block(tmp_path):
     # beta * rr / rl = 0.1 * (10 + block) / 0.5
     assert "Alien drq_eps+dr2 seed 1: beta * L_RR / L_RL (beta 0.1) by block: 2.0, 2.2, 2.4, 2.6, 2.8" in lines
     assert not any(line.startswith("Alien drq_eps seed 1: beta") for line in lines)  # no RR term in the base
+
+
+def test_a_dr2_override_is_compared_with_the_base_but_not_pooled(tmp_path):
+    for game in GAMES:
+        fake_run(tmp_path / "runs", "base", game, 1, 2000.0)
+        fake_run(tmp_path / "runs", "dr2", game, 1, 1000.0)
+    fake_run(tmp_path / "runs", "dr2", "Alien", 1, 2100.0, beta_rr=0.01)
+    lines = reading(tmp_path)
+    recipe = "drq_eps+dr2 (beta_rr=0.01)"
+    [line] = [line for line in lines if line.startswith("Alien drq_eps: +dr2 (beta_rr=0.01) 2100.0 vs base 2000.0")]
+    assert "difference +100.0 (2 SE 8.9" in line and "DR2 above its base" in line  # 2 * sqrt(10 + 10)
+    assert any(line.startswith("Alien drq_eps: +dr2 1000.0 vs base 2000.0") for line in lines)
+    # 0.01 * (10 + block) / 0.5
+    assert f"Alien {recipe} seed 1: beta * L_RR / L_RL (beta 0.01) by block: 0.2, 0.2, 0.2, 0.3, 0.3" in lines
+    assert not any(line.startswith(recipe + ":") or line.startswith(recipe + " seed") for line in lines)
+    [agg] = [line for line in lines if line.startswith("drq_eps+dr2: HNS")]
+    assert "1 seed" in agg  # the five plain DR2 runs; the override is not a sixth
+    table = (tmp_path / "out" / "comparison.csv").read_text()
+    assert str(tmp_path) in table  # outside the working directory: absolute
