@@ -157,6 +157,48 @@ for (game, recipe), row in final.iterrows():
           f'({row.random_here:.1f})')
 
 # %% [markdown]
+# ## One weight, two bases: the scale of the RR term
+#
+# Eq. 4 trains the encoder on `L_RL + beta * L_RR`, and the paper gives no beta. Ours, `beta_rr = 0.1`, was
+# set so that the RR term starts near SAC's critic loss. A Huber TD loss on clipped Atari rewards is much
+# smaller than that, so the same beta hands the RR term a larger share of what the encoder learns from.
+# **Predict first:** if `beta * L_RR` is a hundred times `L_RL`, what is the encoder mostly trained to do,
+# and what should a ten times smaller beta change? The committed runs (whatever the budget; the smaller
+# weight is in `data/results/atari_beta_rr/`) give the final scores and the ratio by 20k-frame block.
+
+# %%
+import json
+
+BLOCK = 20_000  # frames per block of the training log
+
+
+def rr_to_rl(run_dir):
+    """beta * L_RR / L_RL of a DR2 run, from the means of its training log per BLOCK frames."""
+    run_dir = Path('..') / run_dir  # comparison.csv's folders are relative to the repo root
+    beta = json.loads((run_dir / 'config.json').read_text())['dr2_config']['beta_rr']
+    log = pd.read_csv(run_dir / 'train.csv')
+    blocks = log.groupby(log['env_step'] // BLOCK)
+    return beta, beta * blocks['rr_loss'].mean() / blocks['rl_loss'].mean()
+
+
+finals = comparison[comparison['agent'] == AGENT].sort_values('env_step').groupby(['recipe', 'game', 'seed']).tail(1)
+tried = finals[finals['recipe'].str.contains('beta_rr=')][['game', 'seed']].drop_duplicates()
+for game, seed in tried.itertuples(index=False):
+    runs = finals[(finals['game'] == game) & (finals['seed'] == seed)].set_index('recipe')
+    base = runs.loc[AGENT]
+    print(f'{game} seed {seed}: {AGENT} base {base.score:.1f} +- {base.score_std:.1f}')
+    for recipe, run in runs[runs['variant'] == 'dr2'].iterrows():
+        beta, ratio = rr_to_rl(run.run_dir)
+        se = np.hypot(base.score_std / np.sqrt(base.eval_episodes), run.score_std / np.sqrt(run.eval_episodes))
+        gap = run.score - base.score
+        side = 'inside' if abs(gap) <= 2 * se else ('above, beyond' if gap > 0 else 'below, beyond')
+        print(f'  beta {beta}: {run.score:.1f} +- {run.score_std:.1f}, {gap:+.1f} against the base ({side} two '
+              f'standard errors, {2 * se:.1f}); beta * L_RR / L_RL by block: '
+              + ', '.join(f'{r:.1f}' for r in ratio))
+print(f'{len(tried)} game-seed pair(s) with a second beta: one seed of a game says what this seed did, '
+      'not which beta is right')
+
+# %% [markdown]
 # ## Summary
 
 # %%
