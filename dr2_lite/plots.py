@@ -123,6 +123,7 @@ def aggregate_intervals(point_estimates: dict, interval_estimates: dict, metric_
         {m: np.atleast_1d(np.asarray(v, dtype=float)) for m, v in point_estimates.items()},
         {m: np.asarray(v, dtype=float).reshape(2, -1) for m, v in interval_estimates.items()},
         metric_names=metric_names, xlabel=xlabel, row_height=row_height,
+        max_ticks=3, subfigure_width=4.2,  # rliable's 4 ticks in 3.4 inch panels overlap at this style's font size
         xlabel_y_coordinate=-0.6 / (row_height * len(point_estimates)))  # ~0.6 inch below, under the ticks
     axes = np.atleast_1d(axes)
     for ax in axes:

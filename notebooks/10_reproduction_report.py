@@ -96,6 +96,23 @@ paper_rows[['Random', 'Human', 'PlayVirtual', 'DR2']]
 results.format_score_table(atari_ours, value='hns', digits=3)
 
 # %% [markdown]
+# Over the five games, the report's rliable aggregates of the human-normalised score (IQM, mean, median,
+# optimality gap, 95 % stratified-bootstrap intervals) for every method with at least 2 finished seeds on
+# every game. Two seeds per game make an interval that reads narrower than the truth: it shows the spread of
+# these runs, not a population claim.
+
+# %%
+import pandas as pd
+
+atari_report = write_report(ATARI_RUNS, f'../runs/report-atari-{BUDGET}', reps={'ci': 200}.get(BUDGET, 2000))
+agg_csv = atari_report.parent / 'aggregates.csv'  # written only when some method qualifies
+columns = ['method', 'metric', 'value', 'ci_low', 'ci_high', 'runs', 'tasks']
+atari_agg = pd.read_csv(agg_csv)[columns] if agg_csv.exists() else pd.DataFrame(columns=columns)
+for name in re.findall(r'!\[aggregates[^]]*\]\(([^)]+\.png)\)', atari_report.read_text()):
+    display(Image(filename=str(atari_report.parent / name)))
+atari_agg
+
+# %% [markdown]
 # ## Table 3: generalisation (DMC-GB), and why nothing of ours stands beside it yet
 #
 # Table 3 trains SVEA and SVEA + DR2 on clean DMC frames and evaluates them on DMC-GB's `video_easy` and
@@ -129,6 +146,9 @@ for row in atari_ours.itertuples():
 for game in games:
     print(f"paper (Table 1, 100k agent steps), {game}: PlayVirtual {paper_rows.loc[game, 'PlayVirtual']}, "
           f"DR2 {paper_rows.loc[game, 'DR2']}, HNS of DR2 {dr2.human_normalized_score(paper_rows.loc[game, 'DR2'], game):.3f}")
+for row in atari_agg[atari_agg['metric'] == 'IQM'].itertuples():
+    print(f'here: {row.method} over {row.tasks} games x {row.runs} seeds: HNS IQM {row.value:.3f} '
+          f'[{row.ci_low:.3f}, {row.ci_high:.3f}] (95 % stratified bootstrap)')
 most = int(atari_ours['seeds'].max())
 print(f'Ours is the simpler drq_eps base at a quarter of the paper\'s agent steps, at most {most} seed(s) per game: '
       'a pipeline and trend check.')
