@@ -187,7 +187,7 @@ for game, seed in tried.itertuples(index=False):
     runs = finals[(finals['game'] == game) & (finals['seed'] == seed)].set_index('recipe')
     base = runs.loc[AGENT]
     print(f'{game} seed {seed}: {AGENT} base {base.score:.1f} +- {base.score_std:.1f}')
-    for recipe, run in runs[runs['variant'] == 'dr2'].iterrows():
+    for _, run in runs[runs['variant'] == 'dr2'].sort_index().iterrows():  # the default beta first
         beta, ratio = rr_to_rl(run.run_dir)
         se = np.hypot(base.score_std / np.sqrt(base.eval_episodes), run.score_std / np.sqrt(run.eval_episodes))
         gap = run.score - base.score
