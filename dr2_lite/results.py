@@ -344,6 +344,39 @@ def final_score_table(df: pd.DataFrame, step: int | None = None) -> pd.DataFrame
     return table
 
 
+def score_gap(base, other) -> tuple[float, float]:
+    """``other``'s final score minus ``base``'s, and two standard errors of that difference.
+
+    ``base``, ``other``: rows (or mappings) with ``score`` (mean evaluation return), ``score_std`` and
+    ``eval_episodes`` (how many games the mean is over), as in ``comparison.csv``. The standard error
+    treats the two evaluations as independent: ``sqrt(std_b^2 / n_b + std_o^2 / n_o)``. A gap inside
+    the two standard errors means this evaluation does not tell the runs apart; it says nothing of
+    seeds, which the evaluation's games do not sample.
+    """
+    gap = float(other["score"]) - float(base["score"])
+    se = (float(base["score_std"]) ** 2 / float(base["eval_episodes"])
+          + float(other["score_std"]) ** 2 / float(other["eval_episodes"])) ** 0.5
+    return gap, 2 * se
+
+
+def rr_share_by_block(run_dir: str | Path, block: int) -> tuple[float, pd.Series] | None:
+    """``beta * L_RR / L_RL`` of a DR2 run per ``block`` env steps of its training log, with ``beta``.
+
+    Each block's ratio is of the block's mean losses (``rr_loss``, ``rl_loss`` columns of
+    ``train.csv``); ``beta`` is ``dr2_config.beta_rr`` of the run's ``config.json``. The ratio is how
+    much larger the RR term of Eq. 4 is than the RL loss the encoder also learns from. Returns None
+    for a run without a DR2 config or without both loss columns (a base run).
+    """
+    run_dir = Path(run_dir)
+    dr2_config = read_json(run_dir / "config.json", default={}).get("dr2_config")
+    train = read_csv(run_dir / "train.csv")
+    if not dr2_config or not {"rr_loss", "rl_loss"} <= set(train.columns):
+        return None
+    beta = dr2_config["beta_rr"]
+    blocks = train.groupby(train["env_step"] // block)
+    return beta, beta * blocks["rr_loss"].mean() / blocks["rl_loss"].mean()
+
+
 def method_label(agent, variant) -> str:
     """How a method is named in our tables: ``agent+variant`` (``playvirtual+dr2``)."""
     return f"{agent}+{variant}"

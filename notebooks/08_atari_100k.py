@@ -167,19 +167,7 @@ for (game, recipe), row in final.iterrows():
 # weight is in `data/results/atari_beta_rr/`) give the final scores and the ratio by 20k-frame block.
 
 # %%
-import json
-
 BLOCK = 20_000  # frames per block of the training log
-
-
-def rr_to_rl(run_dir):
-    """beta * L_RR / L_RL of a DR2 run, from the means of its training log per BLOCK frames."""
-    run_dir = Path('..') / run_dir  # comparison.csv's folders are relative to the repo root
-    beta = json.loads((run_dir / 'config.json').read_text())['dr2_config']['beta_rr']
-    log = pd.read_csv(run_dir / 'train.csv')
-    blocks = log.groupby(log['env_step'] // BLOCK)
-    return beta, beta * blocks['rr_loss'].mean() / blocks['rl_loss'].mean()
-
 
 finals = comparison[comparison['agent'] == AGENT].sort_values('env_step').groupby(['recipe', 'game', 'seed']).tail(1)
 tried = finals[finals['recipe'].str.contains('beta_rr=')][['game', 'seed']].drop_duplicates()
@@ -188,12 +176,12 @@ for game, seed in tried.itertuples(index=False):
     base = runs.loc[AGENT]
     print(f'{game} seed {seed}: {AGENT} base {base.score:.1f} +- {base.score_std:.1f}')
     for _, run in runs[runs['variant'] == 'dr2'].sort_index().iterrows():  # the default beta first
-        beta, ratio = rr_to_rl(run.run_dir)
-        se = np.hypot(base.score_std / np.sqrt(base.eval_episodes), run.score_std / np.sqrt(run.eval_episodes))
-        gap = run.score - base.score
-        side = 'inside' if abs(gap) <= 2 * se else ('above, beyond' if gap > 0 else 'below, beyond')
+        # comparison.csv's folders are relative to the repo root; the ratio is of each block's mean losses
+        beta, ratio = results.rr_share_by_block(Path('..') / run.run_dir, BLOCK)
+        gap, two_se = results.score_gap(base, run)  # and two standard errors of the gap
+        side = 'inside' if abs(gap) <= two_se else ('above, beyond' if gap > 0 else 'below, beyond')
         print(f'  beta {beta}: {run.score:.1f} +- {run.score_std:.1f}, {gap:+.1f} against the base ({side} two '
-              f'standard errors, {2 * se:.1f}); beta * L_RR / L_RL by block: '
+              f'standard errors, {two_se:.1f}); beta * L_RR / L_RL by block: '
               + ', '.join(f'{r:.1f}' for r in ratio))
 print(f'{len(tried)} game-seed pair(s) with a second beta: one seed of a game says what this seed did, '
       'not which beta is right')

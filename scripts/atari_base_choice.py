@@ -25,7 +25,7 @@ from pathlib import Path
 import pandas as pd
 
 from dr2_lite.paper import human_normalized_score, paper_table
-from dr2_lite.results import run_dirs, run_finished
+from dr2_lite.results import rr_share_by_block, run_dirs, run_finished, score_gap
 from dr2_lite.stats import aggregate_metrics, interval_estimates, score_matrix
 
 #: Issue 21's five games, over which the aggregate scores are taken.
@@ -109,9 +109,9 @@ def print_training(last: pd.DataFrame) -> None:
         per_life = ", ".join(f"{v:.2f}" for v in blocks["episode_return"].mean())
         print(f"{r['game']} {r['recipe']} seed {r['seed']}: clipped training reward per life by {BLOCK // 1000}k-frame "
               f"block: {per_life}")
-        if r["variant"] == "dr2" and {"rr_loss", "rl_loss"} <= set(train.columns):
-            beta = json.loads((d / "config.json").read_text())["dr2_config"]["beta_rr"]
-            ratio = ", ".join(f"{v:.1f}" for v in beta * blocks["rr_loss"].mean() / blocks["rl_loss"].mean())
+        share = rr_share_by_block(d, BLOCK) if r["variant"] == "dr2" else None
+        if share is not None:
+            beta, ratio = share[0], ", ".join(f"{v:.1f}" for v in share[1])
             print(f"{r['game']} {r['recipe']} seed {r['seed']}: beta * L_RR / L_RL (beta {beta}) by block: {ratio}")
 
 
@@ -156,14 +156,13 @@ def print_dr2_against_base(last: pd.DataFrame) -> None:
 
 def print_one_difference(agent: str, game: str, seed: int, label: str, b: pd.Series, d: pd.Series) -> None:
     """One line: a DR2 run's final score minus its base's, with two standard errors of the two means."""
-    diff = d["score"] - b["score"]
-    se = (b["score_std"] ** 2 / b["eval_episodes"] + d["score_std"] ** 2 / d["eval_episodes"]) ** 0.5
-    if abs(diff) <= 2 * se:
+    diff, two_se = score_gap(b, d)
+    if abs(diff) <= two_se:
         verdict = "inside two standard errors: this seed does not tell them apart"
     else:
         verdict = f"DR2 {'above' if diff > 0 else 'below'} its base beyond two standard errors of the evaluation"
     print(f"{game} {agent}: {label} {d['score']:.1f} vs base {b['score']:.1f}, difference {diff:+.1f} "
-          f"(2 SE {2 * se:.1f}, seed {seed}, {int(b['eval_episodes'])} and {int(d['eval_episodes'])} games): {verdict}; "
+          f"(2 SE {two_se:.1f}, seed {seed}, {int(b['eval_episodes'])} and {int(d['eval_episodes'])} games): {verdict}; "
           "one seed, so a direction at most")
 
 

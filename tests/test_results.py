@@ -251,3 +251,30 @@ def test_csv_log_rewrite_goes_through_write_atomic(tmp_path, monkeypatch):
     assert seen == [tmp_path / "eval.csv"]
     assert [r["b"] for r in log.rows()] == ["", "3"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["eval.csv"]
+
+
+def test_score_gap_is_the_difference_with_two_standard_errors_of_independent_means():
+    base = dict(score=100.0, score_std=30.0, eval_episodes=9)    # SE 10
+    other = pd.Series(dict(score=150.0, score_std=40.0, eval_episodes=16))  # SE 10
+    gap, two_se = results.score_gap(base, other)
+    assert gap == 50.0
+    assert two_se == pytest.approx(2 * math.sqrt(10.0 ** 2 + 10.0 ** 2))
+    assert results.score_gap(other, base)[0] == -50.0  # the order says which run is subtracted
+
+
+def test_rr_share_by_block_is_beta_times_the_ratio_of_block_mean_losses(tmp_path):
+    run = write_run(tmp_path / "drq_eps-dr2/Alien/seed1", agent="drq_eps", variant="dr2", task="Alien")
+    cfg = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**cfg, "dr2_config": {"beta_rr": 0.5}}))
+    pd.DataFrame({"env_step": [100, 900, 1100, 1500], "rr_loss": [2.0, 4.0, 10.0, 30.0],
+                  "rl_loss": [1.0, 1.0, 5.0, 5.0]}).to_csv(run / "train.csv", index=False)
+    beta, share = results.rr_share_by_block(run, block=1000)
+    assert beta == 0.5
+    assert list(share.index) == [0, 1]
+    assert share.tolist() == pytest.approx([0.5 * 3.0 / 1.0, 0.5 * 20.0 / 5.0])
+
+
+def test_rr_share_by_block_is_none_for_a_base_run(tmp_path):
+    run = write_run(tmp_path / "drq_eps-base/Alien/seed1", agent="drq_eps", task="Alien")
+    pd.DataFrame({"env_step": [100], "rl_loss": [1.0]}).to_csv(run / "train.csv", index=False)
+    assert results.rr_share_by_block(run, block=1000) is None
