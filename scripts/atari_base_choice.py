@@ -9,8 +9,9 @@ seed's evaluation noise, not the noise between seeds). Last, per plain recipe (a
 ``+dr2``) and seed, on how many of the games run it beat the random policy, and rliable's IQM and mean
 human-normalised score over issue 21's five games, on the seeds that finished all five, with 95 %
 stratified-bootstrap intervals once there are two such seeds (one seed per game leaves nothing to resample).
-From the runs' ``train.csv``: per finished run, the clipped training reward per life by 20k-frame block, and
-for DR2 runs the weighted RR term against the RL loss, ``beta * L_RR / L_RL``, by the same blocks (how much
+From the runs' ``train.csv``: per finished run, the clipped training reward per life and the median norm of
+the update's gradient (before clipping; a base run's is its RL gradient's, a DR2 run's RL and RR's together)
+by 20k-frame block, and for DR2 runs the weighted RR term against the RL loss, ``beta * L_RR / L_RL``, by the same blocks (how much
 of the encoder's objective is redundancy reduction).
 
     .venv/bin/python scripts/atari_base_choice.py RUN_TREE [RUN_TREE ...] --random data/results/atari_small/random_policy.csv \
@@ -101,7 +102,7 @@ BLOCK = 20_000  #: env steps (frames) per block of the training reading
 
 
 def print_training(last: pd.DataFrame) -> None:
-    """Per finished run: clipped reward per life by block; for DR2, beta * L_RR / L_RL by block."""
+    """Per finished run: clipped reward per life and median gradient norm by block; for DR2, beta * L_RR / L_RL."""
     for _, r in last[last["finished"]].iterrows():
         d = Path(r["run_dir"])
         train = pd.read_csv(d / "train.csv")
@@ -109,6 +110,10 @@ def print_training(last: pd.DataFrame) -> None:
         per_life = ", ".join(f"{v:.2f}" for v in blocks["episode_return"].mean())
         print(f"{r['game']} {r['recipe']} seed {r['seed']}: clipped training reward per life by {BLOCK // 1000}k-frame "
               f"block: {per_life}")
+        if "grad_norm" in train.columns:  # RL (+ beta * RR) through Adam: the size of what the weights learn from
+            norms = ", ".join(f"{v:.2f}" for v in blocks["grad_norm"].median())
+            print(f"{r['game']} {r['recipe']} seed {r['seed']}: median gradient norm of the update (before "
+                  f"clipping) by block: {norms}")
         share = rr_share_by_block(d, BLOCK) if r["variant"] == "dr2" else None
         if share is not None:
             beta, ratio = share[0], ", ".join(f"{v:.1f}" for v in share[1])

@@ -16,8 +16,8 @@ def fake_run(root: Path, variant: str, game: str, seed: int, score: float, finis
     dr2_args = {} if beta_rr is None else {"beta_rr": beta_rr}
     cfg = {"agent": "drq_eps", "task": game, "variant": variant, "seed": seed, "agent_args": {}, "dr2_args": dr2_args}
     (d / "config.json").write_text(json.dumps({"config": cfg, "dr2_config": {"beta_rr": beta_rr or 0.1}}))
-    (d / "train.csv").write_text("env_step,episode_return,rl_loss,rr_loss\n"  # two lives per 20k-frame block
-                                 + "".join(f"{step},{step // 20000},0.5,{10.0 + step // 20000}\n"
+    (d / "train.csv").write_text("env_step,episode_return,rl_loss,rr_loss,grad_norm\n"  # two lives per 20k frames
+                                 + "".join(f"{step},{step // 20000},0.5,{10.0 + step // 20000},{step / 10000}\n"
                                            for step in range(5000, 100001, 10000)))
     (d / "status.json").write_text(json.dumps({"finished": finished}))
     (d / "eval.csv").write_text("env_step,episode_return,return_std,eval_episodes,episode_length,top_action_share\n"
@@ -76,6 +76,9 @@ def test_training_reading_by_block(tmp_path):
     for recipe in ("drq_eps", "drq_eps+dr2"):
         assert (f"Alien {recipe} seed 1: clipped training reward per life by 20k-frame block: "
                 "0.00, 1.00, 2.00, 3.00, 4.00") in lines
+        # the median of the block's two rows: (step_1 + step_2) / 2 / 10000 = block * 2 + 1
+        assert (f"Alien {recipe} seed 1: median gradient norm of the update (before clipping) by block: "
+                "1.00, 3.00, 5.00, 7.00, 9.00") in lines
     # beta * rr / rl = 0.1 * (10 + block) / 0.5
     assert "Alien drq_eps+dr2 seed 1: beta * L_RR / L_RL (beta 0.1) by block: 2.0, 2.2, 2.4, 2.6, 2.8" in lines
     assert not any(line.startswith("Alien drq_eps seed 1: beta") for line in lines)  # no RR term in the base
