@@ -11,8 +11,8 @@ human-normalised score over issue 21's five games, on the seeds that finished al
 stratified-bootstrap intervals once there are two such seeds (one seed per game leaves nothing to resample).
 From the runs' ``train.csv``: per finished run, the clipped training reward per life and the median norm of
 the update's gradient (before clipping; a base run's is its RL gradient's, a DR2 run's RL and RR's together)
-by 20k-frame block, and for DR2 runs the weighted RR term against the RL loss, ``beta * L_RR / L_RL``, by the same blocks (how much
-of the encoder's objective is redundancy reduction).
+by 20k-frame block, and for DR2 runs the weighted RR term against the RL loss, ``beta * L_RR / L_RL``, by
+the same blocks (how much of the encoder's objective is redundancy reduction).
 
     .venv/bin/python scripts/atari_base_choice.py RUN_TREE [RUN_TREE ...] --random data/results/atari_small/random_policy.csv \
         --out data/results/atari_base_choice
