@@ -13,8 +13,8 @@ import pandas as pd
 
 from .config import BUDGET_DEFAULTS, HOW_NOT_WHICH, TrainConfig
 from .plots import learning_curves_by_task
-from .results import (final_score_table, list_runs, load_results, method_label, run_dirs, run_finished,
-                      run_wall_time)
+from .results import list_runs, load_results, run_dirs, run_finished, run_wall_time
+from .tables import final_score_table, method_label
 from .evaluate import random_policy_returns
 from . import pretrained
 from .pretrained import (SHIPPED_BUDGET, export_policy, load_policy, recreate_hint, shipped_agent,
@@ -49,7 +49,7 @@ train_run = train  # ``train`` is also trained_agents' flag
 
 def final_scores(evals: pd.DataFrame) -> pd.DataFrame:
     """Final evaluation return per (agent, variant, task, budget, env_step): mean and std over seeds
-    (:func:`dr2_lite.results.final_score_table`). Runs of one method that stopped at different env steps
+    (:func:`dr2_lite.tables.final_score_table`). Runs of one method that stopped at different env steps
     are separate rows, never averaged; a note on stderr says so, since the table alone reads as two methods."""
     table = final_score_table(evals)
     several = table["budget"].nunique() > 1

@@ -10,7 +10,7 @@
 - :func:`frames_side_by_side`, :func:`distraction_returns`: a state under each test-time distraction,
   and the returns there (``distractions.py``, ``generalization.py``);
 - :func:`paper_vs_here`: our final scores beside the paper's (the output of
-  :func:`dr2_lite.results.compare_with_paper`), env steps named in the legend.
+  :func:`dr2_lite.tables.compare_with_paper`), env steps named in the legend.
 """
 from __future__ import annotations
 
@@ -157,7 +157,7 @@ def performance_profiles(profiles: dict, taus, intervals: dict | None = None, ax
 def paper_vs_here(df: pd.DataFrame, ax=None, title: str | None = None):
     """Grouped bars per task: our final return and the paper's, with std as error bars.
 
-    ``df``: from :func:`dr2_lite.results.compare_with_paper` (``task, method, source, mean, std,
+    ``df``: from :func:`dr2_lite.tables.compare_with_paper` (``task, method, source, mean, std,
     env_step``). Each bar's legend entry names its source and env steps (``DR2, here @ 20,000 env
     steps`` beside ``DR2, paper @ 100,000 env steps``), so unequal budgets show on the plot itself.
     """

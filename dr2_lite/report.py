@@ -3,7 +3,7 @@
 :func:`write_report` reads every run folder under ``RUNS_DIR`` and writes ``report.md`` with PNG
 figures and the CSVs behind every table (``final_scores.csv``, ``paper_vs_here.csv``,
 ``aggregates.csv``). Every number of ours stands beside its budget and env steps; the paper's numbers
-stand beside ours only where the method has a counterpart (:data:`dr2_lite.results.PAPER_METHODS`),
+stand beside ours only where the method has a counterpart (:data:`dr2_lite.tables.PAPER_METHODS`),
 with both step counts spelled out. It works on partial results and says what is missing:
 unfinished runs (no ``status.json``), seeds that one method has and another lacks, tasks a method
 never ran. Sits above ``results``, ``stats`` and ``plots``; the CLI wires :func:`add_parser` and
@@ -17,7 +17,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from . import plots, results, stats
+from . import plots, results, stats, tables
 
 STEP_NOTE = ("Env steps are environment (simulator) steps = agent steps x action repeat, the unit of "
              "DMC-100k; the paper's DMC numbers are at 100,000 (DMC-100k) or 500,000 (DMC-500k) env steps.")
@@ -57,7 +57,7 @@ def missing_runs(runs: pd.DataFrame) -> list[str]:
     for budget, b in runs.groupby("budget", sort=True):
         seeds, tasks = sorted(b["seed"].unique()), sorted(b["task"].unique())
         for (agent, variant), m in b.groupby(["agent", "variant"], sort=True):
-            name = results.method_label(agent, variant)
+            name = tables.method_label(agent, variant)
             for task in tasks:
                 have = set(m.loc[m["task"] == task, "seed"])
                 if not have:
@@ -68,7 +68,7 @@ def missing_runs(runs: pd.DataFrame) -> list[str]:
     for key, g in runs.groupby(results.RUN_KEY, sort=True):
         if len(g) > 1:
             agent, variant, task, budget, seed = key
-            lines.append(f"{results.method_label(agent, variant)} on {task} (budget {budget}) seed {seed} has "
+            lines.append(f"{tables.method_label(agent, variant)} on {task} (budget {budget}) seed {seed} has "
                          f"{len(g)} run folders ({', '.join(g['run_dir'])}); all are counted.")
     for r in runs.itertuples(index=False):
         if r.evals == 0:
@@ -81,7 +81,7 @@ def missing_runs(runs: pd.DataFrame) -> list[str]:
 
 def _scores_section(table: pd.DataFrame) -> list[str]:
     t = pd.DataFrame({
-        "method": [results.method_label(a, v) for a, v in zip(table["agent"], table["variant"])],
+        "method": [tables.method_label(a, v) for a, v in zip(table["agent"], table["variant"])],
         "task": table["task"], "budget": table["budget"],
         "final return (mean ± std over seeds)": [
             f"{_pm(m, s)} at {e:,} env steps ({b}, {n} seed{'s' * (n != 1)}" + (f", {k} runs)" if k != n else ")")
@@ -91,7 +91,7 @@ def _scores_section(table: pd.DataFrame) -> list[str]:
         t["finished"] = [f"{int(f)} of {k}" for f, k in zip(table["finished"], table["runs"])]
     if "hns_mean" in table.columns:
         t["HNS"] = [("" if pd.isna(m) else _pm(m, s, 3)) for m, s in zip(table["hns_mean"], table["hns_std"])]
-    wide = results.format_score_table(table).reset_index()
+    wide = tables.format_score_table(table).reset_index()
     return ["## Final scores here", "",
             "Each run's last evaluation (mean of its evaluation episodes), then mean ± sample std over seeds. "
             "Runs that stopped at different env steps are separate rows.", "", _md_table(t), "",
@@ -100,13 +100,13 @@ def _scores_section(table: pd.DataFrame) -> list[str]:
 
 
 def _paper_section(table: pd.DataFrame, out: Path) -> list[str]:
-    comp = results.compare_with_paper(table)
+    comp = tables.compare_with_paper(table)
     comp.to_csv(out / "paper_vs_here.csv", index=False)
     lines = ["## Paper vs here", ""]
     methods = sorted({(a, v) for a, v in zip(table["agent"], table["variant"])})
     for agent, variant in methods:
-        name = results.paper_counterpart(agent, variant)
-        label = results.method_label(agent, variant)
+        name = tables.paper_counterpart(agent, variant)
+        label = tables.method_label(agent, variant)
         if name is None:
             lines.append(f"- {label}: no counterpart in the paper's tables (the paper reports DR2 on "
                          "PlayVirtual, and its baselines; not this agent/variant), so no paper number beside it.")
@@ -125,7 +125,7 @@ def _paper_section(table: pd.DataFrame, out: Path) -> list[str]:
             p = g[g.source == "paper"].iloc[0]
             note = (f"ours at {h.env_step:,} env steps vs paper at {p.env_step:,}" if h.env_step != p.env_step
                     else f"both at {h.env_step:,} env steps")
-            rows.append({"task": task, "paper method": method, "ours": results.method_label(agent, variant),
+            rows.append({"task": task, "paper method": method, "ours": tables.method_label(agent, variant),
                          "ours (mean ± std)": f"{_pm(h.mean, h.std)} ({budget}, {int(h.seeds)} seeds)",
                          "paper (mean ± std)": f"{_pm(p['mean'], p['std'], 0)} ({p['benchmark']})", "steps": note})
     fig, _ = plots.paper_vs_here(comp, title="final return: here vs the paper")
@@ -150,8 +150,8 @@ def _aggregates_section(runs_df: pd.DataFrame, out: Path, reps: int, seed: int) 
     finished = runs_df[runs_df["finished"]]
     if finished.empty:
         return lines + ["No finished run yet.", ""]
-    final = results.final_returns(finished)
-    final["method"] = [results.method_label(a, v) for a, v in zip(final["agent"], final["variant"])]
+    final = tables.final_returns(finished)
+    final["method"] = [tables.method_label(a, v) for a, v in zip(final["agent"], final["variant"])]
     rows = []
     for budget, b in final.groupby("budget", sort=True):
         several = b["env_step"].nunique() > 1
@@ -214,7 +214,7 @@ def _aggregate_group(g: pd.DataFrame, budget: str, step: int, several: bool, out
 
 def _curves_section(df: pd.DataFrame, out: Path) -> list[str]:
     several = df["budget"].nunique() > 1
-    d = df.assign(method=[results.method_label(a, v) + (f" [{b}]" if several else "")
+    d = df.assign(method=[tables.method_label(a, v) + (f" [{b}]" if several else "")
                           for a, v, b in zip(df["agent"], df["variant"], df["budget"])])
     lines = ["## Learning curves", "", "Mean over seeds, band = range over seeds.", ""]
     for task, g in d.groupby("task", sort=True):
@@ -238,7 +238,7 @@ def write_report(runs_dir, out_dir, reps: int = 2000, seed: int = 0) -> Path:
     df = results.load_results(root)
     out.mkdir(parents=True, exist_ok=True)
     runs = runs.assign(run_dir=[_rel(r, root) for r in runs["run_dir"]])
-    table = results.final_score_table(df)
+    table = tables.final_score_table(df)
     table.to_csv(out / "final_scores.csv", index=False)
     lines = ["# dr2_lite reproduction report", "",
              f"From `{root}`: {len(runs)} run folder(s), {int(runs['finished'].sum())} finished. {STEP_NOTE}", ""]

@@ -7,11 +7,11 @@ repeat).
 
 Reading results back, from the bottom up: :func:`list_runs` (one row per run folder, finished or
 not), :func:`load_results` (every evaluation, or training episode, of every run, long format; the one
-loader: :func:`load_run` reads one folder's CSV), :func:`final_returns` (one
-row per run), :func:`final_score_table` (mean and std over seeds), :func:`format_score_table` (the
-``mean±std`` layout of the paper's Table 2) and :func:`compare_with_paper` (ours beside the paper's
-numbers). Ground floor; the only module of ours it reads is :mod:`dr2_lite.paper`, itself ground
-floor and pure data, for the Human/Random scores of the HNS and the paper's tables.
+loader: :func:`load_run` reads one folder's CSV), :func:`normalized_score` (HNS for Atari, return /
+1000 for DMC) and :func:`rr_share_by_block` (how large a DR2 run's RR term is beside its RL loss).
+The tables built on these (one row per run, mean and std over seeds, ours beside the paper's) are
+in :mod:`dr2_lite.tables`. Ground floor; the only module of ours it reads is :mod:`dr2_lite.paper`,
+itself ground floor and pure data, for the Human/Random scores of the HNS.
 """
 from __future__ import annotations
 
@@ -143,10 +143,6 @@ def run_wall_time(run_dir: str | Path, upto_env_step: int | None = None) -> dict
 
 #: Columns that identify one run.
 RUN_KEY = ["agent", "variant", "task", "budget", "seed"]
-#: (agent, variant) here -> the paper's method name. Plain SAC (and any other pair) has no
-#: counterpart in the paper's tables.
-PAPER_METHODS = {("playvirtual", "dr2"): "DR2", ("playvirtual", "base"): "PlayVirtual",
-                 ("curl", "base"): "CURL"}
 #: Episode return of a perfect DMC episode (1000 steps, reward <= 1 each): the scale of ``normalized``.
 DMC_MAX_RETURN = 1000.0
 
@@ -299,66 +295,6 @@ def normalized_score(returns, tasks) -> np.ndarray:
     return out
 
 
-def final_returns(df: pd.DataFrame, step: int | None = None) -> pd.DataFrame:
-    """One row per run: its last evaluation, or the one at ``env_step == step``.
-
-    ``df``: long format as from :func:`load_results` (runs told apart by ``run_dir`` when present,
-    else by ``RUN_KEY``). Adds ``normalized`` (:func:`normalized_score`) and, for Atari games,
-    ``hns``. With ``step``, runs that were never evaluated there are left out.
-    """
-    key = ["run_dir"] if "run_dir" in df.columns else [k for k in RUN_KEY if k in df.columns]
-    if step is None:
-        last = df.loc[df.groupby(key, sort=False)["env_step"].idxmax()]
-    else:
-        last = df[df["env_step"] == step]
-        if last.empty:
-            raise ValueError(f"no evaluation at env_step {step}; evaluated at {sorted(df['env_step'].unique())}")
-    last = last.assign(normalized=normalized_score(last["episode_return"], last["task"]))
-    atari = last["task"].map(is_atari)
-    if atari.any():
-        last["hns"] = last["normalized"].where(atari)
-    return last.sort_values(RUN_KEY).reset_index(drop=True)
-
-
-def final_score_table(df: pd.DataFrame, step: int | None = None) -> pd.DataFrame:
-    """Final evaluation return per (agent, variant, task, budget, env_step): mean and std over seeds.
-
-    ``df``: long format (:func:`load_results`). Each run contributes its last evaluation (or the
-    one at ``step``). Runs that stopped at different env steps land in separate rows, so a number is
-    never an average over different training lengths. Columns ``agent, variant, task, budget,
-    env_step, seeds`` (count), ``runs`` (more than ``seeds`` when two run folders repeat a seed),
-    ``seed_list``, ``mean``, ``std`` (sample std, NaN for one seed),
-    ``finished`` (how many of those runs finished, when ``df`` says), and for Atari games
-    ``hns_mean, hns_std``.
-    """
-    last = final_returns(df, step)
-    group = ["agent", "variant", "task", "budget", "env_step"]
-    aggs = dict(seeds=("seed", "nunique"), runs=("seed", "size"), seed_list=("seed", lambda s: ",".join(map(str, sorted(s)))),
-                mean=("episode_return", "mean"), std=("episode_return", "std"))
-    if "finished" in last.columns:
-        aggs.update(finished=("finished", "sum"))
-    if "hns" in last.columns:
-        aggs.update(hns_mean=("hns", "mean"), hns_std=("hns", "std"))
-    table = last.groupby(group, sort=True).agg(**aggs).reset_index()
-    table["env_step"] = table["env_step"].astype(int)
-    return table
-
-
-def score_gap(base, other) -> tuple[float, float]:
-    """``other``'s final score minus ``base``'s, and two standard errors of that difference.
-
-    ``base``, ``other``: rows (or mappings) with ``score`` (mean evaluation return), ``score_std`` and
-    ``eval_episodes`` (how many games the mean is over), as in ``comparison.csv``. The standard error
-    treats the two evaluations as independent: ``sqrt(std_b^2 / n_b + std_o^2 / n_o)``. A gap inside
-    the two standard errors means this evaluation does not tell the runs apart; it says nothing of
-    seeds, which the evaluation's games do not sample.
-    """
-    gap = float(other["score"]) - float(base["score"])
-    se = (float(base["score_std"]) ** 2 / float(base["eval_episodes"])
-          + float(other["score_std"]) ** 2 / float(other["eval_episodes"])) ** 0.5
-    return gap, 2 * se
-
-
 def rr_share_by_block(run_dir: str | Path, block: int) -> tuple[float, pd.Series] | None:
     """``beta * L_RR / L_RL`` of a DR2 run per ``block`` env steps of its training log, with ``beta``.
 
@@ -375,78 +311,3 @@ def rr_share_by_block(run_dir: str | Path, block: int) -> tuple[float, pd.Series
     beta = dr2_config["beta_rr"]
     blocks = train.groupby(train["env_step"] // block)
     return beta, beta * blocks["rr_loss"].mean() / blocks["rl_loss"].mean()
-
-
-def method_label(agent, variant) -> str:
-    """How a method is named in our tables: ``agent+variant`` (``playvirtual+dr2``)."""
-    return f"{agent}+{variant}"
-
-
-def _cell(mean, std, digits) -> str:
-    if pd.isna(mean):
-        return ""
-    return f"{mean:.{digits}f}" + (" (1 seed)" if pd.isna(std) else f"±{std:.{digits}f}")
-
-
-def format_score_table(table: pd.DataFrame, value: str = "mean", digits: int = 0) -> pd.DataFrame:
-    """``mean±std`` strings, tasks as rows and methods as columns, like the paper's Table 2.
-
-    ``table``: from :func:`final_score_table`. ``value="hns"`` shows ``hns_mean±hns_std`` (Atari).
-    Methods are ``agent+variant``, with ``[budget]`` when the table holds several budgets. Where a
-    method has rows at several env steps for one task (unfinished seeds) the furthest one is shown,
-    and every cell ends in ``@ N env steps`` whenever the cells shown are not all at one env step.
-    A single seed shows ``mean (1 seed)``; an absent (task, method) is ``""``.
-    """
-    mean_col, std_col = ("mean", "std") if value == "mean" else (f"{value}_mean", f"{value}_std")
-    t = table.sort_values("env_step").copy()
-    several_budgets = t["budget"].nunique() > 1
-    t["method"] = [method_label(a, v) + (f" [{b}]" if several_budgets else "")
-                   for a, v, b in zip(t["agent"], t["variant"], t["budget"])]
-    t = t.drop_duplicates(["task", "method"], keep="last")
-    steps_differ = t["env_step"].nunique() > 1
-    t["cell"] = [_cell(m, s, digits) + (f" @ {e:,} env steps" if steps_differ and not pd.isna(m) else "")
-                 for m, s, e in zip(t[mean_col], t[std_col], t["env_step"])]
-    wide = t.pivot(index="task", columns="method", values="cell").fillna("")
-    wide.columns.name = None
-    return wide
-
-
-def paper_counterpart(agent: str, variant: str) -> str | None:
-    """The paper's name for our (agent, variant), e.g. ``("playvirtual", "dr2") -> "DR2"``; None if
-    the paper reports no such method (plain SAC, our ablations)."""
-    return PAPER_METHODS.get((agent, variant))
-
-
-def compare_with_paper(table: pd.DataFrame) -> pd.DataFrame:
-    """Ours beside the paper, long format: one ``here`` and one ``paper`` row per matched cell.
-
-    ``table``: from :func:`final_score_table`. A row of ours is matched when its method has a paper
-    counterpart (:data:`PAPER_METHODS`) and the paper has that task: DMC tasks against Table 2's
-    DMC-500k when ours ran >= 500k env steps, else DMC-100k; Atari games against Table 1 (100k agent
-steps = 400k env steps at frame skip 4; Table 1 prints no std). Columns
-    ``task, method`` (the paper's name), ``source`` (``here``/``paper``), ``mean, std, env_step``
-    (the paper's benchmark steps on its rows), ``seeds``, ``benchmark``, ``agent, variant, budget``.
-    The env steps differ whenever ours ran shorter than the paper: read them, never assume them.
-    """
-    dmc, atari = paper.paper_table("dmc"), paper.paper_table("atari100k")
-    rows = []
-    for r in table.itertuples(index=False):
-        name = paper_counterpart(r.agent, r.variant)
-        if name is None:
-            continue
-        if is_atari(r.task):
-            cell = atari[(atari.game == r.task) & (atari.method == name)]
-            bench, steps = "atari100k", 400_000  # 100k agent steps x frame skip 4, counted as env steps
-            p_mean, p_std = (cell.score.iloc[0], np.nan) if len(cell) else (None, None)
-        else:
-            bench, steps = ("dmc500k", 500_000) if r.env_step >= 500_000 else ("dmc100k", 100_000)
-            cell = dmc[(dmc.benchmark == bench) & (dmc.task == r.task) & (dmc.method == name)]
-            p_mean, p_std = (cell["mean"].iloc[0], cell["std"].iloc[0]) if len(cell) else (None, None)
-        if p_mean is None:
-            continue
-        common = dict(task=r.task, method=name, benchmark=bench, agent=r.agent, variant=r.variant, budget=r.budget)
-        rows.append(dict(common, source="here", mean=r.mean, std=r.std, env_step=int(r.env_step), seeds=r.seeds))
-        rows.append(dict(common, source="paper", mean=float(p_mean), std=float(p_std), env_step=steps, seeds=np.nan))
-    cols = ["task", "method", "source", "mean", "std", "env_step", "seeds", "benchmark", "agent", "variant", "budget"]
-    # A method whose runs end at two env steps has two rows of ours, but one paper number to match.
-    return pd.DataFrame(rows, columns=cols).drop_duplicates(ignore_index=True)

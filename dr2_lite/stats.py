@@ -22,6 +22,9 @@ stratified bootstrap through ``arch``, percentile intervals by default). Two thi
 - checks. A score matrix must be 2-D with at least one run and one task (rliable would fail later
   with an index error).
 
+For two single runs, where there is no matrix to bootstrap, :func:`score_gap` gives the gap of two
+evaluation means with two standard errors of it.
+
 Pins. ``rliable.library`` imports ``arch``, and every arch before 8.0 fails to import under
 pandas 3 (``pandas.util._decorators.deprecate_kwarg`` changed its signature), while arch 8.0 drops
 the ``random_state=`` keyword that rliable 1.2.0 passes and every rliable release requires
@@ -165,3 +168,18 @@ def score_matrix(df, method_cols=("agent", "variant"), score_col: str = "episode
     if problems:
         raise ValueError("score matrices do not align: " + "; ".join(problems))
     return out
+
+
+def score_gap(base, other) -> tuple[float, float]:
+    """``other``'s final score minus ``base``'s, and two standard errors of that difference.
+
+    ``base``, ``other``: rows (or mappings) with ``score`` (mean evaluation return), ``score_std`` and
+    ``eval_episodes`` (how many games the mean is over), as in ``comparison.csv``. The standard error
+    treats the two evaluations as independent: ``sqrt(std_b^2 / n_b + std_o^2 / n_o)``. A gap inside
+    the two standard errors means this evaluation does not tell the runs apart; it says nothing of
+    seeds, which the evaluation's games do not sample.
+    """
+    gap = float(other["score"]) - float(base["score"])
+    se = (float(base["score_std"]) ** 2 / float(base["eval_episodes"])
+          + float(other["score_std"]) ** 2 / float(other["eval_episodes"])) ** 0.5
+    return gap, 2 * se

@@ -65,7 +65,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from dr2_lite import results
+from dr2_lite import results, stats
 from dr2_lite.experiments import run_grid
 
 COMMITTED = Path('../data/results/atari_base_choice')
@@ -178,7 +178,7 @@ for game, seed in tried.itertuples(index=False):
     for _, run in runs[runs['variant'] == 'dr2'].sort_index().iterrows():  # the default beta first
         # comparison.csv's folders are relative to the repo root; the ratio is of each block's mean losses
         beta, ratio = results.rr_share_by_block(Path('..') / run.run_dir, BLOCK)
-        gap, two_se = results.score_gap(base, run)  # and two standard errors of the gap
+        gap, two_se = stats.score_gap(base, run)  # and two standard errors of the gap
         side = 'inside' if abs(gap) <= two_se else ('above, beyond' if gap > 0 else 'below, beyond')
         print(f'  beta {beta}: {run.score:.1f} +- {run.score_std:.1f}, {gap:+.1f} against the base ({side} two '
               f'standard errors, {two_se:.1f}); beta * L_RR / L_RL by block: '

@@ -36,10 +36,10 @@ dmc = dr2.paper_table('dmc')
 dmc[(dmc.task == 'cartpole_swingup')].pivot(index='method', columns='benchmark', values='mean')
 
 # %%
-from dr2_lite import results
+from dr2_lite import results, tables
 
 ours = results.load_results(RUNS)
-table = results.final_score_table(ours)
+table = tables.final_score_table(ours)
 table
 
 # %%
@@ -72,7 +72,7 @@ fig, ax = learning_curves(ours, title='committed: sac vs sac+DR2, cartpole_swing
 
 # %%
 ABLATION_RUNS = Path('../data/results/ablations_small/runs')
-ablations = results.final_score_table(results.load_results(ABLATION_RUNS))
+ablations = tables.final_score_table(results.load_results(ABLATION_RUNS))
 ablations
 
 # %% [markdown]
@@ -86,14 +86,14 @@ ablations
 
 # %%
 ATARI_RUNS = Path('../data/results/atari_base_choice/runs')
-atari_ours = results.final_score_table(results.load_results(ATARI_RUNS))
+atari_ours = tables.final_score_table(results.load_results(ATARI_RUNS))
 games = sorted(atari_ours.task.unique())
 table1 = dr2.paper_table('atari100k')
 paper_rows = table1[table1.game.isin(games)].pivot(index='game', columns='method', values='score')
 paper_rows[['Random', 'Human', 'PlayVirtual', 'DR2']]
 
 # %%
-results.format_score_table(atari_ours, value='hns', digits=3)
+tables.format_score_table(atari_ours, value='hns', digits=3)
 
 # %% [markdown]
 # Over the five games, the report's rliable aggregates of the human-normalised score (IQM, mean, median,

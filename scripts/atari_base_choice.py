@@ -26,8 +26,8 @@ from pathlib import Path
 import pandas as pd
 
 from dr2_lite.paper import human_normalized_score, paper_table
-from dr2_lite.results import rr_share_by_block, run_dirs, run_finished, score_gap
-from dr2_lite.stats import aggregate_metrics, interval_estimates, score_matrix
+from dr2_lite.results import rr_share_by_block, run_dirs, run_finished
+from dr2_lite.stats import aggregate_metrics, interval_estimates, score_gap, score_matrix
 
 #: Issue 21's five games, over which the aggregate scores are taken.
 GAMES = ("Alien", "Frostbite", "KungFuMaster", "MsPacman", "RoadRunner")

@@ -5,7 +5,7 @@ import math
 import pandas as pd
 import pytest
 
-from dr2_lite import paper, results
+from dr2_lite import paper, results, stats, tables
 
 COLS = "agent,variant,task,seed,env_step,episode_return,return_std,eval_episodes,budget"
 
@@ -67,7 +67,7 @@ def test_nothing_found(tmp_path):
 
 
 def test_final_score_table_values(tree):
-    table = results.final_score_table(results.load_results(tree))
+    table = tables.final_score_table(results.load_results(tree))
     assert table[["variant", "env_step", "seeds"]].values.tolist() == [["base", 1000, 2], ["dr2", 0, 1],
                                                                      ["dr2", 1000, 1]]
     base = table.iloc[0]
@@ -77,20 +77,20 @@ def test_final_score_table_values(tree):
 
     dr2_short = table.iloc[1]  # the unfinished seed stays in its own row at its own env step
     assert dr2_short["mean"] == 7.0 and math.isnan(dr2_short["std"]) and dr2_short["finished"] == 0
-    at0 = results.final_score_table(results.load_results(tree), step=0)
+    at0 = tables.final_score_table(results.load_results(tree), step=0)
     assert at0["mean"].tolist() == [2.0, 6.0] and at0["std"].tolist() == pytest.approx([math.sqrt(2)] * 2)
     with pytest.raises(ValueError, match="no evaluation at env_step 5"):
-        results.final_score_table(results.load_results(tree), step=5)
+        tables.final_score_table(results.load_results(tree), step=5)
 
 
 def test_format_score_table(tree):
-    table = results.final_score_table(results.load_results(tree))
-    wide = results.format_score_table(table)
+    table = tables.final_score_table(results.load_results(tree))
+    wide = tables.format_score_table(table)
     assert list(wide.columns) == ["sac+base", "sac+dr2"] and list(wide.index) == ["cartpole_swingup"]
     assert wide.loc["cartpole_swingup", "sac+base"] == "150±71"
     assert wide.loc["cartpole_swingup", "sac+dr2"] == "50 (1 seed)"  # the furthest of its two rows
     short = table[~((table.variant == "dr2") & (table.env_step == 1000))]
-    mixed = results.format_score_table(short, digits=1)
+    mixed = tables.format_score_table(short, digits=1)
     assert mixed.loc["cartpole_swingup", "sac+base"] == "150.0±70.7 @ 1,000 env steps"
     assert mixed.loc["cartpole_swingup", "sac+dr2"] == "7.0 (1 seed) @ 0 env steps"
 
@@ -100,24 +100,24 @@ def test_atari_rows_get_hns(tmp_path):
     human, random = (t[(t.game == "Alien") & (t.method == m)].score.iloc[0] for m in ("Human", "Random"))
     write_run(tmp_path / "s1", agent="atari", task="Alien", returns=((0, random),))
     write_run(tmp_path / "s2", agent="atari", task="Alien", seed=2, returns=((0, human),))
-    table = results.final_score_table(results.load_results(tmp_path))
+    table = tables.final_score_table(results.load_results(tmp_path))
     assert table["hns_mean"].iloc[0] == pytest.approx(0.5)
     assert table["hns_std"].iloc[0] == pytest.approx(math.sqrt(0.5))
-    assert results.format_score_table(table, value="hns", digits=2).iloc[0, 0] == "0.50±0.71"
+    assert tables.format_score_table(table, value="hns", digits=2).iloc[0, 0] == "0.50±0.71"
 
 
 def test_compare_with_paper(tmp_path):
     write_run(tmp_path / "pv", agent="playvirtual", variant="dr2", task="finger_spin",
               returns=((20000, 600.0),), env_steps=20000)
     write_run(tmp_path / "sac", task="finger_spin", returns=((20000, 300.0),), env_steps=20000)
-    comp = results.compare_with_paper(results.final_score_table(results.load_results(tmp_path)))
+    comp = tables.compare_with_paper(tables.final_score_table(results.load_results(tmp_path)))
     cell = paper.paper_table("dmc").query("benchmark == 'dmc100k' and task == 'finger_spin' and method == 'DR2'")
     assert comp["source"].tolist() == ["here", "paper"] and set(comp["method"]) == {"DR2"}
     here, ref = comp.iloc[0], comp.iloc[1]
     assert (here["mean"], here["env_step"]) == (600.0, 20000)
     assert (ref["mean"], ref["std"], ref["env_step"]) == (cell["mean"].iloc[0], cell["std"].iloc[0], 100000)
-    assert results.paper_counterpart("sac", "dr2") is None
-    assert results.paper_counterpart("playvirtual", "base") == "PlayVirtual"
+    assert tables.paper_counterpart("sac", "dr2") is None
+    assert tables.paper_counterpart("playvirtual", "base") == "PlayVirtual"
 
 
 def test_one_loader_reads_evaluations_or_training_episodes(tree):
@@ -139,7 +139,7 @@ def test_one_loader_reads_evaluations_or_training_episodes(tree):
 def test_repeated_seed_counts_as_runs(tmp_path):
     write_run(tmp_path / "a", returns=((10, 4.0),))
     write_run(tmp_path / "b", returns=((10, 6.0),))  # same identity, another folder
-    row = results.final_score_table(results.load_results(tmp_path)).iloc[0]
+    row = tables.final_score_table(results.load_results(tmp_path)).iloc[0]
     assert (row["seeds"], row["runs"], row["mean"]) == (1, 2, 5.0)
 
 
@@ -256,10 +256,10 @@ def test_csv_log_rewrite_goes_through_write_atomic(tmp_path, monkeypatch):
 def test_score_gap_is_the_difference_with_two_standard_errors_of_independent_means():
     base = dict(score=100.0, score_std=30.0, eval_episodes=9)    # SE 10
     other = pd.Series(dict(score=150.0, score_std=40.0, eval_episodes=16))  # SE 10
-    gap, two_se = results.score_gap(base, other)
+    gap, two_se = stats.score_gap(base, other)
     assert gap == 50.0
     assert two_se == pytest.approx(2 * math.sqrt(10.0 ** 2 + 10.0 ** 2))
-    assert results.score_gap(other, base)[0] == -50.0  # the order says which run is subtracted
+    assert stats.score_gap(other, base)[0] == -50.0  # the order says which run is subtracted
 
 
 def test_rr_share_by_block_is_beta_times_the_ratio_of_block_mean_losses(tmp_path):
