@@ -111,6 +111,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="training length in ENVIRONMENT steps (default: the budget's)")
     t.add_argument("--eval-every", type=_positive, metavar="N",
                    help="evaluate every N ENVIRONMENT steps (default: the budget's)")
+    t.add_argument("--checkpoint-every", type=_positive, metavar="N",
+                   help="save a checkpoint to resume from every N ENVIRONMENT steps (default: at each evaluation)")
     t.add_argument("--eval-episodes", type=_positive, metavar="N",
                    help="episodes per evaluation (paper: 10; default: the budget's)")
     t.add_argument("--init-agent-steps", type=_non_negative, metavar="N",
@@ -192,7 +194,7 @@ def _train_config(args):
 
     return TrainConfig(agent=args.agent, task=args.task, variant=_variant(args), seed=args.seed,
                        budget=args.budget or budget(), env_steps=args.env_steps, eval_every=args.eval_every,
-                       eval_episodes=args.eval_episodes, init_agent_steps=args.init_agent_steps,
+                       checkpoint_every=args.checkpoint_every, eval_episodes=args.eval_episodes, init_agent_steps=args.init_agent_steps,
                        batch_size=args.batch_size, agent_args=parse_pairs(args.set, "--set"),
                        dr2_args=parse_pairs(args.dr2_set, "--dr2-set"), threads=args.threads,
                        render_shadow_size=args.render_shadow_size, device=args.device)

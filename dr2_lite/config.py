@@ -102,7 +102,7 @@ def budget(default: str = "small") -> str:
     return value
 
 
-HOW_NOT_WHICH = ("threads", "device")
+HOW_NOT_WHICH = ("threads", "device", "checkpoint_every")
 """TrainConfig fields that say how a run is computed, not which run it is: a resume may change them, and
 they name no folder of their own (``experiments.run_label``)."""
 
@@ -135,6 +135,11 @@ class TrainConfig:
     on Atari env steps are frames, so Atari-100k is 400k."""
     eval_every: int | None = None
     """Evaluate every this many environment steps (and at the end)."""
+    checkpoint_every: int | None = None
+    """Save a checkpoint to resume from at the first episode end after every this many environment steps;
+    None: after every evaluation (``eval_every``). Like ``threads``, not part of the run's identity: a
+    resumed run gives the rows an uninterrupted one would, whatever the checkpoints. For runs longer than
+    a sitting whose evaluations are far apart (``full`` Atari evaluates at 0 and 400k frames only)."""
     eval_episodes: int | None = None
     """Episodes per evaluation, deterministic actions (paper protocol: 10)."""
     init_agent_steps: int | None = None
@@ -169,6 +174,9 @@ class TrainConfig:
         for name in ("env_steps", "eval_every", "eval_episodes", "replay_size"):
             if getattr(cfg, name) <= 0:
                 raise ConfigError(f"{name} must be positive, got {getattr(cfg, name)}")
+        if cfg.checkpoint_every is not None and cfg.checkpoint_every <= 0:
+            raise ConfigError(f"checkpoint_every must be positive (or None: after every evaluation), "
+                              f"got {cfg.checkpoint_every}")
         if cfg.init_agent_steps < 0:
             raise ConfigError(f"init_agent_steps must be >= 0, got {cfg.init_agent_steps}")
         if cfg.render_shadow_size is not None:

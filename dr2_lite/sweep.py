@@ -9,7 +9,8 @@ e.g. ``--seeds 1-5`` on a ``1-3`` sweep, grows it)::
         [--executor local --jobs N --threads-per-job N]                       # this machine
         [--executor slurm --partition P --time MIN --cpus-per-task N --mem-gb G \\
          --array-parallelism N --slurm KEY=VALUE ... --wait]                  # a Slurm cluster
-        [--env-steps N --eval-every N --eval-episodes N --init-agent-steps N --batch-size N \\
+        [--env-steps N --eval-every N --checkpoint-every N --eval-episodes N --init-agent-steps N \\
+         --batch-size N \\
          --set KEY=VALUE --dr2-set KEY=VALUE]                                 # as for `train`, every run
     python -m dr2_lite sweep-status runs/NAME
 

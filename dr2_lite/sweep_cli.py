@@ -71,7 +71,8 @@ def add_parsers(subparsers) -> None:
                    help="local: runs at a time (default: CPUs // threads-per-job)")
     s.add_argument("--threads-per-job", type=_positive, default=1, metavar="N",
                    help="torch threads of each run (default: 1)")
-    for flag in ("--env-steps", "--eval-every", "--eval-episodes", "--init-agent-steps", "--batch-size"):
+    for flag in ("--env-steps", "--eval-every", "--checkpoint-every", "--eval-episodes", "--init-agent-steps",
+                 "--batch-size"):
         s.add_argument(flag, type=int, metavar="N", help="as for `train`, for every run (default: the budget's)")
     add_override_flags(s, scope=", every run")
     s.add_argument("--device", type=device_name, metavar="auto|cpu|cuda",
@@ -97,8 +98,8 @@ def add_parsers(subparsers) -> None:
 def _sweep_kwargs(args) -> dict:
     """Keyword arguments of :func:`sweep` from parsed flags; flags left out come from ``sweep.json``."""
     manifest = read_json(Path(args.out) / "sweep.json", {})
-    overrides = {k: getattr(args, k) for k in ("env_steps", "eval_every", "eval_episodes", "init_agent_steps",
-                                               "batch_size", "render_shadow_size", "device")
+    overrides = {k: getattr(args, k) for k in ("env_steps", "eval_every", "checkpoint_every", "eval_episodes",
+                                               "init_agent_steps", "batch_size", "render_shadow_size", "device")
                  if getattr(args, k) is not None}
     if args.set:
         overrides["agent_args"] = parse_pairs(args.set, "--set")

@@ -3,7 +3,7 @@
 A run folder holds ``config.json`` (the run's TrainConfig, the resolved agent and DR2 configs, and the
 code and machine that wrote it), ``train.csv``, ``eval.csv``, ``mask.csv`` (DR2's mask weights at every
 evaluation, with a mask), ``checkpoint/``, ``run.lock`` and, once done, ``status.json``. Rerunning the same command resumes from the last checkpoint (taken at the first
-episode end after each evaluation) and gives exactly the rows an uninterrupted run would; a finished
+episode end after each evaluation, or after every ``checkpoint_every`` env steps) and gives exactly the rows an uninterrupted run would; a finished
 run is not redone. Refused, with the folder left as it was: a folder holding a different run (or the
 same run under other agent/DR2 defaults), a folder another process is training in, and a folder whose
 rows have no checkpoint to resume them from (starting over would delete them).
@@ -119,11 +119,12 @@ def check_same_run(out: Path, record: dict) -> None:
 def _rows_without_checkpoint(out: Path, cfg: TrainConfig) -> str | None:
     """Why ``out`` cannot start from zero although it has no checkpoint, or None if it can.
 
-    A run writes rows before its first checkpoint (at the first episode end at or after ``eval_every``)
-    only up to that point, and a rerun writes the same rows again. Rows past it belong to a checkpoint
+    A run writes rows before its first checkpoint (at the first episode end at or after its checkpoint
+    interval) only up to that point, and a rerun writes the same rows again. Rows past it belong to a checkpoint
     that is gone (deleted, or the folder copied without it): starting over would delete them."""
-    late = []
-    for name, limit in (("eval.csv", cfg.eval_every), ("train.csv", cfg.eval_every - 1)):
+    late, every = [], _checkpoint_every(cfg)
+    first_evals = -(-every // cfg.eval_every) * cfg.eval_every  # evaluations due by the first checkpoint
+    for name, limit in (("eval.csv", first_evals), ("train.csv", every - 1)):
         log = CsvLog(out / name)
         steps = [int(float(r["env_step"])) for r in log.rows() if r.get("env_step", "") != ""]
         if steps and max(steps) > limit:
@@ -132,6 +133,11 @@ def _rows_without_checkpoint(out: Path, cfg: TrainConfig) -> str | None:
         return None
     return (f"{out} holds rows of a run but no checkpoint to resume them from ({'; '.join(late)}); starting "
             f"over would delete them. Move the folder away (e.g. mv {out} {out}.old) or choose another --out")
+
+
+def _checkpoint_every(cfg: TrainConfig) -> int:
+    """Env steps between checkpoints of resolved ``cfg``: ``checkpoint_every``, else ``eval_every``."""
+    return cfg.checkpoint_every or cfg.eval_every
 
 
 def _check_finite(logs: dict, env_step: int, out: Path) -> None:
@@ -248,7 +254,7 @@ def _loop(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None, 
     mask_log = CsvLog(out / "mask.csv")
     ident = dict(agent=cfg.agent, variant=cfg.variant, task=cfg.task, seed=cfg.seed)
 
-    state = dict(agent_step=0, episode=0, next_eval=0, next_checkpoint=cfg.eval_every)
+    state = dict(agent_step=0, episode=0, next_eval=0, next_checkpoint=_checkpoint_every(cfg))
     if ckpt is not None:
         state = load_checkpoint(ckpt, agent, replay)
         rng.bit_generator.state = state.pop("rng")
@@ -321,7 +327,7 @@ def _loop(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None, 
             bar.set_postfix_str(f"return {ep_return:.1f}, {n_updates / max(elapsed, 1e-9):.2f} upd/s")
             obs, sums, n_updates, t_start = None, {}, 0, time.time()
         if (last and env_step >= state["next_checkpoint"]) or finished:
-            state["next_checkpoint"] = env_step + cfg.eval_every
+            state["next_checkpoint"] = env_step + _checkpoint_every(cfg)
             save_checkpoint(out, agent, replay, {**state, "rng": rng.bit_generator.state, "env": env.get_state()})
         if on_step is not None:
             on_step(env_step)

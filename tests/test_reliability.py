@@ -260,6 +260,21 @@ def test_an_atari_agent_with_dr2_resumes_exactly(tmp_path):
     same_rows(resumed, whole, ("env_step", "episode_return", "rl_loss", "rr_loss", "mask_mean"))
 
 
+def test_checkpoint_every_saves_between_evaluations_and_is_not_part_of_the_run(tmp_path):
+    # Evaluations at 0 and 2000 only: without --checkpoint-every a crash at 1500 leaves nothing to resume.
+    args = [*TRAIN, "--eval-every", "2000"]
+    whole, resumed, plain = tmp_path / "whole", tmp_path / "resumed", tmp_path / "plain"
+    cli(*args, "--out", str(whole))
+    assert cli(*args, "--out", str(plain), crash_at=1500, check=False).returncode == 3
+    assert not (plain / "checkpoint").exists()
+    assert cli(*args, "--checkpoint-every", "1000", "--out", str(resumed), crash_at=1500, check=False).returncode == 3
+    assert (resumed / "checkpoint").exists()  # at the 1000-step episode end
+    cli(*args, "--out", str(resumed))  # resumes under another checkpoint interval: the same run
+    same_rows(resumed, whole)
+    assert "checkpoint_every must be positive" in str(pytest.raises(ConfigError, TrainConfig(
+        budget="ci", checkpoint_every=0).resolved).value)
+
+
 # ----------------------------------------------------------------------- the checkpoint's own writes
 
 
