@@ -295,17 +295,19 @@ def normalized_score(returns, tasks) -> np.ndarray:
     return out
 
 
-def rr_share_by_block(run_dir: str | Path, block: int) -> tuple[float, pd.Series] | None:
+def rr_share_by_block(run_dir: str | Path, block: int,
+                      train: pd.DataFrame | None = None) -> tuple[float, pd.Series] | None:
     """``beta * L_RR / L_RL`` of a DR2 run per ``block`` env steps of its training log, with ``beta``.
 
     Each block's ratio is of the block's mean losses (``rr_loss``, ``rl_loss`` columns of
     ``train.csv``); ``beta`` is ``dr2_config.beta_rr`` of the run's ``config.json``. The ratio is how
-    much larger the RR term of Eq. 4 is than the RL loss the encoder also learns from. Returns None
-    for a run without a DR2 config or without both loss columns (a base run).
+    much larger the RR term of Eq. 4 is than the RL loss the encoder also learns from. ``train``: the
+    run's ``train.csv`` when the caller has read it already. Returns None for a run without a DR2
+    config or without both loss columns (a base run).
     """
     run_dir = Path(run_dir)
     dr2_config = read_json(run_dir / "config.json", default={}).get("dr2_config")
-    train = read_csv(run_dir / "train.csv")
+    train = read_csv(run_dir / "train.csv") if train is None else train
     if not dr2_config or not {"rr_loss", "rl_loss"} <= set(train.columns):
         return None
     beta = dr2_config["beta_rr"]

@@ -114,7 +114,7 @@ def print_training(last: pd.DataFrame) -> None:
             norms = ", ".join(f"{v:.2f}" for v in blocks["grad_norm"].median())
             print(f"{r['game']} {r['recipe']} seed {r['seed']}: median gradient norm of the update (before "
                   f"clipping) by block: {norms}")
-        share = rr_share_by_block(d, BLOCK) if r["variant"] == "dr2" else None
+        share = rr_share_by_block(d, BLOCK, train) if r["variant"] == "dr2" else None
         if share is not None:
             beta, ratio = share[0], ", ".join(f"{v:.1f}" for v in share[1])
             print(f"{r['game']} {r['recipe']} seed {r['seed']}: beta * L_RR / L_RL (beta {beta}) by block: {ratio}")

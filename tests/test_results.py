@@ -272,6 +272,8 @@ def test_rr_share_by_block_is_beta_times_the_ratio_of_block_mean_losses(tmp_path
     assert beta == 0.5
     assert list(share.index) == [0, 1]
     assert share.tolist() == pytest.approx([0.5 * 3.0 / 1.0, 0.5 * 20.0 / 5.0])
+    read = pd.read_csv(run / "train.csv")  # a log the caller read already is used as given, not re-read
+    assert results.rr_share_by_block(run, 1000, train=read.assign(rr_loss=1.0))[1].tolist() == pytest.approx([0.5, 0.1])
 
 
 def test_rr_share_by_block_is_none_for_a_base_run(tmp_path):
