@@ -194,7 +194,8 @@ def _train_config(args):
 
     return TrainConfig(agent=args.agent, task=args.task, variant=_variant(args), seed=args.seed,
                        budget=args.budget or budget(), env_steps=args.env_steps, eval_every=args.eval_every,
-                       checkpoint_every=args.checkpoint_every, eval_episodes=args.eval_episodes, init_agent_steps=args.init_agent_steps,
+                       checkpoint_every=args.checkpoint_every, eval_episodes=args.eval_episodes,
+                       init_agent_steps=args.init_agent_steps,
                        batch_size=args.batch_size, agent_args=parse_pairs(args.set, "--set"),
                        dr2_args=parse_pairs(args.dr2_set, "--dr2-set"), threads=args.threads,
                        render_shadow_size=args.render_shadow_size, device=args.device)

@@ -2,10 +2,11 @@
 
 A run folder holds ``config.json`` (the run's TrainConfig, the resolved agent and DR2 configs, and the
 code and machine that wrote it), ``train.csv``, ``eval.csv``, ``mask.csv`` (DR2's mask weights at every
-evaluation, with a mask), ``checkpoint/``, ``run.lock`` and, once done, ``status.json``. Rerunning the same command resumes from the last checkpoint (taken at the first
-episode end after each evaluation, or after every ``checkpoint_every`` env steps) and gives exactly the rows an uninterrupted run would; a finished
-run is not redone. Refused, with the folder left as it was: a folder holding a different run (or the
-same run under other agent/DR2 defaults), a folder another process is training in, and a folder whose
+evaluation, with a mask), ``checkpoint/``, ``run.lock`` and, once done, ``status.json``. Rerunning the
+same command resumes from the last checkpoint (taken at the first episode end after each evaluation, or
+after every ``checkpoint_every`` env steps) and gives exactly the rows an uninterrupted run would; a
+finished run is not redone. Refused, with the folder left as it was: a folder holding a different run (or
+the same run under other agent/DR2 defaults), a folder another process is training in, and a folder whose
 rows have no checkpoint to resume them from (starting over would delete them).
 """
 from __future__ import annotations
