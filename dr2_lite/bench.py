@@ -102,14 +102,15 @@ def reference_speed(batch: int, n: int, device: torch.device = CPU) -> tuple[flo
 ATARI_BENCH_ACTIONS = 6  # a mid-sized action set (Pong, Seaquest-like games have 6-18)
 
 
-def build_agent(name: str, dr2: dict | None, batch: int, device: torch.device = CPU, **agent_args):
-    """Agent ``name`` on DMC-shaped (9x84x84, 1 action dim) or Atari-shaped (4x84x84, 6 actions) input."""
+def build_agent(name: str, dr2: dict | None, batch: int, device: torch.device = CPU,
+                num_actions: int = ATARI_BENCH_ACTIONS, **agent_args):
+    """Agent ``name`` on DMC-shaped (9x84x84, 1 action dim) or Atari-shaped (4x84x84, ``num_actions``) input."""
     spec = AGENTS[name]
     cfg = spec.config(batch_size=batch, **agent_args)
     torch.manual_seed(0)
     dr2_cfg = None if dr2 is None else DR2Config(**dr2)
     if spec.kind == "discrete":
-        agent = spec.cls((4, 84, 84), (), cfg, dr2_cfg, num_actions=ATARI_BENCH_ACTIONS)
+        agent = spec.cls((4, 84, 84), (), cfg, dr2_cfg, num_actions=num_actions)
     else:
         agent = spec.cls((9, 84, 84), (1,), cfg, dr2_cfg)
     return agent.to(device)
@@ -287,11 +288,13 @@ def bench(quick: bool = False, threads: int | None = None, log=print, device: st
                                               "achieved_gflops": round(rate * flop, 1),
                                               "dr2_cost_ratio": round(base_rate / rate, 3)}
         if batch <= 128:  # bf16 autocast of the convs: only worth it on CPUs with AMX / AVX512-BF16
-            rate, flop = agent_speed("sac", None, batch, replays, n_upd, dev, bf16_convs=True)
-            base = rows["sac base"]["updates_per_s"]
-            rows["sac base bf16_convs"] = {"updates_per_s": round(rate, 3), "gflop_per_update": round(flop, 2),
-                                           "achieved_gflops": round(rate * flop, 1),
-                                           "dr2_cost_ratio": 1.0, "bf16_speedup": round(rate / base, 3)}
+            for setting in ("base", "dr2"):  # bf16_speedup: against the same setting in fp32
+                rate, flop = agent_speed("sac", DR2_SETTINGS[setting], batch, replays, n_upd, dev, bf16_convs=True)
+                bf16_base = rate if setting == "base" else bf16_base
+                rows[f"sac {setting} bf16_convs"] = {
+                    "updates_per_s": round(rate, 3), "gflop_per_update": round(flop, 2),
+                    "achieved_gflops": round(rate * flop, 1), "dr2_cost_ratio": round(bf16_base / rate, 3),
+                    "bf16_speedup": round(rate / rows[f"sac {setting}"]["updates_per_s"], 3)}
         ref_b, _ = reference_speed(batch, n_upd, dev)  # again at the end: the mean of both brackets the agents
         ref = (ref_a + ref_b) / 2
         for name, row in rows.items():
