@@ -55,3 +55,19 @@ def test_update_profile_charges_backward_to_the_module_that_ran_forward():
     assert parts["big"]["backward"] > 5 * parts["tiny"]["backward"]
     assert parts["big"]["backward"] > parts.get("other", {}).get("backward", 0.0)
     assert not model.big._forward_pre_hooks  # the hooks came off
+
+
+def test_eval_cost_splits_an_evaluation_into_its_three_parts():
+    """benchmarks/eval_cost.py: physics, render and policy are each timed, and together they are the whole."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).parents[1] / "benchmarks" / "eval_cost.py"
+    spec = importlib.util.spec_from_file_location("eval_cost", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    report = script.eval_cost("cartpole_swingup", episodes=1, log=lambda *a: None)
+    assert report["agent_steps"] == 125  # 1000 env steps at action repeat 8
+    assert set(report["share"]) == {"physics", "render", "policy"}
+    assert all(v > 0 for v in report["ms_per_agent_step"].values())
+    assert abs(sum(report["share"].values()) - 1) < 0.01
