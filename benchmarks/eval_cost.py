@@ -6,17 +6,15 @@
 Times ``--episodes`` evaluation episodes of an untrained ``sac`` (the trained network has the same shape and
 cost) through :func:`dr2_lite.evaluate.evaluate_episodes`, then the same episodes again with each agent
 step's policy forward, physics (``action_repeat`` MuJoCo steps) and rendering of the observation timed
-apart. Per agent step and as shares of an evaluation: whatever is not the policy can only shrink by rendering other frames (a smaller
-shadow map, ``--shadow-size``) or by evaluating fewer steps.
+apart. Per agent step and as shares of an evaluation: whatever is not the policy (physics and rendering)
+can only shrink by rendering other frames (a smaller shadow map, ``--shadow-size``) or by evaluating fewer
+steps.
 """
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import sys
 import time
-from pathlib import Path
 
 import torch
 
@@ -56,10 +54,12 @@ def eval_cost(task: str = "cartpole_swingup", episodes: int = 2, shadow_size: in
     timed = sum(spent.values())
     ms = lambda s: round(1000 * s / steps, 2)  # noqa: E731 (per agent step)
     report = {"machine": cpu_name(), "torch_threads": threads, "task": task, "shadow_size": shadow_size or 2048,
-              "gl_backend": os.environ.get("MUJOCO_GL"), "agent_steps": steps, "evaluation_s": round(full, 2), "parts_s": round(timed, 2),
+              "gl_backend": os.environ.get("MUJOCO_GL"), "agent_steps": steps, "evaluation_s": round(full, 2),
+              "parts_s": round(timed, 2),
               "ms_per_agent_step": {k: ms(v) for k, v in spent.items()},
               "share": {k: round(v / timed, 3) for k, v in spent.items()}}
-    log(f"{task}, shadow map {report['shadow_size']}, {report['gl_backend']}, {steps} agent steps of evaluation in {full:.1f} s, "
+    log(f"{task}, shadow map {report['shadow_size']}, {report['gl_backend']}, {steps} agent steps of evaluation in "
+        f"{full:.1f} s, "
         f"{timed:.1f} s again part by part ({cpu_name()}, {threads} thread(s)):")
     for part, value in report["ms_per_agent_step"].items():
         log(f"  {part:<8} {value:7.2f} ms per agent step  {100 * report['share'][part]:5.1f} %")
@@ -67,18 +67,14 @@ def eval_cost(task: str = "cartpole_swingup", episodes: int = 2, shadow_size: in
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--task", default="cartpole_swingup")
-    parser.add_argument("--episodes", type=int, default=2, help="timed evaluation episodes (default: 2)")
-    parser.add_argument("--shadow-size", type=int, help="MuJoCo shadow map (default: dm_control's 2048)")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (default: 1)")
-    parser.add_argument("--json", help="also write the report here (default: no file)")
-    args = parser.parse_args(argv)
-    report = eval_cost(args.task, args.episodes, args.shadow_size, args.threads)
-    if args.json:
-        Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
-        print(f"wrote {args.json}")
-    return 0
+    from dr2_lite.bench import script_main
+
+    def options(parser):
+        parser.add_argument("--task", default="cartpole_swingup")
+        parser.add_argument("--episodes", type=int, default=2, help="timed evaluation episodes (default: 2)")
+        parser.add_argument("--shadow-size", type=int, help="MuJoCo shadow map (default: dm_control's 2048)")
+
+    return script_main(__doc__, lambda a: eval_cost(a.task, a.episodes, a.shadow_size, a.threads), options, argv)
 
 
 if __name__ == "__main__":

@@ -10,10 +10,7 @@ updates alone: env steps and evaluations come on top.
 """
 from __future__ import annotations
 
-import argparse
-import json
 import sys
-from pathlib import Path
 
 import torch
 
@@ -42,15 +39,9 @@ def svea_cost(threads: int = 1, n: int = 6, log=print) -> dict:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (default: 1, as a sweep job runs)")
-    parser.add_argument("--json", help="also write the report here (default: no file)")
-    args = parser.parse_args(argv)
-    report = svea_cost(args.threads)
-    if args.json:
-        Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
-        print(f"wrote {args.json}")
-    return 0
+    from dr2_lite.bench import script_main
+
+    return script_main(__doc__, lambda args: svea_cost(args.threads), argv=argv)
 
 
 if __name__ == "__main__":

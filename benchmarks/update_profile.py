@@ -12,11 +12,8 @@ arithmetic) is ``other``. On a loaded machine the seconds move, the shares much 
 """
 from __future__ import annotations
 
-import argparse
-import json
 import sys
 from collections import defaultdict
-from pathlib import Path
 
 import torch
 from torch.profiler import ProfilerActivity, profile, record_function
@@ -115,25 +112,23 @@ def update_profile(agent_name: str, dr2: bool, actions: int, batch: int | None, 
         log(f"  {name:<18} {row['forward_s_per_update']:>10.3f} {row['backward_s_per_update']:>11.3f} "
             f"{100 * row['share']:>5.1f}%")
     return {"machine": cpu_name(), "torch_threads": threads, "agent": label, "batch": batch,
-            "num_actions": actions if spec.kind == "discrete" else None, "updates": updates, "operator_s_per_update": round(total / 1e6 / updates, 3),
+            "num_actions": actions if spec.kind == "discrete" else None, "updates": updates,
+            "operator_s_per_update": round(total / 1e6 / updates, 3),
             "parts": rows}
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--agent", default="playvirtual_atari_cpu", help="any agent of `python -m dr2_lite train`")
-    parser.add_argument("--dr2", action="store_true", help="profile the agent with DR2 (default settings)")
-    parser.add_argument("--actions", type=int, default=14, help="Atari action-set size (default: 14, KungFuMaster)")
-    parser.add_argument("--batch", type=int, help="default: the agent's own")
-    parser.add_argument("--updates", type=int, default=4, help="profiled updates (default: 4)")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (default: 1, as a sweep job runs)")
-    parser.add_argument("--json", help="also write the report here (default: no file)")
-    args = parser.parse_args(argv)
-    report = update_profile(args.agent, args.dr2, args.actions, args.batch, args.updates, args.threads)
-    if args.json:
-        Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
-        print(f"wrote {args.json}")
-    return 0
+    from dr2_lite.bench import script_main
+
+    def options(parser):
+        parser.add_argument("--agent", default="playvirtual_atari_cpu", help="any agent of `python -m dr2_lite train`")
+        parser.add_argument("--dr2", action="store_true", help="profile the agent with DR2 (default settings)")
+        parser.add_argument("--actions", type=int, default=14, help="Atari action-set size (default: 14, KungFuMaster)")
+        parser.add_argument("--batch", type=int, help="default: the agent's own")
+        parser.add_argument("--updates", type=int, default=4, help="profiled updates (default: 4)")
+
+    return script_main(__doc__, lambda a: update_profile(a.agent, a.dr2, a.actions, a.batch, a.updates, a.threads),
+                       options, argv)
 
 
 if __name__ == "__main__":

@@ -14,6 +14,7 @@ matmul measured in the same run; peak resident memory of a 100k-env-step DMC rep
 """
 from __future__ import annotations
 
+import argparse
 import json
 import subprocess
 import sys
@@ -368,6 +369,21 @@ def _atari_speed(quick: bool, log) -> dict:
         env.close()
         log(f"atari {game:<18} {out[game]:8.1f} agent steps/s")
     return {"atari_agent_steps_per_s": out}
+
+
+def script_main(doc: str, run, add_arguments=lambda parser: None, argv=None) -> int:
+    """``main`` of a ``benchmarks/`` script: its own options (``add_arguments(parser)``), then ``--threads``
+    and ``--json``; ``run(args)`` returns the report, also written to ``--json`` when one is given."""
+    parser = argparse.ArgumentParser(description=doc.split("\n\n")[0])
+    add_arguments(parser)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default: 1, as a sweep job runs)")
+    parser.add_argument("--json", help="also write the report here (default: no file)")
+    args = parser.parse_args(argv)
+    report = run(args)
+    if args.json:
+        Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
+        print(f"wrote {args.json}")
+    return 0
 
 
 def main(args) -> int:
