@@ -63,8 +63,8 @@ class Encoder(nn.Module):
         self.to(memory_format=torch.channels_last)
 
     bf16 = False
-    """Run the convs under bf16 autocast (AMX on recent Xeons, or a bf16 GPU); weights, trunk and losses
-    stay fp32."""
+    """Run the convs under bf16 autocast (pays on CPUs with AMX or AVX512-BF16, and on bf16 GPUs; 10x slower on
+    AVX2-only CPUs); weights, trunk and losses stay fp32."""
 
     def conv_maps(self, obs: torch.Tensor) -> torch.Tensor:
         """The last conv layer's activations ``(B, filters, 35, 35)`` (what Grad-CAM looks at)."""

@@ -54,7 +54,7 @@ class FolderLock:
 
 def cpu_name() -> str:
     """``"Intel(R) Xeon(R) ... (avx2, avx512f, amx_bf16)"``: the CPU model and the vector extensions that
-    decide our speeds (bf16 convs need AMX), from /proc/cpuinfo where there is one."""
+    decide our speeds (bf16 convs need AVX512-BF16 or AMX), from /proc/cpuinfo where there is one."""
     try:
         text = Path("/proc/cpuinfo").read_text()
         model = next(line.split(":", 1)[1].strip() for line in text.splitlines() if line.startswith("model name"))
