@@ -139,6 +139,12 @@ def excludes_zero(row) -> bool:
     return bool(row["ci_low"] > 0 or row["ci_high"] < 0)
 
 
+def _interval(row, fmt: str) -> str:
+    if not np.isfinite(row["ci_low"]):
+        return "(no interval from one seed)"
+    return f"[{row['ci_low']:{fmt}}, {row['ci_high']:{fmt}}]"
+
+
 def reading(table: pd.DataFrame, cpu: str) -> str:
     """The verdict, from the paired table alone."""
     lines = [f"bf16 convs against fp32, sac and sac --dr2, cartpole_swingup, on {cpu} (bf16 - fp32 per seed, "
@@ -148,13 +154,13 @@ def reading(table: pd.DataFrame, cpu: str) -> str:
         final = group[group["quantity"] == "final_return"].iloc[0]
         curve = group[group["quantity"] == "return"]
         off = sum(excludes_zero(r) for _, r in curve.iterrows() if r["seeds"] >= 2)
-        lines.append(f"  {variant}: final return {final['mean_diff']:+.1f} [{final['ci_low']:+.1f}, "
-                     f"{final['ci_high']:+.1f}] over {final['seeds']} seed(s) (fp32 mean {final['fp32_mean']:.1f}); "
+        lines.append(f"  {variant}: final return {final['mean_diff']:+.1f} {_interval(final, '+.1f')} "
+                     f"over {final['seeds']} seed(s) (fp32 mean {final['fp32_mean']:.1f}); "
                      f"{off} of {len(curve)} evaluations with an interval that excludes 0")
         ok &= not excludes_zero(final) and off <= 0.1 * len(curve)
         for _, row in group[~group["quantity"].isin(["final_return", "return"])].iterrows():
-            lines.append(f"    {row['quantity']:<15} {row['mean_diff']:+.4g} [{row['ci_low']:+.4g}, "
-                         f"{row['ci_high']:+.4g}] (fp32 mean {row['fp32_mean']:.4g})")
+            lines.append(f"    {row['quantity']:<15} {row['mean_diff']:+.4g} {_interval(row, '+.4g')} "
+                         f"(fp32 mean {row['fp32_mean']:.4g})")
             ok &= not excludes_zero(row)
     seeds = table[table["quantity"] == "final_return"].set_index("variant")["seeds"]
     if len(seeds) < 2 or seeds.min() < MIN_SEEDS:
