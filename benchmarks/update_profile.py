@@ -15,6 +15,7 @@ from __future__ import annotations
 import sys
 from collections import defaultdict
 
+import numpy as np
 import torch
 from torch.profiler import ProfilerActivity, profile, record_function
 
@@ -76,17 +77,18 @@ def split_by_module(events) -> dict:
 def update_profile(agent_name: str, dr2: bool, actions: int, batch: int | None, updates: int,
                    threads: int, log=print) -> dict:
     from dr2_lite.agents import AGENTS
-    from dr2_lite.bench import _bench_replays, build_agent
+    from dr2_lite.bench import _bench_replays, build_agent, filled_replay
     from dr2_lite.runfolder import cpu_name
 
     torch.set_num_threads(threads)
     spec = AGENTS[agent_name]
     batch = batch or spec.config().batch_size
     agent = build_agent(agent_name, {} if dr2 else None, batch, num_actions=actions)
-    replays = _bench_replays()
-    replay = replays["atari" if spec.kind == "discrete" else agent.cfg.render_size]
-    if spec.kind == "discrete":  # the bench's buffer holds action 0 only: draw the actions of a real game
-        replay.actions[:] = torch.randint(actions, replay.actions.shape).numpy()
+    if spec.kind == "discrete":  # a buffer of its own, with the random actions of a real game's action set
+        replay = filled_replay(600, (1, 84, 84), action_shape=(), action_dtype=np.int64)
+        replay.actions[:] = np.random.default_rng(0).integers(actions, size=replay.actions.shape)
+    else:
+        replay = _bench_replays()[agent.cfg.render_size]
     step = iter(range(10 ** 9))
     update = lambda: agent.update(replay, batch, env_step=60_000 + next(step))  # noqa: E731 (after the warm-ups)
     for _ in range(2):
