@@ -201,15 +201,21 @@ class DelayedCue:
 @pytest.mark.parametrize("name, variant, prioritized", [
     ("der", "base", False), ("der", "dr2", False), ("der", "base", True),
     ("drq_eps", "base", False), ("drq_eps", "dr2", False),
+    ("playvirtual_atari_cpu", "base", False), ("playvirtual_atari_cpu", "dr2", False),
 ])
 def test_der_learns_a_delayed_pixel_cue(name, variant, prioritized):
     """An agent that runs is not an agent that learns: from 300 episodes of random actions, 80 updates
-    of the real DER or DrQ(eps) config (with and without DR2, with uniform or prioritised replay) must
-    rank the rewarded action first and value it near gamma. Fails on a broken target (C51 or scalar),
-    n-step sum, action alignment in the replay, importance weights or mask."""
+    of the real DER, DrQ(eps) or PlayVirtual-Atari config (with and without DR2, with uniform or
+    prioritised replay) must rank the rewarded action first and value it near gamma. Fails on a broken
+    target (C51 or scalar), n-step sum, action alignment in the replay, importance weights or mask, or
+    an auxiliary loss that swamps the Q-learning. PlayVirtual's windows are cut to K = 2, the length of
+    this task's episodes (its own K, 5 or 9, cannot be drawn from them); `playvirtual_atari` is the same
+    agent with the paper's sizes (K, M, batch, 2 updates per step), 3x the time of this test, so only the
+    CPU-sized one runs here."""
     torch.manual_seed(0)
     env, rng = DelayedCue(), np.random.default_rng(0)
-    acfg = agent_config(name, "cue", {"prioritized_replay": prioritized})
+    window = {"jumps": 2} if name.startswith("playvirtual") else {}
+    acfg = agent_config(name, "cue", {"prioritized_replay": prioritized, **window})
     agent = make_agent(name, env, variant, acfg)
     replay = make_replay(env, agent, 1000, total_agent_steps=1000, seed=0)
     assert isinstance(replay, PrioritizedReplayBuffer) == prioritized
@@ -225,7 +231,8 @@ def test_der_learns_a_delayed_pixel_cue(name, variant, prioritized):
             return agent.q_values(agent.head(agent.masked(agent.encoder(obs))))[0]
 
     for _ in range(80):
-        agent.update(replay, 32)
+        info = agent.update(replay, 32)
+    assert not window or info["fp_loss"] > 0  # the auxiliary loss ran beside the Q-learning
     if prioritized:  # the updates wrote each sampled transition's loss back as its priority
         assert replay.max_priority > 1.0 and len(np.unique(replay.priority[:900])) > 100
     agent.eval()
