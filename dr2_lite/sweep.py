@@ -246,19 +246,25 @@ def _state(out: Path, key: str, job: dict | None, queue: dict | None) -> tuple[s
 
 
 def _progress(run_dir: Path, cfg: TrainConfig) -> str:
+    """``"done/total"`` env steps: the furthest of the last evaluation and the last training episode
+    logged (an Atari ``small`` run evaluates only at 0, 50k and 100k frames; its ``train.csv`` moves every
+    episode, and a resumed run's is cut back to its checkpoint)."""
     total = cfg.resolved().env_steps
-    path = run_dir / "eval.csv"
-    try:
-        evals = read_csv(path) if path.exists() else pd.DataFrame()
-    except ValueError:  # a corrupt eval.csv: the status table still shows every other run; report names it
-        return f"?/{total}"
-    done = int(evals["env_step"].max()) if "env_step" in evals and evals["env_step"].notna().any() else 0
+    done = 0
+    for name in ("eval.csv", "train.csv"):
+        path = run_dir / name
+        try:
+            rows = read_csv(path) if path.exists() else pd.DataFrame()
+        except ValueError:  # a corrupt CSV: the status table still shows every other run; report names it
+            return f"?/{total}"
+        if "env_step" in rows and rows["env_step"].notna().any():
+            done = max(done, int(rows["env_step"].max()))
     return f"{done}/{total}"
 
 
 def sweep_status(out: str | Path) -> pd.DataFrame:
     """One row per run of the sweep in ``out``: ``run, agent, variant, task, seed, state, progress
-    (env steps evaluated / total), attempts, job, detail, log, log_tail``. ``state`` is one of
+    (env steps trained / total), attempts, job, detail, log, log_tail``. ``state`` is one of
     :data:`STATES`; ``log_tail`` holds a failed run's last log lines."""
     out = Path(out)
     manifest = read_json(out / "sweep.json", None)
