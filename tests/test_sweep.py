@@ -282,15 +282,18 @@ def test_progress_follows_the_training_log_between_evaluations(tmp_path):
     # An Atari small run evaluates at 0, 50k and 100k frames only: its progress is its last training
     # episode's env step, not its last evaluation's; a corrupt log reads "?" without hiding the others.
     out = tmp_path / "s"
-    sw._claim(out, sw.make_grid(*ONE.values()), {})
-    run = out / ONE_KEY
+    sw._claim(out, sw.make_grid(*{**ONE, "seeds": "1,2"}.values()), {})
+    run, other = out / ONE_KEY, out / sw.run_key("sac", "base", "cartpole_swingup", 2)
     run.mkdir(parents=True)
-    assert sw.sweep_status(out)["progress"].tolist() == ["0/2000"]
+    assert sw.sweep_status(out)["progress"].tolist() == ["0/2000", "0/2000"]
     (run / "eval.csv").write_text("env_step,episode_return\n0,1.0\n")
     (run / "train.csv").write_text("env_step,episode_return\n1000,2.0\n1250,3.0\n")
-    assert sw.sweep_status(out)["progress"].tolist() == ["1250/2000"]
+    other.mkdir()
+    (other / "eval.csv").write_text("env_step,episode_return\n0,1.0\n1500,2.0\n")
+    (other / "train.csv").write_text("env_step,episode_return\n1000,2.0\n")
+    assert sw.sweep_status(out)["progress"].tolist() == ["1250/2000", "1500/2000"]
     (run / "train.csv").write_text('env_step,episode_return\n"1000,2.0\n')
-    assert sw.sweep_status(out)["progress"].tolist() == ["?/2000"]
+    assert sw.sweep_status(out)["progress"].tolist() == ["?/2000", "1500/2000"]
 
 
 def test_a_corrupt_sweep_or_jobs_json_is_one_line_naming_it(tmp_path):
