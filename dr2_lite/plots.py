@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import functools
+import textwrap
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -95,8 +96,8 @@ def learning_curves_by_task(evals: pd.DataFrame, hue: str = "variant", title: st
             ax.axhline(floors[task], ls="--", color="grey", lw=1)
             ax.annotate("random policy", (0, floors[task]), textcoords="offset points", xytext=(2, 3),
                         fontsize=8, color="grey")
-    if title:
-        fig.suptitle(title)
+    if title:  # wrapped to the figure's width (about 8 characters an inch at the styled font size)
+        fig.suptitle(textwrap.fill(title, width=max(30, int(8 * fig.get_figwidth()))))
     fig.tight_layout()
     return fig, axes[0]
 
