@@ -187,6 +187,42 @@ print(f'{len(tried)} game-seed pair(s) with a second beta: one seed of a game sa
       'not which beta is right')
 
 # %% [markdown]
+# ## The paper's own base: PlayVirtual on SPR
+#
+# Table 1's base is PlayVirtual (SPR's self-predictive loss plus predicted "virtual" trajectories), not
+# DrQ(ε). `playvirtual_atari_cpu` is it at CPU sizes (K 5 steps predicted, M = |A|/2 virtual trajectories,
+# an auxiliary batch of 16, one update per agent step; `docs/implementation-details.md`). It was run once,
+# base and +DR2, on KungFuMaster at `small`; these are those committed runs, whatever the budget of this
+# notebook (`data/results/atari_pv/`). **Predict first:** it does more work per update than `drq_eps` (a
+# transition model and a projector as well as the Q-network). Should it learn more from the same 25k agent
+# steps, or less?
+
+# %%
+PV = Path('../data/results/atari_pv')
+pv = pd.read_csv(PV / 'comparison.csv')
+pv = pv[pv['agent'] == 'playvirtual_atari_cpu'].sort_values('env_step').groupby(['variant', 'game', 'seed']).tail(1)
+pv_cost = pd.read_csv(PV / 'wall_time.csv').set_index('variant')
+for row in pv.itertuples():
+    cost = pv_cost.loc[row.variant]
+    verdict = 'above' if row.score > row.random_here else 'NOT above'
+    print(f'{row.game} seed {row.seed} {row.recipe}: {row.score:.1f} +- {row.score_std:.1f} at '
+          f'{row.env_step} frames (HNS {row.hns:.3f}, top action {row.top_action_share:.2f}): {verdict} random '
+          f'({row.random_here:.1f}); {cost.updates} updates in {cost.total_s / 3600:.1f} h '
+          f'({cost.updates / cost.total_s:.2f} per second)')
+    paper = 'PlayVirtual' if row.variant == 'base' else 'DR2'  # Table 1's row for this variant
+    print(f'  Table 1, {paper} on {row.game} at 100k agent steps (4x these frames): {ref.loc[row.game, paper]}')
+pv_pair = pv.set_index('variant')
+if {'base', 'dr2'} <= set(pv_pair.index):
+    gap, two_se = stats.score_gap(pv_pair.loc['base'], pv_pair.loc['dr2'])
+    side = 'inside' if abs(gap) <= two_se else 'beyond'
+    print(f'PlayVirtual+DR2 - PlayVirtual: {gap:+.1f}, {side} two standard errors of the evaluations ({two_se:.1f}); '
+          'one seed and one game: a direction at most')
+drq_final = comparison[(comparison['recipe'] == AGENT) & (comparison['game'].isin(pv['game']))]
+drq_final = drq_final.sort_values('env_step').groupby(['game', 'seed']).tail(1)
+print(f'{AGENT} base on the same game and budget: ' + ', '.join(
+    f'seed {r.seed} {r.score:.1f}' for r in drq_final.itertuples()))
+
+# %% [markdown]
 # ## Summary
 
 # %%
