@@ -113,6 +113,15 @@ for name in re.findall(r'!\[aggregates[^]]*\]\(([^)]+\.png)\)', atari_report.rea
 atari_agg
 
 # %% [markdown]
+# The paper's own Atari base, `playvirtual_atari_cpu` (PlayVirtual on SPR at CPU sizes), has run on one
+# game only, KungFuMaster, one seed of each variant (5-6 hours a run here, `data/results/atari_pv`):
+
+# %%
+PV_RUNS = Path('../data/results/atari_pv/runs')
+pv_ours = tables.final_score_table(results.load_results(PV_RUNS))
+tables.format_score_table(pv_ours, value='hns', digits=3)
+
+# %% [markdown]
 # ## Table 3: generalisation (DMC-GB), and why nothing of ours stands beside it yet
 #
 # Table 3 trains SVEA and SVEA + DR2 on clean DMC frames and evaluates them on DMC-GB's `video_easy` and
@@ -149,6 +158,11 @@ for game in games:
 for row in atari_agg[atari_agg['metric'] == 'IQM'].itertuples():
     print(f'here: {row.method} over {row.tasks} games x {row.runs} seeds: HNS IQM {row.value:.3f} '
           f'[{row.ci_low:.3f}, {row.ci_high:.3f}] (95 % stratified bootstrap)')
+for row in pv_ours.itertuples():
+    paper_method = 'PlayVirtual' if row.variant == 'base' else 'DR2'
+    print(f'here: {row.agent}/{row.variant} on {row.task}: score {row.mean:.1f}, HNS {row.hns_mean:.3f} '
+          f'({row.seeds} seed(s), {int(row.env_step)} frames); Table 1\'s {paper_method}: '
+          f'{table1.set_index(["game", "method"]).loc[(row.task, paper_method), "score"]}')
 most = int(atari_ours['seeds'].max())
 print(f'Ours is the simpler drq_eps base at a quarter of the paper\'s agent steps, at most {most} seed(s) per game: '
       'a pipeline and trend check.')
