@@ -201,26 +201,28 @@ print(f'{len(tried)} game-seed pair(s) with a second beta: one seed of a game sa
 PV = Path('../data/results/atari_pv')
 pv = pd.read_csv(PV / 'comparison.csv')
 pv = pv[pv['agent'] == 'playvirtual_atari_cpu'].sort_values('env_step').groupby(['variant', 'game', 'seed']).tail(1)
-pv_cost = pd.read_csv(PV / 'wall_time.csv').set_index('variant')
+pv_cost = pd.read_csv(PV / 'wall_time.csv').set_index(['variant', 'task', 'seed'])
 for row in pv.itertuples():
-    cost = pv_cost.loc[row.variant]
+    cost = pv_cost.loc[(row.variant, row.game, row.seed)]
     verdict = 'above' if row.score > row.random_here else 'NOT above'
     print(f'{row.game} seed {row.seed} {row.recipe}: {row.score:.1f} +- {row.score_std:.1f} at '
           f'{row.env_step} frames (HNS {row.hns:.3f}, top action {row.top_action_share:.2f}): {verdict} random '
           f'({row.random_here:.1f}); {cost.updates} updates in {cost.total_s / 3600:.1f} h '
           f'({cost.updates / cost.total_s:.2f} per second)')
-    paper = 'PlayVirtual' if row.variant == 'base' else 'DR2'  # Table 1's row for this variant
-    print(f'  Table 1, {paper} on {row.game} at 100k agent steps (4x these frames): {ref.loc[row.game, paper]}')
-pv_pair = pv.set_index('variant')
-if {'base', 'dr2'} <= set(pv_pair.index):
-    gap, two_se = stats.score_gap(pv_pair.loc['base'], pv_pair.loc['dr2'])
-    side = 'inside' if abs(gap) <= two_se else 'beyond'
-    print(f'PlayVirtual+DR2 - PlayVirtual: {gap:+.1f}, {side} two standard errors of the evaluations ({two_se:.1f}); '
-          'one seed and one game: a direction at most')
-drq_final = comparison[(comparison['recipe'] == AGENT) & (comparison['game'].isin(pv['game']))]
-drq_final = drq_final.sort_values('env_step').groupby(['game', 'seed']).tail(1)
-print(f'{AGENT} base on the same game and budget: ' + ', '.join(
-    f'seed {r.seed} {r.score:.1f}' for r in drq_final.itertuples()))
+    paper_method = 'PlayVirtual' if row.variant == 'base' else 'DR2'  # Table 1's row for this variant
+    print(f'  Table 1, {paper_method} on {row.game} at 100k agent steps (4x these frames): '
+          f'{ref.loc[row.game, paper_method]}')
+for (game, seed), pair in pv.groupby(['game', 'seed']):  # DR2 against its base, where both ran
+    pair = pair.set_index('variant')
+    if {'base', 'dr2'} <= set(pair.index):
+        gap, two_se = stats.score_gap(pair.loc['base'], pair.loc['dr2'])
+        side = 'inside' if abs(gap) <= two_se else 'beyond'
+        print(f'{game} seed {seed}: PlayVirtual+DR2 - PlayVirtual {gap:+.1f}, {side} two standard errors of the '
+              f'evaluations ({two_se:.1f}); one seed: a direction at most')
+drq_final = comparison[comparison['recipe'].isin([AGENT, f'{AGENT}+dr2']) & comparison['game'].isin(pv['game'])]
+for recipe, runs in drq_final.sort_values('env_step').groupby('recipe'):
+    print(f'{recipe} on the same game and budget: ' + ', '.join(
+        f'seed {r.seed} {r.score:.1f}' for r in runs.groupby('seed').tail(1).sort_values('seed').itertuples()))
 
 # %% [markdown]
 # ## Summary
