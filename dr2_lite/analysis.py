@@ -6,7 +6,7 @@ Derived in ``notebooks/01_dimensional_redundancy``, ``02_dimensional_confounders
 """
 from __future__ import annotations
 
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 
 import numpy as np
 import pandas as pd
@@ -100,18 +100,43 @@ def encode(agent, frames: np.ndarray, batch: int = 64) -> np.ndarray:
 
 
 def collect_observations(agent, env, n: int, seed: int = 0) -> np.ndarray:
-    """``n`` stacked observations ``(n, k*C, H, W)`` uint8 visited by ``agent`` (deterministic) in ``env``."""
+    """``n`` stacked observations ``(n, k*C, H, W)`` uint8 visited by ``agent`` (deterministic) in ``env``;
+    ``agent=None``: by the uniform-random policy (actions drawn from ``seed``), the same states whatever
+    agent is looked at afterwards."""
     from .envs import FrameStack
 
     stack = FrameStack(env.frame_stack)
     obs, frames = stack.reset(env.reset(seed=seed)[0]), []
-    with _keeping_mode(agent):
-        agent.eval()
+    if agent is None:
+        env.action_space.seed(seed)
+    with _keeping_mode(agent) if agent is not None else nullcontext():
+        if agent is not None:
+            agent.eval()
         while len(frames) < n:
             frames.append(obs)
-            frame, _, terminated, truncated, _ = env.step(agent.act(obs, deterministic=True))
+            action = env.action_space.sample() if agent is None else agent.act(obs, deterministic=True)
+            frame, _, terminated, truncated, _ = env.step(action)
             obs = stack.reset(env.reset()[0]) if terminated or truncated else stack.push(frame)
     return np.stack(frames)
+
+
+def q_spread(q) -> dict:
+    """How much action values ``q: (N states, A actions)`` depend on the state and on the action.
+
+    ``value_std_over_states``: the std over states of each state's mean value; ``advantage_std_over_states``:
+    of the advantage ``q - mean_a q``, its std over states, averaged over actions (0 when the ranking of the
+    actions is the same in every state); ``advantage_std_over_actions``: its std over actions, averaged over
+    states (0 when every action is worth the same); ``greedy_top_share``: the share of states whose greedy
+    action is the most frequent one (1.0: one action everywhere).
+    """
+    q = np.asarray(q, dtype=float)
+    if q.ndim != 2 or q.shape[1] < 2:
+        raise ValueError(f"q must be (states, actions) with at least 2 actions, got shape {q.shape}")
+    adv = q - q.mean(axis=1, keepdims=True)
+    return {"value_std_over_states": float(q.mean(axis=1).std()),
+            "advantage_std_over_states": float(adv.std(axis=0).mean()),
+            "advantage_std_over_actions": float(adv.std(axis=1).mean()),
+            "greedy_top_share": float(np.bincount(q.argmax(axis=1)).max() / len(q))}
 
 
 def random_masks(dim: int, ratio: float, n: int, seed: int = 0) -> np.ndarray:

@@ -102,3 +102,43 @@ def test_analysis_functions_leave_the_agents_mode_as_it_was(training):
     analysis.encode(agent, frames)
     analysis.grad_cam(agent, frames[0])
     assert agent.training is training and all(m.training is training for m in agent.modules())
+
+
+class _ActionEchoEnv:
+    """Each frame is filled with the last action taken, so the observations spell out the policy."""
+    frame_stack = 1
+
+    def __init__(self):
+        from gymnasium import spaces
+
+        self.action_space = spaces.Discrete(5)
+
+    def reset(self, *, seed=None, options=None):
+        return np.zeros((1, 84, 84), np.uint8), {}
+
+    def step(self, action):
+        return np.full((1, 84, 84), action, np.uint8), 0.0, False, False, {}
+
+
+def test_observations_of_the_random_policy_depend_on_the_seed_only():
+    first = analysis.collect_observations(None, _ActionEchoEnv(), 40, seed=3)
+    actions = first[1:, 0, 0, 0]  # frame t+1 holds action t
+    assert first.shape == (40, 1, 84, 84) and len(set(actions)) == 5  # all five actions drawn
+    assert np.array_equal(first, analysis.collect_observations(None, _ActionEchoEnv(), 40, seed=3))
+    assert not np.array_equal(first, analysis.collect_observations(None, _ActionEchoEnv(), 40, seed=4))
+
+
+def test_q_spread_separates_state_from_action_dependence():
+    states_only = np.array([[1.0, 1.0, 1.0], [3.0, 3.0, 3.0]])  # values move with the state, actions tie
+    s = analysis.q_spread(states_only)
+    assert s["value_std_over_states"] == pytest.approx(1.0)
+    assert s["advantage_std_over_states"] == 0.0 and s["advantage_std_over_actions"] == 0.0
+    held = np.array([[0.0, 1.0], [5.0, 6.0], [2.0, 3.0]])  # action 1 is 1 better everywhere
+    s = analysis.q_spread(held)
+    assert s["advantage_std_over_actions"] == pytest.approx(0.5) and s["advantage_std_over_states"] == 0.0
+    assert s["greedy_top_share"] == 1.0
+    flip = np.array([[0.0, 2.0], [2.0, 0.0]])  # the best action depends on the state
+    s = analysis.q_spread(flip)
+    assert s["advantage_std_over_states"] == pytest.approx(1.0) and s["greedy_top_share"] == 0.5
+    with pytest.raises(ValueError, match="at least 2 actions"):
+        analysis.q_spread(np.ones((3, 1)))
