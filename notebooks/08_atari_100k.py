@@ -195,7 +195,9 @@ print(f'{len(tried)} game-seed pair(s) with a second beta: one seed of a game sa
 # base and +DR2, on KungFuMaster at `small`; these are those committed runs, whatever the budget of this
 # notebook (`data/results/atari_pv/`). **Predict first:** it does more work per update than `drq_eps` (a
 # transition model and a projector as well as the Q-network). Should it learn more from the same 25k agent
-# steps, or less?
+# steps, or less? Then look inside the two final networks, shown the same 1000 states of a random policy:
+# if a greedy policy barely depends on the state, what should its features and its advantages do across
+# states?
 
 # %%
 PV = Path('../data/results/atari_pv')
@@ -219,6 +221,11 @@ for (game, seed), pair in pv.groupby(['game', 'seed']):  # DR2 against its base,
         side = 'inside' if abs(gap) <= two_se else 'beyond'
         print(f'{game} seed {seed}: PlayVirtual+DR2 - PlayVirtual {gap:+.1f}, {side} two standard errors of the '
               f'evaluations ({two_se:.1f}); one seed: a direction at most')
+# what the final networks compute on one set of 1000 random-policy states (scripts/atari_representation.py)
+for row in pd.read_csv(PV / 'representation.csv').itertuples():
+    print(f'  {row.task} {row.variant} seed {row.seed}: {row.live_dims} of {row.dims} features vary, mean |corr| '
+          f'between them {row.live_mean_abs_offdiag_corr:.3f}, two states\' mean cosine {row.mean_pair_cosine:.3f}, '
+          f'advantage std over states {row.advantage_std_over_states:.4f}')
 drq_final = comparison[comparison['recipe'].isin([AGENT, f'{AGENT}+dr2']) & comparison['game'].isin(pv['game'])]
 for recipe, runs in drq_final.sort_values('env_step').groupby('recipe'):
     print(f'{recipe} on the same game and budget: ' + ', '.join(
