@@ -74,9 +74,25 @@ def test_one_cpu_kind_only(tmp_path):
         bf16.train(tmp_path / "runs", [1], "ci")
 
 
-def test_sweeps_run_seed_by_seed_fp32_then_bf16(tmp_path):
+def _claim_in_turn(cmds):
+    """Each command's grid claimed on its folder in order, as the sweeps would (a refused one raises)."""
+    from dr2_lite import sweep as sw
+
+    for c in cmds:
+        arg = {k: c[c.index(f"--{k}") + 1] for k in ("out", "agents", "variants", "tasks", "seeds", "budget")}
+        overrides = {"agent_args": {"bf16_convs": True}} if "bf16_convs=true" in c else None
+        sw._claim(Path(arg["out"]), sw.make_grid(arg["agents"], arg["variants"], arg["tasks"], arg["seeds"],
+                                                 arg["budget"], overrides), {})
+
+
+def test_sweeps_run_seed_by_seed_fp32_then_bf16_and_each_folder_only_grows(tmp_path):
     cmds = bf16.sweep_commands(tmp_path, [1, 2])
     assert [(c[c.index("--seeds") + 1], Path(c[c.index("--out") + 1]).name) for c in cmds] == [
-        ("1", "fp32"), ("1", "bf16"), ("2", "fp32"), ("2", "bf16")]
+        ("1", "fp32"), ("1", "bf16"), ("1,2", "fp32"), ("1,2", "bf16")]
     assert all(("bf16_convs=true" in c) == (Path(c[c.index("--out") + 1]).name == "bf16") for c in cmds)
+    _claim_in_turn(cmds)
+    # a later call for seed 3 lists the seeds the folders already hold
+    later = bf16.sweep_commands(tmp_path, [3], "small")
+    assert [c[c.index("--seeds") + 1] for c in later] == ["1,2,3", "1,2,3"]
+    _claim_in_turn(later)
     assert bf16.cpu_slug(CPU) == "test-cpu-avx2-avx512f-avx512-bf16"
