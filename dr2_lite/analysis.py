@@ -124,8 +124,8 @@ def q_spread(q) -> dict:
     """How much action values ``q: (N states, A actions)`` depend on the state and on the action.
 
     ``value_std_over_states``: the std over states of each state's mean value; ``advantage_std_over_states``:
-    of the advantage ``q - mean_a q``, its std over states, averaged over actions (0 when the ranking of the
-    actions is the same in every state); ``advantage_std_over_actions``: its std over actions, averaged over
+    of the advantage ``q - mean_a q``, its std over states, averaged over actions (0 when each action's
+    advantage is the same in every state); ``advantage_std_over_actions``: its std over actions, averaged over
     states (0 when every action is worth the same); ``greedy_top_share``: the share of states whose greedy
     action is the most frequent one (1.0: one action everywhere).
     """
