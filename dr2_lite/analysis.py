@@ -6,7 +6,7 @@ Derived in ``notebooks/01_dimensional_redundancy``, ``02_dimensional_confounders
 """
 from __future__ import annotations
 
-from contextlib import contextmanager, nullcontext
+from contextlib import contextmanager
 
 import numpy as np
 import pandas as pd
@@ -109,7 +109,7 @@ def collect_observations(agent, env, n: int, seed: int = 0) -> np.ndarray:
     obs, frames = stack.reset(env.reset(seed=seed)[0]), []
     if agent is None:
         env.action_space.seed(seed)
-    with _keeping_mode(agent) if agent is not None else nullcontext():
+    with _keeping_mode(agent):  # a no-op for agent=None
         if agent is not None:
             agent.eval()
         while len(frames) < n:

@@ -158,11 +158,12 @@ for game in games:
 for row in atari_agg[atari_agg['metric'] == 'IQM'].itertuples():
     print(f'here: {row.method} over {row.tasks} games x {row.runs} seeds: HNS IQM {row.value:.3f} '
           f'[{row.ci_low:.3f}, {row.ci_high:.3f}] (95 % stratified bootstrap)')
+table1_scores = table1.set_index(['game', 'method'])['score']
 for row in pv_ours.itertuples():
     paper_method = 'PlayVirtual' if row.variant == 'base' else 'DR2'
     print(f'here: {row.agent}/{row.variant} on {row.task}: score {row.mean:.1f}, HNS {row.hns_mean:.3f} '
           f'({row.seeds} seed(s), {int(row.env_step)} frames); Table 1\'s {paper_method}: '
-          f'{table1.set_index(["game", "method"]).loc[(row.task, paper_method), "score"]}')
+          f'{table1_scores[(row.task, paper_method)]}')
 most = int(atari_ours['seeds'].max())
 print(f'Ours is the simpler drq_eps base at a quarter of the paper\'s agent steps, at most {most} seed(s) per game: '
       'a pipeline and trend check.')

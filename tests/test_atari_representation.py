@@ -22,7 +22,6 @@ class _Env:
         from gymnasium import spaces
 
         self.action_space = spaces.Discrete(3)
-        self.made = 0
 
     def reset(self, *, seed=None, options=None):
         return np.zeros((1, 2, 2), np.uint8), {}

@@ -54,7 +54,6 @@ def test_learning_curves_never_average_across_tasks():
     assert (100, 300) in ys and (200, 400) in ys and (50.0, 50.0) in ys
 
 
-
 def test_a_long_title_over_the_panels_is_wrapped_inside_the_figure():
     evals = pd.DataFrame({"task": "a", "variant": "base", "seed": 1, "env_step": [0, 10], "episode_return": [1.0, 2.0]})
     title = "playvirtual_atari_cpu, KungFuMaster, small (100k frames), seed 1, and then some more words"
@@ -62,6 +61,7 @@ def test_a_long_title_over_the_panels_is_wrapped_inside_the_figure():
     fig.canvas.draw()
     box = fig._suptitle.get_window_extent()
     assert box.x0 >= 0 and box.x1 <= fig.bbox.x1 and fig._suptitle.get_text().replace("\n", " ") == title
+
 
 def test_plot_functions_leave_the_callers_matplotlib_settings_as_they_were():
     plt.style.use("classic")  # anything but seaborn's theme, so that a leak would show
