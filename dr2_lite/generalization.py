@@ -133,3 +133,95 @@ def representation_shift(agent, clean, distracted):
         h_c = agent.encoder(torch.from_numpy(clean)).numpy()
         h_d = agent.encoder(torch.from_numpy(distracted)).numpy()
     return abs(h_d - h_c).mean(axis=0) / (h_c.std(axis=0) + 1e-6)
+
+
+# ---- several runs' distraction_eval.csv, side by side (Table 3's layout) ----
+
+# our distractions that stand for a Table 3 setting (data/paper/dmcgb.csv tabulates the two video settings)
+PAPER_SETTING = {"video_easy_proxy": "video_easy", "video_hard_proxy": "video_hard"}
+
+
+def latest_distraction_rows(rows: pd.DataFrame) -> pd.DataFrame:
+    """Of ``results.load_results(paths, kind="distraction_eval")``, each run's rows at its latest evaluated
+    env step. Raises ValueError when the runs were evaluated with different episode counts or seeds (their
+    returns would not be paired): pass the rows of one setting."""
+    last = rows[rows["env_step"] == rows.groupby("run_dir")["env_step"].transform("max")]
+    settings = last[["eval_episodes", "eval_seed"]].drop_duplicates()
+    if len(settings) > 1:
+        listed = ", ".join(f"{int(r.eval_episodes)} episodes from seed {int(r.eval_seed)}"
+                           for r in settings.itertuples(index=False))
+        raise ValueError(f"the runs were evaluated under more than one setting ({listed}); "
+                         "select the rows of one (eval_episodes, eval_seed) first")
+    return last
+
+
+def generalisation_cells(rows: pd.DataFrame) -> pd.DataFrame:
+    """One row per (agent, variant, distraction) from several runs' distraction rows (their latest env step):
+    the mean return over seeds, its range, the number of seeds, and ``kept_of_clean``, the mean over seeds of
+    each run's return under the distraction over its clean return (NaN without a ``clean`` row or at a clean
+    return of 0)."""
+    last = latest_distraction_rows(rows)
+    clean = last[last["distraction"] == CLEAN].set_index("run_dir")["episode_return"]
+    last = last.assign(kept=last["episode_return"] / last["run_dir"].map(clean).replace(0, float("nan")))
+    order = {name: i for i, name in enumerate(ALL)}
+    cells = (last.groupby(["agent", "variant", "distraction"])
+             .agg(mean_return=("episode_return", "mean"), min_return=("episode_return", "min"),
+                  max_return=("episode_return", "max"), seeds=("seed", "nunique"), kept_of_clean=("kept", "mean"),
+                  env_step=("env_step", "max"), eval_episodes=("eval_episodes", "first"))
+             .reset_index())
+    return cells.sort_values(["agent", "variant", "distraction"], key=lambda c: c.map(order) if c.name == "distraction"
+                             else c).reset_index(drop=True)
+
+
+def dr2_gaps(rows: pd.DataFrame) -> pd.DataFrame:
+    """DR2 minus its base under each distraction, paired by seed (the same agent and seed, variants ``dr2``
+    and ``base``): one row per (agent, distraction) with the mean gap, its range, the paired seeds and
+    ``dr2_ahead``, on how many of them DR2's return is higher."""
+    last = latest_distraction_rows(rows)
+    wide = last.pivot_table(index=["agent", "distraction", "seed"], columns="variant", values="episode_return")
+    if not {"base", "dr2"} <= set(wide.columns):
+        raise ValueError(f"need both variants 'base' and 'dr2'; the rows hold {', '.join(map(str, wide.columns))}")
+    gap = (wide["dr2"] - wide["base"]).dropna().rename("gap").reset_index()
+    order = {name: i for i, name in enumerate(ALL)}
+    return (gap.groupby(["agent", "distraction"])["gap"]
+            .agg(mean_gap="mean", min_gap="min", max_gap="max", seeds="count", dr2_ahead=lambda g: int((g > 0).sum()))
+            .reset_index().sort_values(["agent", "distraction"], key=lambda c: c.map(order) if c.name == "distraction"
+                                       else c).reset_index(drop=True))
+
+
+def generalisation_reading(cells: pd.DataFrame, gaps: pd.DataFrame, paper: pd.DataFrame | None = None,
+                           task: str | None = None) -> str:
+    """What the numbers say, one line per distraction and a closing line, computed from ``cells``
+    (:func:`generalisation_cells`) and ``gaps`` (:func:`dr2_gaps`); ``paper`` (``dr2.paper_table("dmcgb")``)
+    with ``task`` adds Table 3's SVEA and DR2 beside each video proxy."""
+    lines = []
+    for (agent, name), g in cells.groupby(["agent", "distraction"], sort=False):
+        by = g.set_index("variant")
+        parts = []
+        for variant, r in by.iterrows():
+            kept = "" if name == CLEAN or pd.isna(r.kept_of_clean) else f", keeps {r.kept_of_clean:.0%} of clean"
+            spread = f"seeds {r.min_return:.1f}-{r.max_return:.1f}" if r.seeds > 1 else "1 seed"
+            parts.append(f"{variant} {r.mean_return:.1f} ({spread}{kept})")
+        line = f"{name}: " + "; ".join(parts)
+        gap = gaps[(gaps["agent"] == agent) & (gaps["distraction"] == name)]
+        if len(gap):
+            r = gap.iloc[0]
+            line += f"; DR2 - base {r.mean_gap:+.1f}, ahead on {r.dr2_ahead} of {r.seeds} seeds"
+        if paper is not None and name in PAPER_SETTING:
+            ref = paper[(paper["task"] == task) & (paper["setting"] == PAPER_SETTING[name])].set_index("method")
+            if {"SVEA", "DR2"} <= set(ref.index):
+                line += (f" [Table 3, {PAPER_SETTING[name]} with DAVIS videos, 500k frames: SVEA "
+                         f"{ref.loc['SVEA', 'mean']:.0f}, DR2 {ref.loc['DR2', 'mean']:.0f}]")
+        lines.append(line)
+    seeds = int(gaps["seeds"].min()) if len(gaps) else 0
+    consistent = [f"{r.distraction} ({'ahead' if r.dr2_ahead == r.seeds else 'behind'})" for r in gaps.itertuples()
+                  if r.seeds > 1 and r.dr2_ahead in (0, r.seeds)]
+    steps = int(cells["env_step"].max()) if len(cells) else 0
+    episodes = int(cells["eval_episodes"].iloc[0])
+    lines.append(f"{seeds} paired seed{'s' * (seeds != 1)} at {steps:,} env steps, {episodes} "
+                 f"episode{'s' * (episodes != 1)} per cell: DR2 is on the same side of its base on every seed under {len(consistent)} of {len(gaps)} "
+                 f"conditions{': ' + ', '.join(consistent) if consistent else ''}. "
+                 + ("Too few seeds for an interval: a sign shared by every seed is all this can show, not a "
+                    "difference between methods." if seeds < 3 else
+                    f"With {seeds} seeds a sign shared by every seed is weak evidence of a difference."))
+    return "\n".join(lines)

@@ -241,13 +241,15 @@ def list_runs(paths) -> pd.DataFrame:
 
 
 #: The per-run logs :func:`load_results` reads: evaluations and training episodes.
-LOG_KINDS = ("eval", "train")
-LOG_ROWS = {"eval": "evaluation", "train": "training episode"}
+LOG_KINDS = ("eval", "train", "distraction_eval")
+LOG_ROWS = {"eval": "evaluation", "train": "training episode",
+            "distraction_eval": "evaluation under a distraction (`python -m dr2_lite evaluate RUN --distraction ...`)"}
 
 
 def load_results(paths, kind: str = "eval") -> pd.DataFrame:
-    """Every row of every run's ``eval.csv`` (``kind="eval"``, the default) or ``train.csv``
-    (``kind="train"``) under ``paths``, as one long DataFrame: the one loader of run folders.
+    """Every row of every run's ``eval.csv`` (``kind="eval"``, the default), ``train.csv``
+    (``kind="train"``) or ``distraction_eval.csv`` (``kind="distraction_eval"``, ``generalization.py``)
+    under ``paths``, as one long DataFrame: the one loader of run folders.
 
     ``paths``: a run folder, a tree of them, or a list of either. Columns: those of the CSV (for
     ``eval``: ``agent, variant, task, seed, env_step, episode_return, return_std, eval_episodes,

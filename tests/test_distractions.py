@@ -174,6 +174,13 @@ def test_svea_dr2_ci_run_evaluated_under_distractions(tmp_path):
     assert len(again) == 3
     assert again.set_index("distraction").loc["color_hard", "episode_return"] == pytest.approx(
         rows.set_index("distraction").loc["color_hard", "episode_return"])
+    from dr2_lite.experiments import collect_runs
+    from dr2_lite.results import load_results
+
+    loaded = load_results(run, kind="distraction_eval")  # the loader of run folders reads them too
+    assert sorted(loaded["distraction"]) == sorted(names.split(",")) and loaded["finished"].all()
+    copied = collect_runs(run, tmp_path / "collected")  # and a committed copy keeps them
+    assert (copied[0] / "distraction_eval.csv").read_bytes() == (run / "distraction_eval.csv").read_bytes()
     bad = _cli("evaluate", str(run), "--distraction", "video_hard", check=False)
     assert bad.returncode == 2 and "valid: clean, color_easy" in bad.stderr
     logs_only = tmp_path / "copy" / "svea-dr2"  # a committed-style copy: logs, no weights
