@@ -143,9 +143,14 @@ PAPER_SETTING = {"video_easy_proxy": "video_easy", "video_hard_proxy": "video_ha
 
 def latest_distraction_rows(rows: pd.DataFrame) -> pd.DataFrame:
     """Of ``results.load_results(paths, kind="distraction_eval")``, each run's rows at its latest evaluated
-    env step. Raises ValueError when the runs were evaluated with different episode counts or seeds (their
-    returns would not be paired): pass the rows of one setting."""
-    last = rows[rows["env_step"] == rows.groupby("run_dir")["env_step"].transform("max")]
+    env step (rows of :func:`distracted_evaluation`, which have no ``env_step``, are kept whole). Raises
+    ValueError when the runs were evaluated with different episode counts or seeds (their returns would not
+    be paired): pass the rows of one setting."""
+    if "env_step" in rows:
+        run = "run_dir" if "run_dir" in rows else ["agent", "variant", "task", "seed"]
+        rows = rows[rows["env_step"] == rows.groupby(run)["env_step"].transform("max")]
+    last = rows.assign(run_dir=rows["run_dir"] if "run_dir" in rows else
+                       rows[["agent", "variant", "task", "seed"]].astype(str).agg("/".join, axis=1))
     settings = last[["eval_episodes", "eval_seed"]].drop_duplicates()
     if len(settings) > 1:
         listed = ", ".join(f"{int(r.eval_episodes)} episodes from seed {int(r.eval_seed)}"
@@ -167,7 +172,8 @@ def generalisation_cells(rows: pd.DataFrame) -> pd.DataFrame:
     cells = (last.groupby(["agent", "variant", "distraction"])
              .agg(mean_return=("episode_return", "mean"), min_return=("episode_return", "min"),
                   max_return=("episode_return", "max"), seeds=("seed", "nunique"), kept_of_clean=("kept", "mean"),
-                  env_step=("env_step", "max"), eval_episodes=("eval_episodes", "first"))
+                  eval_episodes=("eval_episodes", "first"),
+                  **({"env_step": ("env_step", "max")} if "env_step" in last else {}))
              .reset_index())
     return cells.sort_values(["agent", "variant", "distraction"], key=lambda c: c.map(order) if c.name == "distraction"
                              else c).reset_index(drop=True)
@@ -216,10 +222,11 @@ def generalisation_reading(cells: pd.DataFrame, gaps: pd.DataFrame, paper: pd.Da
     seeds = int(gaps["seeds"].min()) if len(gaps) else 0
     consistent = [f"{r.distraction} ({'ahead' if r.dr2_ahead == r.seeds else 'behind'})" for r in gaps.itertuples()
                   if r.seeds > 1 and r.dr2_ahead in (0, r.seeds)]
-    steps = int(cells["env_step"].max()) if len(cells) else 0
     episodes = int(cells["eval_episodes"].iloc[0])
-    lines.append(f"{seeds} paired seed{'s' * (seeds != 1)} at {steps:,} env steps, {episodes} "
-                 f"episode{'s' * (episodes != 1)} per cell: DR2 is on the same side of its base on every seed under {len(consistent)} of {len(gaps)} "
+    at = f" at {int(cells['env_step'].max()):,} env steps" if "env_step" in cells else ""
+    lines.append(f"{seeds} paired seed{'s' * (seeds != 1)}{at}, {episodes} "
+                 f"episode{'s' * (episodes != 1)} per cell: DR2 is on the same side of its base on every seed "
+                 f"under {len(consistent)} of {len(gaps)} "
                  f"conditions{': ' + ', '.join(consistent) if consistent else ''}. "
                  + ("Too few seeds for an interval: a sign shared by every seed is all this can show, not a "
                     "difference between methods." if seeds < 3 else

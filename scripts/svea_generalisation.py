@@ -70,7 +70,8 @@ def collect(out: Path, dest: Path) -> str:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("command", choices=["train", "evaluate", "collect"])
-    parser.add_argument("--out", type=Path, default=ROOT / "runs" / "svea-small", help="runs folder (default: runs/svea-small)")
+    parser.add_argument("--out", type=Path, default=ROOT / "runs" / "svea-small",
+                        help="runs folder (default: runs/svea-small)")
     parser.add_argument("--seeds", default="1-2", help="train: first-last (default: 1-2)")
     parser.add_argument("--budget", default="small", help="train: the budget (default: small; ci to try the script)")
     parser.add_argument("--episodes", type=int, default=10, help="evaluate: episodes per condition (paper: 10)")

@@ -13,7 +13,8 @@ from dr2_lite import paper
 ROOT = Path(__file__).resolve().parents[1]
 
 # (variant, seed) -> (clean, video_hard_proxy) returns at the final env step
-FINAL = {("base", 1): (400.0, 100.0), ("base", 2): (300.0, 150.0), ("dr2", 1): (420.0, 210.0), ("dr2", 2): (500.0, 160.0)}
+FINAL = {("base", 1): (400.0, 100.0), ("base", 2): (300.0, 150.0),
+         ("dr2", 1): (420.0, 210.0), ("dr2", 2): (500.0, 160.0)}
 
 
 def _rows(episodes=10, eval_seed=0):
@@ -49,7 +50,8 @@ def test_cells_gaps_and_reading_by_hand():
     assert f"SVEA {svea:.0f}, DR2 {dr2:.0f}" in text.splitlines()[1]  # beside the hard proxy, not beside clean
     assert "Table 3" not in text.splitlines()[0]
     assert "base 125.0 (seeds 100.0-150.0, keeps 38% of clean)" in text
-    assert "under 2 of 2 conditions" in text and "Too few seeds" in text
+    assert "2 paired seeds at 40,000 env steps" in text and "under 2 of 2 conditions" in text
+    assert "Too few seeds" in text
 
 
 def test_one_seed_behind_and_mixed_settings():
@@ -84,3 +86,11 @@ def test_script_commands_grow_the_folder(tmp_path):
     ev = script.evaluate_command(tmp_path, 10)
     assert ev[ev.index("--distraction") + 1] == "clean,color_hard,video_easy_proxy,video_hard_proxy"
     assert set(script.CONDITIONS) <= set(gen.ALL)
+
+
+def test_rows_in_memory_without_env_step_or_run_dir():
+    rows = _rows().query("env_step == 40000").drop(columns=["env_step", "run_dir"])  # distracted_evaluation's rows
+    cells = gen.generalisation_cells(rows)
+    assert "env_step" not in cells and cells["seeds"].eq(2).all()
+    assert gen.dr2_gaps(rows).set_index("distraction").loc["clean", "mean_gap"] == pytest.approx(110.0)
+    assert "2 paired seeds, 10 episodes per cell" in gen.generalisation_reading(cells, gen.dr2_gaps(rows))
