@@ -40,10 +40,10 @@ def test_update_profile_charges_backward_to_the_module_that_ran_forward():
     class Two(torch.nn.Module):
         def __init__(self):
             super().__init__()
-            self.big = torch.nn.Conv2d(16, 16, 5, padding=2)
-            self.tiny = torch.nn.Linear(4, 1)
+            self.big = torch.nn.Conv2d(32, 32, 5, padding=2)  # ~1.7 GFLOP per backward: far above the
+            self.tiny = torch.nn.Linear(4, 1)  # tiny layer's per-op profiler cost even on busy cores
 
-    model, x = Two(), torch.randn(8, 16, 32, 32)
+    model, x = Two(), torch.randn(16, 32, 32, 32)
     handles = script._scope_hooks(model)
     with profile(activities=[ProfilerActivity.CPU]) as prof:
         for _ in range(3):
@@ -52,7 +52,7 @@ def test_update_profile_charges_backward_to_the_module_that_ran_forward():
         handle.remove()
     parts = script.split_by_module(prof.events())
     assert parts["big"]["forward"] > 0 and parts["big"]["backward"] > 0
-    assert parts["big"]["backward"] > 5 * parts["tiny"]["backward"]
+    assert parts["big"]["backward"] > 5 * parts["tiny"]["backward"], parts
     assert parts["big"]["backward"] > parts.get("other", {}).get("backward", 0.0)
     assert not model.big._forward_pre_hooks  # the hooks came off
 
