@@ -141,6 +141,12 @@ def representation_shift(agent, clean, distracted):
 PAPER_SETTING = {"video_easy_proxy": "video_easy", "video_hard_proxy": "video_hard"}
 
 
+def _in_distraction_order(df: pd.DataFrame, by: list[str]) -> pd.DataFrame:
+    """``df`` sorted by ``by``, the ``distraction`` column in ``ALL``'s order (clean first), not alphabetically."""
+    order = {name: i for i, name in enumerate(ALL)}
+    return df.sort_values(by, key=lambda c: c.map(order) if c.name == "distraction" else c).reset_index(drop=True)
+
+
 def latest_distraction_rows(rows: pd.DataFrame) -> pd.DataFrame:
     """Of ``results.load_results(paths, kind="distraction_eval")``, each run's rows at its latest evaluated
     env step (rows of :func:`distracted_evaluation`, which have no ``env_step``, are kept whole). Raises
@@ -168,15 +174,13 @@ def generalisation_cells(rows: pd.DataFrame) -> pd.DataFrame:
     last = latest_distraction_rows(rows)
     clean = last[last["distraction"] == CLEAN].set_index("run_dir")["episode_return"]
     last = last.assign(kept=last["episode_return"] / last["run_dir"].map(clean).replace(0, float("nan")))
-    order = {name: i for i, name in enumerate(ALL)}
     cells = (last.groupby(["agent", "variant", "distraction"])
              .agg(mean_return=("episode_return", "mean"), min_return=("episode_return", "min"),
                   max_return=("episode_return", "max"), seeds=("seed", "nunique"), kept_of_clean=("kept", "mean"),
                   eval_episodes=("eval_episodes", "first"),
                   **({"env_step": ("env_step", "max")} if "env_step" in last else {}))
              .reset_index())
-    return cells.sort_values(["agent", "variant", "distraction"], key=lambda c: c.map(order) if c.name == "distraction"
-                             else c).reset_index(drop=True)
+    return _in_distraction_order(cells, ["agent", "variant", "distraction"])
 
 
 def dr2_gaps(rows: pd.DataFrame) -> pd.DataFrame:
@@ -188,11 +192,10 @@ def dr2_gaps(rows: pd.DataFrame) -> pd.DataFrame:
     if not {"base", "dr2"} <= set(wide.columns):
         raise ValueError(f"need both variants 'base' and 'dr2'; the rows hold {', '.join(map(str, wide.columns))}")
     gap = (wide["dr2"] - wide["base"]).dropna().rename("gap").reset_index()
-    order = {name: i for i, name in enumerate(ALL)}
-    return (gap.groupby(["agent", "distraction"])["gap"]
+    gaps = (gap.groupby(["agent", "distraction"])["gap"]
             .agg(mean_gap="mean", min_gap="min", max_gap="max", seeds="count", dr2_ahead=lambda g: int((g > 0).sum()))
-            .reset_index().sort_values(["agent", "distraction"], key=lambda c: c.map(order) if c.name == "distraction"
-                                       else c).reset_index(drop=True))
+            .reset_index())
+    return _in_distraction_order(gaps, ["agent", "distraction"])
 
 
 def generalisation_reading(cells: pd.DataFrame, gaps: pd.DataFrame, paper: pd.DataFrame | None = None,

@@ -34,6 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from dr2_lite import results  # noqa: E402
+from dr2_lite.sweep import parse_seeds  # noqa: E402
 from dr2_lite.runfolder import cpu_name  # noqa: E402
 
 PRECISIONS = {"fp32": [], "bf16": ["--set", "bf16_convs=true"]}
@@ -217,8 +218,7 @@ def main(argv=None) -> int:
     parser.add_argument("--dest", type=Path, default=ROOT / "data" / "results" / "bf16_decision")
     args = parser.parse_args(argv)
     if args.command == "train":
-        first, _, last = args.seeds.partition("-")
-        return train(args.out, list(range(int(first), int(last or first) + 1)), args.budget)
+        return train(args.out, parse_seeds(args.seeds), args.budget)
     print(collect(args.out, args.dest))
     return 0
 

@@ -24,6 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from dr2_lite import results  # noqa: E402
+from dr2_lite.sweep import parse_seeds  # noqa: E402
 
 TASK = "cartpole_swingup"
 CONDITIONS = ("clean", "color_hard", "video_easy_proxy", "video_hard_proxy")
@@ -81,8 +82,7 @@ def main(argv=None) -> int:
         print(collect(args.out, args.dest))
         return 0
     if args.command == "train":
-        first, _, last = args.seeds.partition("-")
-        cmd = sweep_command(args.out, list(range(int(first), int(last or first) + 1)), args.budget)
+        cmd = sweep_command(args.out, parse_seeds(args.seeds), args.budget)
     else:
         cmd = evaluate_command(args.out, args.episodes)
     print("+", " ".join(cmd[1:]), flush=True)
