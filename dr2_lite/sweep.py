@@ -86,6 +86,16 @@ def parse_seeds(text: str) -> list[int]:
     return seeds
 
 
+def grown_seeds(out: str | Path, seeds) -> list[int]:
+    """The seeds a sweep folder already holds, then ``seeds`` not among them: the ``--seeds`` that grows it.
+
+    A rerun may only grow a folder (:func:`_claim`), so a script that adds seed 3 to a folder holding 1 and
+    2 asks for ``1,2,3``. A folder without ``sweep.json`` (or an unreadable one) holds nothing yet.
+    """
+    held = (read_json(Path(out) / "sweep.json", {}, strict=False) or {}).get("seeds", [])
+    return list(dict.fromkeys([*held, *seeds]))
+
+
 def _names(value, valid, what: str) -> list[str]:
     names = [n.strip() for n in value.split(",")] if isinstance(value, str) else list(value)
     unknown = [n for n in names if n not in valid]

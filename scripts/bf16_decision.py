@@ -34,7 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from dr2_lite import results  # noqa: E402
-from dr2_lite.sweep import parse_seeds  # noqa: E402
+from dr2_lite.sweep import grown_seeds, parse_seeds  # noqa: E402
 from dr2_lite.runfolder import cpu_name  # noqa: E402
 
 PRECISIONS = {"fp32": [], "bf16": ["--set", "bf16_convs=true"]}
@@ -52,12 +52,10 @@ def sweep_commands(out: Path, seeds: list[int], budget: str = "small") -> list[l
     A sweep folder may only grow (``sweep._claim``): each command lists the seeds its folder already holds
     (an earlier ``train``) and every seed of this call up to its own, so seed 2 runs as ``--seeds 1,2``.
     """
-    held = {precision: (results.read_json(out / precision / "sweep.json", {}, strict=False) or {}).get("seeds", [])
-            for precision in PRECISIONS}
     commands = []
     for i, seed in enumerate(seeds):
         for precision, extra in PRECISIONS.items():
-            listed = list(dict.fromkeys([*held[precision], *seeds[:i + 1]]))
+            listed = grown_seeds(out / precision, seeds[:i + 1])
             commands.append([sys.executable, "-m", "dr2_lite", "sweep", "--out", str(out / precision), "--agents",
                              "sac", "--variants", "base,dr2", "--tasks", "cartpole_swingup", "--seeds",
                              ",".join(map(str, listed)), "--budget", budget, "--jobs", "2", "--threads-per-job",

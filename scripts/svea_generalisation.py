@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from dr2_lite import results  # noqa: E402
-from dr2_lite.sweep import parse_seeds  # noqa: E402
+from dr2_lite.sweep import grown_seeds, parse_seeds  # noqa: E402
 
 TASK = "cartpole_swingup"
 CONDITIONS = ("clean", "color_hard", "video_easy_proxy", "video_hard_proxy")
@@ -32,8 +32,7 @@ CONDITIONS = ("clean", "color_hard", "video_easy_proxy", "video_hard_proxy")
 
 def sweep_command(out: Path, seeds: list[int], budget: str) -> list[str]:
     """The one ``sweep``: the seeds the folder already holds and these (a sweep folder may only grow)."""
-    held = (results.read_json(out / "sweep.json", {}, strict=False) or {}).get("seeds", [])
-    listed = ",".join(map(str, dict.fromkeys([*held, *seeds])))
+    listed = ",".join(map(str, grown_seeds(out, seeds)))
     return [sys.executable, "-m", "dr2_lite", "sweep", "--out", str(out), "--agents", "svea", "--variants",
             "base,dr2", "--tasks", TASK, "--seeds", listed, "--budget", budget, "--jobs", "2",
             "--threads-per-job", "1", "--wait"]

@@ -316,6 +316,14 @@ def test_a_descending_seed_range_is_an_error_naming_it():
     assert sw.parse_seeds("1-2,4-5") == [1, 2, 4, 5] and sw.parse_seeds("3-3") == [3]
 
 
+def test_grown_seeds_lists_the_held_seeds_first_then_the_new_ones(tmp_path):
+    assert sw.grown_seeds(tmp_path, [3, 1]) == [3, 1]  # nothing held yet
+    (tmp_path / "sweep.json").write_text('{"seeds": [1, 2]}')
+    assert sw.grown_seeds(tmp_path, [3, 1]) == [1, 2, 3]
+    (tmp_path / "sweep.json").write_text("{not json")
+    assert sw.grown_seeds(tmp_path, [2]) == [2]
+
+
 @pytest.mark.parametrize("flag", ["--jobs", "--threads-per-job"])
 @pytest.mark.parametrize("value", ["0", "-1", "x"])
 def test_jobs_and_threads_per_job_must_be_positive(tmp_path, capsys, flag, value):
