@@ -205,11 +205,17 @@ _TRUE, _FALSE = ("true", "yes", "on", "1"), ("false", "no", "off", "0")
 
 
 def _type_name(hint) -> str:
+    """``int``, ``int | None``, ``bool | 'auto'``: a field's type as an error message names it."""
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        return " | ".join("None" if arm is type(None) else _type_name(arm) for arm in typing.get_args(hint))
+    if typing.get_origin(hint) is typing.Literal:
+        return " | ".join(map(repr, typing.get_args(hint)))
     return getattr(hint, "__name__", None) or str(hint).replace("typing.", "")
 
 
 def _coerce(value, hint):
-    """``value`` as type ``hint`` (bool, int, float, str, ``X | None``, ``tuple[X, ...]``); ValueError if it
+    """``value`` as type ``hint`` (bool, int, float, str, ``Literal[...]``, ``X | None``, ``tuple[X, ...]``);
+    ValueError if it
     is not one. Strings come from the command line (``--set lr=1e-3``), so they are parsed too."""
     args = typing.get_args(hint)
     if typing.get_origin(hint) in (typing.Union, types.UnionType):
@@ -221,6 +227,12 @@ def _coerce(value, hint):
                 return _coerce(value, arm)
             except ValueError:
                 pass
+        raise ValueError
+    if typing.get_origin(hint) is typing.Literal:  # one of a few named values (``"auto"``), any case
+        text = value.strip().lower() if isinstance(value, str) else value
+        for choice in typing.get_args(hint):
+            if text == choice:
+                return choice
         raise ValueError
     if typing.get_origin(hint) is tuple or hint is tuple:
         items = value.split(",") if isinstance(value, str) else value

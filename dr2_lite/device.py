@@ -10,6 +10,10 @@ on a GPU resumes on a CPU and the other way round; ``config.json`` and ``status.
 
 Autocast: ``bf16_convs`` runs the encoder convs in bf16 on either device (on CUDA it needs a GPU with bf16,
 Ampere or later, and no loss scaler: bf16 has fp32's exponent range). No fp16 path is offered.
+``bf16_convs=auto`` turns it on only where the device computes bf16 natively (:func:`native_bf16`): there
+it is faster (1.57x for ``sac`` on an AVX512-BF16 EPYC, 1.91x with AMX; ``docs/performance.md``), and on
+a CPU without (AVX2 only) it would be about 10x slower. ``config.json`` and ``status.json`` record what
+``auto`` chose (``provenance.bf16_convs``), like the device.
 """
 from __future__ import annotations
 
@@ -34,6 +38,22 @@ def resolve_device(name: str = "auto") -> torch.device:
     if device.index is not None and device.index >= torch.cuda.device_count():
         raise ConfigError(f"device {name!r}: this machine has {torch.cuda.device_count()} CUDA GPU(s)")
     return device
+
+
+def native_bf16(device: torch.device) -> bool:
+    """Whether ``device`` computes bf16 natively: a CPU with AVX512-BF16 or AMX (as torch detects them), a
+    CUDA GPU with bf16 units (Ampere or later; not the emulation torch offers on older GPUs)."""
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported(including_emulation=False)
+    if device.type != "cpu":
+        return False
+    probes = (getattr(torch.cpu, name, None) for name in ("_is_avx512_bf16_supported", "_is_amx_tile_supported"))
+    return any(probe() for probe in probes if probe is not None)
+
+
+def resolve_bf16(value, device: torch.device) -> bool:
+    """What ``bf16_convs`` (True, False or ``"auto"``) means on ``device``."""
+    return native_bf16(device) if value == "auto" else bool(value)
 
 
 def describe(device: torch.device) -> str:

@@ -78,6 +78,15 @@ def run_record(cfg: TrainConfig, acfg) -> dict:
     return {"dr2_lite": __version__, "config": cfg.to_dict(), **resolved, "provenance": provenance(__version__)}
 
 
+def _computed_on(agent) -> dict:
+    """Where a run computes, for its provenance: the device, and whether the convs run in bf16 (DMC agents:
+    what ``bf16_convs=auto`` chose there)."""
+    where = {"device": describe(agent.device)}
+    if hasattr(agent.cfg, "bf16_convs"):
+        where["bf16_convs"] = bool(agent.cfg.bf16_convs)
+    return where
+
+
 def _differences(theirs: dict, mine: dict, prefix: str = "") -> list[str]:
     return [prefix + k for k in sorted(set(theirs) | set(mine)) if theirs.get(k) != mine.get(k)]
 
@@ -177,7 +186,6 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True,
     if _finished(out, record):
         return out
     device = resolve_device(cfg.device)  # a CUDA device that is not there fails before anything is built
-    record["provenance"]["device"] = describe(device)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     tune_allocator()
@@ -190,6 +198,7 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True,
     try:
         torch.manual_seed(cfg.seed)
         agent = make_agent(cfg.agent, env, cfg.variant, acfg, cfg.dr2_args, device)  # before the folder is touched
+        record["provenance"].update(_computed_on(agent))
         out.mkdir(parents=True, exist_ok=True)
         with FolderLock(out / "run.lock", "training", "wait for it to end, or choose another --out"):
             if _finished(out, record):  # again: another process may have finished it meanwhile
@@ -334,7 +343,7 @@ def _loop(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None, 
             on_step(env_step)
     bar.close()
     write_json_atomic(out / "status.json", {"finished": True, "env_steps": state["agent_step"] * repeat,
-                                            "provenance": {**provenance(__version__), "device": describe(agent.device)}})
+                                            "provenance": {**provenance(__version__), **_computed_on(agent)}})
 
 
 def check_config(cfg: TrainConfig) -> TrainConfig:

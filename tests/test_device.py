@@ -18,6 +18,7 @@ from dr2_lite import cli, device, pretrained
 from dr2_lite.agents import AGENTS
 from dr2_lite.config import ConfigError, TrainConfig
 from dr2_lite.experiments import run_label
+from dr2_lite.lab_analysis import load_run_agent
 from dr2_lite.replay import PrioritizedReplayBuffer
 from dr2_lite.train import check_config, train
 
@@ -68,6 +69,30 @@ def test_the_device_is_how_a_run_is_computed_not_which_run_it_is(tmp_path):
     assert words[words.index("--device") + 1] == "cuda:1"
     assert check_config(cli._train_config(cli.build_parser().parse_args(words[3:]))).device == "cuda:1"
     assert "--device" not in pretrained.train_command(TrainConfig(**TINY), "runs/x")
+
+
+def test_native_bf16_on_the_cpu_is_what_its_flags_say():
+    try:
+        flags = set(Path("/proc/cpuinfo").read_text().split("flags", 1)[1].split("\n", 1)[0].split())
+    except (OSError, IndexError):
+        pytest.skip("no /proc/cpuinfo flags to compare with")
+    assert device.native_bf16(torch.device("cpu")) == bool(flags & {"avx512_bf16", "amx_tile"})
+
+
+@pytest.mark.parametrize("native", [True, False])
+def test_bf16_auto_is_on_exactly_where_bf16_is_native_and_the_run_says_what_it_chose(tmp_path, monkeypatch, native):
+    """``bf16_convs=auto`` is the run's identity (``agent_config``); what it meant on the machine is in the
+    provenance of config.json and status.json, as the device is; the default stays fp32 everywhere."""
+    monkeypatch.setattr(device, "native_bf16", lambda dev: native)
+    out = tmp_path / "auto"
+    train(TrainConfig(agent_args={"bf16_convs": "auto"}, **TINY), out)
+    config, status = (json.loads((out / name).read_text()) for name in ("config.json", "status.json"))
+    assert config["agent_config"]["bf16_convs"] == "auto"
+    assert config["provenance"]["bf16_convs"] is native and status["provenance"]["bf16_convs"] is native
+    agent = load_run_agent(out)  # loading re-decides auto on the loading machine
+    assert agent.encoder.bf16 is native and agent.target_encoder.bf16 is native
+    train(TrainConfig(**TINY), tmp_path / "default")
+    assert json.loads((tmp_path / "default" / "config.json").read_text())["provenance"]["bf16_convs"] is False
 
 
 def test_batches_reach_the_agents_device_and_priorities_come_back_to_the_host():

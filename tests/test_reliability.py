@@ -166,10 +166,12 @@ def test_overrides_take_their_fields_types():
     assert type(cfg.dr2_args["meta_every"]) is int and type(cfg.agent_args["lr"]) is float
     with pytest.raises(ConfigError, match="SACConfig.batch_size takes int, got '1.5'"):
         check_config(TrainConfig(budget="ci", agent_args={"batch_size": "1.5"}))
+    for given, meant in (("Auto", "auto"), ("true", True), (False, False)):  # bool | Literal["auto"]
+        assert check_config(TrainConfig(budget="ci", agent_args={"bf16_convs": given})).agent_args == {"bf16_convs": meant}
 
 
 @pytest.mark.parametrize("args, phrases", [
-    (["--set", "bf16_convs=maybe"], ["SACConfig.bf16_convs takes bool", "'maybe'"]),
+    (["--set", "bf16_convs=maybe"], ["SACConfig.bf16_convs takes bool | 'auto'", "'maybe'"]),
     (["--set", "lr=abc"], ["SACConfig.lr takes float", "'abc'"]),
     (["--dr2", "--dr2-set", "beta_rr=abc"], ["DR2Config.beta_rr takes float"]),
     (["--dr2", "--dr2-set", "nosuch=1"], ["unknown DR2Config field(s) nosuch", "valid: beta_rr"]),

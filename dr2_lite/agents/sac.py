@@ -21,6 +21,7 @@ from __future__ import annotations
 import copy
 from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import torch
@@ -63,8 +64,10 @@ class SACConfig:
     (the confounder lab's state vectors: DR2's two views then differ only by online vs target networks)."""
     n_step: int = 1
     """n-step TD targets (1 in CURL/PlayVirtual; DrQ-v2 uses 3)."""
-    bf16_convs: bool = False
-    """Run the encoder convs in bf16 autocast: faster on CPUs with AMX, different numerics (see docs)."""
+    bf16_convs: bool | Literal["auto"] = False
+    """Run the encoder convs in bf16 autocast: faster where the device has native bf16 (AVX512-BF16 or AMX
+    CPUs, Ampere+ GPUs), about 10x slower on AVX2-only CPUs, different numerics (see docs). ``auto``: on
+    exactly where it is native (``device.native_bf16``), decided when the agent is built."""
     state_encoder: str = "mlp"
     """Confounder-lab tasks (state vectors) only: ``mlp`` or ``dimwise`` (``nets.StateEncoder``)."""
     state_hidden_dim: int = 256
