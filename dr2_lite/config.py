@@ -215,8 +215,8 @@ def _type_name(hint) -> str:
 
 def _coerce(value, hint):
     """``value`` as type ``hint`` (bool, int, float, str, ``Literal[...]``, ``X | None``, ``tuple[X, ...]``);
-    ValueError if it
-    is not one. Strings come from the command line (``--set lr=1e-3``), so they are parsed too."""
+    ValueError if it is not one. Strings come from the command line (``--set lr=1e-3``), so they are parsed
+    too."""
     args = typing.get_args(hint)
     if typing.get_origin(hint) in (typing.Union, types.UnionType):
         if value is None or (isinstance(value, str) and value.strip().lower() in ("none", "null")):
