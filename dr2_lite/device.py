@@ -12,8 +12,9 @@ Autocast: ``bf16_convs`` runs the encoder convs in bf16 on either device (on CUD
 Ampere or later, and no loss scaler: bf16 has fp32's exponent range). No fp16 path is offered.
 ``bf16_convs=auto`` turns it on only where the device computes bf16 natively (:func:`native_bf16`): there
 it is faster (1.57x for ``sac`` on an AVX512-BF16 EPYC, 1.91x with AMX; ``docs/performance.md``), and on
-a CPU without (AVX2 only) it would be about 10x slower. ``config.json`` and ``status.json`` record what
-``auto`` chose (``provenance.bf16_convs``), like the device.
+a CPU without (AVX2 only) it would be about 10x slower. It is decided once per run, when the run starts;
+``config.json`` and ``status.json`` record the choice (``provenance.bf16_convs``) and a resume elsewhere
+keeps it (``train.settle_bf16``).
 """
 from __future__ import annotations
 

@@ -89,10 +89,32 @@ def test_bf16_auto_is_on_exactly_where_bf16_is_native_and_the_run_says_what_it_c
     config, status = (json.loads((out / name).read_text()) for name in ("config.json", "status.json"))
     assert config["agent_config"]["bf16_convs"] == "auto"
     assert config["provenance"]["bf16_convs"] is native and status["provenance"]["bf16_convs"] is native
-    agent = load_run_agent(out)  # loading re-decides auto on the loading machine
-    assert agent.encoder.bf16 is native and agent.target_encoder.bf16 is native
+    monkeypatch.setattr(device, "native_bf16", lambda dev: not native)  # loaded on the other machine kind
+    agent = load_run_agent(out)
+    assert agent.encoder.bf16 is native and agent.target_encoder.bf16 is native  # the run's own precision
     train(TrainConfig(**TINY), tmp_path / "default")
     assert json.loads((tmp_path / "default" / "config.json").read_text())["provenance"]["bf16_convs"] is False
+
+
+class Crash(Exception):
+    pass
+
+
+def test_a_run_keeps_the_precision_auto_chose_when_it_resumes_on_another_machine_kind(tmp_path, monkeypatch):
+    def crash_at(step):
+        if step >= 1500:  # after the checkpoint at the first episode end (1000 env steps)
+            raise Crash
+
+    cfg = TrainConfig(agent_args={"bf16_convs": "auto"}, **{**TINY, "env_steps": 2000, "eval_every": 1000})
+    out = tmp_path / "run"
+    monkeypatch.setattr(device, "native_bf16", lambda dev: True)
+    with pytest.raises(Crash):
+        train(cfg, out, progress=False, on_step=crash_at)
+    monkeypatch.setattr(device, "native_bf16", lambda dev: False)
+    train(cfg, out, progress=False)
+    assert json.loads((out / "status.json").read_text())["provenance"]["bf16_convs"] is True
+    steps = [int(float(row.split(",")[4])) for row in (out / "eval.csv").read_text().splitlines()[1:]]
+    assert steps == [0, 1000, 2000]
 
 
 def test_batches_reach_the_agents_device_and_priorities_come_back_to_the_host():

@@ -67,7 +67,7 @@ class SACConfig:
     bf16_convs: bool | Literal["auto"] = False
     """Run the encoder convs in bf16 autocast: faster where the device has native bf16 (AVX512-BF16 or AMX
     CPUs, Ampere+ GPUs), about 10x slower on AVX2-only CPUs, different numerics (see docs). ``auto``: on
-    exactly where it is native (``device.native_bf16``), decided when the agent is built."""
+    exactly where it is native (``device.native_bf16``), decided when a run starts and kept by its resumes."""
     state_encoder: str = "mlp"
     """Confounder-lab tasks (state vectors) only: ``mlp`` or ``dimwise`` (``nets.StateEncoder``)."""
     state_hidden_dim: int = 256
