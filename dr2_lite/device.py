@@ -14,13 +14,17 @@ Ampere or later, and no loss scaler: bf16 has fp32's exponent range). No fp16 pa
 it is faster (1.57x for ``sac`` on an AVX512-BF16 EPYC, 1.91x with AMX; ``docs/performance.md``), and on
 a CPU without (AVX2 only) it would be about 10x slower. It is decided once per run, when the run starts;
 ``config.json`` and ``status.json`` record the choice (``provenance.bf16_convs``) and a resume elsewhere
-keeps it (``train.settle_bf16``).
+keeps it (:func:`settle_bf16`).
 """
 from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
 
 import torch
 
 from .config import ConfigError, check_device_name
+from .results import read_json
 
 
 def resolve_device(name: str = "auto") -> torch.device:
@@ -52,9 +56,21 @@ def native_bf16(device: torch.device) -> bool:
     return any(probe() for probe in probes if probe is not None)
 
 
-def resolve_bf16(value, device: torch.device) -> bool:
-    """What ``bf16_convs`` (True, False or ``"auto"``) means on ``device``."""
-    return native_bf16(device) if value == "auto" else bool(value)
+def run_bf16(run_dir) -> bool | None:
+    """The ``bf16_convs`` the run in folder ``run_dir`` computed with, as its config.json recorded when it
+    started (``provenance.bf16_convs``); None for a folder that records none (not started, or older)."""
+    chosen = (read_json(Path(run_dir) / "config.json", {}, strict=False).get("provenance") or {}).get("bf16_convs")
+    return chosen if isinstance(chosen, bool) else None
+
+
+def settle_bf16(acfg, started: bool | None = None, device: torch.device | None = None):
+    """``acfg`` with ``bf16_convs=auto`` decided once per run: ``started``, the choice the run made when it
+    began (:func:`run_bf16`, or an exported policy's record), so that a resume or a load on another machine
+    kind keeps the run's precision; for a run not begun, what is native on ``device`` (the CPU)."""
+    if getattr(acfg, "bf16_convs", None) != "auto":
+        return acfg
+    chosen = started if isinstance(started, bool) else native_bf16(device or torch.device("cpu"))
+    return dataclasses.replace(acfg, bf16_convs=chosen)
 
 
 def describe(device: torch.device) -> str:

@@ -25,6 +25,7 @@ import torch
 
 from .agents import agent_config, make_agent
 from .config import TrainConfig
+from .device import run_bf16, settle_bf16
 from .results import write_atomic, write_json_atomic
 from .envs import make_env
 
@@ -47,10 +48,10 @@ def _reason(err: BaseException) -> str:
     return f"{type(err).__name__}: {text[:160]}" if text else type(err).__name__
 
 
-def _build(cfg: TrainConfig):
+def _build(cfg: TrainConfig, bf16: bool | None = None):
     env = make_env(cfg.task, seed=cfg.seed)
     try:
-        acfg = agent_config(cfg.agent, cfg.task, cfg.agent_args, cfg.batch_size)
+        acfg = settle_bf16(agent_config(cfg.agent, cfg.task, cfg.agent_args, cfg.batch_size), bf16)
         return make_agent(cfg.agent, env, cfg.variant, acfg, cfg.dr2_args), env.name
     finally:
         env.close()
@@ -73,7 +74,7 @@ def export_policy(run_dir: str | Path, path: str | Path, command: str = "") -> P
     state = {k: (v.half() if v.is_floating_point() else v) for k, v in blob.items() if k.startswith(KEEP)}
     path.parent.mkdir(parents=True, exist_ok=True)
     def save(tmp: Path) -> tuple[int, str]:  # renamed whole: two notebooks may export one run at once
-        torch.save({"config": cfg.to_dict(), "state": state}, tmp)
+        torch.save({"config": cfg.to_dict(), "state": state, "bf16_convs": run_bf16(run_dir)}, tmp)
         return tmp.stat().st_size, file_sha256(tmp)
 
     size, digest = write_atomic(path, save)
@@ -109,7 +110,7 @@ def load_policy(path: str | Path):
                               f"found {keys})")
     try:
         cfg = TrainConfig.from_dict(blob["config"])
-        agent, _ = _build(cfg.resolved())
+        agent, _ = _build(cfg.resolved(), blob.get("bf16_convs"))  # bf16_convs=auto: what the run chose
     except Exception as err:
         raise PolicyFileError(f"{path} holds a config no agent can be built from ({_reason(err)})") from None
     try:

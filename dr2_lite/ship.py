@@ -29,7 +29,8 @@ from .pretrained import (export_policy, load_policy, read_provenance, run_path, 
                          shipped_table, train_command)
 from .results import read_csv, run_finished
 from .runfolder import cpu_name
-from .train import make_eval_env, settle_bf16
+from .device import run_bf16, settle_bf16
+from .train import make_eval_env
 
 FP32_RTOL = 1e-6
 """How far the re-evaluated fp32 mean may be from ``eval.csv``'s last row (relative): float printing only."""
@@ -61,7 +62,7 @@ def final_evaluation(agent, cfg: TrainConfig, env_step: int, episodes: int | Non
 
 def checkpoint_agent(run_dir: Path, cfg: TrainConfig):
     """The run's last checkpoint as a full fp32 agent, in eval mode."""
-    acfg = settle_bf16(agent_config(cfg.agent, cfg.task, cfg.agent_args, cfg.batch_size), run_dir)
+    acfg = settle_bf16(agent_config(cfg.agent, cfg.task, cfg.agent_args, cfg.batch_size), run_bf16(run_dir))
     env = make_env(cfg.task, seed=cfg.seed, image_size=acfg.render_size)
     try:
         agent = make_agent(cfg.agent, env, cfg.variant, acfg, cfg.dr2_args)

@@ -34,8 +34,8 @@ from .evaluate import evaluate, evaluate_episodes
 from .perf import tune_allocator
 from .plugin import DR2Config
 from .replay import PrioritizedReplayBuffer, ReplayBuffer
-from .results import CsvLog, read_json, run_finished, write_json_atomic
-from .device import describe, on_device, resolve_bf16, resolve_device
+from .results import CsvLog, run_finished, write_json_atomic
+from .device import describe, on_device, resolve_device, run_bf16, settle_bf16
 from .runfolder import FolderLock, provenance
 
 EVAL_SEED_OFFSET = 10_000
@@ -76,17 +76,6 @@ def run_record(cfg: TrainConfig, acfg) -> dict:
     resolved = json.loads(json.dumps({"agent_config": dataclasses.asdict(acfg),
                                       "dr2_config": dataclasses.asdict(dr2) if dr2 else None}))
     return {"dr2_lite": __version__, "config": cfg.to_dict(), **resolved, "provenance": provenance(__version__)}
-
-
-def settle_bf16(acfg, run_dir: str | Path, device: torch.device | None = None):
-    """``acfg`` with ``bf16_convs=auto`` decided once per run: what run folder ``run_dir`` recorded when it
-    started (``provenance.bf16_convs`` in its config.json), so that a resume or a load on another machine
-    kind keeps the run's precision; for a run not started yet, what is native on ``device`` (the CPU)."""
-    if getattr(acfg, "bf16_convs", None) != "auto":
-        return acfg
-    started = (read_json(Path(run_dir) / "config.json", {}, strict=False).get("provenance") or {}).get("bf16_convs")
-    chosen = started if isinstance(started, bool) else resolve_bf16("auto", device or torch.device("cpu"))
-    return dataclasses.replace(acfg, bf16_convs=chosen)
 
 
 def _computed_on(agent) -> dict:
@@ -208,7 +197,7 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True,
     train_dist_env = make_eval_env(cfg, acfg.render_size, mode="train") if is_lab_task(cfg.task) else None
     try:
         torch.manual_seed(cfg.seed)
-        agent = make_agent(cfg.agent, env, cfg.variant, settle_bf16(acfg, out, device), cfg.dr2_args,
+        agent = make_agent(cfg.agent, env, cfg.variant, settle_bf16(acfg, run_bf16(out), device), cfg.dr2_args,
                            device)  # before the folder is touched
         record["provenance"].update(_computed_on(agent))
         out.mkdir(parents=True, exist_ok=True)

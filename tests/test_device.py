@@ -92,6 +92,8 @@ def test_bf16_auto_is_on_exactly_where_bf16_is_native_and_the_run_says_what_it_c
     monkeypatch.setattr(device, "native_bf16", lambda dev: not native)  # loaded on the other machine kind
     agent = load_run_agent(out)
     assert agent.encoder.bf16 is native and agent.target_encoder.bf16 is native  # the run's own precision
+    policy = pretrained.load_policy(pretrained.export_policy(out, tmp_path / "policy.pt"))
+    assert policy.encoder.bf16 is native
     train(TrainConfig(**TINY), tmp_path / "default")
     assert json.loads((tmp_path / "default" / "config.json").read_text())["provenance"]["bf16_convs"] is False
 

@@ -1,13 +1,12 @@
 """Agent registry: every agent, the action space it fits, and how to build it with or without DR2."""
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import torch
 
 from ..config import apply_overrides
-from ..device import resolve_bf16
+from ..device import settle_bf16
 from ..plugin import VARIANTS, DR2Config
 from .curl import CURLAgent, CURLConfig
 from .der import DERAgent, DERConfig, DrQEpsConfig
@@ -107,8 +106,6 @@ def make_agent(name: str, env, variant: str = "base", agent_cfg=None, dr2_args: 
     dr2_cfg = DR2Config.for_variant(variant, **(dr2_args or {}))
     obs_shape = (env.frame_shape[0] * env.frame_stack, *env.frame_shape[1:])
     extra = {"num_actions": env.num_actions} if spec.kind == "discrete" else {}
-    agent_cfg = agent_cfg or spec.config()
-    if getattr(agent_cfg, "bf16_convs", None) == "auto":  # the agent holds what auto means on this device
-        agent_cfg = dataclasses.replace(agent_cfg, bf16_convs=resolve_bf16("auto", torch.device(device or "cpu")))
+    agent_cfg = settle_bf16(agent_cfg or spec.config(), device=torch.device(device or "cpu"))  # auto: native here
     agent = spec.cls(obs_shape, env.action_shape, agent_cfg, dr2_cfg, **extra)
     return agent if device is None else agent.to(device)  # a no-op on the CPU
