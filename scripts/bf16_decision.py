@@ -9,14 +9,17 @@ starts, two one-thread runs at a time), through ``sweep``: rerun it and interrup
 checkpoints. ``DIR`` defaults to ``runs/bf16-decision/<this CPU>``, so runs from two CPU kinds never share
 a folder; a folder holding a run begun on another CPU kind is refused.
 
-``collect`` pairs every seed's bf16 run with its fp32 run and writes to ``--dest``: ``final.csv`` (final
-return per variant, seed and precision), ``paired.csv`` (bf16 - fp32 per seed, averaged over the seeds
-with a 95 % t interval: the final return, the return at every evaluation, and for DR2 the signals bf16
-could disturb, each a run's mean over the second half of training: ``rr_loss``, ``meta_grad_norm``,
-``mask_min``, ``mask_mean``, ``mask_max``), ``curves.png`` and ``reading.txt``, the verdict computed from
-those numbers. Only runs of one CPU kind are pooled. bf16 may become a default only if, with at least 3
-seeds of each variant, no interval of the final returns and no DR2 signal's interval excludes 0 and at
-most one evaluation in ten does: "no difference seen", which with 3 seeds is weak evidence of equality.
+``collect`` pairs every seed's bf16 run with its fp32 run, copies the finished runs (CSVs and configs) to
+``DEST/runs/<cpu slug>/`` and writes to ``DEST``: ``final.csv`` (final return per variant, seed and
+precision), ``paired.csv`` (bf16 - fp32 per seed, averaged over the seeds with a 95 % t interval: the final
+return, the return at every evaluation, and for DR2 the signals bf16 could disturb, each a run's mean over
+the second half of training: ``rr_loss``, ``meta_grad_norm``, ``mask_min``, ``mask_mean``, ``mask_max``),
+``curves.png`` and ``reading.txt``, the verdict computed from those numbers. Only runs of one CPU kind are
+pooled. Runs finished in earlier sessions are pooled from their committed copies: ``--out
+DEST/runs/<cpu slug>`` (filled run by run as they finished, with :func:`dr2_lite.experiments.collect_runs`)
+is read in place. bf16 may become a default only if, with at least 3 seeds of each variant, no interval of
+the final returns and no DR2 signal's interval excludes 0 and at most one evaluation in ten does: "no
+difference seen", which with 3 seeds is weak evidence of equality.
 """
 from __future__ import annotations
 
@@ -191,7 +194,9 @@ def collect(out: Path, dest: Path) -> str:
     evals, trains, cpu = load(out)
     table = paired(evals, trains)
     dest.mkdir(parents=True, exist_ok=True)
-    collect_runs(out, dest / "runs")
+    copies = dest / "runs" / cpu_slug(cpu)
+    if Path(out).resolve() != copies.resolve():  # else ``out`` is the committed copies themselves
+        collect_runs(out, copies)
     last = evals[evals["env_step"] == evals.groupby("variant")["env_step"].transform("max")]
     last[["variant", "precision", "seed", "env_step", "episode_return"]].sort_values(
         ["variant", "precision", "seed"]).to_csv(dest / "final.csv", index=False)

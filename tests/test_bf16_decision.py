@@ -96,3 +96,18 @@ def test_sweeps_run_seed_by_seed_fp32_then_bf16_and_each_folder_only_grows(tmp_p
     assert [c[c.index("--seeds") + 1] for c in later] == ["1,2,3", "1,2,3"]
     _claim_in_turn(later)
     assert bf16.cpu_slug(CPU) == "test-cpu-avx2-avx512f-avx512-bf16"
+
+
+def test_collect_copies_under_the_cpu_slug_and_reads_committed_copies_in_place(tmp_path):
+    grid(tmp_path / "runs", [1, 2, 3])
+    dest = tmp_path / "dest"
+    bf16.collect(tmp_path / "runs", dest)
+    copies = dest / "runs" / bf16.cpu_slug(CPU)
+    assert sorted(p.name for p in (dest / "runs").iterdir()) == [copies.name]
+    assert len(list(copies.glob("*/sac-*/cartpole_swingup/seed*/eval.csv"))) == 12
+    before = (dest / "paired.csv").read_text()
+    # a later session pools the committed copies: read in place, nothing copied a second time
+    text = bf16.collect(copies, dest)
+    assert "no difference seen" in text and (dest / "paired.csv").read_text() == before
+    assert sorted(p.name for p in (dest / "runs").iterdir()) == [copies.name]
+    assert sorted(p.name for p in copies.iterdir()) == ["bf16", "fp32"]

@@ -83,6 +83,9 @@ def test_script_commands_grow_the_folder(tmp_path):
     (tmp_path / "sweep.json").write_text(json.dumps({"seeds": [1, 2]}))
     cmd = script.sweep_command(tmp_path, [3], "small")  # a folder holding seeds 1-2 grows to 1-3
     assert cmd[cmd.index("--seeds") + 1] == "1,2,3"
+    # one run that fits a sitting: the variant and the threads pass through to the sweep
+    one = script.sweep_command(tmp_path / "one", [1], "small", "dr2", jobs=1, threads_per_job=2)
+    assert [one[one.index(f"--{k}") + 1] for k in ("variants", "jobs", "threads-per-job")] == ["dr2", "1", "2"]
     ev = script.evaluate_command(tmp_path, 10)
     assert ev[ev.index("--distraction") + 1] == "clean,color_hard,video_easy_proxy,video_hard_proxy"
     assert set(script.CONDITIONS) <= set(gen.ALL)
