@@ -202,9 +202,16 @@ def collect(out: Path, dest: Path) -> str:
         ["variant", "precision", "seed"]).to_csv(dest / "final.csv", index=False)
     table.to_csv(dest / "paired.csv", index=False)
     import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    departing = [row["quantity"] for _, row in table.iterrows() if row["quantity"] in SIGNALS and excludes_zero(row)]
+    fig, axes = plt.subplots(1, 2 + len(departing), figsize=(5.5 * (2 + len(departing)), 4))
+    axes[1].sharey(axes[0])
     for ax, (variant, group) in zip(axes, evals.groupby("variant")):
         plots.learning_curves(group, hue="precision", ax=ax, show_seeds=True, title=f"sac {variant}: fp32 vs bf16")
+    dr2 = trains[trains["variant"] == "dr2"]
+    for ax, signal in zip(axes[2:], departing):  # where bf16 departs, the signal itself over training
+        plots.learning_curves(dr2.assign(episode_return=dr2[signal]), hue="precision", ax=ax, show_seeds=True,
+                              title=f"sac dr2: {signal} (its interval excludes 0)")
+        ax.set_ylabel(f"{signal} (training episodes)")
     fig.savefig(dest / "curves.png", dpi=120, bbox_inches="tight")
     text = reading(table, cpu)
     (dest / "reading.txt").write_text(text + "\n")

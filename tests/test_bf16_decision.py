@@ -58,6 +58,10 @@ def test_a_disturbed_dr2_signal_keeps_it_opt_in(tmp_path):
     rr = table[table["quantity"] == "rr_loss"].iloc[0]
     assert rr["mean_diff"] == pytest.approx(0.5) and bf16.excludes_zero(rr)
     assert "departs" in bf16.reading(table, CPU)
+    import matplotlib.pyplot as plt
+    plt.close("all")
+    bf16.collect(tmp_path / "runs", tmp_path / "dest")  # the departing signal gets its own panel
+    assert len(plt.gcf().axes) == 3 and "rr_loss" in plt.gcf().axes[2].get_title()
 
 
 def test_two_seeds_are_not_enough(tmp_path):
