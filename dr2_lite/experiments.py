@@ -68,14 +68,20 @@ RUN_FILES = ("config.json", "eval.csv", "train.csv", "mask.csv", "status.json", 
 def collect_runs(src: str | Path, dest: str | Path) -> list[Path]:
     """Copy every *finished* run folder under ``src`` (its CSVs, config and status; no checkpoint) to
     the same relative place under ``dest``, so results can be committed and re-summarized from the
-    copies alone. Unfinished runs are listed on stderr and left out. Returns the copies."""
+    copies alone. Unfinished runs are listed on stderr and left out. Returns the copies. Where ``dest``
+    is ``src`` itself (copies committed run by run, read again in place), nothing is copied and the
+    finished runs are returned as they are."""
     src, dest = Path(src).resolve(), Path(dest)
+    in_place = dest.resolve() == src
     copied = []
     for d in run_dirs(src):
         if not run_finished(d):
             print(f"{d}: not finished; not collected", file=sys.stderr)
             continue
         target = dest / d.relative_to(src)
+        if in_place:
+            copied.append(target)
+            continue
         target.mkdir(parents=True, exist_ok=True)
         for name in RUN_FILES:
             if (d / name).is_file():

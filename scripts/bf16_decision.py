@@ -194,9 +194,7 @@ def collect(out: Path, dest: Path) -> str:
     evals, trains, cpu = load(out)
     table = paired(evals, trains)
     dest.mkdir(parents=True, exist_ok=True)
-    copies = dest / "runs" / cpu_slug(cpu)
-    if Path(out).resolve() != copies.resolve():  # else ``out`` is the committed copies themselves
-        collect_runs(out, copies)
+    collect_runs(out, dest / "runs" / cpu_slug(cpu))  # a no-op where ``out`` is those committed copies
     last = evals[evals["env_step"] == evals.groupby("variant")["env_step"].transform("max")]
     last[["variant", "precision", "seed", "env_step", "episode_return"]].sort_values(
         ["variant", "precision", "seed"]).to_csv(dest / "final.csv", index=False)

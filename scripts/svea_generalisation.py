@@ -59,8 +59,7 @@ def collect(out: Path, dest: Path) -> str:
         raise SystemExit(f"no finished run under {out} has been evaluated under a distraction: run `evaluate`")
     cells, gaps = gen.generalisation_cells(rows), gen.dr2_gaps(rows)
     dest.mkdir(parents=True, exist_ok=True)
-    if Path(out).resolve() != (dest / "runs").resolve():  # else ``out`` is the committed copies themselves
-        collect_runs(out, dest / "runs")
+    collect_runs(out, dest / "runs")  # a no-op where ``out`` is those committed copies
     summarize(dest / "runs", dest, title=f"svea vs svea + DR2, {TASK}, clean evaluation")
     cells.to_csv(dest / "cells.csv", index=False)
     gaps.to_csv(dest / "gaps.csv", index=False)

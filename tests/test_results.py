@@ -210,6 +210,16 @@ def test_collect_runs_leaves_out_a_run_whose_status_json_is_empty(tree, tmp_path
     assert "seed2: not finished; not collected" in capsys.readouterr().err
 
 
+def test_collect_runs_onto_its_own_folder_copies_nothing(tree):
+    from dr2_lite.experiments import collect_runs
+
+    before = {p: p.stat().st_mtime_ns for p in tree.rglob("*") if p.is_file()}
+    copied = collect_runs(tree, tree)  # committed copies read again in place (shutil would refuse to copy)
+    assert sorted(p.relative_to(tree).as_posix() for p in copied) == [
+        "sac-base/cartpole_swingup/seed1", "sac-base/cartpole_swingup/seed2", "sac-dr2/cartpole_swingup/seed1"]
+    assert {p: p.stat().st_mtime_ns for p in tree.rglob("*") if p.is_file()} == before
+
+
 def test_final_scores_never_averages_runs_that_stopped_at_different_steps(tmp_path, capsys):
     from dr2_lite.experiments import final_scores
 
