@@ -35,10 +35,11 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # with notebook 01) and plays one episode per condition.
 #
 # **What this can show.** The paper's Table 3 trains SVEA and SVEA + DR2 for 500k frames and evaluates
-# them on DMC-GB's real videos. Here: SAC agents (the `svea` agent exists, `python -m dr2_lite train
-# --agent svea --dr2`, but is not shipped), one seed, a few episodes, and *proxies* for the videos, which
-# cannot be downloaded (`docs/implementation-details.md`, "SVEA and the test-time distractions"). A gap
-# between two agents here is a reading of two agents, not of two methods.
+# them on DMC-GB's real videos. Here: SAC agents played live (one seed, a few episodes), then Table 3's
+# own pair, `svea` and `svea --dr2` at `small` (40k env steps), read from committed runs with the seeds
+# they have (printed with them), and *proxies* for the videos, which cannot be downloaded
+# (`docs/implementation-details.md`, "SVEA and the test-time distractions"). A gap between two agents
+# here is a reading of two agents, not of two methods.
 
 # %% [markdown]
 # ## What each distraction changes
@@ -115,6 +116,59 @@ if {'base', 'dr2'} <= set(kept.index):
     print(f'DR2 keeps more of its clean return than the base under {len(better)} of {kept.shape[1]} distractions'
           f'{" (" + ", ".join(better) + ")" if better else ""}; with 1 seed and {EPISODES} episode(s) per cell this '
           'is a reading of two agents, not a measured difference between methods.')
+
+# %% [markdown]
+# ## SVEA and SVEA + DR2 at `small`: the committed runs
+#
+# Table 3's own pair, trained on clean frames: `svea` and `svea --dr2`, cartpole_swingup, `small` budget
+# (40k env steps, 4000 updates), then evaluated under clean, `color_hard` and the two video proxies,
+# 10 episodes per cell. These are runs committed in `data/results/svea_small/` (made by
+# `scripts/svea_generalisation.py train`, `evaluate` and `collect`), read here whatever this notebook's
+# budget. **Predict first:** trained on clean frames for 40k steps, should either agent keep much of its
+# clean return behind a moving background? And should the mask, learned from the RL loss on clean frames,
+# help?
+
+# %%
+from pathlib import Path
+
+from dr2_lite import generalization, results
+
+SVEA = Path('../data/results/svea_small')
+svea_rows = results.load_results(SVEA / 'runs', kind='distraction_eval')
+svea_rows = generalization.latest_distraction_rows(svea_rows[svea_rows['finished']])
+svea_cells, svea_gaps = generalization.generalisation_cells(svea_rows), generalization.dr2_gaps(svea_rows)
+fig, ax = plots.distraction_returns(svea_rows, title=f'svea, {TASK}: {svea_rows["seed"].nunique()} seed(s), '
+                                                     f'{int(svea_rows["eval_episodes"].iloc[0])} episodes per bar')
+svea_cost = pd.read_csv(SVEA / 'wall_time.csv')
+for r in svea_cost.itertuples():
+    print(f'svea {r.variant} seed {r.seed}: {r.env_steps} env steps, {r.updates} updates, {r.total_s / 3600:.2f} h '
+          'with env steps and evaluations')
+floor = pd.read_csv(SVEA / 'random_policy.csv').set_index('task').loc[TASK, 'mean_return']
+clean_final = svea_cells[svea_cells['distraction'] == distractions.CLEAN].set_index('variant')['mean_return']
+print(f'clean return against a uniform random policy ({floor:.1f}): ' + ', '.join(
+    f'{v} {x:.1f} ({x / floor:.1f}x)' for v, x in clean_final.items()))
+svea_cells.pivot(index='variant', columns='distraction', values='mean_return')[svea_rows['distraction'].unique()].round(1)
+
+# %% [markdown]
+# **Reading**, computed from those cells with Table 3's numbers beside each video proxy. Table 3 is 500k
+# frames and real DAVIS videos, so compare the *shares of clean return kept*, not the returns, and the
+# share of the return above random play too: an agent close to the random floor has little left to lose.
+
+# %%
+print(generalization.generalisation_reading(svea_cells, svea_gaps, dr2.paper_table('dmcgb'), TASK))
+# the share of clean return kept, the figure that compares across budgets: the paper's SVEA under each video
+# (Table 3) over its clean return at 500k frames (Table 2's SVEA column), against our svea's; and the same
+# share of the return *above random play* (the pixels do not change what a random policy scores), since an
+# agent near the random floor has little left to lose
+dmc = dr2.paper_table('dmc')
+paper_clean = dmc[(dmc.benchmark == 'dmc500k') & (dmc.task == TASK)].set_index('method').loc['SVEA', 'mean']
+ours = svea_cells[svea_cells.variant == 'base'].set_index('distraction')['mean_return']
+for setting, value in table3[(table3.task == TASK) & (table3.method == 'SVEA')].set_index('setting')['mean'].items():
+    mine = ours[setting + '_proxy']
+    print(f'SVEA under {setting}: the paper\'s SVEA keeps {value / paper_clean:.0%} of its clean {paper_clean:.0f} '
+          f'({(value - floor) / (paper_clean - floor):.0%} above random; DAVIS videos, 500k frames); ours keeps '
+          f'{mine / ours["clean"]:.0%} ({(mine - floor) / (ours["clean"] - floor):.0%} above random) under '
+          f'{setting}_proxy at 40k env steps')
 
 # %% [markdown]
 # ## What the mask does under a distraction
