@@ -162,13 +162,13 @@ print(generalization.generalisation_reading(svea_cells, svea_gaps, dr2.paper_tab
 # agent near the random floor has little left to lose
 dmc = dr2.paper_table('dmc')
 paper_clean = dmc[(dmc.benchmark == 'dmc500k') & (dmc.task == TASK)].set_index('method').loc['SVEA', 'mean']
-ours = svea_cells[svea_cells.variant == 'base'].set_index('distraction')['mean_return']
+ours = svea_cells[svea_cells.variant == 'base'].set_index('distraction')
 for setting, value in table3[(table3.task == TASK) & (table3.method == 'SVEA')].set_index('setting')['mean'].items():
-    mine = ours[setting + '_proxy']
+    mine = ours.loc[setting + '_proxy']
+    above = (mine.mean_return - floor) / (ours.loc['clean', 'mean_return'] - floor)  # of the means over seeds
     print(f'SVEA under {setting}: the paper\'s SVEA keeps {value / paper_clean:.0%} of its clean {paper_clean:.0f} '
           f'({(value - floor) / (paper_clean - floor):.0%} above random; DAVIS videos, 500k frames); ours keeps '
-          f'{mine / ours["clean"]:.0%} ({(mine - floor) / (ours["clean"] - floor):.0%} above random) under '
-          f'{setting}_proxy at 40k env steps')
+          f'{mine.kept_of_clean:.0%} ({above:.0%} above random) under {setting}_proxy at 40k env steps')
 
 # %% [markdown]
 # ## What the mask does under a distraction
