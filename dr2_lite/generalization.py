@@ -227,11 +227,18 @@ def generalisation_reading(cells: pd.DataFrame, gaps: pd.DataFrame, paper: pd.Da
                   if r.seeds > 1 and r.dr2_ahead in (0, r.seeds)]
     episodes = int(cells["eval_episodes"].iloc[0])
     at = f" at {int(cells['env_step'].max()):,} env steps" if "env_step" in cells else ""
+    if seeds < 2:  # one pair has no seed-to-seed agreement to count
+        agreement = "one seed, so no agreement across seeds to count. "
+    else:
+        agreement = (f"DR2 is on the same side of its base on every seed under {len(consistent)} of {len(gaps)} "
+                     f"conditions{': ' + ', '.join(consistent) if consistent else ''}. ")
     lines.append(f"{seeds} paired seed{'s' * (seeds != 1)}{at}, {episodes} "
-                 f"episode{'s' * (episodes != 1)} per cell: DR2 is on the same side of its base on every seed "
-                 f"under {len(consistent)} of {len(gaps)} "
-                 f"conditions{': ' + ', '.join(consistent) if consistent else ''}. "
+                 f"episode{'s' * (episodes != 1)} per cell: {agreement}"
                  + ("Too few seeds for an interval: a sign shared by every seed is all this can show, not a "
                     "difference between methods." if seeds < 3 else
                     f"With {seeds} seeds a sign shared by every seed is weak evidence of a difference."))
+    per_variant = cells.groupby("variant", sort=False)["seeds"].max()
+    if per_variant.nunique() > 1:  # a pair still training: its finished half is in the means, not in the gaps
+        lines[-1] += (" The variants' means cover different seeds (" + ", ".join(f"{v} {n}" for v, n in
+                      per_variant.items()) + "): only the paired gaps compare like with like.")
     return "\n".join(lines)

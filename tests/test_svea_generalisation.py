@@ -97,3 +97,14 @@ def test_rows_in_memory_without_env_step_or_run_dir():
     assert "env_step" not in cells and cells["seeds"].eq(2).all()
     assert gen.dr2_gaps(rows).set_index("distraction").loc["clean", "mean_gap"] == pytest.approx(110.0)
     assert "2 paired seeds, 10 episodes per cell" in gen.generalisation_reading(cells, gen.dr2_gaps(rows))
+
+
+def test_one_seed_counts_no_agreement():
+    rows = _rows().query("seed == 1")
+    text = gen.generalisation_reading(gen.generalisation_cells(rows), gen.dr2_gaps(rows))
+    assert "1 paired seed at 40,000 env steps" in text and "no agreement across seeds to count" in text
+    assert "same side of its base" not in text and "Too few seeds" in text
+    assert "cover different seeds" not in text
+    unpaired = _rows().query("not (variant == 'dr2' and seed == 2)")  # seed 2's DR2 run still training
+    text = gen.generalisation_reading(gen.generalisation_cells(unpaired), gen.dr2_gaps(unpaired))
+    assert "1 paired seed" in text and "means cover different seeds (base 2, dr2 1)" in text
