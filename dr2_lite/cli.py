@@ -31,6 +31,23 @@ def _variant(args) -> str:
 
 
 _positive, _non_negative = int_at_least(1), int_at_least(0)
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (value > 0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+    return value
+
+
+def _fraction(text: str) -> float:
+    value = _positive_float(text)
+    if value >= 1:
+        raise argparse.ArgumentTypeError(f"expected a number strictly between 0 and 1, got {text!r}")
+    return value
 TASK_HELP = "a DMC task, an Atari game or a confounder-lab task (`python -m dr2_lite tasks` lists them)"
 
 
@@ -177,6 +194,36 @@ def build_parser() -> argparse.ArgumentParser:
                    help="evaluation seed: episode i starts from seed*1000+i under every distraction (default: 0)")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
 
+    c = sub.add_parser("compare", help="DR2 vs its base paired by seed: mean difference, 95 % intervals over "
+                                       "seeds, sign count, seeds an effect needs (or a pre-registered plan's analysis)")
+    c.add_argument("runs", nargs="*", help="run folders or trees of them (a finished sweep's --out)")
+    c.add_argument("--plan", metavar="PLAN.json", help="run a pre-registered plan's analysis on its own run folders "
+                                                     "(refused, naming the difference, if the runs do not match it)")
+    c.add_argument("--metric", choices=("final", "last3"), default="final",
+                   help="final: the last evaluation's return (default); last3: the mean of the last three")
+    c.add_argument("--effect", type=_positive_float, metavar="X",
+                   help="the difference to plan for when printing the seeds needed (default: the one observed)")
+    c.add_argument("--power", type=_fraction, default=0.8, metavar="P", help="power for the seeds needed (default: 0.8)")
+    c.add_argument("--out", metavar="DIR", help="also write comparison.csv and reading.txt (with --plan: the plan's "
+                                                "analysis.csv, paired.csv, analysis.txt) here")
+
+    pw = sub.add_parser("power", help="before spending compute: the paired seeds a DR2-vs-base comparison needs, "
+                                      "and their CPU-hours from the committed runs' wall times")
+    pw.add_argument("--agent", default="sac", choices=agent_names, metavar="AGENT", help="default: sac")
+    pw.add_argument("--task", default="cartpole_swingup", type=task_name, metavar="TASK", help="default: cartpole_swingup")
+    pw.add_argument("--budget", choices=BUDGETS, default="small", help="default: small")
+    pw.add_argument("--variant", default="dr2", choices=("dr2", "dr2_no_rr", "dr2_no_mask"),
+                    help="the variant set against the base (default: dr2)")
+    pw.add_argument("--effect", type=_positive_float, metavar="X", help="the mean difference in final return to detect")
+    pw.add_argument("--paper", action="store_true",
+                    help="instead: the seeds per arm the paper's own DR2-vs-base gaps (Tables 2-3) need at their stds")
+    pw.add_argument("--out", metavar="DIR", help="with --paper: also write paper_power.csv here")
+    spread = pw.add_mutually_exclusive_group()
+    spread.add_argument("--sd", type=_positive_float, metavar="S", help="sd of the per-seed differences")
+    spread.add_argument("--spread-from", nargs="+", metavar="RUNS",
+                        help="measure that sd from finished base and variant runs (one agent and task)")
+    pw.add_argument("--power", type=_fraction, default=0.8, metavar="P", help="default: 0.8")
+
     m = sub.add_parser("summarize", help="collect run folders: eval_all.csv, final_scores.csv, learning_curve.png")
     m.add_argument("runs", help="folder holding run folders (any depth)")
     m.add_argument("--out", default=None, help="where to write (default: the runs folder)")
@@ -302,6 +349,55 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
+def cmd_compare(args) -> int:
+    from . import compare
+
+    if args.plan:
+        if args.runs:
+            raise ValueError("--plan reads the plan's own run folders: give no RUNS with it")
+        print(compare.analyse_plan(args.plan, out=args.out))
+        return 0
+    if not args.runs:
+        raise ValueError("give run folders to compare, or --plan PLAN.json")
+    table = compare.compare(compare.run_scores(args.runs, args.metric), effect=args.effect, power=args.power)
+    text = compare.reading(table, args.metric, args.power)
+    print(text)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        table.to_csv(out / "comparison.csv", index=False)
+        (out / "reading.txt").write_text(text + "\n")
+        print(f"wrote {out}/comparison.csv, reading.txt")
+    return 0
+
+
+def cmd_power(args) -> int:
+    from . import compare
+    from .runfolder import cpu_name
+
+    if args.paper:
+        table = compare.paper_power_table(args.power)
+        print(compare.paper_power_reading(table, args.power))
+        if args.out:
+            Path(args.out).mkdir(parents=True, exist_ok=True)
+            table.to_csv(Path(args.out) / "paper_power.csv", index=False)
+            print(f"wrote {args.out}/paper_power.csv")
+        return 0
+    if args.effect is None or (args.sd is None and args.spread_from is None):
+        raise ValueError("power needs --effect and one of --sd or --spread-from (or --paper)")
+    if args.sd is not None:
+        sd, where = args.sd, "given"
+    else:
+        sd, pairs = compare.spread_from(args.spread_from, args.variant)
+        where = f"measured over {pairs} paired seeds in {', '.join(args.spread_from)}"
+        if pairs < 5:
+            where += " (a spread from so few pairs is itself uncertain: plan a margin)"
+    print(f"sd of the per-seed differences: {sd:.3g} ({where})")
+    print(compare.plan_comparison(args.agent, args.task, args.budget, args.effect, sd, other=args.variant,
+                                  power=args.power, cpu=cpu_name()))
+    return 0
+
+
 def cmd_report(args) -> int:
     from .report import main as report_main
 
@@ -334,7 +430,7 @@ def main(argv=None) -> int:
 
     handlers = {"train": cmd_train, "agents": cmd_agents, "tasks": cmd_tasks, "demo": cmd_demo,
                 "summarize": cmd_summarize, "bench": cmd_bench, "evaluate": cmd_evaluate,
-                "report": cmd_report, "lab-report": cmd_lab_report}
+                "report": cmd_report, "lab-report": cmd_lab_report, "compare": cmd_compare, "power": cmd_power}
     from .sweep_cli import main_status, main_sweep
     handlers.update({"sweep": main_sweep, "sweep-status": main_status})
     try:

@@ -34,11 +34,13 @@ Ground floor: imports nothing of ours.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 from typing import Callable, Mapping
 
 import numpy as np
 from rliable import library as rly_library
 from rliable import metrics as rly_metrics
+from scipy import stats as scipy_stats
 
 #: Metric name -> function of a score matrix (runs, tasks) -> float, in rliable's plotting order.
 METRICS: dict[str, Callable[[np.ndarray], float]] = {
@@ -183,3 +185,163 @@ def score_gap(base, other) -> tuple[float, float]:
     se = (float(base["score_std"]) ** 2 / float(base["eval_episodes"])
           + float(other["score_std"]) ** 2 / float(other["eval_episodes"])) ** 0.5
     return gap, 2 * se
+
+
+# --- Paired seed-level comparison and power (issue 49) ------------------------------------------------
+# Two variants trained on the same (task, seed) grid are compared by the per-seed difference of their
+# final scores: the seed is the unit of replication, never one run's evaluation episodes (those measure
+# evaluation noise: see :func:`score_gap`). The interval is over seeds.
+
+
+@dataclasses.dataclass(frozen=True)
+class PairedComparison:
+    """``other - base`` per seed, summarised over seeds (what :func:`paired_comparison` returns).
+
+    ``seeds`` and ``diffs`` are aligned, in sorted seed order. ``t_low, t_high``: the 95 % t interval of
+    the mean difference (``confidence`` in general); ``boot_low, boot_high``: the percentile bootstrap
+    over seeds (``scipy.stats.bootstrap``). ``ahead`` / ``behind`` / ``ties``: the sign count.
+    ``base_mean``, ``other_mean``: each variant's mean over the same seeds.
+    """
+
+    seeds: tuple
+    diffs: tuple
+    base_mean: float
+    other_mean: float
+    mean: float
+    sd: float
+    t_low: float
+    t_high: float
+    boot_low: float
+    boot_high: float
+    ahead: int
+    behind: int
+    ties: int
+    confidence: float = 0.95
+
+    @property
+    def n(self) -> int:
+        return len(self.diffs)
+
+    def verdict(self, what: str = "the other variant") -> str:
+        """Which side of 0 the t interval lies on, or that it covers 0 (the data fit either sign)."""
+        if self.t_low > 0:
+            return f"{what} above its base: the {self.confidence:.0%} t interval over seeds lies above 0"
+        if self.t_high < 0:
+            return f"{what} below its base: the {self.confidence:.0%} t interval over seeds lies below 0"
+        return (f"no difference detected over {self.n} seeds: the {self.confidence:.0%} interval covers 0, "
+                "so the data fit any effect inside it")
+
+    def line(self, fmt: str = "+.1f") -> str:
+        """One line: mean difference, both intervals, sign count, spread. Under 10 seeds the bootstrap is
+        flagged: resampling a handful of differences cannot reach past them, so its interval is too narrow."""
+        caution = "; too narrow under 10 seeds, read t" if self.n < 10 else ""
+        return (f"{self.mean:{fmt}} (t [{self.t_low:{fmt}}, {self.t_high:{fmt}}], bootstrap "
+                f"[{self.boot_low:{fmt}}, {self.boot_high:{fmt}}]{caution}) over {self.n} paired seeds; ahead on "
+                f"{self.ahead} of {self.n}; sd of the differences {self.sd:.3g}")
+
+
+class PairingError(ValueError):
+    """Two variants cannot be compared seed by seed: no shared seed, or fewer than two."""
+
+
+def pair_by_seed(base: Mapping, other: Mapping) -> tuple[list, list]:
+    """The seeds both mappings (``{seed: score}``) hold, sorted, and the seeds only one holds.
+
+    Raises :class:`PairingError` when they share none."""
+    common = sorted(set(base) & set(other))
+    unpaired = sorted(set(base) ^ set(other))
+    if not common:
+        raise PairingError(f"the two variants share no seed (base: {sorted(base)}, other: {sorted(other)})")
+    return common, unpaired
+
+
+def paired_comparison(base: Mapping, other: Mapping, confidence: float = 0.95, reps: int = 10_000,
+                      seed: int = 0) -> PairedComparison:
+    """``other - base``, paired by seed: the mean difference with a t and a bootstrap interval over seeds.
+
+    ``base``, ``other``: ``{seed: final score}``. Only the seeds both hold are used (no interval is ever
+    computed from unpaired runs); :func:`pair_by_seed` names the rest. Needs at least two shared seeds:
+    one seed gives a difference but no spread, so it raises :class:`PairingError` ("one seed: no
+    comparison across seeds"). The t interval is ``mean +- t_{n-1} sd / sqrt(n)``
+    (``scipy.stats.ttest_1samp``); the bootstrap resamples the seeds' differences (``scipy.stats.bootstrap``,
+    percentile method, ``reps`` resamples, ``random_state=seed``). The t interval is the one to decide
+    by: a bootstrap over a few seeds can only land between the differences seen (with two seeds, on them
+    and their mean), so it is far too narrow under about 10 seeds.
+    """
+    common, _ = pair_by_seed(base, other)
+    if len(common) < 2:
+        raise PairingError(f"one seed ({common[0]}) in common: no comparison across seeds")
+    b = np.array([float(base[s]) for s in common])
+    o = np.array([float(other[s]) for s in common])
+    if not (np.isfinite(b).all() and np.isfinite(o).all()):
+        raise ValueError("a score is not finite: no interval from a NaN or infinite score")
+    d = o - b
+    t_ci = scipy_stats.ttest_1samp(d, 0.0).confidence_interval(confidence)
+    if np.ptp(d) == 0:  # every difference equal: the bootstrap has nothing to resample
+        boot = (float(d[0]), float(d[0]))
+    else:
+        res = scipy_stats.bootstrap((d,), np.mean, n_resamples=reps, confidence_level=confidence,
+                                    method="percentile", random_state=seed)
+        boot = (float(res.confidence_interval.low), float(res.confidence_interval.high))
+    return PairedComparison(seeds=tuple(common), diffs=tuple(float(x) for x in d), base_mean=float(b.mean()),
+                            other_mean=float(o.mean()), mean=float(d.mean()), sd=float(d.std(ddof=1)),
+                            t_low=float(t_ci.low), t_high=float(t_ci.high), boot_low=boot[0], boot_high=boot[1],
+                            ahead=int((d > 0).sum()), behind=int((d < 0).sum()), ties=int((d == 0).sum()),
+                            confidence=confidence)
+
+
+def _check_effect(effect: float, sd: float, alpha: float, power: float) -> None:
+    for name, value in (("effect", effect), ("sd", sd)):
+        if not np.isfinite(value) or value <= 0:
+            raise ValueError(f"{name} must be a finite number > 0; got {value!r}")
+    if not 0 < alpha < 1 or not 0 < power < 1:
+        raise ValueError(f"alpha and power must lie in (0, 1); got alpha {alpha!r}, power {power!r}")
+
+
+def _t_test_power(df: int, nc: float, alpha: float) -> float:
+    """P(|T| > t_crit) for a noncentral t with ``df`` degrees of freedom and noncentrality ``nc``."""
+    crit = scipy_stats.t.ppf(1 - alpha / 2, df)
+    p = scipy_stats.nct.sf(crit, df, nc) + scipy_stats.nct.cdf(-crit, df, nc)
+    return float(p) if np.isfinite(p) else 1.0  # scipy's nct gives NaN far in the tail, where the power is 1
+
+
+def paired_power(effect: float, sd: float, n: int, alpha: float = 0.05) -> float:
+    """Power of the two-sided paired t test with ``n`` seeds to detect a mean difference ``effect`` when the
+    per-seed differences have standard deviation ``sd`` (noncentral t, ``n - 1`` degrees of freedom)."""
+    _check_effect(effect, sd, alpha, 0.5)
+    return _t_test_power(n - 1, effect / (sd / np.sqrt(n)), alpha)
+
+
+def two_sample_power(effect: float, sd: float, n: int, alpha: float = 0.05) -> float:
+    """Power of the two-sided two-sample t test with ``n`` runs per arm, both arms of standard deviation ``sd``
+    (the pooled one), to detect a gap ``effect`` between their means (noncentral t, ``2n - 2`` d.o.f.)."""
+    _check_effect(effect, sd, alpha, 0.5)
+    return _t_test_power(2 * n - 2, effect / (sd * np.sqrt(2 / n)), alpha)
+
+
+def seeds_needed(effect: float, sd: float, power: float = 0.8, alpha: float = 0.05, paired: bool = True,
+                 max_seeds: int = 100_000) -> int:
+    """The fewest seeds (per arm) for which the two-sided t test at ``alpha`` has at least ``power`` to
+    detect ``effect``.
+
+    ``paired=True``: the paired test, ``sd`` the standard deviation of the per-seed differences (what a
+    comparison on one seed grid has; at least 2 seeds). ``paired=False``: two independent arms of ``n``
+    runs each with common standard deviation ``sd`` (what a paper's "mean +- std over seeds" per method
+    allows; pool two stated deviations as ``sqrt((s1^2 + s2^2) / 2)``). Returns ``max_seeds + 1`` past it.
+    Known values: a standardised effect ``effect / sd`` of 1.0 needs 10 paired seeds or 17 per arm, 0.5
+    needs 34 paired or 64 per arm (Cohen, 1988; G*Power).
+    """
+    _check_effect(effect, sd, alpha, power)
+    f = paired_power if paired else two_sample_power
+    lo, hi = 2, 2
+    while f(effect, sd, hi, alpha) < power:  # double, then bisect: power grows with n
+        lo, hi = hi, hi * 2
+        if hi > max_seeds:
+            return max_seeds + 1
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if f(effect, sd, mid, alpha) >= power:
+            hi = mid
+        else:
+            lo = mid + 1
+    return hi

@@ -1,0 +1,231 @@
+"""Issue 49: paired seed-level comparison, power, plans (dr2_lite.stats, dr2_lite.compare, `compare`, `power`)."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from dr2_lite import compare, stats
+
+CPU = "Test CPU (avx2)"
+STEPS = [0, 4000, 8000, 12000]
+
+
+def write_run(root, variant, seed, final, agent="sac", task="cartpole_swingup", cpu=CPU, threads=1, agent_args=None,
+              finished=True):
+    run = root / f"{agent}-{variant}" / task / f"seed{seed}"
+    run.mkdir(parents=True)
+    cfg = dict(agent=agent, task=task, variant=variant, seed=seed, budget="small", env_steps=STEPS[-1],
+               eval_every=4000, eval_episodes=5, batch_size=128, agent_args=agent_args or {}, dr2_args={},
+               threads=threads)
+    prov = {"cpu": cpu, "device": "cpu"}
+    (run / "config.json").write_text(json.dumps({"config": cfg, "agent_config": {"bf16_convs": False},
+                                                 "provenance": prov}))
+    (run / "status.json").write_text(json.dumps({"finished": finished, "provenance": prov}))
+    returns = [1.0, final - 20, final - 10, final]  # last three: final - 20, final - 10, final
+    head = "agent,variant,task,seed,env_step,episode_return,return_std,eval_episodes,budget"
+    rows = [f"{agent},{variant},{task},{seed},{s},{r},0.0,5,small" for s, r in zip(STEPS, returns)]
+    (run / "eval.csv").write_text("\n".join([head, *rows]) + "\n")
+    return run
+
+
+def grid(root, diffs, base_level=200.0, **kw):
+    for seed, d in enumerate(diffs, start=1):
+        write_run(root, "base", seed, base_level + 10 * seed, **kw)
+        write_run(root, "dr2", seed, base_level + 10 * seed + d, **kw)
+
+
+# --- the statistics, against hand computations ---------------------------------------------------------
+
+def test_paired_interval_is_the_hand_computed_t_interval():
+    # diffs -1.9, 74.2, 54.7: mean 42.3333, sd 39.52851 (by hand), t_{0.975, 2} = 4.302653
+    c = stats.paired_comparison({1: 284.4, 2: 239.9, 3: 298.3}, {1: 282.5, 2: 314.1, 3: 353.0})
+    assert c.seeds == (1, 2, 3) and c.n == 3
+    assert c.mean == pytest.approx(42.33333, abs=1e-4) and c.sd == pytest.approx(39.52851, abs=1e-4)
+    half = 4.302653 * 39.52851 / 3 ** 0.5
+    assert (c.t_low, c.t_high) == (pytest.approx(42.33333 - half, abs=1e-3), pytest.approx(42.33333 + half, abs=1e-3))
+    assert (c.ahead, c.behind, c.ties) == (2, 1, 0)
+    assert min(c.diffs) <= c.boot_low <= c.boot_high <= max(c.diffs)  # a bootstrap cannot leave the seeds seen
+    assert "no difference detected over 3 seeds" in c.verdict("DR2")
+    assert "too narrow under 10 seeds" in c.line()
+
+
+def test_a_clear_shift_is_above_zero_and_the_order_says_which_is_subtracted():
+    base = {s: 100.0 + s for s in range(1, 11)}
+    other = {s: 150.0 + s + (-1) ** s for s in range(1, 11)}
+    c = stats.paired_comparison(base, other)
+    assert c.mean == pytest.approx(50.0) and c.t_low > 0 and "above its base" in c.verdict()
+    assert "too narrow" not in c.line()
+    assert stats.paired_comparison(other, base).t_high < 0
+
+
+def test_only_shared_seeds_are_paired_and_one_seed_is_refused():
+    c = stats.paired_comparison({1: 1.0, 2: 2.0, 3: 3.0, 9: 0.0}, {1: 2.0, 2: 4.0, 3: 3.0, 7: 0.0})
+    assert c.seeds == (1, 2, 3) and c.diffs == (1.0, 2.0, 0.0)
+    assert stats.pair_by_seed({1: 0, 9: 0}, {1: 0, 7: 0}) == ([1], [7, 9])
+    with pytest.raises(stats.PairingError, match="one seed"):
+        stats.paired_comparison({1: 1.0, 2: 2.0}, {1: 3.0})
+    with pytest.raises(stats.PairingError, match="share no seed"):
+        stats.paired_comparison({1: 1.0}, {2: 3.0})
+    with pytest.raises(ValueError, match="not finite"):
+        stats.paired_comparison({1: 1.0, 2: float("nan")}, {1: 3.0, 2: 1.0})
+
+
+@pytest.mark.parametrize("d, paired, n", [(1.0, True, 10), (0.5, True, 34), (0.8, True, 15),
+                                          (1.0, False, 17), (0.5, False, 64), (0.8, False, 26)])
+def test_seeds_needed_matches_the_published_tables(d, paired, n):
+    # Cohen (1988) / G*Power, two-sided alpha 0.05, power 0.8; the scale of effect and sd does not matter
+    assert stats.seeds_needed(40.0 * d, 40.0, paired=paired) == n
+
+
+def test_power_is_the_noncentral_t_tail():
+    assert stats.paired_power(1.0, 1.0, 10) == pytest.approx(0.8031, abs=1e-3)  # G*Power's "actual power"
+    assert stats.paired_power(1.0, 1.0, 9) < 0.8 <= stats.paired_power(1.0, 1.0, 10)
+    assert stats.two_sample_power(455.0, 51.0, 5) == 1.0  # far in the tail, where scipy's nct says NaN
+    with pytest.raises(ValueError, match="sd must be"):
+        stats.seeds_needed(1.0, 0.0)
+
+
+def test_paper_power_table_from_table_2_and_3():
+    table = compare.paper_power_table()
+    cart = table[(table["setting"] == "dmc100k") & (table["task"] == "cartpole_swingup")].iloc[0]
+    # PlayVirtual 816 +- 36, DR2 804 +- 54: gap -12, pooled sd sqrt((36^2 + 54^2) / 2) = 45.891
+    assert cart["gap"] == -12 and cart["pooled_sd"] == pytest.approx(45.891, abs=1e-3)
+    assert cart["seeds_per_arm"] == stats.seeds_needed(12, 45.891, paired=False) > 100
+    assert len(table) == 24 and set(table["base"]) == {"PlayVirtual", "SVEA"}
+    assert (table["power_at_5"].between(0.05, 1.0)).all()
+
+
+# --- run folders ---------------------------------------------------------------------------------------
+
+def test_readings_fit_their_seeds(tmp_path):
+    write_run(tmp_path / "one", "base", 1, 200.0)
+    write_run(tmp_path / "one", "dr2", 1, 230.0)
+    one = compare.reading(compare.compare(compare.run_scores(tmp_path / "one")))
+    assert "+30.0 on seed 1" in one and "one seed: no comparison across seeds" in one
+    assert "[" not in one.splitlines()[1]  # no interval on that line
+
+    grid(tmp_path / "two", [10.0, 30.0])
+    two = compare.compare(compare.run_scores(tmp_path / "two")).iloc[0]
+    assert two["n"] == 2 and two["mean"] == pytest.approx(20.0)
+    assert two["t_low"] < 0 < two["t_high"]  # t_{0.975, 1} = 12.7: two seeds fit almost anything
+
+    rng = np.random.default_rng(0)
+    grid(tmp_path / "ten", list(40.0 + rng.normal(0, 10, 10)))
+    table = compare.compare(compare.run_scores(tmp_path / "ten"), effect=10.0)
+    ten = compare.reading(table)
+    assert "over 10 paired seeds" in ten and "above its base" in ten
+    assert table.iloc[0]["seeds_needed"] == stats.seeds_needed(10.0, table.iloc[0]["sd"])
+
+
+def test_last3_metric_and_unfinished_runs(tmp_path):
+    grid(tmp_path, [10.0, 30.0])
+    write_run(tmp_path, "base", 3, 500.0, finished=False)
+    last3 = compare.run_scores(tmp_path, "last3")
+    assert 3 not in set(last3["seed"])
+    row = last3[(last3["variant"] == "base") & (last3["seed"] == 1)].iloc[0]
+    assert row["score"] == pytest.approx(210.0 - 10.0)  # mean of final - 20, final - 10, final
+
+
+def test_unpaired_seeds_are_named_and_left_out(tmp_path):
+    grid(tmp_path, [10.0, 30.0])
+    write_run(tmp_path, "dr2", 5, 999.0)
+    table = compare.compare(compare.run_scores(tmp_path))
+    assert table.iloc[0]["seeds"] == "1 2" and table.iloc[0]["unpaired"] == "5"
+    assert "seed(s) 5" in compare.reading(table)
+
+
+def test_a_family_with_overrides_is_compared_with_its_own_base(tmp_path):
+    grid(tmp_path / "a", [10.0, 30.0])
+    grid(tmp_path / "b", [100.0, 120.0], base_level=0.0, agent_args={"bf16_convs": True})
+    table = compare.compare(compare.run_scores(tmp_path))
+    pairs = dict(zip(table["other"], table["base"]))
+    assert pairs == {"sac+dr2": "sac+base", "sac+dr2[bf16_convs=True]": "sac+base[bf16_convs=True]"}
+
+
+def test_nothing_to_pair_is_one_message(tmp_path):
+    write_run(tmp_path, "dr2", 1, 230.0)
+    with pytest.raises(ValueError, match="no base run"):
+        compare.compare(compare.run_scores(tmp_path))
+    write_run(tmp_path, "base", 2, 230.0)
+    with pytest.raises(ValueError, match="share no seed"):
+        compare.compare(compare.run_scores(tmp_path))
+
+
+def _plan(tmp_path, seeds):
+    folder = tmp_path / "repo" / "data" / "results" / "demo_plan"
+    folder.mkdir(parents=True)
+    plan = {"name": "demo", "grid": {"agent": "sac", "variants": ["base", "dr2"], "task": "cartpole_swingup",
+                                     "budget": "small", "seeds": seeds},
+            "config": {"env_steps": STEPS[-1], "batch_size": 128, "bf16_convs": False, "device": "cpu", "threads": 1},
+            "runs": ["data/results/demo_plan/runs"], "power": {"effect": 10.0, "power": 0.8}}
+    (folder / "plan.json").write_text(json.dumps(plan))
+    return folder
+
+
+def test_a_plan_refuses_runs_that_differ_and_analyses_those_that_match(tmp_path):
+    folder = _plan(tmp_path, [1, 2, 3])
+    with pytest.raises(compare.PlanMismatch, match="no run to analyse"):
+        compare.analyse_plan(folder / "plan.json")
+    grid(folder / "runs", [10.0, 30.0])
+    with pytest.raises(compare.PlanMismatch, match=r"sac\+base lacks seed\(s\) 3; sac\+dr2 lacks seed\(s\) 3"):
+        compare.analyse_plan(folder / "plan.json")
+    write_run(folder / "runs", "base", 3, 240.0)
+    write_run(folder / "runs", "dr2", 3, 260.0, threads=2)
+    with pytest.raises(compare.PlanMismatch, match=r"sac\+dr2 seed 3: threads is 2, the plan fixed 1"):
+        compare.analyse_plan(folder / "plan.json")
+    (folder / "runs" / "sac-dr2").rename(tmp_path / "aside")
+    write_run(folder / "runs", "dr2", 1, 220.0, cpu="Another CPU")
+    write_run(folder / "runs", "dr2", 2, 250.0)
+    write_run(folder / "runs", "dr2", 3, 260.0)
+    with pytest.raises(compare.PlanMismatch, match="seed 1's runs were on different CPU kinds"):
+        compare.analyse_plan(folder / "plan.json")
+    write_run(folder / "runs", "dr2", 4, 260.0)  # an extra seed, beside the CPU problem
+    with pytest.raises(compare.PlanMismatch, match=r"runs outside the plan: sac\+dr2 seed 4"):
+        compare.analyse_plan(folder / "plan.json")
+
+
+def test_a_matching_plan_writes_what_it_said(tmp_path):
+    folder = _plan(tmp_path, [1, 2, 3])
+    grid(folder / "runs", [10.0, 30.0, 20.0])
+    text = compare.analyse_plan(folder / "plan.json", out=folder)
+    assert "primary metric" in text and "secondary metric" in text and "sensitivity" in text
+    assert "+20.0" in text and "over 3 paired seeds" in text
+    assert {"analysis.csv", "paired.csv", "analysis.txt"} <= {p.name for p in folder.iterdir()}
+
+
+# --- the commands --------------------------------------------------------------------------------------
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "dr2_lite", *map(str, args)], capture_output=True, text=True,
+                          timeout=300)
+
+
+def test_compare_and_power_commands(tmp_path):
+    grid(tmp_path / "runs", [10.0, 30.0, 20.0])
+    done = _cli("compare", tmp_path / "runs", "--effect", 10, "--out", tmp_path / "out")
+    assert done.returncode == 0, done.stderr
+    assert "over 3 paired seeds" in done.stdout and (tmp_path / "out" / "reading.txt").is_file()
+    power = _cli("power", "--effect", 40, "--sd", 39.5)
+    assert power.returncode == 0 and f"takes {stats.seeds_needed(40, 39.5)} paired seeds" in power.stdout
+    spread = _cli("power", "--effect", 10, "--spread-from", tmp_path / "runs")
+    assert spread.returncode == 0 and "measured over 3 paired seeds" in spread.stdout
+
+
+@pytest.mark.parametrize("args, message", [
+    (("compare",), "give run folders to compare"),
+    (("power", "--effect", "-1", "--sd", "3"), "expected a finite number > 0"),
+    (("power", "--effect", "1"), "power needs --effect and one of --sd or --spread-from"),
+])
+def test_bad_input_is_one_line(args, message, tmp_path):
+    done = _cli(*args)
+    assert done.returncode != 0 and message in done.stderr and "Traceback" not in done.stderr
+
+
+def test_a_plan_mismatch_on_the_cli_is_one_line(tmp_path):
+    folder = _plan(tmp_path, [1, 2, 3])
+    grid(folder / "runs", [10.0, 30.0])
+    done = _cli("compare", "--plan", folder / "plan.json")
+    assert done.returncode == 1 and "lacks seed(s) 3" in done.stderr and "Traceback" not in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1
