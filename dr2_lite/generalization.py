@@ -16,9 +16,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 from tqdm.auto import tqdm
 
+from . import stats
 from .distractions import CLEAN, DISTRACTIONS, DistractedEnv, UnknownDistractionError, check_distraction
 from .evaluate import evaluate_episodes
 from .results import write_atomic
@@ -185,8 +187,9 @@ def generalisation_cells(rows: pd.DataFrame) -> pd.DataFrame:
 
 def dr2_gaps(rows: pd.DataFrame) -> pd.DataFrame:
     """DR2 minus its base under each distraction, paired by seed (the same agent and seed, variants ``dr2``
-    and ``base``): one row per (agent, distraction) with the mean gap, its range, the paired seeds and
-    ``dr2_ahead``, on how many of them DR2's return is higher."""
+    and ``base``): one row per (agent, distraction) with the mean gap, its range, the paired seeds,
+    ``dr2_ahead`` (on how many of them DR2's return is higher) and ``t_low, t_high``, the 95 % t interval of
+    the mean gap over seeds (:func:`dr2_lite.stats.paired_comparison`; NaN with one seed)."""
     last = latest_distraction_rows(rows)
     wide = last.pivot_table(index=["agent", "distraction", "seed"], columns="variant", values="episode_return")
     if not {"base", "dr2"} <= set(wide.columns):
@@ -195,6 +198,16 @@ def dr2_gaps(rows: pd.DataFrame) -> pd.DataFrame:
     gaps = (gap.groupby(["agent", "distraction"])["gap"]
             .agg(mean_gap="mean", min_gap="min", max_gap="max", seeds="count", dr2_ahead=lambda g: int((g > 0).sum()))
             .reset_index())
+    paired = wide[["base", "dr2"]].dropna().reset_index()
+    bounds = []
+    for r in gaps.itertuples(index=False):
+        g = paired[(paired["agent"] == r.agent) & (paired["distraction"] == r.distraction)]
+        if r.seeds < 2:
+            bounds.append((np.nan, np.nan))
+            continue
+        c = stats.paired_comparison(dict(zip(g["seed"], g["base"])), dict(zip(g["seed"], g["dr2"])))
+        bounds.append((c.t_low, c.t_high))
+    gaps["t_low"], gaps["t_high"] = [b[0] for b in bounds], [b[1] for b in bounds]
     return _in_distraction_order(gaps, ["agent", "distraction"])
 
 
@@ -215,7 +228,8 @@ def generalisation_reading(cells: pd.DataFrame, gaps: pd.DataFrame, paper: pd.Da
         gap = gaps[(gaps["agent"] == agent) & (gaps["distraction"] == name)]
         if len(gap):
             r = gap.iloc[0]
-            line += f"; DR2 - base {r.mean_gap:+.1f}, ahead on {r.dr2_ahead} of {r.seeds} seeds"
+            ci = "" if r.seeds < 2 else f" (t [{r.t_low:+.1f}, {r.t_high:+.1f}])"
+            line += f"; DR2 - base {r.mean_gap:+.1f}{ci}, ahead on {r.dr2_ahead} of {r.seeds} seeds"
         if paper is not None and name in PAPER_SETTING:
             ref = paper[(paper["task"] == task) & (paper["setting"] == PAPER_SETTING[name])].set_index("method")
             if {"SVEA", "DR2"} <= set(ref.index):
@@ -223,20 +237,19 @@ def generalisation_reading(cells: pd.DataFrame, gaps: pd.DataFrame, paper: pd.Da
                          f"{ref.loc['SVEA', 'mean']:.0f}, DR2 {ref.loc['DR2', 'mean']:.0f}]")
         lines.append(line)
     seeds = int(gaps["seeds"].min()) if len(gaps) else 0
-    consistent = [f"{r.distraction} ({'ahead' if r.dr2_ahead == r.seeds else 'behind'})" for r in gaps.itertuples()
-                  if r.seeds > 1 and r.dr2_ahead in (0, r.seeds)]
     episodes = int(cells["eval_episodes"].iloc[0])
     at = f" at {int(cells['env_step'].max()):,} env steps" if "env_step" in cells else ""
-    if seeds < 2:  # one pair has no seed-to-seed agreement to count
-        agreement = "one seed, so no agreement across seeds to count. "
+    if seeds < 2:  # one pair: a difference, no spread
+        verdict = "one seed: no comparison across seeds, so no condition can be read as a difference."
     else:
-        agreement = (f"DR2 is on the same side of its base on every seed under {len(consistent)} of {len(gaps)} "
-                     f"conditions{': ' + ', '.join(consistent) if consistent else ''}. ")
+        apart = [f"{r.distraction} ({'above' if r.t_low > 0 else 'below'})" for r in gaps.itertuples()
+                 if r.t_low > 0 or r.t_high < 0]
+        verdict = (f"the 95 % t interval of DR2 - base over seeds excludes 0 under {len(apart)} of {len(gaps)} "
+                   f"conditions{': ' + ', '.join(apart) if apart else ''}."
+                   + (f" With {seeds} seeds a condition shares one sign on every seed with probability "
+                      f"{2 * 0.5 ** seeds:.2g} by chance alone, so a shared sign is no evidence." if seeds < 5 else ""))
     lines.append(f"{seeds} paired seed{'s' * (seeds != 1)}{at}, {episodes} "
-                 f"episode{'s' * (episodes != 1)} per cell: {agreement}"
-                 + ("Too few seeds for an interval: a sign shared by every seed is all this can show, not a "
-                    "difference between methods." if seeds < 3 else
-                    f"With {seeds} seeds a sign shared by every seed is weak evidence of a difference."))
+                 f"episode{'s' * (episodes != 1)} per cell: {verdict}")
     per_variant = cells.groupby("variant", sort=False)["seeds"].max()
     if per_variant.nunique() > 1:  # a pair still training: its finished half is in the means, not in the gaps
         lines[-1] += (" The variants' means cover different seeds (" + ", ".join(f"{v} {n}" for v, n in

@@ -222,21 +222,21 @@ class PairedComparison:
     def n(self) -> int:
         return len(self.diffs)
 
-    def verdict(self, what: str = "the other variant") -> str:
+    def verdict(self, what: str = "the other variant", pairs: str = "seeds") -> str:
         """Which side of 0 the t interval lies on, or that it covers 0 (the data fit either sign)."""
         if self.t_low > 0:
-            return f"{what} above its base: the {self.confidence:.0%} t interval over seeds lies above 0"
+            return f"{what} above its base: the {self.confidence:.0%} t interval over {pairs} lies above 0"
         if self.t_high < 0:
-            return f"{what} below its base: the {self.confidence:.0%} t interval over seeds lies below 0"
-        return (f"no difference detected over {self.n} seeds: the {self.confidence:.0%} interval covers 0, "
+            return f"{what} below its base: the {self.confidence:.0%} t interval over {pairs} lies below 0"
+        return (f"no difference detected over {self.n} {pairs}: the {self.confidence:.0%} interval covers 0, "
                 "so the data fit any effect inside it")
 
-    def line(self, fmt: str = "+.1f") -> str:
+    def line(self, fmt: str = "+.1f", pairs: str = "paired seeds") -> str:
         """One line: mean difference, both intervals, sign count, spread. Under 10 seeds the bootstrap is
         flagged: resampling a handful of differences cannot reach past them, so its interval is too narrow."""
-        caution = "; too narrow under 10 seeds, read t" if self.n < 10 else ""
+        caution = f"; too narrow under 10 {pairs.split()[-1]}, read t" if self.n < 10 else ""
         return (f"{self.mean:{fmt}} (t [{self.t_low:{fmt}}, {self.t_high:{fmt}}], bootstrap "
-                f"[{self.boot_low:{fmt}}, {self.boot_high:{fmt}}]{caution}) over {self.n} paired seeds; ahead on "
+                f"[{self.boot_low:{fmt}}, {self.boot_high:{fmt}}]{caution}) over {self.n} {pairs}; ahead on "
                 f"{self.ahead} of {self.n}; sd of the differences {self.sd:.3g}")
 
 

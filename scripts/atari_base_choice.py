@@ -4,8 +4,10 @@ Random), episode length and the greedy policy's most frequent action's share (1.
 beside the uniform-random policy measured here and Table 1's DrQ at 100k agent steps (four times the
 ``small`` budget). Writes ``comparison.csv`` into ``--out`` and prints a reading computed from it: one
 line per run, then, for every agent whose base and ``+dr2`` runs both finished on a game and seed, DR2's
-difference from its base against two standard errors of the difference of their evaluation means (one
-seed's evaluation noise, not the noise between seeds). Last, per plain recipe (an agent, or an agent
+difference from its base on each seed beside two standard errors of the difference of their evaluation
+means (named as that seed's evaluation noise: it says nothing about seeds), the paired comparison across
+seeds per game (raw score) and over every game x seed pair (HNS), with intervals over seeds where there are
+two or more, and a line where two seeds' differences flip sign beyond their evaluation noise. Last, per plain recipe (an agent, or an agent
 ``+dr2``) and seed, on how many of the games run it beat the random policy, and rliable's IQM and mean
 human-normalised score over issue 21's five games, on the seeds that finished all five, with 95 %
 stratified-bootstrap intervals once there are two such seeds (one seed per game leaves nothing to resample).
@@ -27,7 +29,7 @@ import pandas as pd
 
 from dr2_lite.paper import human_normalized_score, paper_table
 from dr2_lite.results import rr_share_by_block, run_dirs, run_finished
-from dr2_lite.stats import aggregate_metrics, interval_estimates, score_gap, score_matrix
+from dr2_lite.stats import aggregate_metrics, interval_estimates, paired_comparison, score_gap, score_matrix
 
 #: Issue 21's five games, over which the aggregate scores are taken.
 GAMES = ("Alien", "Frostbite", "KungFuMaster", "MsPacman", "RoadRunner")
@@ -149,26 +151,53 @@ def print_aggregates(last: pd.DataFrame) -> None:
 
 def print_dr2_against_base(last: pd.DataFrame) -> None:
     """Each finished DR2 recipe (plain or with overrides) minus the plain base at the final evaluation, per
-    agent, game and seed."""
+    agent and game: every seed's difference beside its own evaluation noise (two standard errors of the two
+    evaluation means: what one seed's games vary by, not what seeds vary by), then the comparison across
+    seeds (:func:`dr2_lite.stats.paired_comparison`) in raw score per game and in HNS over every game x seed
+    pair. One seed gives a difference and no verdict."""
     done = last[last["finished"]]
+    diffs = {}  # (agent, label) -> {(game, seed): (base row, dr2 row)}
     for (agent, game, seed), g in done.groupby(["agent", "game", "seed"]):
         runs = g.set_index("recipe")
         if agent not in runs.index:
             continue
         for name, d in runs[runs["variant"].eq("dr2")].iterrows():
-            print_one_difference(agent, game, seed, name[len(agent):], runs.loc[agent], d)
+            diffs.setdefault((agent, name[len(agent):]), {})[(game, seed)] = (runs.loc[agent], d)
+    for (agent, label), pairs in diffs.items():
+        for game in sorted({game for game, _ in pairs}):
+            seeds = {seed: pairs[(game, seed)] for g_, seed in sorted(pairs) if g_ == game}
+            for seed, (b, d) in seeds.items():
+                diff, two_se = score_gap(b, d)
+                print(f"{game} {agent}: {label} {d['score']:.1f} vs base {b['score']:.1f} on seed {seed}, difference "
+                      f"{diff:+.1f} (this seed's evaluation noise: 2 SE {two_se:.1f} over {int(b['eval_episodes'])} and "
+                      f"{int(d['eval_episodes'])} games)")
+            print_across_seeds(f"{game} {agent}: {label} - base", {s: b["score"] for s, (b, _) in seeds.items()},
+                               {s: d["score"] for s, (_, d) in seeds.items()}, "raw score")
+            print_sign_flip(game, agent, label, seeds)
+        print_across_seeds(f"{agent}: {label} - base over every game x seed pair", {k: b["hns"] for k, (b, _) in pairs.items()},
+                           {k: d["hns"] for k, (_, d) in pairs.items()}, "HNS", fmt="+.3f", pairs="game x seed pairs")
 
 
-def print_one_difference(agent: str, game: str, seed: int, label: str, b: pd.Series, d: pd.Series) -> None:
-    """One line: a DR2 run's final score minus its base's, with two standard errors of the two means."""
-    diff, two_se = score_gap(b, d)
-    if abs(diff) <= two_se:
-        verdict = "inside two standard errors: this seed does not tell them apart"
-    else:
-        verdict = f"DR2 {'above' if diff > 0 else 'below'} its base beyond two standard errors of the evaluation"
-    print(f"{game} {agent}: {label} {d['score']:.1f} vs base {b['score']:.1f}, difference {diff:+.1f} "
-          f"(2 SE {two_se:.1f}, seed {seed}, {int(b['eval_episodes'])} and {int(d['eval_episodes'])} games): {verdict}; "
-          "one seed, so a direction at most")
+def print_across_seeds(head: str, base: dict, other: dict, unit: str, fmt: str = "+.1f",
+                       pairs: str = "paired seeds") -> None:
+    """One line: the paired comparison over the keys both hold, or why there is none."""
+    if len(base) < 2:
+        (key, b), = base.items()
+        print(f"{head}: {other[key] - b:{fmt}} {unit} on {len(base)} pair: one seed, no comparison across seeds")
+        return
+    c = paired_comparison(base, other)
+    print(f"{head}: {c.line(fmt, pairs)} ({unit}); {c.verdict('DR2', pairs.split()[-1] if pairs != 'paired seeds' else 'seeds')}")
+
+
+def print_sign_flip(game: str, agent: str, label: str, seeds: dict) -> None:
+    """Where two seeds' differences have opposite signs and each lies beyond its own evaluation noise: the
+    worked example of why one seed's evaluation spread cannot judge a method (issue 49)."""
+    gaps = {seed: score_gap(b, d) for seed, (b, d) in seeds.items()}
+    beyond = {seed: gap for seed, (gap, two_se) in gaps.items() if abs(gap) > two_se}
+    if any(g > 0 for g in beyond.values()) and any(g < 0 for g in beyond.values()):
+        listed = ", ".join(f"seed {s} {g:+.1f}" for s, g in sorted(beyond.items()))
+        print(f"{game} {agent}: {label} - base flips sign between seeds ({listed}), each beyond its own evaluation "
+              "noise: one seed's games measure that seed's evaluation, not the method")
 
 
 if __name__ == "__main__":

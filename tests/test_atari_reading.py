@@ -92,7 +92,9 @@ def test_a_dr2_override_is_compared_with_the_base_but_not_pooled(tmp_path):
     lines = reading(tmp_path)
     recipe = "drq_eps+dr2 (beta_rr=0.01)"
     [line] = [line for line in lines if line.startswith("Alien drq_eps: +dr2 (beta_rr=0.01) 2100.0 vs base 2000.0")]
-    assert "difference +100.0 (2 SE 8.9" in line and "DR2 above its base" in line  # 2 * sqrt(10 + 10)
+    assert "difference +100.0 (this seed's evaluation noise: 2 SE 8.9" in line  # 2 * sqrt(10 + 10)
+    assert "above its base" not in line and "beyond" not in line  # no verdict from one seed's games
+    assert "Alien drq_eps: +dr2 (beta_rr=0.01) - base: +100.0 raw score on 1 pair: one seed, no comparison across seeds" in lines
     assert any(line.startswith("Alien drq_eps: +dr2 1000.0 vs base 2000.0") for line in lines)
     # 0.01 * (10 + block) / 0.5
     assert f"Alien {recipe} seed 1: beta * L_RR / L_RL (beta 0.01) by block: 0.2, 0.2, 0.2, 0.3, 0.3" in lines
@@ -101,3 +103,17 @@ def test_a_dr2_override_is_compared_with_the_base_but_not_pooled(tmp_path):
     assert "1 seed" in agg  # the five plain DR2 runs; the override is not a sixth
     table = (tmp_path / "out" / "comparison.csv").read_text()
     assert str(tmp_path) in table  # outside the working directory: absolute
+
+
+def test_dr2_against_base_across_seeds_and_the_sign_flip(tmp_path):
+    for seed, (base, dr2) in {1: (244.0, 181.0), 2: (220.0, 249.0)}.items():  # Frostbite's committed pair
+        fake_run(tmp_path / "runs", "base", "Frostbite", seed, base)
+        fake_run(tmp_path / "runs", "dr2", "Frostbite", seed, dr2)
+    lines = reading(tmp_path)
+    [across] = [line for line in lines if line.startswith("Frostbite drq_eps: +dr2 - base:")]
+    # differences -63, +29: mean -17, t interval over the 2 seeds -17 +- 12.706 * 65.05 / sqrt(2)
+    assert across.startswith("Frostbite drq_eps: +dr2 - base: -17.0 (t [-601.5, +567.5]") and "over 2 paired seeds" in across
+    assert "no difference detected over 2 seeds" in across
+    assert any("flips sign between seeds (seed 1 -63.0, seed 2 +29.0)" in line for line in lines)
+    [hns] = [line for line in lines if line.startswith("drq_eps: +dr2 - base over every game x seed pair")]
+    assert "over 2 game x seed pairs" in hns and "(HNS)" in hns

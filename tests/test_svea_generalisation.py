@@ -50,8 +50,11 @@ def test_cells_gaps_and_reading_by_hand():
     assert f"SVEA {svea:.0f}, DR2 {dr2:.0f}" in text.splitlines()[1]  # beside the hard proxy, not beside clean
     assert "Table 3" not in text.splitlines()[0]
     assert "base 125.0 (seeds 100.0-150.0, keeps 38% of clean)" in text
-    assert "2 paired seeds at 40,000 env steps" in text and "under 2 of 2 conditions" in text
-    assert "Too few seeds" in text
+    assert "2 paired seeds at 40,000 env steps" in text
+    # clean gaps +20, +200: mean 110, t interval 110 +- 12.706 * 127.28 / sqrt(2) covers 0 (two seeds fit anything)
+    assert "DR2 - base +110.0 (t [-1033.6, +1253.6]), ahead on 2 of 2 seeds" in text
+    assert "excludes 0 under 0 of 2 conditions" in text and "probability 0.5 by chance alone" in text
+    assert "same side of its base" not in text
 
 
 def test_one_seed_behind_and_mixed_settings():
@@ -60,8 +63,13 @@ def test_one_seed_behind_and_mixed_settings():
              "episode_return"] = 50.0  # DR2 now behind on seed 2 under the hard proxy
     gaps = gen.dr2_gaps(rows).set_index("distraction")
     assert gaps.loc["video_hard_proxy", "dr2_ahead"] == 1
-    assert "under 1 of 2 conditions: clean (ahead)" in gen.generalisation_reading(gen.generalisation_cells(rows),
-                                                                                 gen.dr2_gaps(rows))
+    assert "excludes 0 under 0 of 2 conditions" in gen.generalisation_reading(gen.generalisation_cells(rows),
+                                                                              gen.dr2_gaps(rows))
+    three = pd.concat([rows, rows.query("seed == 1").assign(seed=3, run_dir=lambda d: d["run_dir"] + "-3"),
+                       rows.query("seed == 2").assign(seed=4, run_dir=lambda d: d["run_dir"] + "-4")], ignore_index=True)
+    three.loc[(three["distraction"] == "clean") & (three["variant"] == "dr2"), "episode_return"] += 300.0
+    text = gen.generalisation_reading(gen.generalisation_cells(three), gen.dr2_gaps(three))
+    assert "excludes 0 under 1 of 2 conditions: clean (above)" in text  # gaps +320, +500, +320, +500
     mixed = pd.concat([_rows(), _rows(episodes=3).assign(run_dir=lambda d: d["run_dir"] + "-other")])
     with pytest.raises(ValueError, match="more than one setting"):
         gen.generalisation_cells(mixed)
@@ -102,8 +110,8 @@ def test_rows_in_memory_without_env_step_or_run_dir():
 def test_one_seed_counts_no_agreement():
     rows = _rows().query("seed == 1")
     text = gen.generalisation_reading(gen.generalisation_cells(rows), gen.dr2_gaps(rows))
-    assert "1 paired seed at 40,000 env steps" in text and "no agreement across seeds to count" in text
-    assert "same side of its base" not in text and "Too few seeds" in text
+    assert "1 paired seed at 40,000 env steps" in text and "one seed: no comparison across seeds" in text
+    assert "same side of its base" not in text and "(t [" not in text
     assert "cover different seeds" not in text
     unpaired = _rows().query("not (variant == 'dr2' and seed == 2)")  # seed 2's DR2 run still training
     text = gen.generalisation_reading(gen.generalisation_cells(unpaired), gen.dr2_gaps(unpaired))
