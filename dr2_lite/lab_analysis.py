@@ -33,6 +33,7 @@ from .lab import is_lab_task
 from .replay import ReplayBuffer
 from .results import load_results
 from .device import run_bf16, settle_bf16
+from . import stats
 from .stats import interval_estimates, score_matrix
 
 
@@ -278,11 +279,8 @@ def reading(tables: dict[str, pd.DataFrame]) -> str:
         lines.append(f"  {dist}: " + "; ".join(f"{r.method} {r.iqm:.0f} [{r.low:.0f}, {r.high:.0f}]"
                                                   for r in g.itertuples()))
     point = {(r.method, r.distribution): r for r in iqm.itertuples()}
-    base, dr2 = point.get(("base", "shifted evaluation")), point.get(("dr2", "shifted evaluation"))
-    if base and dr2:
-        overlap = not (dr2.low > base.high or base.low > dr2.high)
-        lines.append(f"  DR2 vs base on the shifted distribution: {dr2.iqm - base.iqm:+.0f}; the intervals "
-                     + ("overlap, so these seeds do not separate them." if overlap else "do not overlap."))
+    base = point.get(("base", "shifted evaluation"))
+    lines += paired_lines(final)
     oracle = point.get(("oracle", "shifted evaluation"))
     if oracle and base:
         lines.append(f"  The oracle (true state only) scores {oracle.iqm:.0f}: the confounders cost the base "
@@ -303,6 +301,46 @@ def reading(tables: dict[str, pd.DataFrame]) -> str:
         lines.append("  Linear probe R^2 of each kind from h (confounders shuffled; mean over dims and seeds):")
         lines += [f"    {m}: " + ", ".join(f"{k} {v:.2f}" for k, v in row.dropna().items()) for m, row in p.iterrows()]
     return "\n".join(lines)
+
+
+#: The two distributions of a lab run's final evaluation, as ``final_returns`` names their columns.
+DISTRIBUTIONS = {"train_return": "training", "eval_return": "shifted evaluation"}
+
+
+def paired_lines(final: pd.DataFrame) -> list[str]:
+    """Each DR2 variant minus the base on both distributions, paired by seed (``final``: :func:`final_returns`):
+    the mean difference with its t and bootstrap intervals over seeds and the sign count
+    (:func:`dr2_lite.stats.paired_comparison`), or why there is none (one seed, no base). The IQMs above
+    compare the variants' distributions, not seed-matched runs; these lines do."""
+    lines = []
+    base = final[final["method"] == "base"]
+    others = [m for m in sorted(set(final["method"])) if m.startswith("dr2")]
+    if base.empty or not others:
+        return lines
+    lines.append("  Paired by seed, variant - base (95 % intervals over seeds):")
+    for method in others:
+        o = final[final["method"] == method]
+        for column, dist in DISTRIBUTIONS.items():
+            b, d = dict(zip(base["seed"], base[column])), dict(zip(o["seed"], o[column]))
+            try:
+                c = stats.paired_comparison(b, d)
+            except stats.PairingError as err:
+                lines.append(f"    {method}, {dist}: {err}")
+                continue
+            lines.append(f"    {method}, {dist}: {c.line('+.0f')}; {c.verdict(method)}")
+    return lines
+
+
+def reading_from_folder(folder: str | Path) -> str:
+    """:func:`reading` from a ``lab-report`` folder's CSVs (``final_returns.csv``, ``iqm.csv`` and, where they
+    are, ``input_gain.csv``, ``correlation.csv``, ``probe.csv``): the reading of committed runs whose
+    checkpoints were not committed."""
+    folder = Path(folder)
+    tables = {"final": pd.read_csv(folder / "final_returns.csv"), "iqm": pd.read_csv(folder / "iqm.csv")}
+    for name in ("input_gain", "correlation", "probe"):
+        if (folder / f"{name}.csv").is_file():
+            tables[name] = pd.read_csv(folder / f"{name}.csv")
+    return reading(tables)
 
 
 def load_run_replay(run_dir: str | Path, env) -> ReplayBuffer:

@@ -229,3 +229,21 @@ def test_a_plan_mismatch_on_the_cli_is_one_line(tmp_path):
     done = _cli("compare", "--plan", folder / "plan.json")
     assert done.returncode == 1 and "lacks seed(s) 3" in done.stderr and "Traceback" not in done.stderr
     assert len(done.stderr.strip().splitlines()) == 1
+
+
+def test_the_readme_results_table_is_what_the_committed_runs_give():
+    import importlib.util
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("results_table", root / "scripts" / "results_table.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    assert script.main(["--check"]) == 0, "README.md's results table is stale: python scripts/results_table.py"
+
+
+def test_with_results_table_replaces_only_the_block():
+    text = f"head\n{compare.TABLE_BEGIN}\nold\n{compare.TABLE_END}\ntail\n"
+    assert compare.with_results_table(text, "| new |") == f"head\n{compare.TABLE_BEGIN}\n| new |\n{compare.TABLE_END}\ntail\n"
+    with pytest.raises(ValueError, match="markers"):
+        compare.with_results_table("no markers", "| new |")
