@@ -10,8 +10,9 @@ Use it as ``import dr2_lite as dr2``. From the ground up:
 - ``paper``: the paper's Tables 1-3 (from ``data/paper/``) and the human-normalised score.
 
 For notebooks, at the top level: ``dr2.train(...)`` trains one run and returns it read back,
-``dr2.load_run(path)`` reads a run folder (config, logs, the agent), ``dr2.plots`` draws and
-``dr2.report`` writes the report (both imported on first use). Importing the package registers every
+``dr2.load_run(path)`` reads a run folder (config, logs, the agent), ``dr2.plots`` draws,
+``dr2.report`` writes the report and ``dr2.compare`` sets a variant against its base seed by seed (all three
+imported on first use). Importing the package registers every
 task with Gymnasium (``gymnasium.make("dr2_lite/cartpole_swingup-v0")``, ``dr2_lite/envs.py``).
 """
 import importlib
@@ -32,9 +33,9 @@ __all__ = [
     "DR2", "VARIANTS", "DR2Config", "MetaObjective",
     "cross_correlation", "mean_abs_offdiag", "rr_loss", "rr_terms",
     "paper", "human_normalized_score", "paper_table",
-    "Run", "load_run", "train", "envs", "plots", "report",
+    "Run", "load_run", "train", "envs", "plots", "report", "compare",
 ]
-_LAZY = ("plots", "report")  # matplotlib and seaborn load when first used, not on ``import dr2_lite``
+_LAZY = ("plots", "report", "compare")  # matplotlib, seaborn and scipy load when first used, not on ``import dr2_lite``
 
 
 def __getattr__(name: str):

@@ -423,22 +423,33 @@ def _cell(r) -> str:
     return f"{r.mean:+.3g} [{r.t_low:+.3g}, {r.t_high:+.3g}]"
 
 
-def results_table(root: str | Path | None = None) -> str:
-    """The README's results table (markdown), computed from the committed runs: one row per DR2-vs-base
-    comparison of each committed experiment, with its seeds and the paired difference's 95 % t interval over
-    seeds (or "no interval"), then the pre-registered comparison's progress (no numbers before its end, as
-    its plan says)."""
+def committed_comparisons(root: str | Path | None = None) -> pd.DataFrame:
+    """Every committed experiment's DR2-vs-base comparisons (:func:`compare`'s columns plus ``experiment``,
+    ``folder`` and ``pooled``: Atari experiments pool every game x seed pair in HNS), under ``root``
+    (default: the checkout's ``data/results``)."""
     root = Path(RESULTS_DIR if root is None else root)
-    rows = ["| experiment | agent | task | comparison | seeds | DR2 - base: final return (Atari: HNS) [95 % t interval over seeds] | folder |",
-            "|---|---|---|---|---|---|---|"]
+    frames = []
     for name, folders, pool in COMMITTED:
         scores = run_scores([root / f for f in folders])
         if pool == "hns":
             scores = pooled_hns(scores)
-        for r in compare(scores, reps=2000).itertuples(index=False):
-            seeds = f"{r.n} game x seed pairs" if pool else f"{r.n}"
-            rows.append(f"| {name} | `{r.agent}` | {r.task} | {r.other.split('+', 1)[1]} vs base | {seeds} | "
-                        f"{_cell(r)} | `data/results/{folders[0].split('/')[0]}/` |")
+        frames.append(compare(scores, reps=2000).assign(experiment=name, folder=f"data/results/{folders[0].split('/')[0]}/",
+                                                         pooled=bool(pool)))
+    return pd.concat(frames, ignore_index=True)
+
+
+def results_table(root: str | Path | None = None) -> str:
+    """The README's results table (markdown), computed from the committed runs: one row per DR2-vs-base
+    comparison of each committed experiment (:func:`committed_comparisons`), with its seeds and the paired
+    difference's 95 % t interval over seeds (or "no interval"), then the pre-registered comparison's progress
+    (no numbers before its end, as its plan says)."""
+    root = Path(RESULTS_DIR if root is None else root)
+    rows = ["| experiment | agent | task | comparison | seeds | DR2 - base: final return (Atari: HNS) [95 % t interval over seeds] | folder |",
+            "|---|---|---|---|---|---|---|"]
+    for r in committed_comparisons(root).itertuples(index=False):
+        seeds = f"{r.n} game x seed pairs" if r.pooled else f"{r.n}"
+        rows.append(f"| {r.experiment} | `{r.agent}` | {r.task} | {r.other.split('+', 1)[1]} vs base | {seeds} | "
+                    f"{_cell(r)} | `{r.folder}` |")
     plan_path = root / PREREGISTERED / "plan.json"
     if plan_path.is_file():
         plan = load_plan(plan_path)

@@ -119,7 +119,18 @@ def summarize(root: Path, out: Path | None = None, title: str | None = None,
     print(f"\nFinal evaluation return (env steps = agent steps x action repeat; {steps}):")
     print(table.to_string(index=False, float_format=lambda x: f"{x:.1f}"))
     print("Uniform random policy: " + ", ".join(f"{r.task} {r.mean_return:.1f}" for r in floors.itertuples()))
+    print(paired_reading(root))
     return table
+
+
+def paired_reading(root: Path) -> str:
+    """Every variant against its base, paired by seed (:mod:`dr2_lite.compare`), or why there is no pair."""
+    from . import compare
+
+    try:
+        return compare.reading(compare.compare(compare.run_scores(root)))
+    except (ValueError, FileNotFoundError) as err:
+        return f"No DR2-vs-base comparison: {err}"
 
 
 def run_grid(agents, variants, tasks, seeds, budget: str, out: str | Path, progress: bool = False,

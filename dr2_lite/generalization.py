@@ -188,8 +188,9 @@ def generalisation_cells(rows: pd.DataFrame) -> pd.DataFrame:
 def dr2_gaps(rows: pd.DataFrame) -> pd.DataFrame:
     """DR2 minus its base under each distraction, paired by seed (the same agent and seed, variants ``dr2``
     and ``base``): one row per (agent, distraction) with the mean gap, its range, the paired seeds,
-    ``dr2_ahead`` (on how many of them DR2's return is higher) and ``t_low, t_high``, the 95 % t interval of
-    the mean gap over seeds (:func:`dr2_lite.stats.paired_comparison`; NaN with one seed)."""
+    ``dr2_ahead`` (on how many of them DR2's return is higher), ``t_low, t_high``, the 95 % t interval of
+    the mean gap over seeds, and ``sd``, the spread of the per-seed gaps (:func:`dr2_lite.stats.paired_comparison`;
+    NaN with one seed)."""
     last = latest_distraction_rows(rows)
     wide = last.pivot_table(index=["agent", "distraction", "seed"], columns="variant", values="episode_return")
     if not {"base", "dr2"} <= set(wide.columns):
@@ -203,11 +204,11 @@ def dr2_gaps(rows: pd.DataFrame) -> pd.DataFrame:
     for r in gaps.itertuples(index=False):
         g = paired[(paired["agent"] == r.agent) & (paired["distraction"] == r.distraction)]
         if r.seeds < 2:
-            bounds.append((np.nan, np.nan))
+            bounds.append((np.nan, np.nan, np.nan))
             continue
         c = stats.paired_comparison(dict(zip(g["seed"], g["base"])), dict(zip(g["seed"], g["dr2"])))
-        bounds.append((c.t_low, c.t_high))
-    gaps["t_low"], gaps["t_high"] = [b[0] for b in bounds], [b[1] for b in bounds]
+        bounds.append((c.t_low, c.t_high, c.sd))
+    gaps["t_low"], gaps["t_high"], gaps["sd"] = ([b[i] for b in bounds] for i in range(3))
     return _in_distraction_order(gaps, ["agent", "distraction"])
 
 

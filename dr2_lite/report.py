@@ -11,6 +11,7 @@ never ran. Sits above ``results``, ``stats`` and ``plots``; the CLI wires :func:
 """
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -225,6 +226,42 @@ def _curves_section(df: pd.DataFrame, out: Path) -> list[str]:
     return lines
 
 
+def _paired_section(root: Path, out: Path) -> list[str]:
+    """DR2 (and its ablations) against the base, paired by seed (``dr2_lite.compare``), with the seeds the
+    spread seen would need; ``paired.csv``."""
+    from . import compare
+
+    lines = ["## DR2 against its base, seed by seed", "",
+             "Each variant minus its base per seed at the final evaluation, the mean with a 95 % t interval over "
+             "the seeds both ran (and a bootstrap beside it), the sign count, and the seeds that spread would need "
+             "to detect the difference seen at 80 % power. One seed gives a difference and no comparison.", ""]
+    try:
+        table = compare.compare(compare.run_scores(root))
+    except (ValueError, FileNotFoundError) as err:
+        return lines + [f"No comparison: {err}.", ""]
+    table.to_csv(out / "paired.csv", index=False)
+    return lines + ["```", compare.reading(table), "```", ""]
+
+
+def readable_runs(root: Path) -> list[Path]:
+    """The run folders under ``root`` whose ``config.json`` (if any) is a valid run config
+    (:func:`dr2_lite.api.read_run_config`); each broken one is skipped with one line on stderr naming it."""
+    from .api import read_run_config
+
+    keep = []
+    for run in results.run_dirs(root):
+        if (run / "config.json").exists():
+            try:
+                read_run_config(run)
+            except ValueError as err:
+                print(f"skipped: {err}", file=sys.stderr)
+                continue
+        keep.append(run)
+    if not keep:
+        raise FileNotFoundError(f"no readable run folder under {root} (each skipped line above says why)")
+    return keep
+
+
 def write_report(runs_dir, out_dir, reps: int = 2000, seed: int = 0) -> Path:
     """Write ``out_dir/report.md`` (plus PNGs and CSVs) about every run under ``runs_dir``; return its path.
 
@@ -234,8 +271,9 @@ def write_report(runs_dir, out_dir, reps: int = 2000, seed: int = 0) -> Path:
     if reps < 1:  # the bootstrap of no replicate has no interval
         raise ValueError(f"--reps must be at least 1, got {reps}")
     root, out = Path(runs_dir), Path(out_dir)
-    runs = results.list_runs(root)
-    df = results.load_results(root)
+    readable = readable_runs(root)  # a broken run (a config.json of the wrong type) is skipped, named
+    runs = results.list_runs(readable)
+    df = results.load_results(readable)
     out.mkdir(parents=True, exist_ok=True)
     runs = runs.assign(run_dir=[_rel(r, root) for r in runs["run_dir"]])
     table = tables.final_score_table(df)
@@ -245,6 +283,7 @@ def write_report(runs_dir, out_dir, reps: int = 2000, seed: int = 0) -> Path:
     lines += _scores_section(table)
     lines += _paper_section(table, out)
     lines += _aggregates_section(df, out, reps, seed)
+    lines += _paired_section(readable, out)
     lines += _curves_section(df, out)
     missing = missing_runs(runs)
     lines += ["## What is missing", ""] + ([f"- {m}" for m in missing] or ["Nothing: every method ran every task "

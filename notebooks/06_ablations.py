@@ -50,6 +50,20 @@ table = final_scores(evals)
 table
 
 # %% [markdown]
+# ## Each variant against the base, seed by seed
+#
+# The table's means hide which seeds they come from. A variant and its base trained on the same seeds
+# are compared by the per-seed difference of their final returns: its mean, a 95 % t interval over the
+# seeds (`mean ± t_{n-1} · sd / sqrt(n)`), how many seeds went each way, and how many seeds that spread
+# would need to detect the difference seen at 80 % power (`dr2.compare`, `python -m dr2_lite compare RUNS`).
+# With one seed there is a difference and no comparison; with two, `t_{0.975, 1} = 12.7` makes the interval
+# about nine times the spread of the two differences.
+
+# %%
+paired = dr2.compare.compare(dr2.compare.run_scores(out))
+print(dr2.compare.reading(paired))
+
+# %% [markdown]
 # **Predict first:** before reading the table, rank the four variants. Then look at what the paper itself
 # reports on the task(s) this budget runs (next cell): if Table 2 shows no DR2 gain there, which ranking
 # would you expect from two seeds at 40 % of its env steps?
@@ -93,8 +107,13 @@ print(f"budget {BUDGET!r}, {len(grid['seeds'])} seed(s), final env step {int(tab
 for row in table.itertuples():
     std = '' if np.isnan(row.std) else f' ± {row.std:.1f}'
     print(f'  {row.agent}/{row.variant} on {row.task}: {row.mean:.1f}{std}')
-if len(grid['seeds']) < 5:
-    print('Fewer than 5 seeds: differences between variants here are not evidence of an effect.')
+for r in paired.itertuples():
+    if r.n < 2:
+        print(f'  {r.other} - base: {r.mean:+.1f} on one seed: no comparison across seeds')
+    else:
+        need = '' if np.isnan(r.seeds_needed) else f'; {int(r.seeds_needed)} seeds would detect {r.effect:.1f} at 80 % power'
+        print(f'  {r.other} - base: {r.mean:+.1f}, 95 % t interval [{r.t_low:+.1f}, {r.t_high:+.1f}] over {r.n} '
+              f'paired seeds ({r.verdict}){need}')
 for (agent, variant), runs in at_end.groupby(level=['agent', 'variant']):
     parts = []
     logged = [c for c in dr2_cols if runs[c].notna().any()]
@@ -134,11 +153,18 @@ else:
                                 'the variants differ more than the seeds, over only a few seeds'))
 
 # %% tags=["solution"] jupyter={"source_hidden": true}
-# Solution 2
-means = table.groupby('variant')['mean'].mean()
-n_seeds = int(table['seeds'].min())
+# Solution 2: the same paired comparison, with the ablation in the base's place
+from dr2_lite.stats import PairingError, paired_comparison
+
+per_seed = final.to_dict(orient='index')  # variant -> {seed: final return}
 for other, what in (('dr2_no_rr', 'the RR loss'), ('dr2_no_mask', 'the mask')):
-    print(f'dr2 - {other} = {means["dr2"] - means[other]:+.1f}: what {what} adds ({n_seeds} seed(s))')
+    diff = np.mean([per_seed['dr2'][s] - per_seed[other][s] for s in per_seed['dr2']])
+    try:
+        c = paired_comparison(per_seed[other], per_seed['dr2'])
+        print(f'dr2 - {other} = {c.mean:+.1f} [{c.t_low:+.1f}, {c.t_high:+.1f}] over {c.n} seeds: what {what} adds')
+        assert abs(c.mean - diff) < 1e-9  # the paired mean is the mean of the per-seed differences
+    except PairingError as err:
+        print(f'dr2 - {other} = {diff:+.1f}: what {what} adds; {err}')
 
 # %% tags=["solution"] jupyter={"source_hidden": true}
 # Solution 3: the variants with a mask log mask_mean from their first update on, at 0.5; the others log

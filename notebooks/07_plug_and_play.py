@@ -72,7 +72,10 @@ for agent, group in table.groupby('agent'):
     scores = group.set_index('variant')['mean']
     print(f"{agent}: base {scores['base']:.1f}, +DR2 {scores['dr2']:.1f} "
           f"(budget {BUDGET!r}, {len(seeds)} seed(s), {int(group['env_step'].max())} env steps)")
-print('A single seed at a small budget shows the plug-in runs on every base; it cannot show an improvement.')
+scores = dr2.compare.run_scores([f'../runs/nb07-{BUDGET}', pv_out])
+print(dr2.compare.reading(dr2.compare.compare(scores[scores['seed'].isin(seeds) & scores['variant'].isin(['base', 'dr2'])])))
+print(f'{len(seeds)} seed(s) at budget {BUDGET!r} show the plug-in runs on every base; an improvement needs the '
+      'interval over seeds above (`python -m dr2_lite power` says how many seeds).')
 from dr2_lite.paper import dr2_gap
 
 for r in dr2_gap(['cartpole_swingup']).itertuples():

@@ -125,7 +125,7 @@ policy
 # ## What training saw
 #
 # Evaluation is the greedy policy (ε 0.001); training explores (`drq_eps`: ε-greedy, ε decayed from 1 to
-# 0.1 over the first 5000 agent steps; `der`: noisy nets) and counts clipped rewards per life. The training
+# 0.01 over the first 5000 agent steps; `der`: noisy nets) and counts clipped rewards per life. The training
 # logs (`train.csv`) show whether an agent met rewards at all, and where DR2's mask ended.
 
 # %%
@@ -157,6 +157,40 @@ for (game, recipe), row in final.iterrows():
           f'({row.random_here:.1f})')
 
 # %% [markdown]
+# ## One seed's games cannot judge a method: Frostbite
+#
+# Each evaluation above is the mean of 10 games, with a spread. It is tempting to call DR2 "below its base"
+# when the two means of one seed differ by more than two standard errors of their difference,
+# `2 * sqrt(s_b^2 / n_b + s_d^2 / n_d)`. That spread is how much *this seed's* games vary: it says nothing
+# about how much another seed (another initialisation, another stream of experience) would move the run.
+# **Predict first:** on Frostbite both seeds of `drq_eps` and `drq_eps + DR2` are committed. If seed 1 puts
+# DR2 below its base beyond two standard errors, what do you expect seed 2 to show?
+
+# %%
+frost = comparison[(comparison['game'] == 'Frostbite') & comparison['recipe'].isin(['drq_eps', 'drq_eps+dr2'])]
+frost = frost.sort_values('env_step').groupby(['recipe', 'seed']).tail(1).set_index(['seed', 'recipe'])
+gaps = {}
+for seed in sorted(frost.index.get_level_values('seed').unique()):
+    b, d = frost.loc[(seed, 'drq_eps')], frost.loc[(seed, 'drq_eps+dr2')]
+    gap, two_se = stats.score_gap(b, d)
+    by_hand = 2 * np.sqrt(b.score_std ** 2 / b.eval_episodes + d.score_std ** 2 / d.eval_episodes)
+    assert abs(two_se - by_hand) < 1e-9  # the formula above
+    gaps[seed] = gap
+    print(f'Frostbite seed {seed}: DR2 {d.score:.1f} +- {d.score_std:.1f}, base {b.score:.1f} +- {b.score_std:.1f}: '
+          f'{gap:+.1f}, {"beyond" if abs(gap) > two_se else "inside"} its own 2 SE ({two_se:.1f})')
+c = stats.paired_comparison({s: frost.loc[(s, 'drq_eps'), 'score'] for s in gaps},
+                            {s: frost.loc[(s, 'drq_eps+dr2'), 'score'] for s in gaps})
+print(f'across the seeds: {c.line()}; {c.verdict("DR2")}')
+if len(gaps) > 1 and min(gaps.values()) < 0 < max(gaps.values()):
+    print('the two seeds point opposite ways, each "beyond two standard errors" of its own games: the '
+          'within-seed spread measured evaluation noise, and only the spread across seeds judges the method')
+
+# %% [markdown]
+# Two seeds give a t interval with `t_{0.975, 1} = 12.7` times the standard error: wide enough to hold almost
+# anything. That is the honest answer from two seeds, and `python -m dr2_lite power` says how many would
+# answer (`data/results/power/`: even the paper's own gaps often need tens of seeds).
+
+# %% [markdown]
 # ## One weight, two bases: the scale of the RR term
 #
 # Eq. 4 trains the encoder on `L_RL + beta * L_RR`, and the paper gives no beta. Ours, `beta_rr = 0.1`, was
@@ -178,10 +212,9 @@ for game, seed in tried.itertuples(index=False):
     for _, run in runs[runs['variant'] == 'dr2'].sort_index().iterrows():  # the default beta first
         # comparison.csv's folders are relative to the repo root; the ratio is of each block's mean losses
         beta, ratio = results.rr_share_by_block(Path('..') / run.run_dir, BLOCK)
-        gap, two_se = stats.score_gap(base, run)  # and two standard errors of the gap
-        side = 'inside' if abs(gap) <= two_se else ('above, beyond' if gap > 0 else 'below, beyond')
-        print(f'  beta {beta}: {run.score:.1f} +- {run.score_std:.1f}, {gap:+.1f} against the base ({side} two '
-              f'standard errors, {two_se:.1f}); beta * L_RR / L_RL by block: '
+        gap, two_se = stats.score_gap(base, run)  # two SE: this seed's evaluation noise, not a verdict
+        print(f'  beta {beta}: {run.score:.1f} +- {run.score_std:.1f}, {gap:+.1f} against the base (this seed\'s '
+              f'evaluation noise: 2 SE {two_se:.1f}); beta * L_RR / L_RL by block: '
               + ', '.join(f'{r:.1f}' for r in ratio))
 print(f'{len(tried)} game-seed pair(s) with a second beta: one seed of a game says what this seed did, '
       'not which beta is right')
@@ -218,9 +251,8 @@ for (game, seed), pair in pv.groupby(['game', 'seed']):  # DR2 against its base,
     pair = pair.set_index('variant')
     if {'base', 'dr2'} <= set(pair.index):
         gap, two_se = stats.score_gap(pair.loc['base'], pair.loc['dr2'])
-        side = 'inside' if abs(gap) <= two_se else 'beyond'
-        print(f'{game} seed {seed}: PlayVirtual+DR2 - PlayVirtual {gap:+.1f}, {side} two standard errors of the '
-              f'evaluations ({two_se:.1f}); one seed: a direction at most')
+        print(f'{game} seed {seed}: PlayVirtual+DR2 - PlayVirtual {gap:+.1f} (this seed\'s evaluation noise: '
+              f'2 SE {two_se:.1f}); one seed: no comparison across seeds')
 # what the final networks compute on one set of 1000 random-policy states (scripts/atari_representation.py)
 for row in pd.read_csv(PV / 'representation.csv').itertuples():
     print(f'  {row.task} {row.variant} seed {row.seed}: {row.live_dims} of {row.dims} features vary, mean |corr| '
@@ -262,11 +294,18 @@ if {'base', 'dr2'} <= set(per_run.columns):
     pairs = ', '.join(f'{g} seed {s}' for g, s in both.index)
     print(f'  on the {len(both)} game-seed pair(s) both variants ran ({pairs}): mean HNS base '
           f'{both["base"].mean():.3f}, DR2 {both["dr2"].mean():.3f}')
-    for game, diff in (both['dr2'] - both['base']).groupby(level='task'):
-        n = len(diff)
-        caveat = ('1 seed: a direction, not evidence' if n == 1 else
-                  f'{n} seeds: compare with rliable intervals before reading it')
-        print(f'  {game}: DR2 - base {diff.mean():+.3f} HNS, mean over seeds ({caveat})')
+    for game, pair in both.groupby(level='task'):  # paired by seed, one game at a time
+        pair = pair.droplevel('task')
+        if len(pair) < 2:
+            print(f'  {game}: DR2 - base {(pair["dr2"] - pair["base"]).mean():+.3f} HNS on one seed: no comparison '
+                  'across seeds')
+            continue
+        c = stats.paired_comparison(pair['base'].to_dict(), pair['dr2'].to_dict())
+        print(f'  {game}: DR2 - base {c.line("+.3f")} (HNS); {c.verdict("DR2")}')
+    if len(both) >= 2:  # every game x seed pair as one unit
+        c = stats.paired_comparison(both['base'].to_dict(), both['dr2'].to_dict())
+        print(f'  over the {c.n} game x seed pairs: DR2 - base {c.line("+.3f", "game x seed pairs")} (HNS); '
+              f'{c.verdict("DR2", "pairs")}')
 for (task, variant), r in training.items():
     print(f'  {task} {AGENT}/{variant}: clipped training reward per life, last 10% of agent steps: {r:.2f}')
 for (task, seed), m in final_mask.iterrows():

@@ -122,17 +122,60 @@ pv_ours = tables.final_score_table(results.load_results(PV_RUNS))
 tables.format_score_table(pv_ours, value='hns', digits=3)
 
 # %% [markdown]
-# ## Table 3: generalisation (DMC-GB), and why nothing of ours stands beside it yet
+# ## Table 3: generalisation (DMC-GB)
 #
 # Table 3 trains SVEA and SVEA + DR2 on clean DMC frames and evaluates them on DMC-GB's `video_easy` and
 # `video_hard` settings, where the background is replaced by natural videos. Those videos are a download
 # this package may not make at run time; `svea` is an agent here and `python -m dr2_lite evaluate
-# --distraction` scores a trained run under colour shifts and local video-like proxies (notebook 11). The
-# SVEA runs at `small` are not committed yet (issue 26), so no number of ours stands beside these:
+# --distraction` scores a trained run under colour shifts and local video-like proxies. Two seeds of the
+# `svea` pair at `small` are committed (`data/results/svea_small/`) and read beside Table 3 in notebook 11;
+# the paper's cells:
 
 # %%
 gb = dr2.paper_table('dmcgb')
 gb.pivot_table(index=['setting', 'task'], columns='method', values='mean')
+
+# %% [markdown]
+# ## DR2 against its base, seed by seed: every committed comparison
+#
+# Every table above sets means side by side. A method is judged against its base by the per-seed
+# difference of their final returns, with a 95 % t interval over the seeds (`dr2.compare`; the README's
+# results table is this one). **Predict first:** of the committed comparisons (1 to 10 paired seeds or
+# game x seed pairs each), how many intervals do you expect to exclude 0?
+
+# %%
+from IPython.display import Markdown
+
+display(Markdown(dr2.compare.results_table()))
+comparisons = dr2.compare.committed_comparisons()
+rows = comparisons[comparisons['n'] >= 2]  # one seed has no interval
+apart = rows[(rows['t_low'] > 0) | (rows['t_high'] < 0)]
+print(f'{len(apart)} of the {len(rows)} intervals exclude 0; {len(comparisons) - len(rows)} comparison(s) rest on one seed')
+
+# %% [markdown]
+# How many seeds would it take? The paper ran five seeds per task; at its own stated standard deviations,
+# its DMC-100k gaps over PlayVirtual would need far more (`python -m dr2_lite power --paper`):
+
+# %%
+power = dr2.compare.paper_power_table()
+display(power.pivot_table(index='task', columns='setting', values='seeds_per_arm'))
+for setting, g in power.groupby('setting', sort=False):
+    print(f"{setting}: {int((g['seeds_per_arm'] <= dr2.compare.PAPER_SEEDS).sum())} of {len(g)} gaps detectable at "
+          f"80 % power with {dr2.compare.PAPER_SEEDS} seeds per arm; median seeds needed {g['seeds_per_arm'].median():.0f}")
+
+# %% [markdown]
+# That is why this package runs one comparison designed to answer: `data/results/preregistered_cartpole_small/plan.json`
+# fixed, before its runs, the agents, task, budget, 12 seeds (from the power calculation on the spread of
+# seeds 1-3), the metric and the analysis (`python -m dr2_lite compare --plan ...`). Until every pair is in,
+# the analysis refuses and says what is missing, so nobody reads a partial result as an answer:
+
+# %%
+from dr2_lite.compare import PlanMismatch, analyse_plan
+
+try:
+    print(analyse_plan('../data/results/preregistered_cartpole_small/plan.json'))
+except PlanMismatch as err:
+    print(f'not yet: {err}')
 
 # %% [markdown]
 # ## Summary
@@ -164,6 +207,7 @@ for row in pv_ours.itertuples():
     print(f'here: {row.agent}/{row.variant} on {row.task}: score {row.mean:.1f}, HNS {row.hns_mean:.3f} '
           f'({row.seeds} seed(s), {int(row.env_step)} frames); Table 1\'s {paper_method}: '
           f'{table1_scores[(row.task, paper_method)]}')
+print(f'{len(apart)} of the {len(rows)} committed DR2-vs-base intervals over seeds exclude 0 (the table above).')
 most = int(atari_ours['seeds'].max())
 print(f'Ours is the simpler drq_eps base at a quarter of the paper\'s agent steps, at most {most} seed(s) per game: '
       'a pipeline and trend check.')
@@ -176,8 +220,9 @@ print(f'Ours is the simpler drq_eps base at a quarter of the paper\'s agent step
 # 1. **How often does the paper itself show a DR2 gain?** With `dr2.paper.dr2_gap`, count the DMC-100k and
 #    DMC-500k tasks of Table 2 on which DR2's gap over PlayVirtual is larger than one seed std. *Predict
 #    first:* most, half, or few?
-# 2. **Ours against our spread.** In the committed ablation runs (`ablations`), is `dr2` above `base` by more
-#    than the larger of their two seed stds?
+# 2. **Ours against our spread.** In the committed ablation runs, compute `dr2 - base` seed by seed and its
+#    95 % t interval by hand (`mean ± t_{n-1, 0.975} · sd / sqrt(n)`, `scipy.stats.t.ppf`), check it against
+#    `dr2_lite.stats.paired_comparison`, and say how many seeds that spread would need to detect the mean seen.
 # 3. **What a budget can show.** The committed `small` Atari runs have one or two seeds per game. Using
 #    Table 1's DR2 and PlayVirtual scores on the same games, compute the paper's HNS gap per game and say why
 #    so few seeds of ours cannot confirm or refute a gap of that size.
@@ -193,13 +238,20 @@ for bench in ('dmc100k', 'dmc500k'):
 
 # %% tags=["solution"] jupyter={"source_hidden": true}
 # Solution 2
-abl = ablations.set_index('variant')
-gap_here = abl.loc['dr2', 'mean'] - abl.loc['base', 'mean']
-spread = max(abl.loc['dr2', 'std'], abl.loc['base', 'std'])
-print(f'ours: dr2 - base = {gap_here:+.1f}, larger seed std {spread:.1f} over {int(abl["seeds"].min())} seeds: '
-      + ('beyond it' if abs(gap_here) > spread else 'inside it: no difference to read')
-      + ('; with fewer than 5 seeds a std is itself a rough number, so this is a hint at most'
-         if abl['seeds'].min() < 5 else ''))
+from scipy import stats as sps
+
+from dr2_lite import stats
+
+abl_runs = dr2.compare.run_scores('../data/results/ablations_small/runs')
+per_seed = abl_runs.pivot_table(index='seed', columns='variant', values='score')
+d = (per_seed['dr2'] - per_seed['base']).to_numpy()
+half = sps.t.ppf(0.975, len(d) - 1) * d.std(ddof=1) / np.sqrt(len(d))
+c = stats.paired_comparison(per_seed['base'].to_dict(), per_seed['dr2'].to_dict())
+assert abs(c.t_low - (d.mean() - half)) < 1e-9 and abs(c.t_high - (d.mean() + half)) < 1e-9
+print(f'ours: dr2 - base per seed {np.round(d, 1).tolist()}, mean {d.mean():+.1f}, 95 % t interval '
+      f'[{d.mean() - half:+.1f}, {d.mean() + half:+.1f}] over {len(d)} seeds; '
+      f'{stats.seeds_needed(abs(d.mean()), d.std(ddof=1))} seeds would detect {abs(d.mean()):.1f} at this spread '
+      f'(a spread from {len(d)} seeds is itself a rough number)')
 
 # %% tags=["solution"] jupyter={"source_hidden": true}
 # Solution 3: with one seed we have no between-seed spread at all, and with two a spread from two numbers,

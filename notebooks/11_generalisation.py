@@ -156,6 +156,12 @@ svea_cells.pivot(index='variant', columns='distraction', values='mean_return')[s
 
 # %%
 print(generalization.generalisation_reading(svea_cells, svea_gaps, dr2.paper_table('dmcgb'), TASK))
+from dr2_lite.stats import seeds_needed
+
+for g in svea_gaps[svea_gaps['seeds'] >= 2].itertuples():  # what the committed spread says a comparison needs
+    if g.sd > 0 and g.mean_gap != 0:
+        print(f'{g.distraction}: detecting the {g.mean_gap:+.1f} seen, at 80 % power, would take '
+              f'{seeds_needed(abs(g.mean_gap), g.sd)} paired seeds at the spread of these {g.seeds} (sd {g.sd:.1f})')
 # the share of clean return kept, the figure that compares across budgets: the paper's SVEA under each video
 # (Table 3) over its clean return at 500k frames (Table 2's SVEA column), against our svea's; and the same
 # share of the return *above random play* (the pixels do not change what a random policy scores), since an

@@ -247,3 +247,16 @@ def test_with_results_table_replaces_only_the_block():
     assert compare.with_results_table(text, "| new |") == f"head\n{compare.TABLE_BEGIN}\n| new |\n{compare.TABLE_END}\ntail\n"
     with pytest.raises(ValueError, match="markers"):
         compare.with_results_table("no markers", "| new |")
+
+
+def test_report_and_summarize_state_the_paired_comparison(tmp_path):
+    from dr2_lite.experiments import paired_reading
+    from dr2_lite.report import write_report
+
+    grid(tmp_path / "runs", [10.0, 30.0])
+    text = write_report(tmp_path / "runs", tmp_path / "report", reps=50).read_text()
+    assert "## DR2 against its base, seed by seed" in text and "over 2 paired seeds" in text
+    assert (tmp_path / "report" / "paired.csv").is_file()
+    assert "+20.0" in paired_reading(tmp_path / "runs")
+    write_run(tmp_path / "solo", "base", 1, 100.0)
+    assert paired_reading(tmp_path / "solo").startswith("No DR2-vs-base comparison")
