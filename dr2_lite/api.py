@@ -68,11 +68,10 @@ def default_out(config: TrainConfig) -> Path:
     return Path("runs") / f"{config.agent}-{config.variant}" / config.task / f"seed{config.seed}"
 
 
-def load_run(path: str | Path) -> Run:
-    """Read the run folder ``path`` (one that :func:`train` or ``python -m dr2_lite train`` wrote).
-
-    A folder without ``config.json`` is a FileNotFoundError; logs not written yet are empty DataFrames;
-    ``mask`` is None for a run without a mask."""
+def read_run_config(path: str | Path) -> tuple[TrainConfig, dict]:
+    """``(TrainConfig, config.json as written)`` of the run folder ``path``, the config checked as a command's
+    would be (every field of its type and in its range). FileNotFoundError without ``config.json``; a
+    :class:`ConfigError` naming the file when it does not parse or is not a valid run config."""
     path = Path(path)
     record = read_json(path / "config.json")
     if record is None:
@@ -80,7 +79,23 @@ def load_run(path: str | Path) -> Run:
     if not isinstance(record, dict) or not isinstance(record.get("config"), dict):
         raise ConfigError(f"{path / 'config.json'} is not a run's config (no 'config' block)")
     fields = {f.name for f in dataclasses.fields(TrainConfig)}
-    config = TrainConfig.from_dict({k: v for k, v in record["config"].items() if k in fields})
+    try:
+        config = TrainConfig.from_dict({k: v for k, v in record["config"].items() if k in fields})
+        check_config(config)
+    except (ValueError, TypeError) as err:  # ConfigError, an unknown agent or task: all mean a broken record
+        raise ConfigError(f"{path / 'config.json'} is not a valid run config ({err})") from None
+    return config, record
+
+
+def load_run(path: str | Path) -> Run:
+    """Read the run folder ``path`` (one that :func:`train` or ``python -m dr2_lite train`` wrote).
+
+    A folder without ``config.json`` is a FileNotFoundError, one whose ``config.json`` is not a valid run
+    config (a field of the wrong type, out of its range) a :class:`ConfigError` naming the file
+    (:func:`read_run_config`); logs not written yet are empty DataFrames; ``mask`` is None for a run
+    without a mask."""
+    path = Path(path)
+    config, record = read_run_config(path)
 
     def log(name: str) -> pd.DataFrame:
         return read_csv(path / f"{name}.csv") if (path / f"{name}.csv").exists() else pd.DataFrame()

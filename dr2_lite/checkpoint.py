@@ -1,7 +1,9 @@
 """Atomic, complete checkpoints: networks, optimisers, replay buffer, every RNG, and the loop's state.
 
 Layout of ``RUN/checkpoint/``: ``agent.pt`` (tensors only, loaded with ``weights_only=True``),
-``replay.npz`` and ``state.json``. A checkpoint is written to ``checkpoint.tmp/`` and renamed into
+``replay.npz``, ``state.json`` and ``run.json`` (which run it is: the TrainConfig and the resolved agent and
+DR2 configs of ``config.json``, so a checkpoint is never resumed by another run's command, even with
+``config.json`` gone). A checkpoint is written to ``checkpoint.tmp/`` and renamed into
 place, so an interruption at any moment leaves either the old or the new checkpoint, never half of one.
 """
 from __future__ import annotations
@@ -40,12 +42,15 @@ def _write_synced(path: Path, write) -> None:
 _FULL_DISK_BYTES = 64 * 2**20
 
 
-def save_checkpoint(run_dir: Path, agent, replay, state: dict) -> None:
-    """Write ``agent`` (modules + optimisers), ``replay`` and the JSON-able ``state`` atomically.
+def save_checkpoint(run_dir: Path, agent, replay, state: dict, run: dict | None = None) -> None:
+    """Write ``agent`` (modules + optimisers), ``replay``, the JSON-able ``state`` and the run's identity
+    ``run`` (``run.json``; none if None) atomically.
 
     A write that fails (a full disk above all) removes the half-written ``checkpoint.tmp/`` and keeps the
-    previous checkpoint; a full disk is raised as ``OSError(ENOSPC)`` saying so."""
+    previous checkpoint, if there is one; a full disk is raised as ``OSError(ENOSPC)`` saying so and what
+    the same command will do once there is space (resume from the previous checkpoint, or start over)."""
     final, tmp, old = run_dir / "checkpoint", run_dir / "checkpoint.tmp", run_dir / "checkpoint.old"
+    previous = checkpoint_dir(run_dir)
     shutil.rmtree(tmp, ignore_errors=True)
     blob = {"agent": agent.state_dict(),
             "optimizers": {k: o.state_dict() for k, o in agent.optimizers().items()},
@@ -58,13 +63,18 @@ def save_checkpoint(run_dir: Path, agent, replay, state: dict) -> None:
         _write_synced(tmp / "agent.pt", lambda f: torch.save(blob, f))
         _write_synced(tmp / "replay.npz", replay.save)
         _write_synced(tmp / "state.json", lambda f: f.write(json.dumps(state).encode()))
+        if run is not None:
+            _write_synced(tmp / "run.json", lambda f: f.write(json.dumps(run).encode()))
         _fsync_dir(tmp)
     except (OSError, RuntimeError) as err:
         shutil.rmtree(tmp, ignore_errors=True)
         if getattr(err, "errno", None) == errno.ENOSPC or shutil.disk_usage(run_dir).free < _FULL_DISK_BYTES:
+            kept = (f"the previous checkpoint is kept): free some space and rerun the same command to resume from "
+                    f"it" if previous is not None else
+                    f"no checkpoint had been written yet, so there is none to resume from): free some space and "
+                    f"rerun the same command to start the run over")
             raise OSError(errno.ENOSPC, f"disk full while writing a checkpoint in {run_dir} (the half-written one "
-                                        f"was removed; the previous checkpoint is kept): free some space and rerun "
-                                        f"the same command to resume") from err
+                                        f"was removed; {kept}") from err
         raise
     if final.exists():
         shutil.rmtree(old, ignore_errors=True)
@@ -80,6 +90,23 @@ def checkpoint_dir(run_dir: Path) -> Path | None:
         if (run_dir / name / "state.json").exists():
             return run_dir / name
     return None
+
+
+def checkpoint_run(path: Path) -> dict | None:
+    """The identity of the run that wrote checkpoint ``path`` (its ``run.json``), or None for a checkpoint
+    written before checkpoints recorded it; :class:`CheckpointError` if the file is there but unreadable."""
+    try:
+        with open(path / "run.json") as f:
+            run = json.load(f)
+    except FileNotFoundError:
+        return None
+    except (OSError, ValueError) as err:
+        raise CheckpointError(f"checkpoint {path} is unreadable (run.json: {type(err).__name__}: {err}); move the "
+                              f"run folder away to start over (its rows cannot be resumed without it)") from None
+    if not isinstance(run, dict) or not isinstance(run.get("config"), dict):
+        raise CheckpointError(f"checkpoint {path} is unreadable (run.json holds no run config); move the run "
+                              f"folder away to start over (its rows cannot be resumed without it)")
+    return run
 
 
 def load_checkpoint(path: Path, agent, replay) -> dict:

@@ -194,18 +194,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="evaluation seed: episode i starts from seed*1000+i under every distraction (default: 0)")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
 
-    c = sub.add_parser("compare", help="DR2 vs its base paired by seed: mean difference, 95 % intervals over "
+    c = sub.add_parser("compare", help="DR2 vs its base paired by seed: mean difference, 95 %% intervals over "
                                        "seeds, sign count, seeds an effect needs (or a pre-registered plan's analysis)")
     c.add_argument("runs", nargs="*", help="run folders or trees of them (a finished sweep's --out)")
     c.add_argument("--plan", metavar="PLAN.json", help="run a pre-registered plan's analysis on its own run folders "
-                                                     "(refused, naming the difference, if the runs do not match it)")
+                                                     "(refused, naming the difference, if the runs do not match it; default: none)")
     c.add_argument("--metric", choices=("final", "last3"), default="final",
                    help="final: the last evaluation's return (default); last3: the mean of the last three")
     c.add_argument("--effect", type=_positive_float, metavar="X",
                    help="the difference to plan for when printing the seeds needed (default: the one observed)")
     c.add_argument("--power", type=_fraction, default=0.8, metavar="P", help="power for the seeds needed (default: 0.8)")
     c.add_argument("--out", metavar="DIR", help="also write comparison.csv and reading.txt (with --plan: the plan's "
-                                                "analysis.csv, paired.csv, analysis.txt) here")
+                                                "analysis.csv, paired.csv, analysis.txt) here (default: print only)")
 
     pw = sub.add_parser("power", help="before spending compute: the paired seeds a DR2-vs-base comparison needs, "
                                       "and their CPU-hours from the committed runs' wall times")
@@ -214,14 +214,14 @@ def build_parser() -> argparse.ArgumentParser:
     pw.add_argument("--budget", choices=BUDGETS, default="small", help="default: small")
     pw.add_argument("--variant", default="dr2", choices=("dr2", "dr2_no_rr", "dr2_no_mask"),
                     help="the variant set against the base (default: dr2)")
-    pw.add_argument("--effect", type=_positive_float, metavar="X", help="the mean difference in final return to detect")
+    pw.add_argument("--effect", type=_positive_float, metavar="X", help="the mean difference in final return to detect (default: none; required without --paper)")
     pw.add_argument("--paper", action="store_true",
                     help="instead: the seeds per arm the paper's own DR2-vs-base gaps (Tables 2-3) need at their stds")
-    pw.add_argument("--out", metavar="DIR", help="with --paper: also write paper_power.csv here")
+    pw.add_argument("--out", metavar="DIR", help="with --paper: also write paper_power.csv here (default: print only)")
     spread = pw.add_mutually_exclusive_group()
-    spread.add_argument("--sd", type=_positive_float, metavar="S", help="sd of the per-seed differences")
+    spread.add_argument("--sd", type=_positive_float, metavar="S", help="sd of the per-seed differences (default: none; this or --spread-from)")
     spread.add_argument("--spread-from", nargs="+", metavar="RUNS",
-                        help="measure that sd from finished base and variant runs (one agent and task)")
+                        help="measure that sd from finished base and variant runs (one agent and task; default: none)")
     pw.add_argument("--power", type=_fraction, default=0.8, metavar="P", help="default: 0.8")
 
     m = sub.add_parser("summarize", help="collect run folders: eval_all.csv, final_scores.csv, learning_curve.png")
@@ -443,7 +443,8 @@ def main(argv=None) -> int:
         print(f"dr2_lite: error: {_os_error(err)}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        print("dr2_lite: interrupted; rerun the same command to resume from the last checkpoint", file=sys.stderr)
+        print("dr2_lite: interrupted; rerun the same command to resume (from the last checkpoint, or from the "
+              "start if none had been written yet)", file=sys.stderr)
         return 130
 
 

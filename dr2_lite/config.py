@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 
 from .atari import ATARI_GAMES
 from .lab import is_lab_task
+from .ranges import ConfigError, check_fields
+from .ranges import type_name as _type_name
 
 BUDGETS = ("ci", "small", "full")
 
@@ -70,10 +72,6 @@ def budget_defaults(task: str, budget_name: str) -> dict:
 def eval_max_env_steps(cfg) -> int | None:
     """The evaluation-episode cap (env steps) of a resolved TrainConfig: Atari only, else None."""
     return ATARI_EVAL_MAX_ENV_STEPS[cfg.budget] if cfg.task in ATARI_GAMES else None
-
-
-class ConfigError(ValueError):
-    """A configuration value that cannot work (bad budget, non-positive steps, ...)."""
 
 
 def int_at_least(low: int):
@@ -165,6 +163,8 @@ class TrainConfig:
 
     def resolved(self) -> TrainConfig:
         """A copy with the budget's defaults filled in, validated."""
+        check_device_name(self.device)  # named with its valid values, before the type check would name it
+        check_fields(self)  # every field of its type (``env_steps="1000"`` is refused here), floats finite
         if self.budget not in BUDGETS:
             raise ConfigError(f"budget must be one of {', '.join(BUDGETS)}, got {self.budget!r}")
         filled = {k: v for k, v in budget_defaults(self.task, self.budget).items() if getattr(self, k) is None}
@@ -185,6 +185,8 @@ class TrainConfig:
             if cfg.render_shadow_size <= 0:
                 raise ConfigError(f"render_shadow_size must be positive, got {cfg.render_shadow_size}")
         check_device_name(cfg.device)
+        if cfg.threads is not None and cfg.threads < 1:
+            raise ConfigError(f"threads must be positive (or None: torch's default), got {cfg.threads}")
         if cfg.batch_size is not None and cfg.batch_size < 2:
             raise ConfigError(f"batch_size must be >= 2, got {cfg.batch_size}")
         return cfg
@@ -202,15 +204,6 @@ class TrainConfig:
 
 
 _TRUE, _FALSE = ("true", "yes", "on", "1"), ("false", "no", "off", "0")
-
-
-def _type_name(hint) -> str:
-    """``int``, ``int | None``, ``bool | 'auto'``: a field's type as an error message names it."""
-    if typing.get_origin(hint) in (typing.Union, types.UnionType):
-        return " | ".join("None" if arm is type(None) else _type_name(arm) for arm in typing.get_args(hint))
-    if typing.get_origin(hint) is typing.Literal:
-        return " | ".join(map(repr, typing.get_args(hint)))
-    return getattr(hint, "__name__", None) or str(hint).replace("typing.", "")
 
 
 def _coerce(value, hint):

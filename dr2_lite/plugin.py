@@ -39,6 +39,7 @@ from torch import nn
 from torch.func import functional_call
 
 from .config import typed_overrides
+from .ranges import bounded, check_fields, one_of
 from .mask import META_MODES, DimensionalMask, mask_meta_grad
 from .nets import soft_update
 from .redundancy import cross_correlation, mean_abs_offdiag, rr_terms_from_c
@@ -55,66 +56,53 @@ VARIANTS = {
 
 @dataclass
 class DR2Config:
-    """DR2 hyper-parameters. The paper gives none of their values; each default says where it is from."""
+    """DR2 hyper-parameters. The paper gives none of their values; each default says where it is from.
+    Each field's valid values are declared beside it (:mod:`dr2_lite.ranges`) and checked when it is built."""
 
     use_rr: bool = True
     """Add the redundancy-reduction loss (Eq. 1). False gives the paper's "DR2 w/o RR" ablation."""
     use_mask: bool = True
     """Learn the dimensional mask (Eq. 3, 5-6). False gives "DR2 w/o dimensional mask"."""
-    beta_rr: float = 0.1
+    beta_rr: float = bounded(0.1, ge=0)
     """beta of Eq. 4. Paper silent; our choice, so that beta * L_RR starts near the critic loss' scale."""
-    lambda_offdiag: float | None = None
+    lambda_offdiag: float | None = bounded(None, ge=0)
     """lambda of Eq. 1. None means 1/D (D = projector width): the 1/D scaling of Barlow Twins' lambda."""
     center: bool = False
     """Centre embeddings before Eq. 2. False follows the paper's Eq. 2; Barlow Twins/MetaMask centre."""
-    proj_hidden: int = 256
+    proj_hidden: int = bounded(256, ge=1)
     """Hidden width of the projector MLP producing z^A / z^B. Paper silent; small for CPU."""
-    proj_dim: int = 50
+    proj_dim: int = bounded(50, ge=1)
     """Projector output width D. Paper silent; equal to the 50-d representation of the SAC line."""
-    target_tau: float = 0.05
+    target_tau: float = bounded(0.05, ge=0, le=1)
     """EMA rate of the target projector. PlayVirtual's tau for its target projection (0.05)."""
-    mask_lr: float = 1e-3
+    mask_lr: float = bounded(1e-3, ge=0)
     """Learning rate of the mask logits. MetaMask uses SGD(1e-3, momentum 0.9); our default is Adam."""
-    mask_optimizer: str = "adam"
+    mask_optimizer: str = one_of("adam", MASK_OPTIMIZERS)
     """``adam`` (moves each logit by about ``mask_lr`` per step whatever the meta-gradient's size) or
     ``sgd`` (SGD with momentum ``mask_momentum``, MetaMask's: steps in proportion to the meta-gradient)."""
-    mask_momentum: float = 0.9
+    mask_momentum: float = bounded(0.9, ge=0, le=1)
     """Momentum of ``mask_optimizer="sgd"`` (MetaMask 0.9)."""
-    mask_scale: float = 1.0
+    mask_scale: float = bounded(1.0, gt=0)
     """``omega = mask_scale * sigmoid(logits)``, logits from 0: 1 starts every weight at 0.5 (MetaMask's
     sigmoid mask; the masked features are half the base's at the start), 2 starts them at 1 (the
     features equal the base's; a weight may rise to 2)."""
-    meta_lr: float = 1e-3
+    meta_lr: float = bounded(1e-3, ge=0)
     """l_theta of Eq. 6 (trial step size). MetaMask uses the model's learning rate; ours is 1e-3."""
-    meta_every: int = 1
+    meta_every: int = bounded(1, ge=1)
     """Run the meta step every k updates. 1 is the paper (every update); larger amortises its cost."""
-    meta_mode: str = "second_order"
+    meta_mode: str = one_of("second_order", META_MODES)
     """'second_order' (exact, the paper), 'first_order', or 'finite_difference' (MetaMask's DARTS)."""
-    fd_eps: float = 0.01
+    fd_eps: float = bounded(0.01, gt=0)
     """Finite-difference step r = fd_eps / ||v|| for meta_mode='finite_difference' (DARTS, MetaMask)."""
-    meta_scope: str = "head"
+    meta_scope: str = one_of("head", META_SCOPES)
     """Which of theta the trial step (Eq. 6) moves. 'all': every weight before the RL loss (encoder
     convs included; the paper's theta_E). 'head': everything after the conv stack (trunk, LayerNorm,
     critic), reading this update's conv features as constants: ~5x cheaper on CPU, our default."""
-    meta_batch: int | None = None
+    meta_batch: int | None = bounded(None, ge=2)
     """Evaluate the meta objective on the first ``meta_batch`` samples of the batch (None: all)."""
 
     def __post_init__(self):
-        if self.meta_mode not in META_MODES:
-            raise ValueError(f"meta_mode must be one of {', '.join(META_MODES)}, got {self.meta_mode!r}")
-        if self.meta_scope not in META_SCOPES:
-            raise ValueError(f"meta_scope must be one of {', '.join(META_SCOPES)}, got {self.meta_scope!r}")
-        if self.meta_batch is not None and self.meta_batch < 2:
-            raise ValueError(f"meta_batch must be >= 2 or None, got {self.meta_batch}")
-        if self.meta_every < 1:
-            raise ValueError(f"meta_every must be >= 1, got {self.meta_every}")
-        if self.mask_optimizer not in MASK_OPTIMIZERS:
-            raise ValueError(f"mask_optimizer must be one of {', '.join(MASK_OPTIMIZERS)}, got {self.mask_optimizer!r}")
-        if self.mask_scale <= 0:
-            raise ValueError(f"mask_scale must be > 0, got {self.mask_scale}")
-        for name in ("beta_rr", "mask_lr", "meta_lr", "fd_eps", "target_tau", "mask_momentum"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        check_fields(self)
 
     @classmethod
     def for_variant(cls, variant: str, **overrides) -> DR2Config | None:

@@ -7,10 +7,12 @@ loaded policy acts and can be studied (Grad-CAM of the actor) but its critic is 
 ``load_policy(path)`` rebuilds the agent. A JSON provenance file beside each export records the run's
 config, its final evaluation and the command that trained it.
 
-The *shipped* agents live in ``data/agents/<agent>-<variant>/<task>/seed<N>/`` (``policy.pt``, its
-``policy.pt.json``, and the run's ``eval.csv``, ``train.csv``, ``config.json``, ``status.json``), put
-there by ``scripts/ship_agents.py`` (:mod:`dr2_lite.ship`); :func:`shipped_agent` loads one, and every
-way it can fail is one line naming the file and the commands that make it again.
+The *shipped* agents live in ``dr2_lite/data/agents/<agent>-<variant>/<task>/seed<N>/`` (``policy.pt``, its
+``policy.pt.json``, and the run's ``eval.csv``, ``train.csv``, ``config.json``, ``status.json``): package
+data, so the wheel carries them to installed users; ``data/agents`` in the checkout is a link to that
+folder, as ``data/paper`` is. ``scripts/ship_agents.py`` (:mod:`dr2_lite.ship`) puts them there;
+:func:`shipped_agent` loads one, and every way it can fail is one line naming the file and the commands
+that make it again.
 """
 from __future__ import annotations
 
@@ -23,15 +25,17 @@ import numpy as np
 import pandas as pd
 import torch
 
-from .agents import agent_config, make_agent
-from .config import TrainConfig
+from .agents import agent_config, agent_spec, make_agent
+from .config import BUDGETS, ConfigError, TrainConfig
+from .plugin import VARIANTS
 from .device import run_bf16, settle_bf16
 from .results import write_atomic, write_json_atomic
 from .envs import make_env
 
 KEEP = ("encoder.", "actor.", "dr2.mask.")
-AGENTS_DIR = Path(__file__).resolve().parent.parent / "data" / "agents"
-"""The shipped agents, beside the package (``dr2_lite/`` and ``data/`` are siblings in the checkout)."""
+AGENTS_DIR = Path(__file__).resolve().parent / "data" / "agents"
+"""The shipped agents: package data inside ``dr2_lite/`` (in the wheel too); ``data/agents`` in the checkout
+links here."""
 SHIPPED_BUDGET = "small"
 """The budget the shipped agents were trained at: the notebooks load them there instead of training."""
 SHIPPED_FILES = ("policy.pt", "policy.pt.json", "eval.csv", "train.csv", "config.json")
@@ -240,9 +244,18 @@ def shipped_agent(variant: str, task: str = "cartpole_swingup", seed: int = 1, a
     ``data/agents`` (:func:`load_policy`) in seconds, with ``run_dir`` (its folder: ``eval.csv``,
     ``train.csv``), ``provenance`` and ``shipped`` (True) set.
 
-    Raises FileNotFoundError when a file is missing and :class:`PolicyFileError` when one is unreadable,
-    is not the file its provenance recorded (sha256), or holds another run; each one line naming the
-    file and the commands that recreate it."""
+    Raises :class:`~dr2_lite.config.ConfigError` (or ``UnknownAgentError``) for a variant, agent or budget
+    that does not exist, naming the valid ones and what is shipped; FileNotFoundError when a file is missing
+    and :class:`PolicyFileError` when one is unreadable, is not the file its provenance recorded (sha256),
+    or holds another run; each one line naming the file and the commands that recreate it."""
+    agent_spec(agent)  # an unknown agent: one line listing the valid ones
+    for what, value, valid in (("variant", variant, VARIANTS), ("budget", budget, BUDGETS)):
+        if value not in valid:
+            table = shipped_table(root)
+            shipped = ", ".join(f"{r.agent}/{r.variant} {r.task} seed {r.seed} ({r.budget})"
+                                for r in table.itertuples()) or "none"
+            raise ConfigError(f"unknown {what} {value!r}; valid {what}s: {', '.join(valid)} (shipped agents: "
+                              f"{shipped})")
     folder = shipped_dir(variant, task, seed, agent, root)
     path, meta = folder / "policy.pt", folder / "policy.pt.json"
     missing = shipped_missing(variant, task, seed, agent, root)

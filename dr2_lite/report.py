@@ -248,8 +248,10 @@ def readable_runs(root: Path) -> list[Path]:
     (:func:`dr2_lite.api.read_run_config`); each broken one is skipped with one line on stderr naming it."""
     from .api import read_run_config
 
-    keep = []
-    for run in results.run_dirs(root):
+    keep, runs = [], results.run_dirs(root)
+    if not runs:
+        return [root]  # no run folder at all: results says so, naming the tree
+    for run in runs:
         if (run / "config.json").exists():
             try:
                 read_run_config(run)

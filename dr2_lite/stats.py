@@ -276,16 +276,17 @@ def paired_comparison(base: Mapping, other: Mapping, confidence: float = 0.95, r
     if not (np.isfinite(b).all() and np.isfinite(o).all()):
         raise ValueError("a score is not finite: no interval from a NaN or infinite score")
     d = o - b
-    t_ci = scipy_stats.ttest_1samp(d, 0.0).confidence_interval(confidence)
-    if np.ptp(d) == 0:  # every difference equal: the bootstrap has nothing to resample
-        boot = (float(d[0]), float(d[0]))
+    if np.ptp(d) == 0:  # every difference equal: no spread, so both intervals are that difference
+        t_ci = boot = (float(d[0]), float(d[0]))
     else:
+        ci = scipy_stats.ttest_1samp(d, 0.0).confidence_interval(confidence)
+        t_ci = (float(ci.low), float(ci.high))
         res = scipy_stats.bootstrap((d,), np.mean, n_resamples=reps, confidence_level=confidence,
                                     method="percentile", random_state=seed)
         boot = (float(res.confidence_interval.low), float(res.confidence_interval.high))
     return PairedComparison(seeds=tuple(common), diffs=tuple(float(x) for x in d), base_mean=float(b.mean()),
                             other_mean=float(o.mean()), mean=float(d.mean()), sd=float(d.std(ddof=1)),
-                            t_low=float(t_ci.low), t_high=float(t_ci.high), boot_low=boot[0], boot_high=boot[1],
+                            t_low=t_ci[0], t_high=t_ci[1], boot_low=boot[0], boot_high=boot[1],
                             ahead=int((d > 0).sum()), behind=int((d < 0).sum()), ties=int((d == 0).sum()),
                             confidence=confidence)
 

@@ -6,8 +6,12 @@ evaluation, with a mask), ``checkpoint/``, ``run.lock`` and, once done, ``status
 same command resumes from the last checkpoint (taken at the first episode end after each evaluation, or
 after every ``checkpoint_every`` env steps) and gives exactly the rows an uninterrupted run would; a
 finished run is not redone. Refused, with the folder left as it was: a folder holding a different run (or
-the same run under other agent/DR2 defaults), a folder another process is training in, and a folder whose
-rows have no checkpoint to resume them from (starting over would delete them).
+the same run under other agent/DR2 defaults), by its ``config.json`` or by the run its checkpoint records
+(``checkpoint/run.json``), a folder another process is training in, and a folder whose rows have no
+checkpoint to resume them from (starting over would delete them). Everything that can be checked before
+work starts is checked before the folder is written: the config (every field's range), then the folder's
+lock, then the checkpoint's run; ``config.json`` is written only after all of them, and a folder this
+call created is removed again if it fails before writing anything else.
 """
 from __future__ import annotations
 
@@ -24,10 +28,10 @@ import torch
 from tqdm.auto import tqdm
 
 from .version import __version__
-from .agents import agent_config, agent_spec, make_agent
-from .checkpoint import checkpoint_dir, load_checkpoint, save_checkpoint
+from .agents import UnknownAgentError, agent_config, agent_spec, make_agent
+from .checkpoint import checkpoint_dir, checkpoint_run, load_checkpoint, save_checkpoint
 from .config import HOW_NOT_WHICH, ConfigError, TrainConfig, eval_max_env_steps, typed_overrides
-from .envs import FrameStack, make_env
+from .envs import FrameStack, make_env, task_kind
 from .tblog import TensorBoardLog, require_tensorboard
 from .lab import is_lab_task
 from .evaluate import evaluate, evaluate_episodes
@@ -44,7 +48,7 @@ EVAL_SEED_OFFSET = 10_000
 
 
 class TrainingDiverged(RuntimeError):
-    """A loss became NaN/inf; the last good checkpoint is kept."""
+    """A loss or an action became NaN/inf; the last good checkpoint, if any, is kept."""
 
 
 class RunConflict(ValueError):
@@ -87,8 +91,19 @@ def _computed_on(agent) -> dict:
     return where
 
 
+def _same(a, b) -> bool:
+    """``a == b``, NaN equal to NaN (at any depth): a value recorded as NaN is the same value again."""
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    return a == b
+
+
 def _differences(theirs: dict, mine: dict, prefix: str = "") -> list[str]:
-    return [prefix + k for k in sorted(set(theirs) | set(mine)) if theirs.get(k) != mine.get(k)]
+    return [prefix + k for k in sorted(set(theirs) | set(mine)) if not _same(theirs.get(k), mine.get(k))]
 
 
 def _block_defaults(record: dict) -> dict:
@@ -96,6 +111,31 @@ def _block_defaults(record: dict) -> dict:
     after a run folder was written is taken to have had its default there."""
     return json.loads(json.dumps({"agent_config": dataclasses.asdict(agent_spec(record["config"]["agent"]).config()),
                                   "dr2_config": dataclasses.asdict(DR2Config())}))
+
+
+def run_identity(record: dict) -> dict:
+    """Which run ``record`` (:func:`run_record`) is, without the machine: what a checkpoint records
+    (``checkpoint/run.json``) so that only this run's command resumes it."""
+    return {k: record[k] for k in ("config", "agent_config", "dr2_config")}
+
+
+def run_differences(theirs: dict, record: dict) -> list[str]:
+    """The fields in which the run described by ``theirs`` (a ``config.json`` or a checkpoint's
+    ``run.json``) differs from ``record``'s (:func:`run_record`), empty if it is the same run; those not
+    part of a run's identity (:data:`~dr2_lite.config.HOW_NOT_WHICH`) are left out. KeyError, TypeError or
+    AttributeError if ``theirs`` is not a run's record."""
+    diff = _differences(_comparable(theirs["config"]), _comparable(record["config"]))
+    defaults = _block_defaults(record)
+    for block in ("agent_config", "dr2_config"):
+        if block in theirs and not _same(theirs[block], record[block]):
+            mine = record[block]
+            if theirs[block] is not None and mine is not None:  # fields added since, at their defaults
+                mine = {k: v for k, v in mine.items() if k in theirs[block] or v != defaults[block].get(k, v)}
+            sub = _differences(theirs[block] or {}, mine or {}, f"{block}.")
+            if not sub and (theirs[block] is None) != (mine is None):  # DR2 on one side only
+                sub = [block]
+            diff += sub
+    return diff
 
 
 def check_same_run(out: Path, record: dict) -> None:
@@ -106,23 +146,34 @@ def check_same_run(out: Path, record: dict) -> None:
     this run sets it to something other than its default."""
     path = out / "config.json"
     try:
-        theirs = json.loads(path.read_text())
-        diff = _differences(_comparable(theirs["config"]), _comparable(record["config"]))
+        diff = run_differences(json.loads(path.read_text()), record)
     except (ValueError, KeyError, TypeError, AttributeError) as err:
         raise RunConflict(f"{path} is not a dr2_lite run config ({type(err).__name__}: {err}); "
                           f"choose another --out") from err
-    defaults = _block_defaults(record)
-    for block in ("agent_config", "dr2_config"):
-        if block in theirs and theirs[block] != record[block]:
-            mine = record[block]
-            if theirs[block] is not None and mine is not None:  # fields added since, at their defaults
-                mine = {k: v for k, v in mine.items() if k in theirs[block] or v != defaults[block].get(k, v)}
-            sub = _differences(theirs[block] or {}, mine or {}, f"{block}.")
-            if not sub and (theirs[block] is None) != (mine is None):  # DR2 on one side only
-                sub = [block]
-            diff += sub
     if diff:
         raise RunConflict(f"{out} holds a different run (differs in: {', '.join(diff)}); "
+                          f"choose another --out, or move that folder away")
+
+
+def check_checkpoint_run(out: Path, ckpt: Path, record: dict) -> None:
+    """Refuse (:class:`RunConflict`) to resume checkpoint ``ckpt`` of folder ``out`` with the run ``record``
+    unless the checkpoint records this very run (``run.json``), whether or not ``config.json`` is there; a
+    checkpoint from before checkpoints recorded their run is taken on ``config.json``'s word, and refused
+    without one (which run it is cannot be told)."""
+    theirs = checkpoint_run(ckpt)
+    if theirs is None:
+        if not (out / "config.json").exists():
+            raise RunConflict(f"{out} holds a checkpoint but no config.json, and the checkpoint (written before "
+                              f"checkpoints recorded their run) cannot say which run it is: restore config.json, "
+                              f"or move the folder away (e.g. mv {out} {out}.old) or choose another --out")
+        return
+    try:
+        diff = run_differences(theirs, record)
+    except (KeyError, TypeError, AttributeError) as err:
+        raise RunConflict(f"{ckpt / 'run.json'} is not a dr2_lite run record ({type(err).__name__}: {err}); "
+                          f"move the folder away or choose another --out") from err
+    if diff:
+        raise RunConflict(f"{out} holds the checkpoint of a different run (differs in: {', '.join(diff)}); "
                           f"choose another --out, or move that folder away")
 
 
@@ -130,15 +181,22 @@ def _rows_without_checkpoint(out: Path, cfg: TrainConfig) -> str | None:
     """Why ``out`` cannot start from zero although it has no checkpoint, or None if it can.
 
     A run writes rows before its first checkpoint (at the first episode end at or after its checkpoint
-    interval) only up to that point, and a rerun writes the same rows again. Rows past it belong to a checkpoint
-    that is gone (deleted, or the folder copied without it): starting over would delete them."""
+    interval) only up to that point, that episode's own ``train.csv`` row included (a checkpoint that failed
+    there, on a full disk, leaves it), and a rerun writes the same rows again. Rows past it belong to a
+    checkpoint that is gone (deleted, or the folder copied without it): starting over would delete them."""
     late, every = [], _checkpoint_every(cfg)
-    first_evals = -(-every // cfg.eval_every) * cfg.eval_every  # evaluations due by the first checkpoint
-    for name, limit in (("eval.csv", first_evals), ("train.csv", every - 1)):
-        log = CsvLog(out / name)
-        steps = [int(float(r["env_step"])) for r in log.rows() if r.get("env_step", "") != ""]
-        if steps and max(steps) > limit:
-            late.append(f"{name} has {len(steps)} rows up to env step {max(steps)}")
+
+    def steps(name: str) -> list[int]:
+        return [int(float(r["env_step"])) for r in CsvLog(out / name).rows() if r.get("env_step", "") != ""]
+
+    train_steps, eval_steps = steps("train.csv"), steps("eval.csv")
+    ends = sorted(s for s in train_steps if s >= every)  # episode ends at or past the first checkpoint's step
+    if len(ends) > 1:
+        late.append(f"train.csv has {len(train_steps)} rows up to env step {max(train_steps)}")
+    # evaluations made by the first checkpoint: up to its episode end if that is logged, else those due by then
+    limit = ends[0] if ends else -(-every // cfg.eval_every) * cfg.eval_every
+    if eval_steps and max(eval_steps) > limit:
+        late.insert(0, f"eval.csv has {len(eval_steps)} rows up to env step {max(eval_steps)}")
     if not late:
         return None
     return (f"{out} holds rows of a run but no checkpoint to resume them from ({'; '.join(late)}); starting "
@@ -150,11 +208,33 @@ def _checkpoint_every(cfg: TrainConfig) -> int:
     return cfg.checkpoint_every or cfg.eval_every
 
 
+def _diverged(what: str, value, env_step: int, out: Path) -> TrainingDiverged:
+    """The error that stops a run at ``env_step`` because ``what`` became ``value`` (NaN/inf), saying what is
+    kept in ``out`` and what the same command will do."""
+    ckpt = checkpoint_dir(out)
+    if ckpt is not None:
+        kept = (f"The last good checkpoint ({ckpt}) is kept: the same command resumes from it, and most likely "
+                f"diverges again")
+    else:
+        kept = ("No checkpoint had been written yet, so there is none to resume from: the same command starts "
+                "the run over, and most likely diverges again")
+    return TrainingDiverged(f"{what} became {value} at env step {env_step}; stopping. {kept}; to try other "
+                            f"settings, choose another --out")
+
+
 def _check_finite(logs: dict, env_step: int, out: Path) -> None:
     for key, value in logs.items():
         if not math.isfinite(value):
-            raise TrainingDiverged(f"{key} became {value} at env step {env_step}; stopping. The last good "
-                                   f"checkpoint in {out / 'checkpoint'} is kept")
+            raise _diverged(key, value, env_step, out)
+
+
+def _check_action(action, env_step: int, out: Path) -> None:
+    """Stop (:class:`TrainingDiverged`) on a NaN/inf action before the env is stepped with it (the
+    networks diverged between two logged losses, e.g. under a huge learning rate)."""
+    values = np.asarray(action)
+    if values.dtype.kind == "f" and not np.isfinite(values).all():
+        bad = values[~np.isfinite(values)].flat[0]
+        raise _diverged("the policy's action", float(bad), env_step, out)
 
 
 def _finished(out: Path, record: dict) -> bool:
@@ -177,7 +257,7 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True,
 
     ``on_step(env_step)``, if given, is called after every agent step, once its logging and any
     checkpoint are done (a progress sink, or a fault injected by the tests: ``tests/crashing_cli.py``)."""
-    cfg = check_config(cfg)
+    cfg = check_config(cfg)  # every field in its range: nothing is built or written before
     if tensorboard:
         require_tensorboard()  # fails before anything is built
     acfg = agent_config(cfg.agent, cfg.task, cfg.agent_args, cfg.batch_size)
@@ -186,36 +266,68 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True,
     if _finished(out, record):
         return out
     device = resolve_device(cfg.device)  # a CUDA device that is not there fails before anything is built
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
-    tune_allocator()
-
-    env = make_env(cfg.task, seed=cfg.seed, image_size=acfg.render_size, mode="train",
-                   shadow_size=cfg.render_shadow_size)
-    eval_env = make_eval_env(cfg, acfg.render_size)
-    # A lab task's evaluation episodes flip its spurious dimensions; this env scores the training distribution.
-    train_dist_env = make_eval_env(cfg, acfg.render_size, mode="train") if is_lab_task(cfg.task) else None
-    try:
-        torch.manual_seed(cfg.seed)
-        agent = make_agent(cfg.agent, env, cfg.variant, settle_bf16(acfg, run_bf16(out), device), cfg.dr2_args,
-                           device)  # before the folder is touched
-        record["provenance"].update(_computed_on(agent))
-        out.mkdir(parents=True, exist_ok=True)
-        with FolderLock(out / "run.lock", "training", "wait for it to end, or choose another --out"):
+    created = next((p for p in (*reversed(out.absolute().parents), out.absolute()) if not p.exists()), None)
+    out.mkdir(parents=True, exist_ok=True)
+    with FolderLock(out / "run.lock", "training", "wait for it to end, or choose another --out"):
+        try:  # the lock first: a second trainer is refused before anything is built
             if _finished(out, record):  # again: another process may have finished it meanwhile
                 return out
             ckpt = checkpoint_dir(out)
+            if ckpt is not None:
+                check_checkpoint_run(out, ckpt, record)  # with or without config.json: only this run resumes it
             reason = None if ckpt else _rows_without_checkpoint(out, cfg)
             if reason:
                 raise RunConflict(reason)
-            if not (out / "config.json").exists():
-                write_json_atomic(out / "config.json", record)
-            _train(cfg, out, env, eval_env, agent, ckpt, progress, train_dist_env, on_step, tensorboard)
+            _build_and_train(cfg, acfg, record, out, ckpt, device, progress, on_step, tensorboard)
+        except BaseException:
+            if created is not None:
+                _remove_if_untouched(out, created)
+            raise
+    return out
+
+
+def _remove_if_untouched(out: Path, created: Path) -> None:
+    """Remove the folder ``out`` that this call created (from ``created``, its first missing ancestor, down)
+    while it holds nothing but the lock: a refused or failed start leaves no folder behind."""
+    out = out.absolute()
+    if [p.name for p in out.iterdir()] != ["run.lock"]:
+        return
+    (out / "run.lock").unlink()
+    for folder in (out, *out.parents):
+        try:
+            folder.rmdir()
+        except OSError:
+            return
+        if folder == created:
+            return
+
+
+def _build_and_train(cfg: TrainConfig, acfg, record: dict, out: Path, ckpt: Path | None, device, progress: bool,
+                     on_step, tensorboard: bool) -> None:
+    """Build the envs and the agent, write ``config.json`` if the folder has none (the command is known to be
+    this folder's run by now), and train, in a folder this process holds."""
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    tune_allocator()
+    env = make_env(cfg.task, seed=cfg.seed, image_size=acfg.render_size, mode="train",
+                   shadow_size=cfg.render_shadow_size)
+    eval_env = train_dist_env = None
+    try:
+        eval_env = make_eval_env(cfg, acfg.render_size)
+        # A lab task's evaluation episodes flip its spurious dimensions; this env scores the training distribution.
+        train_dist_env = make_eval_env(cfg, acfg.render_size, mode="train") if is_lab_task(cfg.task) else None
+        torch.manual_seed(cfg.seed)
+        agent = make_agent(cfg.agent, env, cfg.variant, settle_bf16(acfg, run_bf16(out), device), cfg.dr2_args,
+                           device)
+        record["provenance"].update(_computed_on(agent))
+        if not (out / "config.json").exists():
+            write_json_atomic(out / "config.json", record)
+        _train(cfg, out, env, eval_env, agent, ckpt, progress, train_dist_env, on_step, tensorboard,
+               run_identity(record))
     finally:
         for e in (env, eval_env, train_dist_env):
             if e is not None:
                 e.close()
-    return out
 
 
 def _mask_row(agent) -> dict:
@@ -240,20 +352,22 @@ def make_replay(env, agent, capacity: int, total_agent_steps: int, seed: int) ->
 
 
 def _train(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None, progress: bool,
-           train_dist_env=None, on_step: Callable[[int], None] | None = None, tensorboard: bool = False) -> None:
+           train_dist_env=None, on_step: Callable[[int], None] | None = None, tensorboard: bool = False,
+           identity: dict | None = None) -> None:
     """The loop itself, in a folder this process holds (:func:`train`), from checkpoint ``ckpt`` if not None.
     ``train_dist_env``: a second evaluation env on the training distribution (lab tasks), scored in
-    ``eval.csv``'s ``train_dist_return``; ``tensorboard``: mirror the train and eval rows there."""
+    ``eval.csv``'s ``train_dist_return``; ``tensorboard``: mirror the train and eval rows there; ``identity``
+    (:func:`run_identity`): recorded in every checkpoint."""
     tb = TensorBoardLog(out) if tensorboard else None
     try:
-        _loop(cfg, out, env, eval_env, agent, ckpt, progress, train_dist_env, on_step, tb)
+        _loop(cfg, out, env, eval_env, agent, ckpt, progress, train_dist_env, on_step, tb, identity)
     finally:
         if tb is not None:
             tb.close()
 
 
 def _loop(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None, progress: bool, train_dist_env,
-          on_step: Callable[[int], None] | None, tb: TensorBoardLog | None) -> None:
+          on_step: Callable[[int], None] | None, tb: TensorBoardLog | None, identity: dict | None) -> None:
     repeat = env.action_repeat
     total_agent_steps = math.ceil(cfg.env_steps / repeat)
     transitions = min(cfg.replay_size, total_agent_steps)
@@ -308,6 +422,7 @@ def _loop(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None, 
             action = env.random_action(rng)
         else:
             action = agent.act(obs)
+            _check_action(action, state["agent_step"] * repeat, out)
         frame, reward, terminated, truncated, _ = env.step(action)
         last = terminated or truncated  # a time-limit end (truncated) is bootstrapped through
         replay.add(action, reward, frame, terminal=terminated, episode_end=last)
@@ -318,7 +433,7 @@ def _loop(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None, 
         bar.update(repeat)
 
         if state["agent_step"] > cfg.init_agent_steps:
-            logs = agent.update(sampler, cfg.batch_size, env_step=env_step)
+            logs = agent.update(sampler, agent.cfg.batch_size, env_step=env_step)  # what config.json records
             _check_finite(logs, env_step, out)
             for k, v in logs.items():  # some logs (DR2's meta step) come only every few updates
                 total, count = sums.get(k, (0.0, 0))
@@ -339,7 +454,8 @@ def _loop(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None, 
             obs, sums, n_updates, t_start = None, {}, 0, time.time()
         if (last and env_step >= state["next_checkpoint"]) or finished:
             state["next_checkpoint"] = env_step + _checkpoint_every(cfg)
-            save_checkpoint(out, agent, replay, {**state, "rng": rng.bit_generator.state, "env": env.get_state()})
+            save_checkpoint(out, agent, replay, {**state, "rng": rng.bit_generator.state, "env": env.get_state()},
+                            identity)
         if on_step is not None:
             on_step(env_step)
     bar.close()
@@ -357,6 +473,13 @@ def check_config(cfg: TrainConfig) -> TrainConfig:
                           f"DR2: add --dr2, --dr2-no-rr or --dr2-no-mask, or drop --dr2-set")
     cfg = dataclasses.replace(cfg, agent_args=typed_overrides(spec.config, cfg.agent_args),
                               dr2_args=typed_overrides(DR2Config, cfg.dr2_args))
+    if "batch_size" in cfg.agent_args:  # one source of truth: the update samples TrainConfig.batch_size
+        raise ConfigError(f"batch_size is set by --batch-size N (batch_size=N in Python: TrainConfig.batch_size, "
+                          f"which the budget sets and every update samples), not by --set, got --set "
+                          f"batch_size={cfg.agent_args['batch_size']}")
+    if spec.kind != task_kind(cfg.task):
+        raise UnknownAgentError(f"agent {cfg.agent!r} is for {spec.kind} actions but task {cfg.task!r} has "
+                                f"{task_kind(cfg.task)} ones")
     try:
         agent_config(cfg.agent, cfg.task, cfg.agent_args, cfg.batch_size)
         DR2Config.for_variant(cfg.variant, **cfg.dr2_args)

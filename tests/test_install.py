@@ -75,3 +75,19 @@ def test_installed_package_lists_tasks_trains_and_reads_the_paper(installed):
     _run(python, "-m", "dr2_lite", "train", "--budget", "ci", "--task", "cartpole_swingup-states+noise2",
          "--env-steps", "1000", "--no-progress", "--out", "run", cwd=work)
     assert (work / "run" / "status.json").exists() and (work / "run" / "eval.csv").exists()
+
+
+def test_the_installed_wheel_loads_a_shipped_agent_outside_the_checkout(installed):
+    """Issue 53: the shipped agents are package data (``dr2_lite/data/agents``), so an installed user's
+    ``shipped_agent`` loads one in seconds instead of falling back to hours of training."""
+    python, wheel, work = installed
+    names = set(zipfile.ZipFile(wheel).namelist())
+    for variant in ("base", "dr2"):
+        folder = f"dr2_lite/data/agents/sac-{variant}/cartpole_swingup/seed1"
+        assert {f"{folder}/{name}" for name in ("policy.pt", "policy.pt.json", "eval.csv", "train.csv",
+                                                "config.json", "status.json")} <= names
+    code = ("from dr2_lite.pretrained import AGENTS_DIR, shipped_agent; a = shipped_agent('dr2'); "
+            "print(AGENTS_DIR); print(a.run_dir); print(a.shipped, a.train_config.variant, a.provenance['policy_sha256'])")
+    agents_dir, run_dir, summary = _run(python, "-c", code, cwd=work).stdout.split("\n")[:3]
+    assert "venv" in agents_dir and not agents_dir.startswith(str(ROOT))  # the wheel's copy, not the checkout
+    assert run_dir.startswith(agents_dir) and summary.startswith("True dr2 ")

@@ -211,7 +211,9 @@ def test_final_returns_and_intervals_name_the_oracle_and_order_the_distributions
     assert iqm.loc[("oracle", "shifted evaluation"), "iqm"] == pytest.approx(802.0)
     assert iqm.loc[("base", "shifted evaluation"), "low"] <= 202.0 <= iqm.loc[("base", "shifted evaluation"), "high"]
     text = reading({"iqm": iqm.reset_index(), "final": final})
-    assert "DR2 vs base on the shifted distribution: +100" in text and "cost the base 600" in text
+    # every seed's DR2 run is 100 above its base on the shifted distribution, and equal on the training one
+    assert "dr2, shifted evaluation: +100 (t [+100, +100]" in text and "over 3 paired seeds; ahead on 3 of 3" in text
+    assert "dr2, training: +0" in text and "cost the base 600" in text
 
 
 def test_demo_trains_the_lab_pair_and_says_what_its_budget_shows(tmp_path):

@@ -123,8 +123,8 @@ def test_a_full_disk_is_named_and_leaves_no_half_written_checkpoint(tmp_path):
     mnt = tmp_path / "mnt"
     mnt.mkdir()  # 1 MiB holds the config and CSVs but not a sac checkpoint
     result = _in_private_tmpfs("size=1m", mnt, sys.executable, "-m", "dr2_lite", *TRAIN, "--out", str(mnt / "run"))
-    line = one_line_error(result, "disk full")
-    assert "previous checkpoint is kept" in line and "rerun" in line
+    line = one_line_error(result, "disk full")  # at the first checkpoint: there is no previous one to keep
+    assert "no checkpoint had been written yet" in line and "rerun the same command to start the run over" in line
     left = result.stdout.split("LISTING", 1)[1].split()
     assert "checkpoint.tmp" not in left and {"config.json", "eval.csv", "train.csv"} <= set(left), left
 

@@ -18,6 +18,7 @@ import torch
 from torch import nn
 
 from ..losses import infonce_loss
+from ..ranges import bounded
 from .sac import SACAgent, SACConfig
 
 
@@ -29,7 +30,7 @@ class CURLConfig(SACConfig):
     """CURL renders 100 x 100 and random-crops 84 x 84 (``train.py`` pre_transform_image_size)."""
     tanh_feature: bool = False
     """CURL's encoder stops at the LayerNorm (``output_logits=True``)."""
-    curl_weight: float = 1.0
+    curl_weight: float = bounded(1.0, ge=0)
     """Weight of L_CURL in the encoder step (CURL: 1, as a separate optimiser step; see docs)."""
 
 

@@ -43,65 +43,75 @@ from torch.func import functional_call
 
 from ..augment import intensity, random_shift
 from ..nets import soft_update
+from ..ranges import ConfigError, bounded, check_fields
 from ..plugin import DR2Config, MetaObjective
 from .base import Agent
 
 
 @dataclass
 class DERConfig:
-    """Q-learning settings of SPR's Rainbow (baselines.md §6) unless a field says otherwise."""
+    """Q-learning settings of SPR's Rainbow (baselines.md §6) unless a field says otherwise. Each field's
+    valid values are declared beside it (:mod:`dr2_lite.ranges`); a subclass that changes a default keeps them."""
 
-    batch_size: int = 32
+    batch_size: int = bounded(32, ge=2)
     """SPR/PLASTIC batch 32."""
-    lr: float = 1e-4
+    lr: float = bounded(1e-4, gt=0)
     """Adam lr (SPR src/utils.py:33)."""
-    adam_eps: float = 1.5e-4
+    adam_eps: float = bounded(1.5e-4, gt=0)
     """Adam eps (SPR src/utils.py:38)."""
-    gamma: float = 0.99
-    n_step: int = 10
+    gamma: float = bounded(0.99, ge=0, le=1)
+    """Discount (SPR)."""
+    n_step: int = bounded(10, ge=1)
     """n-step returns (SPR scripts/run.py:93-94; PLASTIC drq.yaml)."""
-    num_atoms: int = 51
+    num_atoms: int = bounded(51, ge=2)
     """C51 atoms (SPR)."""
-    v_min: float = -10.0
-    v_max: float = 10.0
-    hidden: int = 256
+    v_min: float = bounded(-10.0)
+    """Lowest C51 atom (SPR); any finite number below ``v_max``."""
+    v_max: float = bounded(10.0)
+    """Highest C51 atom (SPR)."""
+    hidden: int = bounded(256, ge=1)
     """Width of each dueling stream (SPR: 3136 -> 256 -> out; PLASTIC 512)."""
-    noisy_std: float = 0.5
+    noisy_std: float = bounded(0.5, ge=0)
     """sigma_0 of the factorised noisy layers (SPR 0.5; PlayVirtual 0.1)."""
     noisy: bool = True
     """Noisy layers in the head (Rainbow/SPR); False: plain linear layers (DrQ(eps))."""
     distributional: bool = True
     """C51 head and cross-entropy loss (Rainbow/SPR); False: one Q-value per action and the Huber loss
     (DQN; DrQ(eps), dopamine ``labs/atari_100k/configs/DrQ_eps.gin``)."""
-    train_epsilon: float = 0.0
+    train_epsilon: float = bounded(0.0, ge=0, le=1)
     """eps-greedy exploration while training: eps falls linearly from 1 to this value over
     ``epsilon_decay_steps`` agent steps after the uniform-random warm-up (dopamine's
     ``linearly_decaying_epsilon``; DrQ(eps) 0.01 over 5000). 0 with no decay: none (noisy nets explore, SPR)."""
-    epsilon_decay_steps: int = 0
+    epsilon_decay_steps: int = bounded(0, ge=0)
     """Agent steps over which the training eps decays to ``train_epsilon`` (0: it is ``train_epsilon`` at once)."""
-    target_tau: float = 1.0
+    target_tau: float = bounded(1.0, ge=0, le=1)
     """Target-net update rate after every update; 1 = copy (SPR run.py:80-81; PLASTIC uses 0.01)."""
-    grad_clip: float = 10.0
+    grad_clip: float = bounded(10.0, gt=0)
     """Gradient-norm clip (SPR src/algos.py:137-146)."""
     fused_adam: bool = True
     """Adam's fused CPU kernel: the same update up to rounding, its step ~7x faster on the 3.7M weights
     (an update 20-30 % faster; ``docs/performance.md``). Atari runs before 2026-12-16 used the
     per-tensor loop (their ``config.json`` says ``fused_adam: false``)."""
-    updates_per_step: int = 1
+    updates_per_step: int = bounded(1, ge=1)
     """Updates per agent step. DER and DrQ(eps) take 1; SPR/PlayVirtual 2 (replay ratio 64 / batch 32)."""
     augment: bool = True
     """Random shift (pad 4) + intensity (0.05) on obs and next_obs (SPR ``target-augmentation 1``)."""
     prioritized_replay: bool = False
     """Proportional prioritised replay (``replay.PrioritizedReplayBuffer``), as SPR and DER use it; each
     transition's C51 loss is its priority. False: uniform replay."""
-    priority_alpha: float = 0.5
+    priority_alpha: float = bounded(0.5, ge=0)
     """Priority exponent alpha (SPR/DER: 0.5)."""
-    priority_beta0: float = 0.4
+    priority_beta0: float = bounded(0.4, ge=0, le=1)
     """Importance-sampling exponent at the start, annealed linearly to 1 over training (SPR/DER: 0.4)."""
-    eval_epsilon: float = 0.001
+    eval_epsilon: float = bounded(0.001, ge=0, le=1)
     """Random-action probability when evaluating (SPR src/utils.py:52-53; PLASTIC)."""
-    render_size: int = 84
-    """Frame size the env renders (84; no crop)."""
+    render_size: int = bounded(84, ge=84, le=84)
+    """Frame size the env renders (84; no crop): the Nature CNN's 64x7x7 output is sized for it."""
+
+    def __post_init__(self):
+        check_fields(self)
+        if self.v_min >= self.v_max:
+            raise ConfigError(f"{type(self).__name__}.v_min must be below v_max, got {self.v_min} and {self.v_max}")
 
 
 @dataclass

@@ -28,6 +28,7 @@ from torch import nn
 from ..augment import intensity, random_crop, random_shift
 from ..losses import normalized_l2
 from ..nets import soft_update
+from ..ranges import bounded
 from .sac import SACAgent, SACConfig
 
 
@@ -39,23 +40,23 @@ class PlayVirtualConfig(SACConfig):
     """100 -> 84 random crops for the RL batch (configs: pre_image_size 100, image_size 84)."""
     tanh_feature: bool = False
     """The CURL encoder: LayerNorm, no tanh."""
-    jumps: int = 6
+    jumps: int = bounded(6, ge=1)
     """K, prediction steps (configs: ``jumps: 6``)."""
-    virtual_sequences: int = 10
+    virtual_sequences: int = bounded(10, ge=1)
     """M, virtual action sequences per sample (configs: ``num_aug_actions: 10``)."""
-    model_hidden: int = 512
+    model_hidden: int = bounded(512, ge=1)
     """Hidden width of the forward and backward transition models (``transition_model.py``)."""
-    head_hidden: int = 100
+    head_hidden: int = bounded(100, ge=1)
     """Hidden width of the projection and prediction heads (configs: ``latent_dim: 100``)."""
-    fp_weight: float = 1.0
+    fp_weight: float = bounded(1.0, ge=0)
     """Forward-prediction loss weight, summed over the K steps (configs: ``fp_loss_weight: 1``)."""
-    vc_weight: float = 1.0
+    vc_weight: float = bounded(1.0, ge=0)
     """Virtual-cycle loss weight (configs: ``vc_loss_weight: 1``)."""
-    vc_warmup_env_steps: int = 50_000
+    vc_warmup_env_steps: int = bounded(50_000, ge=0)
     """Env steps over which the cycle weight ramps up (hard-coded 50000 in ``cycdm_sac.py``)."""
-    aux_batch: int | None = None
+    aux_batch: int | None = bounded(None, ge=1)
     """Windows per auxiliary batch; None means batch_size // 4 (PlayVirtual: 128 beside an RL batch of 512)."""
-    head_tau: float = 0.05
+    head_tau: float = bounded(0.05, ge=0, le=1)
     """EMA rate of the target projection (configs: ``encoder_tau: 0.05``)."""
 
 

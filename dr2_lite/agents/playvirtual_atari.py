@@ -30,6 +30,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ..losses import normalized_l2
+from ..ranges import bounded
 from .der import DERAgent, DERConfig, renormalize
 
 
@@ -41,17 +42,17 @@ class PlayVirtualAtariConfig(DERConfig):
     """PlayVirtual's noisy-net sigma_0 (Atari/scripts/run.py:108-109; SPR 0.5)."""
     updates_per_step: int = 2
     """SPR/PlayVirtual: 2 updates per agent step (replay ratio 64 / batch 32)."""
-    jumps: int = 9
+    jumps: int = bounded(9, ge=1)
     """K, prediction and cycle steps (README ``--jumps 9 --cycle-step 9``; SPR 5)."""
-    aug_num: float = 2.0
+    aug_num: float = bounded(2.0, ge=0)
     """M = int(aug_num * |A|) virtual action sequences per sample (models.py:87)."""
-    fp_weight: float = 1.0
+    fp_weight: float = bounded(1.0, ge=0)
     """Forward-prediction weight, summed over the K steps (README ``--fp-weight 1``)."""
-    vc_weight: float = 1.0
+    vc_weight: float = bounded(1.0, ge=0)
     """Virtual-cycle weight (README ``--vc-weight 1``)."""
-    vc_warmup_env_steps: int = 200_000
+    vc_warmup_env_steps: int = bounded(200_000, ge=0)
     """Cycle-weight ramp: 50000 sampler iterations (agent steps) x frame skip 4 (algos.py:154-164)."""
-    aux_batch: int | None = None
+    aux_batch: int | None = bounded(None, ge=1)
     """Windows per auxiliary batch; None = the RL batch size (SPR draws both from the same 32 samples)."""
 
 

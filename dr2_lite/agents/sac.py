@@ -29,49 +29,62 @@ import torch.nn.functional as F
 from torch import nn
 from torch.func import functional_call
 
-from ..augment import augment, center_crop
-from ..nets import Actor, Critic, Encoder, StateEncoder, soft_update
+from ..augment import AUGMENTATIONS, augment, center_crop
+from ..nets import STATE_ENCODERS, Actor, Critic, Encoder, StateEncoder, soft_update
 from ..plugin import DR2Config, MetaObjective
+from ..ranges import bounded, check_fields, one_of
 from .base import Agent
 
 
 @dataclass
 class SACConfig:
-    """SAC hyper-parameters (CURL ``train.py``/``curl_sac.py``; PlayVirtual ``DMControl/src/configs``)."""
+    """SAC hyper-parameters (CURL ``train.py``/``curl_sac.py``; PlayVirtual ``DMControl/src/configs``).
 
-    batch_size: int = 512
+    Each field's valid values are declared beside it (:mod:`dr2_lite.ranges`) and checked whenever a
+    config is built; a subclass that changes a default keeps the range declared here."""
+
+    batch_size: int = bounded(512, ge=2)
     """PlayVirtual's configs use 512 on all six tasks (CURL's cartpole script: 128)."""
-    lr: float = 1e-3
+    lr: float = bounded(1e-3, gt=0)
     """Adam lr of actor, critic and encoder (CURL; PlayVirtual uses 2e-4 for cheetah_run)."""
-    alpha_lr: float = 1e-4
+    alpha_lr: float = bounded(1e-4, gt=0)
     """Adam lr of log(alpha), with beta1 0.5 (CURL)."""
-    init_temperature: float = 0.1
-    gamma: float = 0.99
-    tau_q: float = 0.01
+    init_temperature: float = bounded(0.1, gt=0)
+    """Initial alpha (CURL)."""
+    gamma: float = bounded(0.99, ge=0, le=1)
+    """Discount (CURL)."""
+    tau_q: float = bounded(0.01, ge=0, le=1)
     """Soft-update rate of the target Q heads (CURL)."""
-    tau_encoder: float = 0.05
+    tau_encoder: float = bounded(0.05, ge=0, le=1)
     """Soft-update rate of the target encoder (CURL)."""
-    actor_update_every: int = 2
-    target_update_every: int = 2
-    hidden_dim: int = 1024
-    feature_dim: int = 50
-    num_filters: int = 32
+    actor_update_every: int = bounded(2, ge=1)
+    """Actor and temperature step every this many updates (CURL)."""
+    target_update_every: int = bounded(2, ge=1)
+    """Soft target updates every this many updates (CURL)."""
+    hidden_dim: int = bounded(1024, ge=1)
+    """Width of the actor and critic MLPs (CURL)."""
+    feature_dim: int = bounded(50, ge=1)
+    """Width of the encoder's representation (CURL)."""
+    num_filters: int = bounded(32, ge=1)
     """CURL: 32; PlayVirtual's configs: 64."""
     tanh_feature: bool = True
     """LayerNorm + tanh feature (DrQ); CURL/PlayVirtual stop at LayerNorm."""
-    augmentation: str = "shift"
+    augmentation: str = one_of("shift", AUGMENTATIONS)
     """``shift`` (DrQ/RAD, 84 px renders), ``crop`` (CURL, 100 px renders cropped to 84) or ``none``
     (the confounder lab's state vectors: DR2's two views then differ only by online vs target networks)."""
-    n_step: int = 1
+    n_step: int = bounded(1, ge=1)
     """n-step TD targets (1 in CURL/PlayVirtual; DrQ-v2 uses 3)."""
     bf16_convs: bool | Literal["auto"] = False
     """Run the encoder convs in bf16 autocast: faster where the device has native bf16 (AVX512-BF16 or AMX
     CPUs, Ampere+ GPUs), about 10x slower on AVX2-only CPUs, different numerics (see docs). ``auto``: on
     exactly where it is native (``device.native_bf16``), decided when a run starts and kept by its resumes."""
-    state_encoder: str = "mlp"
+    state_encoder: str = one_of("mlp", STATE_ENCODERS)
     """Confounder-lab tasks (state vectors) only: ``mlp`` or ``dimwise`` (``nets.StateEncoder``)."""
-    state_hidden_dim: int = 256
+    state_hidden_dim: int = bounded(256, ge=1)
     """Confounder-lab tasks only: hidden width of the ``mlp`` state encoder."""
+
+    def __post_init__(self):
+        check_fields(self)
 
     @property
     def render_size(self) -> int:

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import torch
 
 from ..augment import random_conv, random_overlay
+from ..ranges import ConfigError, bounded, one_of
 from .sac import SACAgent, SACConfig, twin_td_loss
 
 STRONG_AUGMENTATIONS = ("overlay", "conv")
@@ -39,28 +40,25 @@ class SVEAConfig(SACConfig):
     """SVEA: 128 (SAC here: PlayVirtual's 512)."""
     feature_dim: int = 100
     """SVEA's projection dimension (``projection_dim`` 100)."""
-    svea_alpha: float = 0.5
+    svea_alpha: float = bounded(0.5, ge=0)
     """Weight of the weak view's TD loss (``svea_alpha``)."""
-    svea_beta: float = 0.5
+    svea_beta: float = bounded(0.5, ge=0)
     """Weight of the strong view's TD loss (``svea_beta``)."""
-    strong_augmentation: str = "overlay"
+    strong_augmentation: str = one_of("overlay", STRONG_AUGMENTATIONS)
     """``overlay`` (image blended at ``overlay_alpha``; SVEA paper, issue 26) or ``conv`` (random 3x3
     convolution; SVEA's official code)."""
-    overlay_alpha: float = 0.5
+    overlay_alpha: float = bounded(0.5, ge=0, le=1)
     """Mixing factor of the overlay image (SODA/SVEA: 0.5)."""
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.svea_alpha + self.svea_beta <= 0:
+            raise ConfigError(f"SVEAConfig.svea_alpha and svea_beta must not both be 0, got {self.svea_alpha} "
+                              f"and {self.svea_beta}")
 
 
 class SVEAAgent(SACAgent):
     def build_auxiliary(self, action_dim: int) -> None:
-        cfg = self.cfg
-        if cfg.strong_augmentation not in STRONG_AUGMENTATIONS:
-            raise ValueError(f"strong_augmentation must be one of {', '.join(STRONG_AUGMENTATIONS)}, "
-                             f"got {cfg.strong_augmentation!r}")
-        if min(cfg.svea_alpha, cfg.svea_beta) < 0 or cfg.svea_alpha + cfg.svea_beta <= 0:
-            raise ValueError(f"svea_alpha and svea_beta must be >= 0 and not both 0, got "
-                             f"{cfg.svea_alpha} and {cfg.svea_beta}")
-        if not 0.0 <= cfg.overlay_alpha <= 1.0:
-            raise ValueError(f"overlay_alpha must be in [0, 1], got {cfg.overlay_alpha}")
         self._overlay_images = None  # loaded at the first update (not a parameter, not in checkpoints)
 
     def overlay_images(self) -> torch.Tensor:
