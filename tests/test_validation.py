@@ -30,6 +30,7 @@ from dr2_lite.ranges import field_rules, is_of_type
 from dr2_lite.runfolder import FolderBusy, FolderLock
 
 from .test_cli import cli
+from .test_reliability import one_line_error
 
 train_module = importlib.import_module("dr2_lite.train")  # the module (``dr2_lite.train`` itself is dr2.train)
 
@@ -38,14 +39,6 @@ TINY = dict(budget="ci", task=TASK, env_steps=2000, eval_every=1000, eval_episod
             batch_size=16)
 LAB = ["train", "--budget", "ci", "--task", TASK, "--env-steps", "2000", "--eval-every", "1000",
        "--batch-size", "16", "--no-progress"]
-
-
-def one_line_error(result, *phrases):
-    lines = result.stderr.strip().splitlines()
-    assert result.returncode == 1 and len(lines) == 1 and "Traceback" not in result.stderr, result.stderr
-    for phrase in phrases:
-        assert phrase in lines[0], lines[0]
-    return lines[0]
 
 
 class Stop(Exception):
