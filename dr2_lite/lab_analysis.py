@@ -128,7 +128,8 @@ def input_gain(agent, obs: np.ndarray) -> pd.DataFrame:
     mask, exactly ``omega_d`` for a ``dimwise`` encoder)."""
     gains = latent_input_gains(agent, obs)
     dr2 = getattr(agent, "dr2", None)
-    omega = np.ones(gains.shape[0]) if dr2 is None or dr2.mask is None else dr2.mask.weights().detach().numpy()
+    omega = None if dr2 is None else dr2.weights()
+    omega = np.ones(gains.shape[0]) if omega is None else omega.numpy()
     weight = effective_weights(gains, omega)
     plain = np.sqrt((gains ** 2).sum(0))
     return pd.DataFrame({"dim": np.arange(gains.shape[1]), "gain": plain, "masked_gain": weight * plain,
@@ -193,9 +194,9 @@ def correlations(agent, obs: np.ndarray) -> dict[str, np.ndarray]:
     with torch.no_grad():
         h = agent.encoder(torch.as_tensor(obs, dtype=torch.float32))
         out = {"h": correlation_matrix(h)}
-        dr2 = getattr(agent, "dr2", None)
-        if dr2 is not None and dr2.projector is not None:
-            out["z"] = correlation_matrix(dr2.projector(h))
+        z = None if getattr(agent, "dr2", None) is None else agent.dr2.project(h)
+        if z is not None:
+            out["z"] = correlation_matrix(z)
     return out
 
 
@@ -362,24 +363,12 @@ def meta_gradients(agent, replay: ReplayBuffer, batches: int = 32, batch_size: i
     A positive mean pushes a weight down (the optimiser descends). ``meta_lr``, ``mode`` and ``fd_eps``
     replace the agent's trial step size, meta mode and finite-difference step; the same ``seed`` draws
     the same batches."""
-    from .augment import augment
-    from .mask import mask_meta_grad
-
-    dr2, cfg = agent.dr2, agent.cfg
-    if dr2 is None or dr2.mask is None:
+    if getattr(agent, "dr2", None) is None or agent.dr2.weights() is None:
         raise ValueError("the agent has no DR2 mask")
     torch.manual_seed(seed)
     replay.rng = np.random.default_rng(seed)
-    out = []
-    for _ in range(batches):
-        b = replay.sample(batch_size, n_step=cfg.n_step, gamma=cfg.gamma)
-        obs = augment(b["obs"], cfg.augmentation)
-        target_q = agent.td_target(b["reward"], b["discount"], augment(b["next_obs"], cfg.augmentation))
-        loss_fn, params = dr2.meta_loss(agent.meta_objective(obs, agent.encoder.forward_conv(obs), b["action"], target_q))
-        out.append(mask_meta_grad(loss_fn, params, dr2.mask.logits, dr2.cfg.meta_lr if meta_lr is None else meta_lr,
-                                  mode=mode or dr2.cfg.meta_mode,
-                                  fd_eps=dr2.cfg.fd_eps if fd_eps is None else fd_eps).numpy())
-    return np.array(out)
+    return np.array([agent.dr2.meta_gradient(agent.rl_objective(replay, batch_size), lr=meta_lr, mode=mode,
+                                             fd_eps=fd_eps).numpy() for _ in range(batches)])
 
 
 def gradient_by_kind(grads: np.ndarray, kinds) -> pd.DataFrame:

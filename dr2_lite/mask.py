@@ -42,9 +42,12 @@ class DimensionalMask(nn.Module):
         w = torch.sigmoid(self.logits if logits is None else logits)
         return w if self.scale == 1.0 else self.scale * w
 
-    def forward(self, z: torch.Tensor) -> torch.Tensor:
-        """``z * omega`` (Eq. 3), broadcasting over any leading dimensions of ``z: (..., D)``."""
-        return z * self.weights()
+    def forward(self, z: torch.Tensor, logits: torch.Tensor | None = None, frozen: bool = False) -> torch.Tensor:
+        """``z * omega`` (Eq. 3), broadcasting over any leading dimensions of ``z: (..., D)``. ``logits``:
+        omega from these instead (the meta step's trial logits); ``frozen``: omega detached, so no gradient
+        reaches the mask (the theta step of Eq. 4)."""
+        w = self.weights(logits)
+        return z * (w.detach() if frozen else w)
 
 
 def _grads(loss: torch.Tensor, tensors: list[torch.Tensor], create_graph: bool = False) -> list[torch.Tensor]:

@@ -1,5 +1,6 @@
-"""Networks shared by the agents: pixel ``Encoder``, the lab's ``StateEncoder``, tanh-Gaussian ``Actor``,
-twin-Q ``Critic``, ``mlp``.
+"""Networks shared by the agents. DMC: pixel ``Encoder``, the lab's ``StateEncoder``, tanh-Gaussian
+``Actor``, twin-Q ``Critic``, ``mlp``. Atari: the Nature-CNN ``AtariEncoder`` with SPR's ``renormalize``,
+the ``DuelingHead`` of ``NoisyLinear`` layers (SPR's Rainbow; ``agents/der.py``).
 
 Architecture of the CURL / SAC-AE line (CURL ``encoder.py`` and ``curl_sac.py``): four 3x3 convs with
 strides 2,1,1,1, a linear trunk to a 50-d feature, LayerNorm (and tanh, as in DrQ); MLPs of 1024;
@@ -10,6 +11,7 @@ from __future__ import annotations
 import math
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 
@@ -173,6 +175,96 @@ class Critic(nn.Module):
     def forward(self, h: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         ha = torch.cat([h, action], dim=-1)
         return self.q1(ha), self.q2(ha)
+
+
+# ---------------------------------------------------------------- Atari (SPR's Rainbow, baselines.md §6)
+class NoisyLinear(nn.Module):
+    """Factorised-Gaussian noisy linear layer (Fortunato et al. 2018), as in Rainbow/SPR.
+
+    ``w = mu_w + sigma_w * (f(eps_out) f(eps_in)^T)``, ``f(x) = sign(x) sqrt|x|``; the noise is
+    redrawn by :meth:`reset_noise` and used only in training mode (or with ``noise=True``).
+    """
+
+    def __init__(self, in_dim: int, out_dim: int, std0: float, noisy: bool = True):
+        super().__init__()
+        bound = 1.0 / math.sqrt(in_dim)
+        self.noisy = noisy
+        self.weight_mu = nn.Parameter(torch.empty(out_dim, in_dim).uniform_(-bound, bound))
+        self.bias_mu = nn.Parameter(torch.empty(out_dim).uniform_(-bound, bound))
+        if noisy:  # without noise the layer is a plain linear one (DrQ(eps)): no sigma, nothing to redraw
+            self.weight_sigma = nn.Parameter(torch.full((out_dim, in_dim), std0 / math.sqrt(in_dim)))
+            self.bias_sigma = nn.Parameter(torch.full((out_dim,), std0 / math.sqrt(out_dim)))
+            self.register_buffer("eps_in", torch.zeros(in_dim))
+            self.register_buffer("eps_out", torch.zeros(out_dim))
+
+    @torch.no_grad()
+    def reset_noise(self) -> None:
+        if not self.noisy:
+            return
+        for eps in (self.eps_in, self.eps_out):
+            x = torch.randn_like(eps)
+            eps.copy_(x.sign() * x.abs().sqrt())
+
+    def forward(self, x: torch.Tensor, noise: bool | None = None) -> torch.Tensor:
+        if self.noisy and (self.training if noise is None else noise):
+            w = self.weight_mu + self.weight_sigma * torch.outer(self.eps_out, self.eps_in)
+            return F.linear(x, w, self.bias_mu + self.bias_sigma * self.eps_out)
+        return F.linear(x, self.weight_mu, self.bias_mu)
+
+
+def renormalize(x: torch.Tensor) -> torch.Tensor:
+    """SPR's per-sample min-max rescaling of a latent to ``[0, 1]`` over all non-batch dims."""
+    flat = x.flatten(1)
+    lo, hi = flat.min(1, keepdim=True).values, flat.max(1, keepdim=True).values
+    return ((flat - lo) / (hi - lo).clamp_min(1e-5)).view_as(x)
+
+
+class AtariEncoder(nn.Module):
+    """Nature CNN (32/64/64, kernels 8/4/3, strides 4/2/1): ``(B, 4, 84, 84)`` -> ``h (B, 3136)``, renormalised."""
+
+    def __init__(self, in_channels: int):
+        super().__init__()
+        self.convs = nn.Sequential(nn.Conv2d(in_channels, 32, 8, stride=4), nn.ReLU(),
+                                   nn.Conv2d(32, 64, 4, stride=2), nn.ReLU(),
+                                   nn.Conv2d(64, 64, 3, stride=1), nn.ReLU())
+        self.feature_dim, self.latent_shape = 64 * 7 * 7, (64, 7, 7)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return renormalize(self.convs(obs.float() / 255.0).flatten(1))
+
+
+class DuelingHead(nn.Module):
+    """Dueling head on ``h (B, F)``: ``(B, A, atoms)``, log-probabilities over C51's atoms when
+    ``distributional``, else Q-values with one "atom" (DrQ(eps)).
+
+    Each stream is NoisyLinear(F -> hidden) -> ReLU -> NoisyLinear(hidden -> out) (plain linear layers
+    without ``noisy``); the output is ``V + A - mean_a A``, through a softmax over atoms for C51
+    (SPR models.py:593-653).
+    """
+
+    def __init__(self, in_dim: int, num_actions: int, num_atoms: int, hidden: int, std0: float,
+                 distributional: bool = True, noisy: bool = True):
+        super().__init__()
+        num_atoms = num_atoms if distributional else 1
+        self.num_actions, self.num_atoms, self.distributional = num_actions, num_atoms, distributional
+        self.value = nn.ModuleList([NoisyLinear(in_dim, hidden, std0, noisy), NoisyLinear(hidden, num_atoms, std0, noisy)])
+        self.advantage = nn.ModuleList([NoisyLinear(in_dim, hidden, std0, noisy),
+                                        NoisyLinear(hidden, num_actions * num_atoms, std0, noisy)])
+
+    def forward(self, h: torch.Tensor) -> torch.Tensor:
+        v = self.value[1](torch.relu(self.value[0](h))).view(-1, 1, self.num_atoms)
+        a = self.advantage[1](torch.relu(self.advantage[0](h))).view(-1, self.num_actions, self.num_atoms)
+        out = v + a - a.mean(1, keepdim=True)
+        return F.log_softmax(out, dim=-1) if self.distributional else out
+
+    def projection(self, h: torch.Tensor) -> torch.Tensor:
+        """SPR's ``q_l1`` projection: both streams' first layers, noise off, concatenated ``(B, 2*hidden)``."""
+        return torch.cat([self.value[0](h, noise=False), self.advantage[0](h, noise=False)], dim=-1)
+
+    def reset_noise(self) -> None:
+        for m in self.modules():
+            if isinstance(m, NoisyLinear):
+                m.reset_noise()
 
 
 @torch.no_grad()

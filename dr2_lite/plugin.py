@@ -1,17 +1,16 @@
 """The DR2 plug-in: what any pixel agent adds to become "agent + DR2".
 
 Every agent holds one :class:`DR2` as ``self.dr2``; a base agent holds the no-op plug-in
-(``DR2(feature_dim, None)``), so an agent's code has no "is DR2 on?" branches. The contract, exactly as
-the agents use it (the first four lines in ``agents/base.py`` for all of them, the update in
-``agents/sac.py`` and ``agents/der.py``; all of it in the minimal agent of ``tests/test_plugin.py``)::
+(``DR2(feature_dim, None)``), so an agent's code has no "is DR2 on?" branches. The update that calls it
+is written once, in ``agents/base.py`` (``Agent.update_once``); the calls, in order::
 
-    self.dr2 = DR2(feature_dim, dr2_config)               # dr2_config None: the no-op plug-in
-    optimiser = Adam([*theta, *self.dr2.theta_parameters()])   # the online projector trains with theta
-    optimisers = {"q": optimiser, **self.dr2.optimizers()}      # DR2's own (the mask's), for checkpoints
-    extra_state = {..., **self.dr2.get_state()}                  # and self.dr2.set_state(extra_state)
+    self.dr2 = DR2(feature_dim, dr2_config)                # dr2_config None: the no-op plug-in
+    optimiser = Adam([*theta, *self.dr2.theta_parameters()])    # the online projector trains with theta
+    optimisers = {"q": optimiser, **self.dr2.optimizers()}       # DR2's own (the mask's), for checkpoints
+    extra_state = {..., **self.dr2.get_state()}                   # and self.dr2.set_state(extra_state)
 
     # one update
-    view2 = target_encoder(aug(obs)) if self.dr2.needs_target_view else None
+    h_next, view2 = self.dr2.target_views(target_encoder, next_obs, lambda: aug(obs))  # z^B's input, if RR
     out = head(self.dr2.masked(h))                          # Eq. 3, omega frozen: what the RL head reads
     loss = self.dr2.add_rr(rl_loss, h, view2, logs)         # Eq. 4: L_RL + beta * L_RR on theta
     ...optimiser step on theta...
@@ -19,12 +18,16 @@ the agents use it (the first four lines in ``agents/base.py`` for all of them, t
     self.dr2.update_target()                                # with the agent's own target updates
 
 A :class:`MetaObjective` hands DR2 the agent's RL loss as a function of theta and omega: a module
-``net(x, omega, from_features, *net_args)`` (the layers from the input to the RL head's output), the
-batch's inputs and the ``features`` after the layers that ``meta_scope="head"`` leaves out of the trial
-step, the parameter-name prefix of those layers, and ``loss(out, *loss_args)``. DR2 alone reads its
-settings: ``meta_batch`` (how many rows), ``meta_scope`` (inputs or features), ``meta_every``,
-``meta_mode``, the trial step size.
+``net(x, mask, from_features, *net_args)`` (the layers from the input to the RL head's output, applying
+``mask`` (Eq. 3 at the trial logits) to the representation), the batch's inputs and the ``features``
+after the layers that ``meta_scope="head"`` leaves out of the trial step, the parameter-name prefix of
+those layers, and ``loss(out, *loss_args)``. DR2 alone reads its settings: ``meta_batch`` (how many
+rows), ``meta_scope`` (inputs or features), ``meta_every``, ``meta_mode``, the trial step size.
+:meth:`DR2.meta_gradient` is the one place the meta-gradient is computed: by the meta step, and by the
+measurements of trained agents (``lab_analysis.meta_gradients``, ``scripts/measure_*.py``).
 
+The maths it runs is the library's named maths: Eq. 1-2 is :func:`dr2_lite.redundancy.rr_loss_terms`,
+Eq. 3 is :class:`dr2_lite.mask.DimensionalMask`, Eq. 5-6 is :func:`dr2_lite.mask.mask_meta_grad`.
 The mask is never trained by ``L_RR``: ``masked`` uses detached weights, the RR loss does not read the
 mask, and only ``meta_step`` (driven by ``L_RL``) moves them.
 """
@@ -42,7 +45,7 @@ from .config import typed_overrides
 from .ranges import bounded, check_fields, one_of
 from .mask import META_MODES, DimensionalMask, mask_meta_grad
 from .nets import soft_update
-from .redundancy import cross_correlation, mean_abs_offdiag, rr_terms_from_c
+from .redundancy import mean_abs_offdiag, rr_loss_terms
 
 META_SCOPES = ("head", "all")
 MASK_OPTIMIZERS = ("adam", "sgd")
@@ -56,7 +59,8 @@ VARIANTS = {
 
 @dataclass
 class DR2Config:
-    """DR2 hyper-parameters. The paper gives none of their values; each default says where it is from.
+    """DR2 hyper-parameters. The paper gives none of their values; each default says where it is from and,
+    where one was made, which measurement kept it (all listed in ``docs/implementation-details.md``).
     Each field's valid values are declared beside it (:mod:`dr2_lite.ranges`) and checked when it is built."""
 
     use_rr: bool = True
@@ -64,11 +68,14 @@ class DR2Config:
     use_mask: bool = True
     """Learn the dimensional mask (Eq. 3, 5-6). False gives "DR2 w/o dimensional mask"."""
     beta_rr: float = bounded(0.1, ge=0)
-    """beta of Eq. 4. Paper silent; our choice, so that beta * L_RR starts near the critic loss' scale."""
+    """beta of Eq. 4. Paper silent; our choice, so that beta * L_RR starts near the critic loss' scale. On
+    the Atari base ``drq_eps`` it drowns the Huber TD loss and 0.01 helps two of three games
+    (``data/results/atari_beta_rr``, one seed): no single value fits every base (issue 55)."""
     lambda_offdiag: float | None = bounded(None, ge=0)
     """lambda of Eq. 1. None means 1/D (D = projector width): the 1/D scaling of Barlow Twins' lambda."""
     center: bool = False
-    """Centre embeddings before Eq. 2. False follows the paper's Eq. 2; Barlow Twins/MetaMask centre."""
+    """Centre embeddings before Eq. 2. False follows the paper's Eq. 2 (the agents train uncentred); Barlow
+    Twins/MetaMask centre, as notebook 03's toy does to show what an uncentred C sees."""
     proj_hidden: int = bounded(256, ge=1)
     """Hidden width of the projector MLP producing z^A / z^B. Paper silent; small for CPU."""
     proj_dim: int = bounded(50, ge=1)
@@ -76,7 +83,8 @@ class DR2Config:
     target_tau: float = bounded(0.05, ge=0, le=1)
     """EMA rate of the target projector. PlayVirtual's tau for its target projection (0.05)."""
     mask_lr: float = bounded(1e-3, ge=0)
-    """Learning rate of the mask logits. MetaMask uses SGD(1e-3, momentum 0.9); our default is Adam."""
+    """Learning rate of the mask logits. MetaMask uses SGD(1e-3, momentum 0.9); our default is Adam at 1e-3,
+    kept after ``data/results/mask_design`` found no design that beats it on the lab."""
     mask_optimizer: str = one_of("adam", MASK_OPTIMIZERS)
     """``adam`` (moves each logit by about ``mask_lr`` per step whatever the meta-gradient's size) or
     ``sgd`` (SGD with momentum ``mask_momentum``, MetaMask's: steps in proportion to the meta-gradient)."""
@@ -85,19 +93,23 @@ class DR2Config:
     mask_scale: float = bounded(1.0, gt=0)
     """``omega = mask_scale * sigmoid(logits)``, logits from 0: 1 starts every weight at 0.5 (MetaMask's
     sigmoid mask; the masked features are half the base's at the start), 2 starts them at 1 (the
-    features equal the base's; a weight may rise to 2)."""
+    features equal the base's; a weight may rise to 2). 1 kept after ``data/results/mask_design``."""
     meta_lr: float = bounded(1e-3, ge=0)
-    """l_theta of Eq. 6 (trial step size). MetaMask uses the model's learning rate; ours is 1e-3."""
+    """l_theta of Eq. 6 (trial step size). MetaMask uses the model's learning rate; ours is 1e-3, which on the
+    lab is already the size of the critic's Adam step (``data/results/trial_step``)."""
     meta_every: int = bounded(1, ge=1)
     """Run the meta step every k updates. 1 is the paper (every update); larger amortises its cost."""
     meta_mode: str = one_of("second_order", META_MODES)
-    """'second_order' (exact, the paper), 'first_order', or 'finite_difference' (MetaMask's DARTS)."""
+    """'second_order' (exact, the paper), 'first_order', or 'finite_difference' (MetaMask's DARTS). On trained
+    agents first-order points against the exact meta-gradient (median cosine -0.48 pixel, -0.96 lab) and
+    finite differences come within 2 % of it (``data/results/meta_modes``)."""
     fd_eps: float = bounded(0.01, gt=0)
     """Finite-difference step r = fd_eps / ||v|| for meta_mode='finite_difference' (DARTS, MetaMask)."""
     meta_scope: str = one_of("head", META_SCOPES)
     """Which of theta the trial step (Eq. 6) moves. 'all': every weight before the RL loss (encoder
     convs included; the paper's theta_E). 'head': everything after the conv stack (trunk, LayerNorm,
-    critic), reading this update's conv features as constants: ~5x cheaper on CPU, our default."""
+    critic), reading this update's conv features as constants: a DR2 update costs 1.43 base updates against
+    3.2 with 'all' (``docs/implementation-details.md``, ``docs/performance.md``), our default."""
     meta_batch: int | None = bounded(None, ge=2)
     """Evaluate the meta objective on the first ``meta_batch`` samples of the batch (None: all)."""
 
@@ -130,7 +142,8 @@ class Projector(nn.Module):
 class MetaObjective:
     """The agent's RL loss for DR2's meta step (Eq. 5-6), as a function of theta and the mask weights.
 
-    ``net(x, omega, from_features, *net_args)`` maps the batch to the RL head's output through the mask;
+    ``net(x, mask, from_features, *net_args)`` maps the batch to the RL head's output, applying ``mask``
+    (a function ``h -> h * omega``) to the representation;
     ``x`` is ``inputs`` (``meta_scope="all"``) or ``features`` (``"head"``: the activations after the
     layers whose parameter names start with ``feature_prefix``, which the trial step then leaves out).
     ``loss(out, *loss_args)`` is L_RL. DR2 takes the first ``meta_batch`` rows of every tensor here.
@@ -194,11 +207,34 @@ class DR2(nn.Module):
     # ---- Eq. 3, with omega frozen (the regular theta step) ----
     def masked(self, h: torch.Tensor) -> torch.Tensor:
         """``h * omega`` with ``omega`` detached (Eq. 3 inside Eq. 4); ``h`` unchanged without a mask."""
-        return h if self.mask is None else h * self.mask.weights().detach()
+        return h if self.mask is None else self.mask(h, frozen=True)
 
-    def mask_weights(self, logits: torch.Tensor) -> torch.Tensor:
-        """``omega`` as a function of the logits handed to a functional RL loss by :meth:`meta_step`."""
-        return self.mask.weights(logits)
+    @torch.no_grad()
+    def weights(self) -> torch.Tensor | None:
+        """omega now, ``(feature_dim,)`` (a copy, no gradient); None without a mask."""
+        return None if self.mask is None else self.mask.weights().clone()
+
+    @torch.no_grad()
+    def logits(self) -> torch.Tensor | None:
+        """The mask's logits now (a copy, no gradient); None without a mask."""
+        return None if self.mask is None else self.mask.logits.detach().clone()
+
+    @torch.no_grad()
+    def project(self, h: torch.Tensor) -> torch.Tensor | None:
+        """The online projector's ``z^A`` for representations ``h`` (no gradient); None without RR."""
+        return None if self.projector is None else self.projector(h)
+
+    def target_views(self, target_encoder: nn.Module, next_obs: torch.Tensor,
+                     second_view: Callable[[], torch.Tensor], agent_needs: bool = False):
+        """``(h_next, h_view2)``: the target encoder on ``next_obs`` and, in the same pass, on a second
+        augmented view of the batch (``second_view()``, drawn only when needed) where the RR loss needs
+        z^B or the agent's own loss asks for it (``agent_needs``: CURL's key); ``h_view2`` None otherwise.
+        Call without gradient."""
+        if not (self.needs_target_view or agent_needs):
+            return target_encoder(next_obs), None
+        n = next_obs.shape[0]
+        h = target_encoder(torch.cat([next_obs, second_view()]))
+        return h[:n], h[n:]
 
     def theta_parameters(self) -> list[nn.Parameter]:
         """Parameters trained with theta (the online projector); give them to the agent's optimiser."""
@@ -227,12 +263,10 @@ class DR2(nn.Module):
         z_a = self.projector(h_online)
         with torch.no_grad():
             z_b = self.target_projector(h_target)
-        c = cross_correlation(z_a, z_b, center=self.cfg.center)
-        invariance, redundancy = rr_terms_from_c(c)
-        rr = invariance + self.lambda_offdiag * redundancy
-        logs = {"rr_loss": rr.item(), "rr_invariance": invariance.item(), "rr_redundancy": redundancy.item(),
-                "rr_mean_abs_offdiag": mean_abs_offdiag(c.detach()).item()}
-        return self.cfg.beta_rr * rr, logs
+        rr = rr_loss_terms(z_a, z_b, self.lambda_offdiag, center=self.cfg.center)
+        logs = {"rr_loss": rr.loss.item(), "rr_invariance": rr.invariance.item(),
+                "rr_redundancy": rr.redundancy.item(), "rr_mean_abs_offdiag": mean_abs_offdiag(rr.c.detach()).item()}
+        return self.cfg.beta_rr * rr.loss, logs
 
     @torch.no_grad()
     def update_target(self) -> None:
@@ -254,11 +288,24 @@ class DR2(nn.Module):
         loss_args = tuple(a[:m] for a in objective.loss_args)
 
         def loss_fn(params, logits):
-            out = functional_call(objective.net, params, (x, self.mask_weights(logits), head, *net_args))
+            mask = lambda h: self.mask(h, logits=logits)  # noqa: E731  (Eq. 3 at the trial logits)
+            out = functional_call(objective.net, params, (x, mask, head, *net_args))
             return objective.loss(out, *loss_args)
         params = {k: v for k, v in objective.net.named_parameters()
                   if not (head and k.startswith(objective.feature_prefix))}
         return loss_fn, params
+
+    def meta_gradient(self, objective: MetaObjective, lr: float | None = None, mode: str | None = None,
+                      fd_eps: float | None = None) -> torch.Tensor:
+        """``d L_RL(theta'(omega), omega) / d logits`` (Eq. 5-6) for ``objective`` at the current weights,
+        nothing updated: what :meth:`meta_step` descends. ``lr``, ``mode`` and ``fd_eps`` replace the
+        config's trial step size (``meta_lr``), ``meta_mode`` and ``fd_eps`` (for measurements)."""
+        if self.mask is None:
+            raise ValueError("this DR2 has no mask (a base agent, or the dr2_no_mask variant): no meta-gradient")
+        cfg = self.cfg
+        loss_fn, params = self.meta_loss(objective)
+        return mask_meta_grad(loss_fn, params, self.mask.logits, cfg.meta_lr if lr is None else lr,
+                              mode=mode or cfg.meta_mode, fd_eps=cfg.fd_eps if fd_eps is None else fd_eps)
 
     def meta_step(self, objective: MetaObjective) -> dict:
         """One mask update from the RL loss only (Eq. 5-6), every ``meta_every`` calls.
@@ -270,9 +317,7 @@ class DR2(nn.Module):
         self.updates += 1
         if (self.updates - 1) % self.cfg.meta_every:
             return {}
-        loss_fn, params = self.meta_loss(objective)
-        grad = mask_meta_grad(loss_fn, params, self.mask.logits, self.cfg.meta_lr,
-                              mode=self.cfg.meta_mode, fd_eps=self.cfg.fd_eps)
+        grad = self.meta_gradient(objective)
         self.mask_optimizer.zero_grad(set_to_none=True)
         self.mask.logits.grad = grad
         self.mask_optimizer.step()

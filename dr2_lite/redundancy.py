@@ -7,6 +7,8 @@ views of the same batch of observations (``B`` samples, ``D`` dimensions).
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import torch
 
 # The squared norm of a dimension is clamped from below by this before the square root, so an
@@ -51,10 +53,25 @@ def rr_terms(z_a: torch.Tensor, z_b: torch.Tensor, center: bool = False) -> tupl
     return rr_terms_from_c(cross_correlation(z_a, z_b, center=center))
 
 
+class RRLoss(NamedTuple):
+    """Eq. (1) with its parts: the loss, its two terms and the cross-correlation ``C`` they come from."""
+
+    loss: torch.Tensor
+    invariance: torch.Tensor
+    redundancy: torch.Tensor
+    c: torch.Tensor
+
+
+def rr_loss_terms(z_a: torch.Tensor, z_b: torch.Tensor, lambda_offdiag: float, center: bool = False) -> RRLoss:
+    """:func:`rr_loss` with its terms and ``C`` (what the DR2 plug-in runs and logs)."""
+    c = cross_correlation(z_a, z_b, center=center)
+    invariance, redundancy = rr_terms_from_c(c)
+    return RRLoss(invariance + lambda_offdiag * redundancy, invariance, redundancy, c)
+
+
 def rr_loss(z_a: torch.Tensor, z_b: torch.Tensor, lambda_offdiag: float, center: bool = False) -> torch.Tensor:
     """Redundancy-reduction loss, Eq. (1): ``sum_i (1-C_ii)^2 + lambda_offdiag * sum_{i!=j} C_ij^2``."""
-    invariance, redundancy = rr_terms(z_a, z_b, center=center)
-    return invariance + lambda_offdiag * redundancy
+    return rr_loss_terms(z_a, z_b, lambda_offdiag, center=center).loss
 
 
 def mean_abs_offdiag(c: torch.Tensor) -> torch.Tensor:

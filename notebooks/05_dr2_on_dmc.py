@@ -112,7 +112,7 @@ fig, axes = training_logs(logs, ['episode_return', 'critic_loss', 'rr_invariance
 # %%
 from dr2_lite.plots import mask_weights_bar
 
-omega = agent.dr2.mask.weights().detach()
+omega = agent.dr2.weights()
 fig, ax = mask_weights_bar(omega.numpy(), title=f'DR2 mask after {int(logs.env_step.max())} env steps')
 
 # %% [markdown]

@@ -83,7 +83,7 @@ fig, axes = grad_cam_grid(frames, maps)
 from dr2_lite.evaluate import evaluate
 from dr2_lite.plots import mask_weights_bar
 
-omega = agents['dr2'].dr2.mask.weights().detach().numpy()
+omega = agents['dr2'].dr2.weights().numpy()
 fig, ax = mask_weights_bar(omega, title='DR2 mask weights (sorted)')
 order = np.argsort(omega)
 k = {'ci': 10, 'small': 10, 'full': 10}[BUDGET]

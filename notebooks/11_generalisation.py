@@ -191,7 +191,7 @@ from scipy.stats import spearmanr
 from dr2_lite.generalization import paired_observations, representation_shift
 
 agent = agents['dr2']
-omega = agent.dr2.mask.weights().detach().numpy()
+omega = agent.dr2.weights().numpy()
 STEPS = {'ci': 30, 'small': 120, 'full': 250}[BUDGET]
 shift_rows, shift_by = [], {}
 for name in distractions.DISTRACTIONS:

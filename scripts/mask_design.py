@@ -42,7 +42,7 @@ def run_row(run: Path) -> dict:
         agent.env.close()
     last = pd.read_csv(run / "eval.csv").iloc[-1]
     weight = gain.groupby("kind")["effective_weight"].mean()
-    omega = agent.dr2.mask.weights().detach()
+    omega = agent.dr2.weights()
     return {"design": design_of(record), "seed": record["config"]["seed"], "run_dir": str(run),
             "env_step": int(last["env_step"]), "eval_return": float(last["episode_return"]),
             "train_return": float(last["train_dist_return"]), "omega_min": float(omega.min()),

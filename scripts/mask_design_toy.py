@@ -33,8 +33,8 @@ class MaskedLinear(torch.nn.Module):
         super().__init__()
         self.lin = torch.nn.Linear(D_INF + D_NOISE, 1)
 
-    def forward(self, x, omega, from_features):
-        return self.lin(x * omega)
+    def forward(self, x, mask, from_features):
+        return self.lin(mask(x))
 
 
 def run(design: dict, seed: int, steps: int) -> dict:
@@ -52,7 +52,7 @@ def run(design: dict, seed: int, steps: int) -> dict:
         opt.step()
         dr2.meta_step(MetaObjective(net, inputs=x, features=x, feature_prefix="", loss=lambda out, t: (out - t).pow(2).mean(),
                                     loss_args=(y,)))
-        weights = dr2.mask.weights().detach().numpy()
+        weights = dr2.weights().numpy()
         ok = weights[D_INF:].max() < weights[:D_INF].min()
         separated_from = (separated_from if separated_from is not None else step) if ok else None
     return {"seed": seed, "informative": float(weights[:D_INF].mean()), "noise": float(weights[D_INF:].mean()),

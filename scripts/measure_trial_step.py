@@ -31,8 +31,6 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's dr2_lite
 
 from dr2_lite import lab_analysis  # noqa: E402
-from dr2_lite.augment import augment  # noqa: E402
-from dr2_lite.mask import mask_meta_grad  # noqa: E402
 from dr2_lite.runfolder import cpu_name  # noqa: E402
 
 
@@ -54,12 +52,10 @@ def measure(run_dir: Path, batches: int) -> list[dict]:
     replay.rng = np.random.default_rng(0)
     rows = []
     for i in range(batches):
-        b = replay.sample(agent.train_config.batch_size or cfg.batch_size, n_step=cfg.n_step, gamma=cfg.gamma)
-        obs = augment(b["obs"], cfg.augmentation)
-        target_q = agent.td_target(b["reward"], b["discount"], augment(b["next_obs"], cfg.augmentation))
-        loss_fn, params = dr2.meta_loss(agent.meta_objective(obs, agent.encoder.forward_conv(obs), b["action"], target_q))
+        objective = agent.rl_objective(replay, agent.train_config.batch_size or cfg.batch_size)
+        loss_fn, params = dr2.meta_loss(objective)
         names = list(params)
-        loss = loss_fn(params, dr2.mask.logits.detach())
+        loss = loss_fn(params, dr2.logits())
         grads = torch.autograd.grad(loss, [params[k] for k in names])
         grad_norm = torch.sqrt(sum(g.pow(2).sum() for g in grads)).item()
         adam_norm = torch.sqrt(sum(adam_step(agent.critic_optimizer, params[k]).pow(2).sum() for k in names)).item()
@@ -67,8 +63,8 @@ def measure(run_dir: Path, batches: int) -> list[dict]:
         row = {"run": str(run_dir), "batch": i, "meta_lr": dr2.cfg.meta_lr, "grad_norm": grad_norm,
                "trial_norm": dr2.cfg.meta_lr * grad_norm, "adam_norm": adam_norm, "matched_meta_lr": matched}
         for tag, lr in (("run", dr2.cfg.meta_lr), ("matched", matched)):
-            exact = mask_meta_grad(loss_fn, params, dr2.mask.logits, lr, mode="second_order").double()
-            first = mask_meta_grad(loss_fn, params, dr2.mask.logits, lr, mode="first_order").double()
+            exact = dr2.meta_gradient(objective, lr=lr, mode="second_order").double()
+            first = dr2.meta_gradient(objective, lr=lr, mode="first_order").double()
             row[f"{tag}_meta_grad_norm"] = exact.norm().item()
             row[f"{tag}_correction_share"] = ((exact - first).norm() / exact.norm().clamp_min(1e-30)).item()
             row[f"{tag}_cosine_first"] = torch.nn.functional.cosine_similarity(exact, first, dim=0).item()

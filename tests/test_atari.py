@@ -13,10 +13,11 @@ import torch
 
 from dr2_lite import paper
 from dr2_lite.agents import UnknownAgentError, agent_config, make_agent
-from dr2_lite.agents.der import NoisyLinear, project_distribution
 from dr2_lite.atari import ATARI_GAMES, AtariEnv, UnknownGameError
 from dr2_lite.config import TrainConfig, eval_max_env_steps
 from dr2_lite.envs import FrameStack, UnknownTaskError, make_env, task_kind
+from dr2_lite.losses import project_distribution
+from dr2_lite.nets import NoisyLinear
 from dr2_lite.replay import PrioritizedReplayBuffer
 from dr2_lite.train import make_replay
 
@@ -270,15 +271,16 @@ def test_fused_adam_takes_the_same_step():
     for fused in (False, True):
         torch.manual_seed(0)
         agents.append(make_agent("der", env, "base", agent_config("der", "cue", {"fused_adam": fused})))
-    for p in agents[0].theta:
+    theta = [a.theta_optimizer.param_groups[0]["params"] for a in agents]
+    for p in theta[0]:
         p.grad = torch.randn_like(p)
-    for agent in agents:
-        for p, g in zip(agent.theta, agents[0].theta):
+    for agent, params in zip(agents, theta):
+        for p, g in zip(params, theta[0]):
             p.grad = g.grad.clone()
         for _ in range(3):
             agent.optimizer.step()
     assert agents[1].optimizer.defaults["fused"] and not agents[0].optimizer.defaults["fused"]
-    for a, b in zip(agents[0].theta, agents[1].theta):
+    for a, b in zip(*theta):
         torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-7)
 
 

@@ -137,7 +137,7 @@ def test_svea_loss_matches_a_hand_computation():
     agent.strong = lambda o: strong  # a fixed strong view
     action, target = torch.rand(4, 1) * 2 - 1, torch.randn(4, 1)
     h = agent.encoder(obs)
-    loss, logs = agent.critic_loss(agent.masked(h), action, target, obs)
+    loss, logs = agent.rl_loss(agent.masked(h), {"obs": obs, "action": action}, target)
 
     def td(x):
         q1, q2 = agent.critic(agent.encoder(x), action)

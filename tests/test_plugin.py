@@ -1,5 +1,6 @@
 """The DR2 plug-in on every DMC agent: variants, RR only from theta, mask only from the RL loss."""
 import copy
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -8,6 +9,8 @@ import torch.nn.functional as F
 
 import dr2_lite as dr2
 from dr2_lite.agents import AGENTS
+from dr2_lite.agents.base import Agent
+from dr2_lite.redundancy import rr_loss
 from dr2_lite.replay import ReplayBuffer
 
 SMALL = dict(batch_size=8, hidden_dim=32, num_filters=8, actor_update_every=1, target_update_every=1)
@@ -88,29 +91,35 @@ def test_mask_moves_only_through_the_meta_step(replays, name):
     torch.testing.assert_close(a.dr2.mask.logits.detach(), after_first, rtol=0, atol=0)
 
 
-class TinyAgent(torch.nn.Module):
-    """The plug-in contract of ``plugin.py``'s docstring, on a regression net: encoder -> mask -> head."""
+class TinyAgent(Agent):
+    """A complete agent on the skeleton (``agents/base.py``) in a dozen lines: regression ``y ~ head(h)``
+    with ``h = encoder(x)``, its "TD target" the batch's reward. Only its networks and losses are its own."""
 
     def __init__(self, dr2_cfg):
         super().__init__()
+        self.cfg = SimpleNamespace(batch_size=32, n_step=1, gamma=0.0)
         self.encoder, self.head = torch.nn.Linear(5, 8), torch.nn.Linear(8, 1)
         self.target_encoder = copy.deepcopy(self.encoder).requires_grad_(False)
         self.net = TinyNet(self.encoder, self.head)
-        self.dr2 = dr2.DR2(8, dr2_cfg)
-        self.opt = torch.optim.Adam([*self.net.parameters(), *self.dr2.theta_parameters()], lr=1e-2)
+        self.attach_dr2(8, dr2_cfg)
+        self.theta_optimizer = torch.optim.Adam(self.theta_parameters(self.encoder, self.head), lr=1e-2)
 
-    def update(self, x, y):
-        h = self.encoder(x)
-        view2 = self.target_encoder(x + 0.01 * torch.randn_like(x)) if self.dr2.needs_target_view else None
-        logs = {}
-        loss = self.dr2.add_rr(F.mse_loss(self.head(self.dr2.masked(h)), y), h, view2, logs)
-        self.opt.zero_grad()
-        loss.backward()
-        self.opt.step()
-        logs.update(self.dr2.meta_step(dr2.MetaObjective(self.net, inputs=x, features=h, feature_prefix="encoder.",
-                                                         loss=F.mse_loss, loss_args=(y,))))
-        self.dr2.update_target()
-        return logs
+    def augment(self, x):
+        return x + 0.01 * torch.randn_like(x)
+
+    def rl_target(self, batch, h_next):
+        return batch["reward"]
+
+    def rl_loss(self, h_masked, batch, target):
+        loss = F.mse_loss(self.head(h_masked), target)
+        return loss, {"mse": loss.item()}
+
+    def meta_objective(self, batch, features, target):
+        return dr2.MetaObjective(self.net, inputs=batch["obs"], features=features, feature_prefix="encoder.",
+                                 loss=F.mse_loss, loss_args=(target,))
+
+    def agent_optimizers(self):
+        return {"theta": self.theta_optimizer}
 
 
 class TinyNet(torch.nn.Module):
@@ -118,29 +127,65 @@ class TinyNet(torch.nn.Module):
         super().__init__()
         self.encoder, self.head = encoder, head
 
-    def forward(self, x, omega, from_features):
-        return self.head((x if from_features else self.encoder(x)) * omega)
+    def forward(self, x, mask, from_features):
+        return self.head(mask(x if from_features else self.encoder(x)))
+
+
+class Regression:
+    """A replay buffer for :class:`TinyAgent`: the same 32 samples ``x``, reward ``2 x_0``."""
+
+    def __init__(self):
+        self.x = torch.randn(32, 5)
+
+    def sample(self, batch_size, n_step, gamma):
+        x = self.x[:batch_size]
+        return {"obs": x, "next_obs": x, "action": x[:, :0], "reward": 2.0 * x[:, :1], "discount": 0 * x[:, :1]}
 
 
 @pytest.mark.parametrize("variant", ["base", "dr2", "dr2_no_rr", "dr2_no_mask"])
 def test_plugin_contract_on_a_minimal_agent(variant):
-    """The docstring's contract, nothing else, makes any agent "agent + DR2"; the base holds the no-op
-    plug-in: no mask, no RR term, no optimiser, no meta step, the same state keys."""
+    """The skeleton alone makes the dozen-line agent "agent + DR2": it learns with DR2 on and off, logs what
+    each variant adds, and the base holds the no-op plug-in (no mask, no RR term, no optimiser, no meta step)."""
     torch.manual_seed(0)
     a = TinyAgent(dr2.DR2Config.for_variant(variant, meta_batch=16))
-    x = torch.randn(32, 5)
-    y = x[:, :1] * 2.0
-    logs = [a.update(x, y) for _ in range(5)][-1]
+    replay = Regression()
+    first = a.update(replay)
+    logs = [a.update(replay) for _ in range(199)][-1]
+    assert logs["mse"] < 0.1 * first["mse"]  # it learns the regression
     cfg = dr2.DR2Config.for_variant(variant)
-    assert a.dr2.enabled == (cfg is not None)
-    assert ("rr_loss" in logs) == bool(cfg and cfg.use_rr) == a.dr2.needs_target_view
-    assert ("meta_grad_norm" in logs) == bool(cfg and cfg.use_mask) == ("mask" in a.dr2.optimizers())
-    assert a.dr2.get_state() == {"dr2_updates": 5 if cfg and cfg.use_mask else 0}
+    assert ("rr_loss" in logs) == bool(cfg and cfg.use_rr) == (a.dr2.project(torch.zeros(1, 8)) is not None)
+    assert ("meta_grad_norm" in logs) == bool(cfg and cfg.use_mask) == ("mask" in a.optimizers())
+    assert a.dr2.get_state() == {"dr2_updates": 200 if cfg and cfg.use_mask else 0} and a.num_updates == 200
     if cfg is None:
         h = torch.randn(3, 8)
         assert a.dr2.masked(h) is h and a.dr2.theta_parameters() == [] and a.dr2.meta_step(None) == {}
         loss = torch.tensor(1.5)
-        assert a.dr2.add_rr(loss, h, None, {}) is loss
+        assert a.dr2.add_rr(loss, h, None, {}) is loss and a.dr2.weights() is None
+        assert a.dr2.target_views(a.target_encoder, replay.x, lambda: pytest.fail("drew a second view"))[1] is None
+
+
+def test_one_update_is_eq_4_with_the_mask_frozen():
+    """The encoder's step of one library update is the gradient of ``L_RL + beta * L_RR`` with omega frozen
+    (Eq. 4), computed here by hand from the same batch and second view; omega then moves only by the meta
+    step, and the target projector only by its EMA."""
+    torch.manual_seed(0)
+    a = TinyAgent(dr2.DR2Config(beta_rr=0.3, meta_every=1000))  # meta step at update 1 only
+    a.theta_optimizer = torch.optim.SGD(a.theta_parameters(a.encoder, a.head), lr=0.1)
+    replay = Regression()
+    before = copy.deepcopy(a)
+    torch.manual_seed(1)
+    a.update(replay)
+    torch.manual_seed(1)  # the same noise for the views
+    x = replay.x
+    obs, _next_obs, view2 = before.augment(x), before.augment(x), before.augment(x)  # the update's draw order
+    h = before.encoder(obs)
+    omega = before.dr2.weights()
+    rl = F.mse_loss(before.head(h * omega), 2.0 * x[:, :1])
+    z_a = before.dr2.projector(h)
+    z_b = before.dr2.target_projector(before.target_encoder(view2))
+    rr = rr_loss(z_a, z_b, 1.0 / before.dr2.cfg.proj_dim)
+    grads = torch.autograd.grad(rl + 0.3 * rr, [before.encoder.weight])
+    torch.testing.assert_close(a.encoder.weight.detach(), before.encoder.weight.detach() - 0.1 * grads[0])
 
 
 def test_rr_loss_does_not_reach_the_mask():
@@ -157,7 +202,7 @@ def test_meta_scope_head_leaves_the_convs_out_of_the_trial_step(replay):
     for scope in ("head", "all"):
         a = agent("dr2", meta_scope=scope)
         obs = torch.zeros(4, 9, 84, 84)
-        objective = a.meta_objective(obs, a.encoder.forward_conv(obs), torch.zeros(4, 1), torch.zeros(4, 1))
+        objective = a.meta_objective({"obs": obs, "action": torch.zeros(4, 1)}, a.encoder.forward_conv(obs), torch.zeros(4, 1))
         params[scope] = a.dr2.meta_loss(objective)[1]
     head, full = params["head"], params["all"]
     assert not any(k.startswith("encoder.convs.") for k in head)
@@ -175,10 +220,22 @@ def test_meta_scope_head_leaves_the_convs_out_of_the_trial_step(replay):
         dr2.DR2Config(meta_batch=1)
 
 
-def test_meta_mode_and_amortisation_train(replay):
+def test_meta_modes_train(replay):
     for mode in ("first_order", "finite_difference"):
         logs = agent("dr2", meta_mode=mode).update(replay)
         assert np.isfinite(logs["meta_grad_norm"])
+
+
+def test_meta_every_amortises_the_meta_step():
+    """``meta_every=3``: the meta step runs on updates 1, 4, 7 of 7 and the mask moves on those only."""
+    torch.manual_seed(0)
+    a = TinyAgent(dr2.DR2Config(meta_every=3))
+    replay, ran, moved = Regression(), [], []
+    for _ in range(7):
+        before = a.dr2.logits()
+        ran.append("meta_grad_norm" in a.update(replay))
+        moved.append(not torch.equal(before, a.dr2.logits()))
+    assert ran == moved == [True, False, False, True, False, False, True] and a.dr2.get_state()["dr2_updates"] == 7
 
 
 def test_act_is_in_bounds():

@@ -7,7 +7,7 @@ augmentation also on the bootstrap input), so "der" vs "playvirtual_atari" isola
 representation losses, and "der + DR2" is DR2 on the simplest Atari agent of that line. Plain
 DrQ(eps) (no distribution, no noisy nets, eps-greedy) would need a second Q head for the same lesson.
 
-One update, top to bottom (:meth:`DERAgent._update_once`):
+One update, top to bottom (the template ``base.Agent.update_once``, with DER's hooks):
 
 1. sample n-step transitions (``replay.sample``), augment ``obs`` and ``next_obs`` (random shift 4 +
    intensity 0.05, SPR); draw fresh noisy-net noise for the online and target nets;
@@ -32,17 +32,16 @@ evaluation noise is off and eps = 0.001 (SPR). Departures: ``docs/implementation
 from __future__ import annotations
 
 import copy
-import math
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
-from torch.func import functional_call
 
 from ..augment import intensity, random_shift
-from ..nets import soft_update
+from ..losses import project_distribution
+from ..nets import AtariEncoder, DuelingHead, soft_update
 from ..ranges import ConfigError, bounded, check_fields
 from ..plugin import DR2Config, MetaObjective
 from .base import Agent
@@ -128,123 +127,17 @@ class DrQEpsConfig(DERConfig):
     epsilon_decay_steps: int = 5000
 
 
-class NoisyLinear(nn.Module):
-    """Factorised-Gaussian noisy linear layer (Fortunato et al. 2018), as in Rainbow/SPR.
-
-    ``w = mu_w + sigma_w * (f(eps_out) f(eps_in)^T)``, ``f(x) = sign(x) sqrt|x|``; the noise is
-    redrawn by :meth:`reset_noise` and used only in training mode (or with ``noise=True``).
-    """
-
-    def __init__(self, in_dim: int, out_dim: int, std0: float, noisy: bool = True):
-        super().__init__()
-        bound = 1.0 / math.sqrt(in_dim)
-        self.noisy = noisy
-        self.weight_mu = nn.Parameter(torch.empty(out_dim, in_dim).uniform_(-bound, bound))
-        self.bias_mu = nn.Parameter(torch.empty(out_dim).uniform_(-bound, bound))
-        if noisy:  # without noise the layer is a plain linear one (DrQ(eps)): no sigma, nothing to redraw
-            self.weight_sigma = nn.Parameter(torch.full((out_dim, in_dim), std0 / math.sqrt(in_dim)))
-            self.bias_sigma = nn.Parameter(torch.full((out_dim,), std0 / math.sqrt(out_dim)))
-            self.register_buffer("eps_in", torch.zeros(in_dim))
-            self.register_buffer("eps_out", torch.zeros(out_dim))
-
-    @torch.no_grad()
-    def reset_noise(self) -> None:
-        if not self.noisy:
-            return
-        for eps in (self.eps_in, self.eps_out):
-            x = torch.randn_like(eps)
-            eps.copy_(x.sign() * x.abs().sqrt())
-
-    def forward(self, x: torch.Tensor, noise: bool | None = None) -> torch.Tensor:
-        if self.noisy and (self.training if noise is None else noise):
-            w = self.weight_mu + self.weight_sigma * torch.outer(self.eps_out, self.eps_in)
-            return F.linear(x, w, self.bias_mu + self.bias_sigma * self.eps_out)
-        return F.linear(x, self.weight_mu, self.bias_mu)
-
-
-def renormalize(x: torch.Tensor) -> torch.Tensor:
-    """SPR's per-sample min-max rescaling of a latent to ``[0, 1]`` over all non-batch dims."""
-    flat = x.flatten(1)
-    lo, hi = flat.min(1, keepdim=True).values, flat.max(1, keepdim=True).values
-    return ((flat - lo) / (hi - lo).clamp_min(1e-5)).view_as(x)
-
-
-class AtariEncoder(nn.Module):
-    """Nature CNN (32/64/64, kernels 8/4/3, strides 4/2/1): ``(B, 4, 84, 84)`` -> ``h (B, 3136)``, renormalised."""
-
-    def __init__(self, in_channels: int):
-        super().__init__()
-        self.convs = nn.Sequential(nn.Conv2d(in_channels, 32, 8, stride=4), nn.ReLU(),
-                                   nn.Conv2d(32, 64, 4, stride=2), nn.ReLU(),
-                                   nn.Conv2d(64, 64, 3, stride=1), nn.ReLU())
-        self.feature_dim, self.latent_shape = 64 * 7 * 7, (64, 7, 7)
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return renormalize(self.convs(obs.float() / 255.0).flatten(1))
-
-
-class DuelingHead(nn.Module):
-    """Dueling head on ``h (B, F)``: ``(B, A, atoms)``, log-probabilities over C51's atoms when
-    ``distributional``, else Q-values with one "atom" (DrQ(eps)).
-
-    Each stream is NoisyLinear(F -> hidden) -> ReLU -> NoisyLinear(hidden -> out) (plain linear layers
-    without ``noisy``); the output is ``V + A - mean_a A``, through a softmax over atoms for C51
-    (SPR models.py:593-653).
-    """
-
-    def __init__(self, in_dim: int, num_actions: int, num_atoms: int, hidden: int, std0: float,
-                 distributional: bool = True, noisy: bool = True):
-        super().__init__()
-        num_atoms = num_atoms if distributional else 1
-        self.num_actions, self.num_atoms, self.distributional = num_actions, num_atoms, distributional
-        self.value = nn.ModuleList([NoisyLinear(in_dim, hidden, std0, noisy), NoisyLinear(hidden, num_atoms, std0, noisy)])
-        self.advantage = nn.ModuleList([NoisyLinear(in_dim, hidden, std0, noisy),
-                                        NoisyLinear(hidden, num_actions * num_atoms, std0, noisy)])
-
-    def forward(self, h: torch.Tensor) -> torch.Tensor:
-        v = self.value[1](torch.relu(self.value[0](h))).view(-1, 1, self.num_atoms)
-        a = self.advantage[1](torch.relu(self.advantage[0](h))).view(-1, self.num_actions, self.num_atoms)
-        out = v + a - a.mean(1, keepdim=True)
-        return F.log_softmax(out, dim=-1) if self.distributional else out
-
-    def projection(self, h: torch.Tensor) -> torch.Tensor:
-        """SPR's ``q_l1`` projection: both streams' first layers, noise off, concatenated ``(B, 2*hidden)``."""
-        return torch.cat([self.value[0](h, noise=False), self.advantage[0](h, noise=False)], dim=-1)
-
-    def reset_noise(self) -> None:
-        for m in self.modules():
-            if isinstance(m, NoisyLinear):
-                m.reset_noise()
-
-
-def project_distribution(probs: torch.Tensor, reward: torch.Tensor, discount: torch.Tensor,
-                         support: torch.Tensor) -> torch.Tensor:
-    """C51's projection of ``r + discount * z`` (``probs (B, N)`` on ``support (N,)``) back onto the support.
-
-    ``reward, discount: (B, 1)``. Each shifted atom's mass is split between its two nearest atoms.
-    """
-    n, v_min, v_max = support.numel(), support[0].item(), support[-1].item()
-    dz = (v_max - v_min) / (n - 1)
-    tz = (reward + discount * support[None, :]).clamp(v_min, v_max)
-    b = (tz - v_min) / dz
-    lower, upper = b.floor().long(), b.ceil().long()
-    same = lower == upper  # landed exactly on an atom: give it all the mass
-    out = torch.zeros_like(probs)
-    out.scatter_add_(1, lower, probs * (upper.float() - b + same.float()))
-    out.scatter_add_(1, upper, probs * (b - lower.float()))
-    return out
-
-
 class EncoderHead(nn.Module):
-    """``(x, omega) -> head output`` through encoder, mask and head: the function of theta whose TD loss
-    is L_RL in DR2's meta step. ``x`` is pixels, or ``h`` itself when ``from_h`` (``meta_scope='head'``)."""
+    """``(x, mask) -> head output`` through encoder, mask and head: the function of theta whose TD loss
+    is L_RL in DR2's meta step. ``x`` is pixels, or ``h`` itself when ``from_h`` (``meta_scope='head'``);
+    ``mask`` applies Eq. 3 at the meta step's trial logits."""
 
     def __init__(self, encoder: AtariEncoder, head: DuelingHead):
         super().__init__()
         self.encoder, self.head = encoder, head
 
-    def forward(self, x: torch.Tensor, omega: torch.Tensor, from_h: bool = False) -> torch.Tensor:
-        return self.head((x if from_h else self.encoder(x)) * omega)
+    def forward(self, x: torch.Tensor, mask, from_h: bool = False) -> torch.Tensor:
+        return self.head(mask(x if from_h else self.encoder(x)))
 
 
 class DERAgent(Agent):
@@ -265,19 +158,14 @@ class DERAgent(Agent):
         self.attach_dr2(f, dr2)
         self.encoder_head = EncoderHead(self.encoder, self.head)
         self.build_auxiliary(num_actions)
-        theta = [*self.encoder.parameters(), *self.head.parameters(), *self.auxiliary_parameters(),
-                 *self.dr2.theta_parameters()]
-        self.theta = theta
-        self.optimizer = torch.optim.Adam(theta, lr=cfg.lr, eps=cfg.adam_eps, fused=cfg.fused_adam or None)
+        self.optimizer = torch.optim.Adam(self.theta_parameters(self.encoder, self.head), lr=cfg.lr,
+                                          eps=cfg.adam_eps, fused=cfg.fused_adam or None)
+        self.grad_clip = cfg.grad_clip
         self.eval_rng = torch.Generator().manual_seed(0)
 
-    # ------------------------------------------------------------------ what a base agent adds
-    def auxiliary_loss(self, replay, env_step: int | None):
-        """The base agent's representation loss added to L_RL: ``(loss or None, logs)``."""
-        return None, {}
-
     # ------------------------------------------------------------------ acting
-    def _aug(self, x: torch.Tensor) -> torch.Tensor:
+    def augment(self, x: torch.Tensor) -> torch.Tensor:
+        """Random shift (pad 4) then intensity jitter (SPR), or the frames as floats (``augment=False``)."""
         return intensity(random_shift(x).float()) if self.cfg.augment else x.float()
 
     @torch.no_grad()
@@ -331,61 +219,54 @@ class DERAgent(Agent):
     def load_agent_state(self, state: dict) -> None:
         self.eval_rng.set_state(state["eval_rng"])
 
-    # ------------------------------------------------------------------ learning
-    def update(self, replay, batch_size: int | None = None, env_step: int | None = None) -> dict[str, float]:
-        """``updates_per_step`` updates; returns the last one's logs."""
-        for _ in range(self.cfg.updates_per_step):
-            logs = self._update_once(replay, batch_size or self.cfg.batch_size, env_step)
-        return logs
+    # ------------------------------------------------------------------ learning (the hooks of base.Agent)
+    @property
+    def theta_optimizer(self) -> torch.optim.Optimizer:
+        return self.optimizer
 
-    def _update_once(self, replay, batch_size: int, env_step: int | None) -> dict[str, float]:
-        cfg, dr2 = self.cfg, self.dr2
-        batch = replay.sample(batch_size, n_step=cfg.n_step, gamma=cfg.gamma)
-        n = batch["obs"].shape[0]
-        obs, next_obs = self._aug(batch["obs"]), self._aug(batch["next_obs"])
-        action = batch["action"].long()
+    def updates_per_call(self) -> int:
+        return self.cfg.updates_per_step
+
+    def sample(self, replay, batch_size: int) -> dict:
+        """The augmented batch (actions as indices) and fresh noisy-net noise for the online and target heads."""
+        batch = super().sample(replay, batch_size)
+        batch["action"] = batch["action"].long()
         self.head.reset_noise()
         self.target_head.reset_noise()
-        rows = torch.arange(n, device=obs.device)
+        return batch
 
-        # Double-DQN C51 target; one target-encoder pass also encodes DR2's second view (z^B).
-        with torch.no_grad():
-            target_in = torch.cat([next_obs, self._aug(batch["obs"])]) if dr2.needs_target_view else next_obs
-            h_target = self.target_encoder(target_in)
-            best = self.q_values(self.head(self.masked(self.encoder(next_obs)))).argmax(-1)
-            target = self.td_target(self.target_head(self.masked(h_target[:n]))[rows, best], batch)
+    def rl_target(self, batch: dict, h_next: torch.Tensor) -> torch.Tensor:
+        """Double DQN: the online net picks ``a*`` on ``next_obs``, the target net's output for ``a*``
+        gives the n-step target (C51's projected distribution, or ``r + gamma^n Q``)."""
+        best = self.q_values(self.head(self.masked(self.encoder(batch["next_obs"])))).argmax(-1)
+        rows = torch.arange(best.shape[0], device=best.device)
+        return self.td_target(self.target_head(self.masked(h_next))[rows, best], batch)
 
-        h = self.encoder(obs)
-        out = self.head(self.masked(h))[rows, action]
+    def rl_loss(self, h_masked: torch.Tensor, batch: dict, target: torch.Tensor) -> tuple[torch.Tensor, dict]:
+        """The mean TD loss of the taken actions (importance-weighted under prioritised replay); each
+        sample's loss is kept in ``batch["per_sample"]`` for the new priorities."""
+        action = batch["action"]
+        out = self.head(h_masked)[torch.arange(action.shape[0], device=action.device), action]
         per_sample = self.td_loss(out, target)
         weights = batch.get("weights")  # prioritised replay's importance weights
         rl_loss = per_sample.mean() if weights is None else (weights[:, 0] * per_sample).mean()
+        batch["per_sample"] = per_sample.detach()
         logs = {"rl_loss": rl_loss.item(), "q_mean": self.q_values(out.detach()).mean().item()}
         if self.cfg.epsilon_decay_steps > 0 or self.cfg.train_epsilon > 0:
             logs["epsilon"] = self.train_epsilon()
-        loss = rl_loss
-        aux, aux_logs = self.auxiliary_loss(replay, env_step)
-        if aux is not None:
-            loss = loss + aux
-            logs.update(aux_logs)
-        loss = dr2.add_rr(loss, h, h_target[n:] if dr2.needs_target_view else None, logs)
-        self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        logs["grad_norm"] = nn.utils.clip_grad_norm_(self.theta, cfg.grad_clip).item()
-        self.optimizer.step()
-        if "index" in batch:
-            replay.update_priorities(batch["index"].cpu().numpy(), per_sample.detach().cpu().numpy())
+        return rl_loss, logs
 
-        logs.update(dr2.meta_step(self.meta_objective(obs, h, action, target)))
-        self.num_updates += 1
-        self.update_targets()
-        return logs
-
-    def meta_objective(self, obs, h, action, target) -> MetaObjective:
+    def meta_objective(self, batch: dict, features: torch.Tensor, target: torch.Tensor) -> MetaObjective:
         """DR2's L_RL of Eq. 5-6: the TD loss (C51 cross-entropy or Huber) through encoder, mask and head,
         with the encoder output ``h`` for ``meta_scope="head"`` (the trial step then moves the head only)."""
-        return MetaObjective(self.encoder_head, inputs=obs, features=h, feature_prefix="encoder.",
-                             loss=self._taken_td_loss, loss_args=(action, target))
+        return MetaObjective(self.encoder_head, inputs=batch["obs"], features=features, feature_prefix="encoder.",
+                             loss=self._taken_td_loss, loss_args=(batch["action"], target))
+
+    def after_update(self, batch: dict, h_masked: torch.Tensor, replay, logs: dict) -> None:
+        """New priorities under prioritised replay, then the target nets (and DR2's target projector)."""
+        if "index" in batch:
+            replay.update_priorities(batch["index"].cpu().numpy(), batch["per_sample"].cpu().numpy())
+        self.update_targets()
 
     def _taken_td_loss(self, out: torch.Tensor, action: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         return self.td_loss(out[torch.arange(action.shape[0], device=action.device), action], target).mean()

@@ -72,6 +72,37 @@ class Transition(nn.Module):
         return self.net(torch.cat([z, action], dim=-1))
 
 
+def playvirtual_loss(cfg, z0: torch.Tensor, actions: torch.Tensor, virtual: torch.Tensor, y: torch.Tensor,
+                     forward_model: nn.Module, backward_model: nn.Module, predict, env_step: int | None):
+    """PlayVirtual's auxiliary loss, on DMC and on Atari alike: ``(fp_weight * L_fp + vc_weight * w(t) * L_vc, logs)``.
+
+    ``z0 (b, ...)``: the online latent of ``o_t``; ``actions (b, K, ...)``: the real actions;
+    ``virtual (M b, K, ...)``: M random action sequences per sample; ``y (b, K+1, P)``: the target
+    projections of ``o_t .. o_{t+K}``; ``predict(z)``: the online prediction in projection space.
+    L_fp sums ``2 - 2 cos`` of the K forward predictions with the real actions; L_vc rolls ``z0`` K steps
+    forward and back along each virtual sequence and pulls the end onto ``y_0``; ``w(t) =
+    exp(-5 (1 - t / T)^2)`` ramps the cycle in over ``T = cfg.vc_warmup_env_steps`` (``env_step`` None: 1).
+    """
+    k_steps = actions.shape[1]
+    z, fp = z0, z0.new_zeros(())
+    for k in range(k_steps):
+        z = forward_model(z, actions[:, k])
+        fp = fp + normalized_l2(predict(z), y[:, k + 1]).mean()
+
+    m_virtual = virtual.shape[0] // z0.shape[0]
+    zc = z0.repeat(m_virtual, *([1] * (z0.ndim - 1)))
+    for k in range(k_steps):
+        zc = forward_model(zc, virtual[:, k])
+    for k in reversed(range(k_steps)):
+        zc = backward_model(zc, virtual[:, k])
+    vc = normalized_l2(predict(zc), y[:, 0].repeat(m_virtual, 1)).mean()
+
+    t = env_step if env_step is not None else cfg.vc_warmup_env_steps
+    warm = math.exp(-5.0 * (1.0 - t / cfg.vc_warmup_env_steps) ** 2) if t < cfg.vc_warmup_env_steps else 1.0
+    loss = cfg.fp_weight * fp + cfg.vc_weight * warm * vc
+    return loss, {"fp_loss": fp.item(), "vc_loss": vc.item(), "vc_warmup": warm}
+
+
 def _head(feature_dim: int, hidden: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(feature_dim, hidden), nn.ReLU(), nn.Linear(hidden, feature_dim))
 
@@ -111,28 +142,10 @@ class PlayVirtualAgent(SACAgent):
             flat = self._aug(obs.flatten(0, 1))
             y = self.target_projection(self.target_encoder(flat)).view(b, k_steps + 1, -1)
 
-        # Forward prediction with the real actions, summed over the K steps.
-        z, fp = z0, z0.new_zeros(())
-        for k in range(k_steps):
-            z = self.forward_model(z, actions[:, k])
-            fp = fp + normalized_l2(self._y(z), y[:, k + 1]).mean()
-
-        # Virtual cycle: M random action sequences, K steps forward, K steps back, onto y_0.
-        zc = z0.repeat(m_virtual, 1)
         virtual = torch.empty(m_virtual * b, k_steps, self.action_dim, device=z0.device).uniform_(-1.0, 1.0)
-        for k in range(k_steps):
-            zc = self.forward_model(zc, virtual[:, k])
-        for k in reversed(range(k_steps)):
-            zc = self.backward_model(zc, virtual[:, k])
-        vc = normalized_l2(self._y(zc), y[:, 0].repeat(m_virtual, 1)).mean()
+        return playvirtual_loss(cfg, z0, actions, virtual, y, self.forward_model, self.backward_model, self._y, env_step)
 
-        t = env_step if env_step is not None else cfg.vc_warmup_env_steps
-        warm = math.exp(-5.0 * (1.0 - t / cfg.vc_warmup_env_steps) ** 2) if t < cfg.vc_warmup_env_steps else 1.0
-        loss = cfg.fp_weight * fp + cfg.vc_weight * warm * vc
-        return loss, {"fp_loss": fp.item(), "vc_loss": vc.item(), "vc_warmup": warm}
-
-    def update(self, replay, batch_size=None, env_step=None):
-        logs = super().update(replay, batch_size, env_step)
+    def after_update(self, batch, h_masked, replay, logs):
+        super().after_update(batch, h_masked, replay, logs)
         if self.num_updates % self.cfg.target_update_every == 0:
             soft_update(self.projection, self.target_projection, self.cfg.head_tau)
-        return logs

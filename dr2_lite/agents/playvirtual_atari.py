@@ -22,16 +22,16 @@ and cycle losses read the unmasked latent, as PlayVirtual's. ``z^A``/``z^B`` as 
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ..losses import normalized_l2
+from ..nets import renormalize
 from ..ranges import bounded
-from .der import DERAgent, DERConfig, renormalize
+from .der import DERAgent, DERConfig
+from .playvirtual import playvirtual_loss
 
 
 @dataclass
@@ -102,7 +102,7 @@ class PlayVirtualAtariAgent(DERAgent):
         """Online prediction in projection space: ``predictor(projection(z))``, ``z (B, 64, 7, 7)``."""
         return self.predictor(self.head.projection(z.flatten(1)))
 
-    def auxiliary_loss(self, replay, env_step):
+    def auxiliary_loss(self, h, h_view2, replay, env_step):
         cfg = self.cfg
         k_steps = cfg.jumps
         b = cfg.aux_batch or cfg.batch_size
@@ -110,29 +110,12 @@ class PlayVirtualAtariAgent(DERAgent):
         obs, actions = seq["obs"], seq["action"].long()  # (b, K+1, 4, 84, 84), (b, K)
         shape = (-1, *self.encoder.latent_shape)
 
-        z0 = self.encoder(self._aug(obs[:, 0])).view(shape)
+        z0 = self.encoder(self.augment(obs[:, 0])).view(shape)
         with torch.no_grad():
-            h_t = self.target_encoder(self._aug(obs.flatten(0, 1)))
+            h_t = self.target_encoder(self.augment(obs.flatten(0, 1)))
             y = self.target_head.projection(h_t).view(b, k_steps + 1, -1)
 
-        # Forward prediction with the real actions, summed over the K steps.
-        z, fp = z0, z0.new_zeros(())
-        for k in range(k_steps):
-            z = self.forward_model(z, actions[:, k])
-            fp = fp + normalized_l2(self._y(z), y[:, k + 1]).mean()
-
-        # Virtual cycle: M random action sequences, K steps forward, K back, onto y_0.
         m_virtual = max(1, int(cfg.aug_num * self.num_actions))
-        zc = z0.repeat(m_virtual, 1, 1, 1)
         virtual = torch.randint(self.num_actions, (m_virtual * b, k_steps), device=z0.device)
-        for k in range(k_steps):
-            zc = self.forward_model(zc, virtual[:, k])
-        for k in reversed(range(k_steps)):
-            zc = self.backward_model(zc, virtual[:, k])
-        vc = normalized_l2(self._y(zc), y[:, 0].repeat(m_virtual, 1)).mean()
-
-        t = env_step if env_step is not None else cfg.vc_warmup_env_steps
-        warm = math.exp(-5.0 * (1.0 - t / cfg.vc_warmup_env_steps) ** 2) if t < cfg.vc_warmup_env_steps else 1.0
-        loss = cfg.fp_weight * fp + cfg.vc_weight * warm * vc
-        return loss, {"fp_loss": fp.item(), "vc_loss": vc.item(), "vc_warmup": warm}
+        return playvirtual_loss(cfg, z0, actions, virtual, y, self.forward_model, self.backward_model, self._y, env_step)
 

@@ -1,6 +1,6 @@
 """Pixel SAC with random-shift augmentation (the RAD/DrQ recipe), the base every DMC agent extends.
 
-One update, top to bottom (``SACAgent.update``):
+One update, top to bottom (the template ``base.Agent.update_once``, with SAC's hooks):
 
 1. sample a batch, augment ``obs`` and ``next_obs`` (random shift, or CURL's random crop);
 2. TD target from the *target* encoder and target critic: ``r + gamma^n (min Q' - alpha log pi)``;
@@ -10,7 +10,8 @@ One update, top to bottom (``SACAgent.update``):
 4. DR2 meta step: the mask from the TD loss only (Eq. 5-6), by default with the trial step over the
    weights after the conv stack (``DR2Config.meta_scope``);
 5. every 2 updates: actor and temperature on the (detached) masked representation;
-6. every 2 updates: soft target updates (Q 0.01, encoder 0.05, DR2's target projector).
+6. every 2 updates: soft target updates (Q 0.01, encoder 0.05, DR2's target projector)
+   (``after_update``).
 
 With DR2, ``z^A = projector(encoder(aug_1(obs)))`` and ``z^B = target_projector(target_encoder(aug_2(obs)))``,
 and the mask multiplies the 50-d representation that both the actor and the critic read.
@@ -27,7 +28,6 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
-from torch.func import functional_call
 
 from ..augment import AUGMENTATIONS, augment, center_crop
 from ..nets import STATE_ENCODERS, Actor, Critic, Encoder, StateEncoder, soft_update
@@ -111,17 +111,18 @@ def frozen(module: nn.Module):
 
 
 class EncoderQ(nn.Module):
-    """``(x, action, omega) -> (Q1, Q2)`` through encoder, mask and critic: the function of theta whose
+    """``(x, mask, action) -> (Q1, Q2)`` through encoder, mask and critic: the function of theta whose
     TD loss is L_RL in DR2's meta step (evaluated with ``functional_call``). ``x`` is pixels, or the
-    conv features when ``from_conv`` (DR2's ``meta_scope='head'``: the trial step skips the convs)."""
+    conv features when ``from_conv`` (DR2's ``meta_scope='head'``: the trial step skips the convs);
+    ``mask`` applies Eq. 3 at the meta step's trial logits."""
 
     def __init__(self, encoder: Encoder, critic: Critic):
         super().__init__()
         self.encoder, self.critic = encoder, critic
 
-    def forward(self, x: torch.Tensor, omega: torch.Tensor, from_conv: bool, action: torch.Tensor):
+    def forward(self, x: torch.Tensor, mask, from_conv: bool, action: torch.Tensor):
         h = self.encoder.forward_head(x) if from_conv else self.encoder(x)
-        return self.critic(h * omega, action)
+        return self.critic(mask(h), action)
 
 
 def twin_td_loss(q: tuple[torch.Tensor, torch.Tensor], target_q: torch.Tensor) -> torch.Tensor:
@@ -154,29 +155,20 @@ class SACAgent(Agent):
         self.encoder_q = EncoderQ(self.encoder, self.critic)
         self.build_auxiliary(action_dim)
 
-        theta = [*self.encoder.parameters(), *self.critic.parameters(), *self.auxiliary_parameters(),
-                 *self.dr2.theta_parameters()]
-        self.critic_optimizer = torch.optim.Adam(theta, lr=cfg.lr)
+        self.critic_optimizer = torch.optim.Adam(self.theta_parameters(self.encoder, self.critic), lr=cfg.lr)
         self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
         self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr, betas=(0.5, 0.999))
 
-    # ------------------------------------------------------------------ what a base agent adds
-    needs_second_view = False
-    """Whether :meth:`auxiliary_loss` reads the target encoder's view of a second augmentation of obs."""
+    @property
+    def theta_optimizer(self) -> torch.optim.Optimizer:
+        """The critic's optimiser: encoder, critic, the base agent's modules and DR2's projector (theta)."""
+        return self.critic_optimizer
 
-    def auxiliary_loss(self, h: torch.Tensor, h_view2: torch.Tensor | None, replay, env_step: int | None):
-        """The base agent's representation loss, added to the critic loss: ``(loss or None, logs)``.
-
-        ``h``: online representation of ``obs`` (with gradient); ``h_view2``: target encoder on a
-        second augmentation of ``obs`` (no gradient; None unless ``needs_second_view`` or DR2's RR).
-        """
-        return None, {}
-
-    def critic_loss(self, h_masked: torch.Tensor, action, target_q, obs) -> tuple[torch.Tensor, dict]:
-        """The critic's loss on the (masked) online representation ``h_masked`` of the augmented ``obs``:
-        the TD loss of both Q heads here; SVEA adds the TD loss of a strongly augmented view."""
-        q1, q2 = self.critic(h_masked, action)
-        loss = twin_td_loss((q1, q2), target_q)
+    def rl_loss(self, h_masked: torch.Tensor, batch: dict, target: torch.Tensor) -> tuple[torch.Tensor, dict]:
+        """The critic's loss on the (masked) online representation ``h_masked`` of the augmented
+        ``batch["obs"]``: the TD loss of both Q heads here; SVEA adds the TD loss of a strongly augmented view."""
+        q1, q2 = self.critic(h_masked, batch["action"])
+        loss = twin_td_loss((q1, q2), target)
         return loss, {"critic_loss": loss.item(), "q_mean": q1.mean().item()}
 
     # ------------------------------------------------------------------ acting
@@ -200,52 +192,35 @@ class SACAgent(Agent):
     def agent_optimizers(self) -> dict[str, torch.optim.Optimizer]:
         return {"critic": self.critic_optimizer, "actor": self.actor_optimizer, "alpha": self.alpha_optimizer}
 
-    # ------------------------------------------------------------------ learning
-    def update(self, replay, batch_size: int | None = None, env_step: int | None = None) -> dict[str, float]:
-        cfg, dr2 = self.cfg, self.dr2
-        batch = replay.sample(batch_size or cfg.batch_size, n_step=cfg.n_step, gamma=cfg.gamma)
-        n = batch["obs"].shape[0]
-        obs = augment(batch["obs"], cfg.augmentation)
-        next_obs = augment(batch["next_obs"], cfg.augmentation)
-        action, reward, discount = batch["action"], batch["reward"], batch["discount"]
-        second_view = dr2.needs_target_view or self.needs_second_view
+    # ------------------------------------------------------------------ learning (the hooks of base.Agent)
+    def augment(self, x: torch.Tensor) -> torch.Tensor:
+        return augment(x, self.cfg.augmentation)
 
-        # TD target. One target-encoder pass also encodes a second view of obs (DR2's z^B, CURL's key).
-        with torch.no_grad():
-            target_input = torch.cat([next_obs, augment(batch["obs"], cfg.augmentation)]) if second_view else next_obs
-            h_target = self.target_encoder(target_input)
-            target_q = self._td_from_features(h_target[:n], reward, discount)
-
-        # Critic and encoder (Eq. 4: L_RL + beta * L_RR, mask frozen).
+    def represent(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(h, conv features)``: the trial step of ``meta_scope="head"`` starts after the conv stack."""
         conv = self.encoder.forward_conv(obs)
-        h = self.encoder.forward_head(conv)
-        h_masked = self.masked(h)
-        loss, logs = self.critic_loss(h_masked, action, target_q, obs)
-        aux, aux_logs = self.auxiliary_loss(h, h_target[n:] if second_view else None, replay, env_step)
-        if aux is not None:
-            loss = loss + aux
-            logs.update(aux_logs)
-        loss = dr2.add_rr(loss, h, h_target[n:] if second_view else None, logs)
-        self.critic_optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        self.critic_optimizer.step()
+        return self.encoder.forward_head(conv), conv
 
-        # DR2 meta step (Eq. 5-6): the mask from the TD loss alone, at the updated theta.
-        logs.update(dr2.meta_step(self.meta_objective(obs, conv, action, target_q)))
-        self.num_updates += 1
+    def rl_target(self, batch: dict, h_next: torch.Tensor) -> torch.Tensor:
+        return self._td_from_features(h_next, batch["reward"], batch["discount"])
+
+    def meta_objective(self, batch: dict, features: torch.Tensor, target: torch.Tensor) -> MetaObjective:
+        """DR2's L_RL of Eq. 5-6: the critic's TD loss through encoder, mask and critic, with the conv
+        features for ``meta_scope="head"`` (the trial step then skips the conv stack)."""
+        return MetaObjective(self.encoder_q, inputs=batch["obs"], features=features,
+                             feature_prefix="encoder.convs.", loss=twin_td_loss, net_args=(batch["action"],),
+                             loss_args=(target,))
+
+    def after_update(self, batch: dict, h_masked: torch.Tensor, replay, logs: dict) -> None:
+        """Every ``actor_update_every`` updates the actor and temperature on the (detached) masked
+        representation; every ``target_update_every`` the soft target updates (and DR2's)."""
+        cfg = self.cfg
         if self.num_updates % cfg.actor_update_every == 0:
             logs.update(self._update_actor(h_masked.detach()))
         if self.num_updates % cfg.target_update_every == 0:
             soft_update(self.critic, self.target_critic, cfg.tau_q)
             soft_update(self.encoder, self.target_encoder, cfg.tau_encoder)
-            dr2.update_target()
-        return logs
-
-    def meta_objective(self, obs, conv, action, target_q) -> MetaObjective:
-        """DR2's L_RL of Eq. 5-6: the critic's TD loss through encoder, mask and critic, with the conv
-        features for ``meta_scope="head"`` (the trial step then skips the conv stack)."""
-        return MetaObjective(self.encoder_q, inputs=obs, features=conv, feature_prefix="encoder.convs.",
-                             loss=twin_td_loss, net_args=(action,), loss_args=(target_q,))
+            self.dr2.update_target()
 
     def _td_from_features(self, h_next, reward, discount) -> torch.Tensor:
         """``r + gamma^n (min Q'(s', a') - alpha log pi(a'|s'))`` from the target encoder's ``h_next``."""
@@ -253,11 +228,6 @@ class SACAgent(Agent):
         next_action, next_log_prob = self.actor(h_next)
         tq1, tq2 = self.target_critic(h_next, next_action)
         return reward + discount * (torch.min(tq1, tq2) - self.log_alpha.exp() * next_log_prob)
-
-    @torch.no_grad()
-    def td_target(self, reward, discount, next_obs) -> torch.Tensor:
-        """The TD target of :meth:`update` for a batch's ``next_obs`` (already augmented)."""
-        return self._td_from_features(self.target_encoder(next_obs), reward, discount)
 
     def _update_actor(self, h: torch.Tensor) -> dict[str, float]:
         action, log_prob = self.actor(h)

@@ -78,10 +78,10 @@ class SVEAAgent(SACAgent):
             return random_conv(obs)
         return random_overlay(obs, self.overlay_images(), self.cfg.overlay_alpha)
 
-    def critic_loss(self, h_masked, action, target_q, obs):
+    def rl_loss(self, h_masked, batch, target):
         cfg = self.cfg
-        weak, logs = super().critic_loss(h_masked, action, target_q, obs)
-        h_strong = self.masked(self.encoder(self.strong(obs)))
-        strong = twin_td_loss(self.critic(h_strong, action), target_q)
+        weak, logs = super().rl_loss(h_masked, batch, target)
+        h_strong = self.masked(self.encoder(self.strong(batch["obs"])))
+        strong = twin_td_loss(self.critic(h_strong, batch["action"]), target)
         logs["svea_strong_loss"] = strong.item()
         return cfg.svea_alpha * weak + cfg.svea_beta * strong, logs
