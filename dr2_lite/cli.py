@@ -10,7 +10,8 @@ import errno
 import sys
 from pathlib import Path
 
-from .config import BUDGETS, int_at_least, parse_pairs
+from .config import BUDGETS, int_at_least
+from .overrides import parse_pairs
 
 STEP_NOTE = ("All step counts are ENVIRONMENT steps (simulator steps) = agent steps x action repeat, "
              "as DMC-100k counts them: cartpole_swingup (action repeat 8) at 100000 env steps is 12500 "

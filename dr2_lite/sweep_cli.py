@@ -8,7 +8,8 @@ from pathlib import Path
 import pandas as pd
 
 from .cli import add_override_flags, device_name, task_name
-from .config import BUDGETS, budget, int_at_least, parse_pairs
+from .config import BUDGETS, budget, int_at_least
+from .overrides import parse_pairs
 from .results import read_json
 from .sweep import STATES, _say, sweep, sweep_status
 from .sweep_slurm import SLURM_TIME_MIN
@@ -140,4 +141,3 @@ def main_status(args: argparse.Namespace) -> int:
     """``sweep-status``: print every run's state and the last log lines of failed runs; always 0."""
     _print_status(sweep_status(args.out))
     return 0
-
