@@ -12,6 +12,7 @@ import os
 from dataclasses import dataclass, field
 
 from .atari import ATARI_GAMES
+from .device import check_device_name
 from .lab import is_lab_task
 from .overrides import apply_overrides, typed_overrides  # noqa: F401 (re-exported, see below)
 from .ranges import ConfigError, check_fields
@@ -104,17 +105,6 @@ def budget(default: str = "small") -> str:
 HOW_NOT_WHICH = ("threads", "device", "checkpoint_every")
 """TrainConfig fields that say how a run is computed, not which run it is: a resume may change them, and
 they name no folder of their own (``experiments.run_label``)."""
-
-DEVICES = ("auto", "cpu", "cuda")
-"""What ``--device`` takes (``cuda:N`` picks GPU ``N``); ``dr2_lite.device`` resolves them."""
-
-
-def check_device_name(name) -> str:
-    """``name`` if it is one of :data:`DEVICES` or ``cuda:N``; :class:`ConfigError` otherwise."""
-    if isinstance(name, str) and (name in DEVICES or (name.startswith("cuda:") and name[5:].isdigit())):
-        return name
-    raise ConfigError(f"device must be one of {', '.join(DEVICES)} or cuda:N, got {name!r}")
-
 
 @dataclass
 class TrainConfig:

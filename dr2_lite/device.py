@@ -23,8 +23,18 @@ from pathlib import Path
 
 import torch
 
-from .config import ConfigError, check_device_name
+from .ranges import ConfigError
 from .results import read_json
+
+DEVICES = ("auto", "cpu", "cuda")
+"""What ``--device`` takes (``cuda:N`` picks GPU ``N``); :func:`resolve_device` resolves them."""
+
+
+def check_device_name(name) -> str:
+    """``name`` if it is one of :data:`DEVICES` or ``cuda:N``; :class:`ConfigError` otherwise."""
+    if isinstance(name, str) and (name in DEVICES or (name.startswith("cuda:") and name[5:].isdigit())):
+        return name
+    raise ConfigError(f"device must be one of {', '.join(DEVICES)} or cuda:N, got {name!r}")
 
 
 def resolve_device(name: str = "auto") -> torch.device:
