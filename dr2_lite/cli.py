@@ -10,6 +10,7 @@ import errno
 import sys
 from pathlib import Path
 
+from .cli_flags import add_override_flags, comma_list, device_name, task_name
 from .config import BUDGETS, int_at_least
 from .overrides import parse_pairs
 
@@ -49,47 +50,15 @@ def _fraction(text: str) -> float:
     if value >= 1:
         raise argparse.ArgumentTypeError(f"expected a number strictly between 0 and 1, got {text!r}")
     return value
+
+
 TASK_HELP = "a DMC task, an Atari game or a confounder-lab task (`python -m dr2_lite tasks` lists them)"
-
-
-def task_name(text: str) -> str:
-    """An argparse ``type`` for a task name: the name if it is one, else a one-line refusal listing the valid ones."""
-    from .envs import UnknownTaskError, env_id
-    from .lab import UnknownLabTaskError
-
-    try:
-        env_id(text)  # every family's name, or an error that lists them all
-    except (UnknownTaskError, UnknownLabTaskError) as err:
-        raise argparse.ArgumentTypeError(str(err)) from None
-    return text
-
-
-def device_name(text: str) -> str:
-    """An argparse ``type`` for ``--device``: auto, cpu, cuda or cuda:N (whether it is there is checked
-    where the run starts: a sweep may be submitted from a machine without the GPU its nodes have)."""
-    from .config import ConfigError, check_device_name
-
-    try:
-        return check_device_name(text)
-    except ConfigError as err:
-        raise argparse.ArgumentTypeError(str(err)) from None
 
 
 def add_device_flag(parser, what: str = "the networks") -> None:
     parser.add_argument("--device", type=device_name, default="auto", metavar="auto|cpu|cuda",
                         help=f"where {what} run: auto (a CUDA GPU when torch sees one, else the CPU), cpu, "
                              f"cuda or cuda:N (default: auto)")
-
-
-def add_override_flags(parser, scope: str = "") -> None:
-    """``--shadow-size``, ``--set`` and ``--dr2-set`` (``train``; ``sweep`` with ``scope=", every run"``)."""
-    parser.add_argument("--shadow-size", type=_positive, dest="render_shadow_size", metavar="TEXELS",
-                        help=f"DMC: MuJoCo shadow-map size{scope} (default: 2048, the paper's pixels; 256 renders "
-                             f"1.6-2x faster)")
-    parser.add_argument("--set", action="append", metavar="KEY=VALUE",
-                        help=f"override an agent config field{scope}, e.g. lr=3e-4 (repeatable; default: none)")
-    parser.add_argument("--dr2-set", action="append", metavar="KEY=VALUE",
-                        help=f"override a DR2Config field{scope}, e.g. meta_every=4 (repeatable; default: none)")
 
 
 def _os_error(err: OSError) -> str:
@@ -181,12 +150,11 @@ def build_parser() -> argparse.ArgumentParser:
     lab.add_argument("--seed", type=_non_negative, default=0, help="bootstrap seed (default: 0)")
 
     from .distractions import CLEAN, DISTRACTIONS
-    from .sweep_cli import _comma_list
 
     e = sub.add_parser("evaluate", help="evaluate trained DMC runs under test-time distractions (DMC-GB-style "
                                         "colours, video proxies): rows in each run's distraction_eval.csv")
     e.add_argument("runs", nargs="+", help="run folders or trees of them (e.g. a sweep's --out)")
-    e.add_argument("--distraction", type=_comma_list("distraction", (CLEAN, *DISTRACTIONS)),
+    e.add_argument("--distraction", type=comma_list("distraction", (CLEAN, *DISTRACTIONS)),
                    default=",".join((CLEAN, *DISTRACTIONS)), metavar="NAMES",
                    help=f"comma-separated, from {CLEAN}, {', '.join(DISTRACTIONS)} (default: all of them)")
     e.add_argument("--episodes", type=_positive, default=10, metavar="N",

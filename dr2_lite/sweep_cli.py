@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from .cli import add_override_flags, device_name, task_name
+from .cli_flags import add_override_flags, comma_list, device_name, task_name
 from .config import BUDGETS, budget, int_at_least
 from .overrides import parse_pairs
 from .results import read_json
@@ -29,20 +29,6 @@ def _time_min(text: str) -> int:
     return hours * 60 + minutes + (1 if seconds else 0)
 
 
-def _comma_list(what: str, valid=None, check=None):
-    """An argparse ``type`` for a comma-separated list whose every item is in ``valid`` (or passes ``check``);
-    the refusal names the first bad item and the valid ones, in one line."""
-    def parse(text: str) -> str:
-        items = [item.strip() for item in text.split(",")]
-        for item in items:
-            if valid is not None and item not in valid:
-                raise argparse.ArgumentTypeError(f"unknown {what} {item!r}; valid: {', '.join(valid)}")
-            if check is not None:
-                check(item)
-        return ",".join(items)
-    return parse
-
-
 def _slurm_time_default() -> str:
     return ", ".join(f"{name} {minutes // 60} h" if minutes >= 60 else f"{name} {minutes} min"
                      for name, minutes in SLURM_TIME_MIN.items())
@@ -57,11 +43,11 @@ def add_parsers(subparsers) -> None:
     s = subparsers.add_parser("sweep", help="agents x variants x tasks x seeds through submitit (local or Slurm)",
                               description=DESCRIPTION)
     s.add_argument("--out", required=True, help="sweep folder, e.g. runs/NAME (rerun with only --out to continue)")
-    s.add_argument("--agents", type=_comma_list("agent", list(AGENTS)), metavar="A[,A...]",
+    s.add_argument("--agents", type=comma_list("agent", list(AGENTS)), metavar="A[,A...]",
                    help=f"comma-separated, from {', '.join(AGENTS)} (default: sac)")
-    s.add_argument("--variants", type=_comma_list("variant", list(VARIANTS)), metavar="V[,V...]",
+    s.add_argument("--variants", type=comma_list("variant", list(VARIANTS)), metavar="V[,V...]",
                    help=f"comma-separated, from {', '.join(VARIANTS)} (default: base,dr2)")
-    s.add_argument("--tasks", type=_comma_list("task", check=task_name), metavar="T[,T...]",
+    s.add_argument("--tasks", type=comma_list("task", check=task_name), metavar="T[,T...]",
                    help="comma-separated; each a DMC task, an Atari game or a confounder-lab task "
                         "(`python -m dr2_lite tasks`; default: cartpole_swingup)")
     s.add_argument("--seeds", help="1-5, 1,3,7 or 1-3,10 (default: 1-3)")
@@ -141,3 +127,4 @@ def main_status(args: argparse.Namespace) -> int:
     """``sweep-status``: print every run's state and the last log lines of failed runs; always 0."""
     _print_status(sweep_status(args.out))
     return 0
+
