@@ -1,7 +1,7 @@
 """Test-time distractions for the DMC pixel tasks, after DMC-GB (Hansen & Wang 2021), and the local
 images they and SVEA's overlay augmentation draw on.
 
-``DistractedEnv(env, name, seed)`` wraps a :class:`dr2_lite.envs.DMCEnv` (a ``gymnasium.Wrapper``):
+``DistractedEnv(env, name, seed)`` wraps a :class:`dr2_lite.dmc.DMCEnv` (a ``gymnasium.Wrapper``):
 
 - ``color_easy`` / ``color_hard``: at every ``reset`` new colours for the floor grid (its two colours,
   ``rgb2 = rgb1 + 0.1`` as in DMC-GB), the skybox gradient's top colour and the agent's ``self`` material,
@@ -31,6 +31,8 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+
+from .dmc import DMCEnv
 
 COLOR_SIGMA = {"color_easy": 0.1, "color_hard": 0.2}
 VIDEO_COUNT = {"video_easy_proxy": 10, "video_hard_proxy": 100}
@@ -137,8 +139,6 @@ class DistractedEnv(gym.Wrapper):
     """A DMC pixel env seen under distraction ``name`` (module docstring); ``seed`` seeds its colour draws."""
 
     def __init__(self, env, name: str, seed: int = 0):
-        from .envs import DMCEnv
-
         check_distraction(name)
         if name == CLEAN:
             raise UnknownDistractionError(f"{CLEAN!r} is no distraction: use the env itself")

@@ -27,6 +27,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from . import gl
+from .atari import check_render_mode
+from .dmc import TASKS, DMCEnv, repeat_action
+
 NOISE_STD = 1.0
 """Standard deviation of a noise dimension: as large as the cart's position spread, "loud"."""
 SPURIOUS_NOISE_STD = 0.1
@@ -70,8 +74,6 @@ def is_lab_task(name: str) -> bool:
 
 def parse_lab_task(name: str) -> LabTask:
     """Parse a lab task name; a one-line :class:`UnknownLabTaskError` lists the valid forms on any fault."""
-    from .envs import TASKS
-
     base, sep, rest = name.partition(SUFFIX)
     if not sep or base not in TASKS:
         raise UnknownLabTaskError(f"unknown lab task {name!r}: the part before {SUFFIX!r} must be one of "
@@ -92,7 +94,7 @@ def parse_lab_task(name: str) -> LabTask:
 
 class StateEnv(gym.Env):
     """A DMC task observed through its state vector (flattened in dm_control's key order) plus the
-    confounder dimensions of a lab task. Same interface as :class:`dr2_lite.envs.DMCEnv` (a
+    confounder dimensions of a lab task. Same interface as :class:`dr2_lite.dmc.DMCEnv` (a
     ``gymnasium.Env``); a "frame" is the float32 observation vector and ``frame_stack`` is 1.
 
     ``mode='train'`` or ``'eval'``: the spurious dimensions track their state dimensions in training and
@@ -108,10 +110,6 @@ class StateEnv(gym.Env):
 
     def __init__(self, task: str, seed: int = 0, mode: str = "train", action_repeat: int | None = None,
                  render_mode: str | None = None):
-        from . import gl
-        from .atari import check_render_mode
-        from .envs import TASKS
-
         check_render_mode(render_mode, self.metadata)
 
         try:  # nothing is rendered, but dm_control picks a GL backend when imported
@@ -155,28 +153,22 @@ class StateEnv(gym.Env):
         return np.concatenate([state, noise, spurious]).astype(np.float32)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
-        """Start an episode: ``(first observation, {})``; ``seed`` re-seeds as :meth:`dr2_lite.envs.DMCEnv.reset`."""
+        """Start an episode: ``(first observation, {})``; ``seed`` re-seeds as :meth:`dr2_lite.dmc.DMCEnv.reset`."""
         super().reset(seed=seed)
         if seed is not None:
             self._reseed(seed)
         return self._observe(self._env.reset()), {}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
-        """As :meth:`dr2_lite.envs.DMCEnv.step`, observing the state and confounder vector."""
-        from .envs import repeat_action
-
+        """As :meth:`dr2_lite.dmc.DMCEnv.step`, observing the state and confounder vector."""
         ts, reward, last = repeat_action(self, action)
         return self._observe(ts), reward, False, last, {}
 
     def render(self) -> np.ndarray:
-        """The scene as an RGB image (nothing the agent sees; :meth:`dr2_lite.envs.DMCEnv.render`)."""
-        from .envs import DMCEnv
-
+        """The scene as an RGB image (nothing the agent sees; :meth:`dr2_lite.dmc.DMCEnv.render`)."""
         return DMCEnv.render(self)
 
     def random_action(self, rng: np.random.Generator) -> np.ndarray:
-        from .envs import DMCEnv
-
         return DMCEnv.random_action(self, rng)
 
     def _reseed(self, seed: int) -> None:
@@ -185,19 +177,13 @@ class StateEnv(gym.Env):
         self.rng = np.random.default_rng([seed, 1])
 
     def get_state(self) -> dict:
-        from .envs import DMCEnv
-
         return {**DMCEnv.get_state(self), "confounder_random": self.rng.bit_generator.state}
 
     def set_state(self, state: dict) -> None:
-        from .envs import DMCEnv
-
         DMCEnv.set_state(self, state)
         self.rng.bit_generator.state = state["confounder_random"]
 
     def close(self) -> None:
-        from .envs import DMCEnv
-
         DMCEnv.close(self)
 
 
