@@ -30,7 +30,7 @@ def eval_cost(task: str = "cartpole_swingup", episodes: int = 2, shadow_size: in
     torch.set_num_threads(threads)
     extra = {} if shadow_size is None else {"shadow_size": shadow_size}
     env = make_env(task, seed=0, mode="eval", **extra)
-    agent = build_agent("sac", None, 128)
+    agent = build_agent("sac", "base", 128)
     evaluate_episodes(agent, env, 1, seed=99)  # warm-up: GL context, first-call allocations
     start = time.perf_counter()
     steps = int(sum(evaluate_episodes(agent, env, episodes, seed=1).lengths))

@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's 
 from dr2_lite.bench import agent_speed, filled_replay  # noqa: E402
 from dr2_lite.runfolder import cpu_name  # noqa: E402
 
-SETTINGS = {"der": ("der", None), "der --dr2": ("der", {}), "drq_eps": ("drq_eps", None)}
+SETTINGS = {"der": ("der", "base"), "der --dr2": ("der", "dr2"), "drq_eps": ("drq_eps", "base")}
 
 
 def main() -> None:
@@ -34,11 +34,11 @@ def main() -> None:
     torch.set_num_threads(1)
     replays = {"atari": filled_replay(600, (1, 84, 84), action_shape=(), action_dtype=np.int64)}
     report = {"cpu": cpu_name(), "threads": 1, "updates_per_round": args.n, "rounds": args.rounds}
-    for label, (agent, dr2) in SETTINGS.items():
+    for label, (agent, variant) in SETTINGS.items():
         rates = {False: [], True: []}
         for _ in range(args.rounds):
             for fused in (False, True):
-                rates[fused].append(agent_speed(agent, dr2, 32, replays, args.n, fused_adam=fused)[0])
+                rates[fused].append(agent_speed(agent, variant, 32, replays, args.n, fused_adam=fused)[0].per_s)
         plain, fused = statistics.median(rates[False]), statistics.median(rates[True])
         report[label] = {"per_tensor_updates_per_s": round(plain, 3), "fused_updates_per_s": round(fused, 3),
                          "speedup": round(fused / plain, 3)}

@@ -24,9 +24,9 @@ def svea_cost(threads: int = 1, n: int = 6, log=print) -> dict:
     torch.set_num_threads(threads)
     replays = _bench_replays()
     before, _ = reference_speed(128, n)
-    rows = {name: agent_speed(agent, dr2, 128, replays, n)[0]
-            for name, agent, dr2 in (("sac", "sac", None), ("svea", "svea", None), ("svea --dr2", "svea", {}))}
-    ref = (before + reference_speed(128, n)[0]) / 2
+    rows = {name: agent_speed(agent, variant, 128, replays, n)[0].per_s
+            for name, agent, variant in (("sac", "sac", "base"), ("svea", "svea", "base"), ("svea --dr2", "svea", "dr2"))}
+    ref = (before.per_s + reference_speed(128, n)[0].per_s) / 2
     report = {"machine": cpu_name(), "torch_threads": threads, "batch": 128,
               "reference_updates_per_s": round(ref, 3), "agents": {}}
     for name, rate in rows.items():

@@ -83,7 +83,7 @@ def update_profile(agent_name: str, dr2: bool, actions: int, batch: int | None, 
     torch.set_num_threads(threads)
     spec = AGENTS[agent_name]
     batch = batch or spec.config().batch_size
-    agent = build_agent(agent_name, {} if dr2 else None, batch, num_actions=actions)
+    agent = build_agent(agent_name, "dr2" if dr2 else "base", batch, num_actions=actions)
     if spec.kind == "discrete":  # a buffer of its own, with the random actions of a real game's action set
         replay = filled_replay(600, (1, 84, 84), action_shape=(), action_dtype=np.int64)
         replay.actions[:] = np.random.default_rng(0).integers(actions, size=replay.actions.shape)

@@ -3,7 +3,9 @@
 Machines are noisy, so every timed setting is also given relative to a reference measured in the same
 run: update speeds relative to the plain DrQ-v2-style update in ``dr2_lite/reference_update.py``
 at the same batch (``update_ratio``), DR2 variants relative to their base agent (``dr2_cost_ratio`` =
-base updates/s / variant updates/s, i.e. how many base updates one DR2 update costs).
+base updates/s / variant updates/s, i.e. how many base updates one DR2 update costs). Beside every rate
+the report keeps the raw measurement it came from (``timing``: calls and seconds; ``flop_per_update``),
+so that every rate and ratio in it can be recomputed (``tests/test_bench.py`` does).
 
 Measured: updates/s of every DMC agent with and without DR2 (``meta_every`` 1 and 4, each
 ``meta_mode``, both ``meta_scope``\\ s) at the CPU preset's batch (128) and the paper's (512); env
@@ -19,39 +21,54 @@ import json
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
-from .agents import AGENTS
+from .agents import AGENTS, make_agent
 from .augment import augment
 from .device import describe, on_device, resolve_device
 from .envs import TASKS, make_env
 from .perf import tune_allocator
-from .plugin import DR2Config
 from .replay import ReplayBuffer
 from .runfolder import cpu_name
 
-
-DR2_SETTINGS = {
-    "base": None,
-    "dr2": {},
-    "dr2 meta_every=4": {"meta_every": 4},
-    "dr2 first_order": {"meta_mode": "first_order"},
-    "dr2 finite_difference": {"meta_mode": "finite_difference"},
-    "dr2 meta_scope=all": {"meta_scope": "all"},
-    "dr2_no_mask (RR only)": {"use_mask": False},
+DR2_SETTINGS = {  # row name -> (variant, DR2Config overrides), as ``train --dr2... --dr2-set`` would give them
+    "base": ("base", {}),
+    "dr2": ("dr2", {}),
+    "dr2 meta_every=4": ("dr2", {"meta_every": 4}),
+    "dr2 first_order": ("dr2", {"meta_mode": "first_order"}),
+    "dr2 finite_difference": ("dr2", {"meta_mode": "finite_difference"}),
+    "dr2 meta_scope=all": ("dr2", {"meta_scope": "all"}),
+    "dr2_no_mask (RR only)": ("dr2_no_mask", {}),
 }
 
 
 CPU = torch.device("cpu")
 
 
-def _rate(fn, n: int, warmup: int = 2, device: torch.device = CPU) -> float:
-    """Calls per second of ``fn`` over ``n`` calls after ``warmup`` untimed ones (on a GPU, timed up to the
-    end of the work they queued)."""
+@dataclass(frozen=True)
+class Timing:
+    """``calls`` calls that took ``seconds`` in all: the raw measurement the report keeps beside every rate."""
+
+    calls: int
+    seconds: float
+
+    @property
+    def per_s(self) -> float:
+        return self.calls / self.seconds
+
+    def record(self) -> dict:
+        return {"calls": self.calls, "seconds": self.seconds}
+
+
+def _time(fn, n: int, warmup: int = 2, device: torch.device = CPU) -> Timing:
+    """``n`` calls of ``fn`` timed after ``warmup`` untimed ones (on a GPU, timed up to the end of the work
+    they queued)."""
     sync = (lambda: torch.cuda.synchronize(device)) if device.type == "cuda" else (lambda: None)
     for _ in range(warmup):
         fn()
@@ -60,13 +77,13 @@ def _rate(fn, n: int, warmup: int = 2, device: torch.device = CPU) -> float:
     for _ in range(n):
         fn()
     sync()
-    return n / (time.perf_counter() - start)
+    return Timing(n, time.perf_counter() - start)
 
 
-def _flops(fn) -> float:
+def _flops(fn) -> int:
     with FlopCounterMode(display=False) as counter:
         fn()
-    return float(counter.get_total_flops())
+    return int(counter.get_total_flops())
 
 
 def filled_replay(transitions: int, frame_shape=(3, 84, 84), episode: int = 125, action_shape=(1,),
@@ -85,56 +102,74 @@ def filled_replay(transitions: int, frame_shape=(3, 84, 84), episode: int = 125,
     return buf
 
 
-def matmul_peak(n: int = 2048, reps: int = 5, device: torch.device = CPU) -> float:
-    """Dense fp32 matmul GFLOP/s on ``device``: the practical peak the update is compared with."""
+def matmul_peak(n: int = 2048, reps: int = 5, device: torch.device = CPU) -> tuple[float, Timing]:
+    """(GFLOP/s, timing of ``reps`` products) of a dense fp32 ``n x n`` matmul on ``device``: the practical
+    peak the update is compared with (``2 n^3`` FLOPs a product)."""
     a, b = torch.randn(n, n, device=device), torch.randn(n, n, device=device)
-    return 2 * n ** 3 * _rate(lambda: a @ b, reps, device=device) / 1e9
+    timing = _time(lambda: a @ b, reps, device=device)
+    return 2 * n ** 3 * timing.per_s / 1e9, timing
 
 
-def reference_speed(batch: int, n: int, device: torch.device = CPU) -> tuple[float, float]:
-    """(updates/s, GFLOP per update) of the plain reference update on ``device``."""
+def reference_speed(batch: int, n: int, device: torch.device = CPU) -> tuple[Timing, int]:
+    """(timing of ``n`` updates, FLOPs per update) of the plain reference update on ``device``."""
     from . import reference_update as ref
 
     torch.manual_seed(0)
     model, data = ref.ReferenceSAC().to(device), [t.to(device) for t in ref.random_batch(batch)]
-    return _rate(lambda: model.update(*data), n, device=device), _flops(lambda: model.update(*data)) / 1e9
+    return _time(lambda: model.update(*data), n, device=device), _flops(lambda: model.update(*data))
 
 
 ATARI_BENCH_ACTIONS = 6  # a mid-sized action set (Pong, Seaquest-like games have 6-18)
 
 
-def build_agent(name: str, dr2: dict | None, batch: int, device: torch.device = CPU,
-                num_actions: int = ATARI_BENCH_ACTIONS, **agent_args):
-    """Agent ``name`` on DMC-shaped (9x84x84, 1 action dim) or Atari-shaped (4x84x84, ``num_actions``) input."""
-    spec = AGENTS[name]
-    cfg = spec.config(batch_size=batch, **agent_args)
+def bench_env(kind: str, num_actions: int = ATARI_BENCH_ACTIONS) -> SimpleNamespace:
+    """What :func:`dr2_lite.agents.make_agent` reads of an env, without building one: DMC-shaped (3x84x84
+    frames, 3 stacked, 1 action dim) or Atari-shaped (1x84x84 frames, 4 stacked, ``num_actions`` actions)."""
+    if kind == "discrete":
+        return SimpleNamespace(name="atari-shaped", kind=kind, frame_shape=(1, 84, 84), frame_stack=4,
+                               action_shape=(), num_actions=num_actions)
+    return SimpleNamespace(name="dmc-shaped", kind=kind, frame_shape=(3, 84, 84), frame_stack=3,
+                           action_shape=(1,), num_actions=None)
+
+
+def build_agent(name: str, variant: str, batch: int, device: torch.device = CPU,
+                num_actions: int = ATARI_BENCH_ACTIONS, dr2_args: dict | None = None, **agent_args):
+    """Agent ``name`` as ``train`` builds it (:func:`dr2_lite.agents.make_agent`; ``variant`` and ``dr2_args``
+    as ``--dr2... --dr2-set``), on a :func:`bench_env` and seeded with 0; ``agent_args`` are config fields."""
+    cfg = AGENTS[name].config(batch_size=batch, **agent_args)
     torch.manual_seed(0)
-    dr2_cfg = None if dr2 is None else DR2Config(**dr2)
-    if spec.kind == "discrete":
-        agent = spec.cls((4, 84, 84), (), cfg, dr2_cfg, num_actions=num_actions)
-    else:
-        agent = spec.cls((9, 84, 84), (1,), cfg, dr2_cfg)
-    return agent.to(device)
+    return make_agent(name, bench_env(AGENTS[name].kind, num_actions), variant, cfg, dr2_args, device)
 
 
-def agent_speed(name: str, dr2: dict | None, batch: int, replays: dict, n: int, device: torch.device = CPU,
-                **agent_args) -> tuple[float, float]:
-    """(updates/s, GFLOP per update) of agent ``name`` (with DR2 settings ``dr2``, None = base) on ``device``
-    (the replay stays on the host, as in training). ``replays`` maps a render size (DMC) or ``"atari"`` to a
-    filled buffer (:func:`_bench_replays`)."""
-    agent = build_agent(name, dr2, batch, device, **agent_args)
+def agent_speed(name: str, variant: str, batch: int, replays: dict, n: int, device: torch.device = CPU,
+                dr2_args: dict | None = None, **agent_args) -> tuple[Timing, int]:
+    """(timing of ``n`` updates, FLOPs per update) of agent ``name`` in ``variant`` on ``device`` (the replay
+    stays on the host, as in training). ``replays`` maps a render size (DMC) or ``"atari"`` to a filled
+    buffer (:func:`_bench_replays`)."""
+    agent = build_agent(name, variant, batch, device, dr2_args=dr2_args, **agent_args)
     replay = on_device(replays["atari" if AGENTS[name].kind == "discrete" else agent.cfg.render_size], device)
     step = iter(range(10 ** 9))
     update = lambda: agent.update(replay, batch, env_step=60_000 + next(step))  # noqa: E731 (after PlayVirtual's warm-up)
-    return _rate(update, n, device=device), _flops(update) / 1e9
+    return _time(update, n, device=device), _flops(update)
+
+
+def update_row(timing: Timing, flops: int, base: Timing | None = None) -> dict:
+    """A report row of updates: the rate, FLOPs and achieved GFLOP/s with the raw timing they come from;
+    ``dr2_cost_ratio`` (``base`` updates/s over these) for a DR2 row, ``base`` being its base agent's."""
+    rate = timing.per_s
+    row = {"updates_per_s": round(rate, 3), "gflop_per_update": round(flops / 1e9, 2),
+           "achieved_gflops": round(rate * flops / 1e9, 1), "timing": timing.record(), "flop_per_update": flops}
+    if base is not None:
+        row["dr2_cost_ratio"] = round(base.per_s / rate, 3)
+    return row
 
 
 def compile_speed(batch: int, n: int) -> dict:
     """``sac`` base updates/s eager vs with ``torch.compile`` on the conv stacks (online and target
     encoder), the part that holds ~all the FLOPs; compilation time excluded, then reported."""
     replays = _bench_replays()
-    eager, _ = agent_speed("sac", None, batch, replays, n)
-    agent = build_agent("sac", None, batch)
+    eager, _ = agent_speed("sac", "base", batch, replays, n)
+    agent = build_agent("sac", "base", batch)
     try:
         for enc in (agent.encoder, agent.target_encoder):
             enc.conv_maps = torch.compile(enc.conv_maps)
@@ -143,11 +178,13 @@ def compile_speed(batch: int, n: int) -> dict:
         for _ in range(2):  # forward with and without grad, and the backward: every graph compiles here
             agent.update(replay, batch, env_step=60_000)
         compile_s = time.perf_counter() - start
-        compiled = _rate(lambda: agent.update(replay, batch, env_step=60_000), n, warmup=1)
+        compiled = _time(lambda: agent.update(replay, batch, env_step=60_000), n, warmup=1)
     except Exception as exc:  # no C++ compiler, unsupported op: report instead of failing the bench
-        return {"batch": batch, "eager_updates_per_s": round(eager, 3), "error": f"{type(exc).__name__}: {exc}"[:300]}
-    return {"batch": batch, "eager_updates_per_s": round(eager, 3), "compiled_updates_per_s": round(compiled, 3),
-            "compile_speedup": round(compiled / eager, 3), "compile_s": round(compile_s, 1)}
+        return {"batch": batch, "eager_updates_per_s": round(eager.per_s, 3), "eager_timing": eager.record(),
+                "error": f"{type(exc).__name__}: {exc}"[:300]}
+    return {"batch": batch, "eager_updates_per_s": round(eager.per_s, 3),
+            "compiled_updates_per_s": round(compiled.per_s, 3), "compile_speedup": round(compiled.per_s / eager.per_s, 3),
+            "compile_s": round(compile_s, 1), "eager_timing": eager.record(), "compiled_timing": compiled.record()}
 
 
 _REPLAYS: dict = {}
@@ -168,7 +205,7 @@ from dr2_lite.perf import tune_allocator
 if sys.argv[1] == "on":
     tune_allocator()
 torch.set_num_threads(int(sys.argv[3]))
-print(reference_speed(int(sys.argv[2]), 5)[0])
+print(reference_speed(int(sys.argv[2]), 5)[0].per_s)
 """
 
 
@@ -184,11 +221,12 @@ def allocator_effect(batch: int, threads: int, rounds: int = 2) -> dict:
             rates[mode].append(float(out.stdout.strip().splitlines()[-1]))
     off, on = float(np.mean(rates["off"])), float(np.mean(rates["on"]))
     return {"batch": batch, "reference_updates_per_s_default_malloc": round(off, 3),
-            "reference_updates_per_s_tuned_malloc": round(on, 3), "allocator_speedup": round(on / off, 3)}
+            "reference_updates_per_s_tuned_malloc": round(on, 3), "allocator_speedup": round(on / off, 3),
+            "reference_updates_per_s_per_process": rates}
 
 
-def agent_steps_per_s(env, agent_steps: int) -> float:
-    """Agent steps/s of ``env`` alone with uniform random actions (render included)."""
+def agent_steps_timing(env, agent_steps: int) -> Timing:
+    """``agent_steps`` steps of ``env`` alone with uniform random actions, timed (render included)."""
     env.reset()
     rng = np.random.default_rng(0)
     start = time.perf_counter()
@@ -196,34 +234,37 @@ def agent_steps_per_s(env, agent_steps: int) -> float:
         _, _, terminated, truncated, _ = env.step(env.random_action(rng))
         if terminated or truncated:
             env.reset()
-    return agent_steps / (time.perf_counter() - start)
+    return Timing(agent_steps, time.perf_counter() - start)
 
 
-def env_speed(task: str, agent_steps: int) -> float:
-    """Env steps/s (agent steps x action repeat) of a DMC task, render included."""
+def env_speed(task: str, agent_steps: int) -> tuple[Timing, int]:
+    """(timing of ``agent_steps`` agent steps, action repeat) of a DMC task, render included: env steps/s
+    is ``timing.per_s * action_repeat``."""
     env = make_env(task, seed=0)
     try:
-        return agent_steps_per_s(env, agent_steps) * env.action_repeat
+        return agent_steps_timing(env, agent_steps), env.action_repeat
     finally:
         env.close()
 
 
 def iteration_breakdown(task: str, agent: str, batch: int, replays: dict, n: int) -> dict:
-    """Seconds per training iteration (1 agent step + 1 update) spent in each part, and fractions."""
-    env_rate = env_speed(task, max(n, 10)) / TASKS[task][2]  # agent steps/s
-    spec = AGENTS[agent]
-    cfg = spec.config(batch_size=batch)
+    """Seconds per training iteration (1 agent step + 1 update) spent in each part, and fractions, with the
+    timings they come from (``augmentation``: two calls an iteration, obs and next_obs)."""
+    timings = {"env_agent_step": env_speed(task, max(n, 10))[0]}
+    cfg = AGENTS[agent].config(batch_size=batch)
     replay = replays[cfg.render_size]
-    sample = 1.0 / _rate(lambda: replay.sample(batch), n)
+    timings["replay_sample"] = _time(lambda: replay.sample(batch), n)
     batch_obs = replay.sample(batch)["obs"]
-    aug = 2.0 / _rate(lambda: augment(batch_obs, cfg.augmentation), n)  # obs and next_obs
-    update = 1.0 / agent_speed(agent, None, batch, replays, n)[0]
-    parts = {"env_step": 1.0 / env_rate, "replay_sample": sample, "augmentation": aug,
-             "update_rest": max(update - sample - aug, 0.0)}
+    timings["augmentation"] = _time(lambda: augment(batch_obs, cfg.augmentation), n)
+    timings["update"] = agent_speed(agent, "base", batch, replays, n)[0]
+    sample, aug = 1.0 / timings["replay_sample"].per_s, 2.0 / timings["augmentation"].per_s
+    parts = {"env_step": 1.0 / timings["env_agent_step"].per_s, "replay_sample": sample, "augmentation": aug,
+             "update_rest": max(1.0 / timings["update"].per_s - sample - aug, 0.0)}
     total = sum(parts.values())
     return {"seconds": {k: round(v, 5) for k, v in parts.items()},
             "fraction": {k: round(v / total, 3) for k, v in parts.items()},
-            "env_replay_aug_fraction": round((parts["env_step"] + sample + aug) / total, 3)}
+            "env_replay_aug_fraction": round((parts["env_step"] + sample + aug) / total, 3),
+            "timings": {k: t.record() for k, t in timings.items()}}
 
 
 def replay_memory(transitions: int, frame_shape: tuple[int, ...], action_shape, action_dtype) -> dict:
@@ -236,7 +277,7 @@ def replay_memory(transitions: int, frame_shape: tuple[int, ...], action_shape, 
             f"print(b.frames.nbytes, r0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     frames, before, after = (int(x) for x in out[-3:])
-    return {"transitions": transitions, "frames_MB": round(frames / 2 ** 20, 1),
+    return {"transitions": transitions, "frames_bytes": frames, "frames_MB": round(frames / 2 ** 20, 1),
             "peak_rss_MB": round(after / 1024, 1), "peak_rss_increase_MB": round((after - before) / 1024, 1)}
 
 
@@ -270,8 +311,10 @@ def bench(quick: bool = False, threads: int | None = None, log=print, device: st
             log(f"replay {k:<24} {v['transitions']:>7} transitions: frames {v['frames_MB']} MB, "
                 f"process peak RSS {v['peak_rss_MB']} MB (+{v['peak_rss_increase_MB']} MB for the buffer)")
 
-    peak = matmul_peak(1024 if quick else 2048, device=dev)
+    peak_n = 1024 if quick else 2048
+    peak, peak_timing = matmul_peak(peak_n, device=dev)
     report["matmul_peak_gflops"] = round(peak, 1)
+    report["matmul_peak_timing"] = {"n": peak_n, **peak_timing.record()}
     log(f"dense fp32 matmul on {report['device']}: {peak:.1f} GFLOP/s")
 
     replays = _bench_replays()
@@ -279,36 +322,36 @@ def bench(quick: bool = False, threads: int | None = None, log=print, device: st
     for batch in batches:
         settings = ["base", "dr2"] if quick or batch > 128 else list(DR2_SETTINGS)
         ref_a, ref_flop = reference_speed(batch, n_upd, dev)
-        rows = {}
+        rows, timings = {}, {}
         for agent in agents:
-            base_rate = None
             for setting in settings:
-                rate, flop = agent_speed(agent, DR2_SETTINGS[setting], batch, replays, n_upd, dev)
-                base_rate = rate if setting == "base" else base_rate
-                rows[f"{agent} {setting}"] = {"updates_per_s": round(rate, 3), "gflop_per_update": round(flop, 2),
-                                              "achieved_gflops": round(rate * flop, 1),
-                                              "dr2_cost_ratio": round(base_rate / rate, 3)}
+                variant, dr2_args = DR2_SETTINGS[setting]
+                timings[agent, setting], flop = agent_speed(agent, variant, batch, replays, n_upd, dev, dr2_args)
+                rows[f"{agent} {setting}"] = update_row(timings[agent, setting], flop,
+                                                        None if setting == "base" else timings[agent, "base"])
         if batch <= 128:  # bf16 autocast of the convs: only worth it on CPUs with AMX / AVX512-BF16
             for setting in ("base", "dr2"):  # bf16_speedup: against the same setting in fp32
-                rate, flop = agent_speed("sac", DR2_SETTINGS[setting], batch, replays, n_upd, dev, bf16_convs=True)
-                bf16_base = rate if setting == "base" else bf16_base
+                variant, dr2_args = DR2_SETTINGS[setting]
+                timing, flop = agent_speed("sac", variant, batch, replays, n_upd, dev, dr2_args, bf16_convs=True)
+                timings["sac", f"{setting} bf16_convs"] = timing
                 rows[f"sac {setting} bf16_convs"] = {
-                    "updates_per_s": round(rate, 3), "gflop_per_update": round(flop, 2),
-                    "achieved_gflops": round(rate * flop, 1), "dr2_cost_ratio": round(bf16_base / rate, 3),
-                    "bf16_speedup": round(rate / rows[f"sac {setting}"]["updates_per_s"], 3)}
+                    **update_row(timing, flop, None if setting == "base" else timings["sac", "base bf16_convs"]),
+                    "bf16_speedup": round(timing.per_s / timings["sac", setting].per_s, 3)}
         ref_b, _ = reference_speed(batch, n_upd, dev)  # again at the end: the mean of both brackets the agents
-        ref = (ref_a + ref_b) / 2
-        for name, row in rows.items():
-            row["update_ratio"] = round(row["updates_per_s"] / ref, 3)
+        ref = (ref_a.per_s + ref_b.per_s) / 2
+        for (agent, setting), timing in timings.items():
+            rows[f"{agent} {setting}"]["update_ratio"] = round(timing.per_s / ref, 3)
         report["updates"][str(batch)] = {
-            "reference": {"updates_per_s": round(ref, 3), "gflop_per_update": round(ref_flop, 2),
-                          "achieved_gflops": round(ref * ref_flop, 1), "update_ratio": 1.0,
-                          "fraction_of_matmul_peak": round(ref * ref_flop / peak, 3)},
+            "reference": {"updates_per_s": round(ref, 3), "gflop_per_update": round(ref_flop / 1e9, 2),
+                          "achieved_gflops": round(ref * ref_flop / 1e9, 1),
+                          "fraction_of_matmul_peak": round(ref * ref_flop / 1e9 / peak, 3),
+                          "timings": [ref_a.record(), ref_b.record()], "flop_per_update": ref_flop},
             **rows}
-        log(f"\nbatch {batch} on {report['device']}: reference {ref:.2f} upd/s ({ref * ref_flop:.1f} GFLOP/s)")
+        log(f"\nbatch {batch} on {report['device']}: reference {ref:.2f} upd/s ({ref * ref_flop / 1e9:.1f} GFLOP/s)")
         for name, row in rows.items():
+            cost = f"DR2 cost {row['dr2_cost_ratio']:.2f}x base" if "dr2_cost_ratio" in row else ""
             log(f"  {name:<34} {row['updates_per_s']:6.2f} upd/s  {row['update_ratio']:5.2f}x reference  "
-                f"{row['achieved_gflops']:6.1f} GFLOP/s  DR2 cost {row['dr2_cost_ratio']:.2f}x base")
+                f"{row['achieved_gflops']:6.1f} GFLOP/s  {cost}")
 
     if not quick:
         report["atari_updates"] = atari_updates(replays, n_upd, log)
@@ -317,10 +360,12 @@ def bench(quick: bool = False, threads: int | None = None, log=print, device: st
         report["allocator"] = allocator_effect(128, torch.get_num_threads())
         log(f"glibc malloc thresholds (reference, batch 128, fresh processes): {report['allocator']}")
 
-    report["env_steps_per_s"] = {}
+    report["env_steps_per_s"], report["env_timings"] = {}, {}
     tasks = ["cartpole_swingup"] if quick else [t for t in TASKS if t != "walker_stand"]
     for task in tasks:
-        report["env_steps_per_s"][task] = round(env_speed(task, 30 if quick else 250), 1)
+        timing, repeat = env_speed(task, 30 if quick else 250)
+        report["env_steps_per_s"][task] = round(timing.per_s * repeat, 1)
+        report["env_timings"][task] = {"agent_steps": timing.calls, "seconds": timing.seconds, "action_repeat": repeat}
         log(f"env {task:<20} {report['env_steps_per_s'][task]:8.1f} env steps/s (render included)")
     report.update(_atari_speed(quick, log))
 
@@ -337,38 +382,37 @@ def atari_updates(replays: dict, n: int, log) -> dict:
     update at batch 32 measured around them. One "update" here is one agent step's learning, i.e.
     ``updates_per_step`` gradient steps (2 for ``playvirtual_atari``, as in SPR/PlayVirtual)."""
     ref_a, _ = reference_speed(32, n)
-    rows = {}
+    rows, timings = {}, {}
     for agent in [a for a, spec in AGENTS.items() if spec.kind == "discrete"]:
         cfg = AGENTS[agent].config()
-        base_rate = None
         for setting in ("base", "dr2", "dr2 meta_every=4"):  # base first: the others are relative to it
-            rate, flop = agent_speed(agent, DR2_SETTINGS[setting], cfg.batch_size, replays, n)
-            base_rate = base_rate or rate
+            variant, dr2_args = DR2_SETTINGS[setting]
+            timings[agent, setting], flop = agent_speed(agent, variant, cfg.batch_size, replays, n, dr2_args=dr2_args)
             rows[f"{agent} {setting}"] = {"batch": cfg.batch_size, "updates_per_step": cfg.updates_per_step,
-                                          "updates_per_s": round(rate, 3), "gflop_per_update": round(flop, 2),
-                                          "dr2_cost_ratio": round(base_rate / rate, 3)}
-    ref = (ref_a + reference_speed(32, n)[0]) / 2
+                                          **update_row(timings[agent, setting], flop,
+                                                       None if setting == "base" else timings[agent, "base"])}
+    ref_b, _ = reference_speed(32, n)
+    ref = (ref_a.per_s + ref_b.per_s) / 2
     log(f"\nAtari agents (reference at batch 32: {ref:.2f} upd/s)")
-    for name, row in rows.items():
-        row["update_ratio"] = round(row["updates_per_s"] / ref, 3)
-        log(f"  {name:<40} batch {row['batch']:>3} {row['updates_per_s']:6.2f} upd/s  "
-            f"DR2 cost {row['dr2_cost_ratio']:.2f}x base")
-    return {"reference_batch32_updates_per_s": round(ref, 3), **rows}
+    for (agent, setting), timing in timings.items():
+        row = rows[f"{agent} {setting}"]
+        row["update_ratio"] = round(timing.per_s / ref, 3)
+        cost = f"DR2 cost {row['dr2_cost_ratio']:.2f}x base" if "dr2_cost_ratio" in row else ""
+        log(f"  {agent + ' ' + setting:<40} batch {row['batch']:>3} {row['updates_per_s']:6.2f} upd/s  {cost}")
+    return {"reference_batch32_updates_per_s": round(ref, 3),
+            "reference_batch32_timings": [ref_a.record(), ref_b.record()], **rows}
 
 
 def _atari_speed(quick: bool, log) -> dict:
-    """Atari agent steps/s per game (env alone), if the Atari pipeline is installed."""
-    try:
-        from .atari import AtariEnv  # noqa: F401
-    except ImportError:
-        return {"atari_agent_steps_per_s": "unavailable (dr2_lite.atari not present)"}
-    out = {}
+    """Atari agent steps/s per game (env alone), with the timings they come from."""
+    out, timings = {}, {}
     for game in (["Pong"] if quick else ["Pong", "MsPacman", "Breakout"]):
         env = make_env(game, seed=0)
-        out[game] = round(agent_steps_per_s(env, 200 if quick else 2000), 1)
+        timing = agent_steps_timing(env, 200 if quick else 2000)
         env.close()
+        out[game], timings[game] = round(timing.per_s, 1), timing.record()
         log(f"atari {game:<18} {out[game]:8.1f} agent steps/s")
-    return {"atari_agent_steps_per_s": out}
+    return {"atari_agent_steps_per_s": out, "atari_timings": timings}
 
 
 def script_main(doc: str, run, add_arguments=lambda parser: None, argv=None) -> int:

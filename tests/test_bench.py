@@ -1,27 +1,110 @@
-"""`bench --quick` runs and writes valid JSON with ratios (never a speed assertion: timings are not tests)."""
+"""`bench --quick` runs, and every rate and ratio in its JSON is recomputed here from the raw timings the
+report keeps beside it (never a speed assertion: timings are not tests; a ratio of the wrong two is)."""
 import json
 import subprocess
 import sys
 
+import numpy as np
 
-def test_bench_quick_writes_json_with_ratios(tmp_path):
+from dr2_lite.bench import Timing, filled_replay, update_row
+
+
+def per_s(timing: dict) -> float:
+    return timing["calls"] / timing["seconds"]
+
+
+def near(reported: float, expected: float, places: int) -> None:
+    """``reported`` is ``expected`` rounded to ``places`` decimals."""
+    assert abs(reported - expected) <= 0.51 * 10 ** -places + 1e-12 * abs(expected), (reported, expected)
+
+
+def check_update_rows(rows: dict, peak_gflops: float) -> None:
+    """Each row's rate, FLOP figures and ratios from its own timing, the reference's from its two brackets; a
+    DR2 row's cost against its base agent's row, a bf16 row's speedup against the same setting in fp32."""
+    ref = rows["reference"]
+    assert len(ref["timings"]) == 2  # measured before and after the agents
+    ref_rate = sum(per_s(t) for t in ref["timings"]) / 2
+    near(ref["updates_per_s"], ref_rate, 3)
+    near(ref["gflop_per_update"], ref["flop_per_update"] / 1e9, 2)
+    near(ref["achieved_gflops"], ref_rate * ref["flop_per_update"] / 1e9, 1)
+    near(ref["fraction_of_matmul_peak"], ref_rate * ref["flop_per_update"] / 1e9 / peak_gflops, 3)
+    assert "update_ratio" not in ref  # 1 by definition: nothing to report
+    for name, row in rows.items():
+        if name == "reference":
+            continue
+        agent, setting = name.split(" ", 1)
+        fp32 = setting.removesuffix(" bf16_convs")
+        base = f"{agent} base" + setting[len(fp32):]
+        rate = per_s(row["timing"])
+        near(row["updates_per_s"], rate, 3)
+        near(row["gflop_per_update"], row["flop_per_update"] / 1e9, 2)
+        near(row["achieved_gflops"], rate * row["flop_per_update"] / 1e9, 1)
+        near(row["update_ratio"], rate / ref_rate, 3)
+        if name == base:
+            assert "dr2_cost_ratio" not in row  # 1 by definition
+        else:
+            near(row["dr2_cost_ratio"], per_s(rows[base]["timing"]) / rate, 3)
+            assert row["flop_per_update"] > rows[base]["flop_per_update"]  # the RR term and the meta step cost FLOPs
+        if fp32 != setting:
+            near(row["bf16_speedup"], rate / per_s(rows[f"{agent} {fp32}"]["timing"]), 3)
+            assert row["flop_per_update"] == rows[f"{agent} {fp32}"]["flop_per_update"]  # same ops, other dtype
+        else:
+            assert "bf16_speedup" not in row
+
+
+def check_report(report: dict, calls: int = 3) -> None:
+    """Every figure of a ``bench --quick`` report recomputed from the raw measurements it records."""
+    peak = report["matmul_peak_timing"]
+    peak_gflops = 2 * peak["n"] ** 3 * per_s(peak) / 1e9  # 2 n^3 FLOPs a product
+    near(report["matmul_peak_gflops"], peak_gflops, 1)
+    rows = report["updates"]["32"]
+    assert set(rows) == {"reference", "sac base", "sac dr2", "sac base bf16_convs", "sac dr2 bf16_convs"}
+    assert all(row["timing"]["calls"] == calls for name, row in rows.items() if name != "reference")
+    check_update_rows(rows, peak_gflops)
+
+    part = report["iteration_breakdown"]
+    t = part["timings"]
+    seconds = {"env_step": 1 / per_s(t["env_agent_step"]), "replay_sample": 1 / per_s(t["replay_sample"]),
+               "augmentation": 2 / per_s(t["augmentation"])}  # obs and next_obs: two calls an iteration
+    seconds["update_rest"] = max(1 / per_s(t["update"]) - seconds["replay_sample"] - seconds["augmentation"], 0.0)
+    total = sum(seconds.values())
+    assert set(part["seconds"]) == set(part["fraction"]) == set(seconds)
+    for key, value in seconds.items():
+        near(part["seconds"][key], value, 5)
+        near(part["fraction"][key], value / total, 3)
+    near(part["env_replay_aug_fraction"], (total - seconds["update_rest"]) / total, 3)
+
+    env = report["env_timings"]["cartpole_swingup"]
+    assert env["action_repeat"] == 8  # PlaNet's repeat for cartpole: env steps are 8 agent steps
+    near(report["env_steps_per_s"]["cartpole_swingup"], env["agent_steps"] / env["seconds"] * env["action_repeat"], 1)
+    for game, timing in report["atari_timings"].items():
+        near(report["atari_agent_steps_per_s"][game], per_s(timing), 1)
+
+    # the frame arrays measured in a fresh process are the ones a buffer of that size holds here
+    for key, shape, action_shape, dtype in (("dmc_100k_env_steps", (3, 84, 84), (1,), np.float32),
+                                            ("atari_100k_agent_steps", (1, 84, 84), (), np.int64)):
+        memory = report["memory"][key]
+        frames = filled_replay(memory["transitions"], shape, action_shape=action_shape, action_dtype=dtype).frames
+        assert memory["frames_bytes"] == frames.nbytes
+        near(memory["frames_MB"], frames.nbytes / 2 ** 20, 1)
+
+
+def test_update_row_on_hand_made_timings():
+    """4 updates in 2 s: 2 updates/s; against a base of 6 in 2 s one DR2 update costs 1.5 base updates."""
+    row = update_row(Timing(4, 2.0), flops=3 * 10 ** 9, base=Timing(6, 2.0))
+    assert row == {"updates_per_s": 2.0, "gflop_per_update": 3.0, "achieved_gflops": 6.0,
+                   "timing": {"calls": 4, "seconds": 2.0}, "flop_per_update": 3 * 10 ** 9, "dr2_cost_ratio": 1.5}
+    assert "dr2_cost_ratio" not in update_row(Timing(6, 2.0), flops=10 ** 9)
+
+
+def test_bench_quick_writes_json_whose_ratios_recompute_from_its_timings(tmp_path):
     out = tmp_path / "bench.json"
     result = subprocess.run([sys.executable, "-m", "dr2_lite", "bench", "--quick", "--json", str(out)],
                             capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr
     report = json.loads(out.read_text())
-    rows = report["updates"]["32"]
-    assert rows["reference"]["update_ratio"] == 1.0
-    for name in ("sac base", "sac dr2"):
-        assert rows[name]["update_ratio"] > 0 and rows[name]["dr2_cost_ratio"] > 0
-    assert rows["sac base"]["dr2_cost_ratio"] == 1.0
-    for name in ("sac base", "sac dr2"):  # issue 27: bf16 against fp32 of the same setting, DR2 included
-        assert rows[f"{name} bf16_convs"]["bf16_speedup"] > 0
-    assert report["device"]
-    assert set(report["iteration_breakdown"]["fraction"]) == {"env_step", "replay_sample", "augmentation",
-                                                              "update_rest"}
-    assert report["env_steps_per_s"]["cartpole_swingup"] > 0
-    assert report["memory"]["dmc_100k_env_steps"]["frames_MB"] > 0
+    assert report["device"] and report["quick"] is True
+    check_report(report)
 
 
 def test_update_profile_charges_backward_to_the_module_that_ran_forward():

@@ -163,7 +163,10 @@ def test_every_dmc_agent_trains_with_dr2_on_the_gpu_and_resumes_on_the_cpu(tmp_p
 
 @cuda_only
 def test_bench_quick_on_the_gpu(tmp_path):
+    """The GPU's report recomputes from its own timings as the CPU's does (tests/test_bench.py)."""
     from dr2_lite.bench import bench
+    from tests.test_bench import check_report
 
     report = bench(quick=True, log=lambda *a: None, device="cuda")
-    assert report["device"].startswith("cuda:0 (") and report["updates"]["32"]["sac base"]["updates_per_s"] > 0
+    assert report["device"].startswith("cuda:0 (")
+    check_report(report)
