@@ -58,14 +58,21 @@ TINY = ["train", "--budget", "ci", "--task", "cartpole_swingup", "--seed", "2", 
         "--set", "hidden_dim=64", "--no-progress"]
 VARIANT_FLAGS = {"base": [], "dr2": ["--dr2"], "dr2_no_rr": ["--dr2-no-rr"], "dr2_no_mask": ["--dr2-no-mask"]}
 OWN_LOGS = {"sac": [], "curl": ["curl_loss"], "playvirtual": ["fp_loss", "vc_loss"], "svea": ["svea_strong_loss"]}
-MATRIX = [(a, v) for a, spec in AGENTS.items() if spec.kind == "continuous" for v in VARIANT_FLAGS
+AGENT_KINDS = {"sac": "continuous", "curl": "continuous", "playvirtual": "continuous", "svea": "continuous",
+               "der": "discrete", "drq_eps": "discrete", "playvirtual_atari": "discrete",
+               "playvirtual_atari_cpu": "discrete"}
+"""Every agent and its action space, written out: the registry is checked against this list, not against itself."""
+MATRIX = [(a, v) for a, kind in AGENT_KINDS.items() if kind == "continuous" for v in VARIANT_FLAGS
           if (a, v) not in {("sac", "base"), ("sac", "dr2"), ("svea", "dr2")}]
 # (sac base and sac dr2 run in test_cli.py, svea dr2 in test_distractions.py; the Atari agents and their
 # variants in test_atari.py)
 
 
-def test_matrix_covers_every_continuous_agent():
-    assert {a for a, _ in MATRIX} == {a for a, spec in AGENTS.items() if spec.kind == "continuous"} != set()
+def test_the_registry_holds_the_agents_written_out_here_and_the_matrix_runs_every_continuous_one():
+    """An agent added to the registry, dropped from it or given the other action space fails here until
+    AGENT_KINDS (and so MATRIX) takes it in."""
+    assert {name: spec.kind for name, spec in AGENTS.items()} == AGENT_KINDS
+    assert {a for a, _ in MATRIX} == {"sac", "curl", "playvirtual", "svea"}
 
 
 @pytest.mark.parametrize("name,variant", MATRIX)
