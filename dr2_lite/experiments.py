@@ -24,11 +24,11 @@ from .train import train as _train_now
 
 
 WAIT_POLL_S = 5.0
-"""How often :func:`train` looks again at a run folder that another process is training."""
+"""How often :func:`_train_when_free` looks again at a run folder that another process is training."""
 
 
-def train(cfg: TrainConfig, out: str | Path, progress: bool = False) -> Path:
-    """:func:`dr2_lite.train.train`, except that a run folder another process is training (a second notebook
+def _train_when_free(cfg: TrainConfig, out: str | Path, progress: bool = False) -> Path:
+    """:func:`dr2_lite.train.train` (the loop), except that a run folder another process is training (a second notebook
     kernel opened on the same shared run, or a test worker beside it) is waited for, with one line saying so,
     instead of refused: once that process lets go, the run is loaded if it finished, resumed otherwise. The
     command line keeps refusing at once (``train --out`` names a folder of its own)."""
@@ -43,8 +43,6 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = False) -> Path:
                 said = True
             time.sleep(WAIT_POLL_S)
 
-
-train_run = train  # ``train`` is also trained_agents' flag
 
 
 def final_scores(evals: pd.DataFrame) -> pd.DataFrame:
@@ -210,7 +208,7 @@ def trained_agents(budget: str, task: str = "cartpole_swingup", seed: int = 1, v
         run = Path(runs) / budget / run_label(variant, dr2_args, overrides) / task / f"seed{seed}"
         cfg = TrainConfig(agent="sac", task=task, variant=variant, seed=seed, budget=budget, **overrides,
                           dr2_args={} if variant == "base" else dict(dr2_args or {}))
-        train_run(cfg, run, progress=progress)
+        _train_when_free(cfg, run, progress=progress)
         agents[variant] = load_policy(export_policy(run, run / "policy.pt", command=train_command(cfg, str(run))))
         agents[variant].run_dir = run
     return agents

@@ -41,10 +41,10 @@ import torch
 from torch import nn
 from torch.func import functional_call
 
-from .config import typed_overrides
-from .ranges import bounded, check_fields, one_of
 from .mask import META_MODES, DimensionalMask, mask_meta_grad
 from .nets import soft_update
+from .overrides import typed_overrides
+from .ranges import bounded, check_fields, one_of
 from .redundancy import mean_abs_offdiag, rr_loss_terms
 
 META_SCOPES = ("head", "all")
@@ -119,7 +119,7 @@ class DR2Config:
     @classmethod
     def for_variant(cls, variant: str, **overrides) -> DR2Config | None:
         """The config of a named variant (``base`` gives None), with field overrides (converted to the
-        fields' types, :func:`dr2_lite.config.typed_overrides`)."""
+        fields' types, :func:`dr2_lite.overrides.typed_overrides`)."""
         if variant not in VARIANTS:
             raise ValueError(f"unknown variant {variant!r}; choose one of {', '.join(VARIANTS)}")
         switches = VARIANTS[variant]

@@ -11,10 +11,6 @@ PACKAGE = ROOT / "dr2_lite"
 DOC = ROOT / "docs" / "architecture.md"
 
 EXCEPTIONS = {
-    ("plugin", "config"): "DR2Config.for_variant calls typed_overrides, which now lives in overrides.py (layer 1); "
-                          "goes once plugin.py imports it from there",
-    ("agents", "config"): "agent_config calls apply_overrides, which now lives in overrides.py (layer 1); goes once "
-                          "agents/__init__.py imports it from there",
     ("agents", "lab"): "agent_config picks the state overrides for a confounder-lab task (is_lab_task): resolving a "
                        "run's configuration is loop work, to move out of the agent registry (issue 52, item 3)",
     ("agents.svea", "distractions"): "SVEA's random overlay draws its images from distractions.image_pool, which "

@@ -25,6 +25,7 @@ import dr2_lite as dr2
 from dr2_lite.agents import AGENTS
 from dr2_lite.agents.sac import SACAgent
 from dr2_lite.config import ConfigError, TrainConfig
+from dr2_lite.identity import run_differences, run_record
 from dr2_lite.plugin import DR2Config
 from dr2_lite.ranges import field_rules, is_of_type
 from dr2_lite.runfolder import FolderBusy, FolderLock
@@ -155,11 +156,11 @@ def test_a_config_json_read_back_is_checked_and_named(tmp_path):
 def test_a_nan_in_a_record_is_the_same_value_on_both_sides():
     # NaN is refused at entry; a record that holds one anyway (hand-edited, older code) still equals itself
     cfg = train_module.check_config(TrainConfig(**TINY))
-    record = train_module.run_record(cfg, train_module.agent_config(cfg.agent, cfg.task, {}, cfg.batch_size))
+    record = run_record(cfg, train_module.agent_config(cfg.agent, cfg.task, {}, cfg.batch_size))
     record["agent_config"]["lr"] = math.nan
-    assert train_module.run_differences(json.loads(json.dumps(record)), record) == []
-    assert train_module.run_differences({**record, "agent_config": {**record["agent_config"], "lr": 1.0}},
-                                        record) == ["agent_config.lr"]
+    assert run_differences(json.loads(json.dumps(record)), record) == []
+    assert run_differences({**record, "agent_config": {**record["agent_config"], "lr": 1.0}},
+                           record) == ["agent_config.lr"]
 
 
 # --------------------------------------------------------------------------------- the batch that ran

@@ -5,7 +5,7 @@ from dataclasses import dataclass
 
 import torch
 
-from ..config import apply_overrides
+from ..overrides import apply_overrides
 from ..device import settle_bf16
 from ..plugin import VARIANTS, DR2Config
 from .curl import CURLAgent, CURLConfig
