@@ -14,12 +14,7 @@ from dataclasses import dataclass, field
 from .atari import ATARI_GAMES
 from .device import check_device_name
 from .lab import is_lab_task
-from .overrides import apply_overrides, typed_overrides  # noqa: F401 (re-exported, see below)
 from .ranges import ConfigError, check_fields
-
-# ``apply_overrides`` and ``typed_overrides`` live in ``overrides.py`` (generic over config dataclasses); they
-# stay importable from here only until ``plugin.py``, ``agents/__init__.py`` and ``train.py`` import them
-# from there.
 
 BUDGETS = ("ci", "small", "full")
 

@@ -29,12 +29,13 @@ from tqdm.auto import tqdm
 from .version import __version__
 from .agents import UnknownAgentError, agent_config, agent_spec, make_agent
 from .checkpoint import checkpoint_dir, load_checkpoint, save_checkpoint
-from .config import ConfigError, TrainConfig, eval_max_env_steps, typed_overrides
+from .config import ConfigError, TrainConfig, eval_max_env_steps
 from .envs import FrameStack, make_env, task_kind
 from .identity import (RunConflict, check_checkpoint_run, check_same_run, checkpoint_every,  # noqa: F401 (RunConflict: raised here, caught by its callers)
                        rows_without_checkpoint, run_identity, run_record)
 from .tblog import TensorBoardLog, require_tensorboard
 from .lab import is_lab_task
+from .overrides import typed_overrides
 from .evaluate import evaluate, evaluate_episodes
 from .perf import tune_allocator
 from .plugin import DR2Config
