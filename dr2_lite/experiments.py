@@ -143,7 +143,7 @@ def run_grid(agents, variants, tasks, seeds, budget: str, out: str | Path, progr
             for task in tasks:
                 for seed in seeds:
                     cfg = TrainConfig(agent=agent, task=task, variant=variant, seed=seed, budget=budget, **overrides)
-                    train(cfg, out / f"{agent}-{variant}" / task / f"seed{seed}", progress=progress)
+                    _train_when_free(cfg, out / f"{agent}-{variant}" / task / f"seed{seed}", progress=progress)
     return load_results(out)
 
 
