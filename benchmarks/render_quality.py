@@ -60,7 +60,7 @@ def compare_returns(run_dir: Path, shadow_size: int, episodes: int) -> dict:
     from dr2_lite.config import TrainConfig
     from dr2_lite.evaluate import evaluate
     from dr2_lite.pretrained import export_policy, load_policy
-    from dr2_lite.train import make_eval_env
+    from dr2_lite.loop import make_eval_env
 
     cfg = TrainConfig.from_dict(json.loads((run_dir / "config.json").read_text())["config"])
     with tempfile.TemporaryDirectory() as tmp:

@@ -6,7 +6,8 @@ Use it as ``import dr2_lite as dr2``. From the ground up:
 - ``mask``: the dimensional mask (Eq. 3), trial weights (Eq. 6) and the meta-gradient (Eq. 5);
 - ``plugin``: ``DR2Config`` / ``DR2`` / ``MetaObjective``, what an agent adds to become agent + DR2 (Eq. 4 then Eq. 5);
 - ``envs``, ``replay``, ``augment``, ``nets``: the pixel-RL pipeline; ``agents``: the agents;
-- ``train``: the one training loop; ``cli``: ``python -m dr2_lite``;
+- ``resolve``: a run's configuration, resolved in one place; ``loop``: the one training loop; ``cli``:
+  ``python -m dr2_lite``;
 - ``paper``: the paper's Tables 1-3 (from ``data/paper/``) and the human-normalised score.
 
 For notebooks, at the top level: ``dr2.train(...)`` trains one run and returns it read back,
@@ -20,7 +21,7 @@ import importlib
 from .version import __version__
 
 from . import envs, paper  # envs: registers the Gymnasium ids
-from .api import Run, load_run, train  # after every import of the dr2_lite.train module: ``dr2.train`` is this function
+from .api import Run, load_run, train
 from .config import BUDGETS, ConfigError, TrainConfig, budget
 from .mask import DimensionalMask, mask_meta_grad, trial_weights
 from .plugin import DR2, VARIANTS, DR2Config, MetaObjective

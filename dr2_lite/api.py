@@ -6,7 +6,7 @@
     agent = run.agent()           # the trained agent, from the checkpoint (or an exported policy.pt)
     dr2.plots.learning_curves(run.eval)
 
-Both are thin: :func:`dr2_lite.train.train` is the one training loop, :mod:`dr2_lite.results` reads the CSVs,
+Both are thin: :func:`dr2_lite.loop.train_loop` is the one training loop, :mod:`dr2_lite.results` reads the CSVs,
 :mod:`dr2_lite.ship` and :mod:`dr2_lite.pretrained` rebuild agents.
 """
 from __future__ import annotations
@@ -19,8 +19,8 @@ import pandas as pd
 
 from .config import ConfigError, TrainConfig
 from .results import read_csv, read_json, run_finished
-from .train import check_config
-from .train import train as train_loop  # loads the module now, so that ``dr2_lite.train`` stays the function below
+from .loop import train_loop
+from .resolve import check_config
 
 POLICY_FILE = "policy.pt"
 

@@ -218,13 +218,13 @@ def _train_config(args):
 
 
 def cmd_train(args) -> int:
-    from .train import check_config, train
-
     from .api import default_out
+    from .loop import train_loop
+    from .resolve import check_config
 
     cfg = check_config(_train_config(args))
     out = args.out or str(default_out(cfg))
-    train(cfg, out, progress=not args.no_progress, tensorboard=args.tensorboard)
+    train_loop(cfg, out, progress=not args.no_progress, tensorboard=args.tensorboard)
     print(f"done: {out}/eval.csv")
     return 0
 
@@ -395,7 +395,8 @@ def main(argv=None) -> int:
     from .config import ConfigError
     from .envs import UnknownTaskError
     from .gl import RenderBackendError
-    from .train import RunConflict, TrainingDiverged
+    from .identity import RunConflict
+    from .loop import TrainingDiverged
 
     handlers = {"train": cmd_train, "agents": cmd_agents, "tasks": cmd_tasks, "demo": cmd_demo,
                 "summarize": cmd_summarize, "bench": cmd_bench, "evaluate": cmd_evaluate,

@@ -1,4 +1,4 @@
-"""Ready-made experiments built on :func:`dr2_lite.train.train`: the demo of ``make demo``, the
+"""Ready-made experiments built on :func:`dr2_lite.loop.train_loop`: the demo of ``make demo``, the
 in-process grids the notebooks run, and the trained agents notebooks 00, 01, 02, 05 and 09 share
 (shipped in ``data/agents`` at ``small``, trained in-process otherwise)."""
 from __future__ import annotations
@@ -16,11 +16,11 @@ from .plots import learning_curves_by_task
 from .results import list_runs, load_results, run_dirs, run_finished, run_wall_time
 from .tables import final_score_table, method_label
 from .evaluate import random_policy_returns
-from . import pretrained
-from .pretrained import (SHIPPED_BUDGET, export_policy, load_policy, recreate_hint, shipped_agent,
-                         shipped_missing, train_command)
+from . import catalogue
+from .catalogue import SHIPPED_BUDGET, recreate_hint, shipped_agent, shipped_missing, train_command
+from .pretrained import export_policy, load_policy
 from .runfolder import FolderBusy
-from .train import train as _train_now
+from .loop import train_loop
 
 
 WAIT_POLL_S = 5.0
@@ -28,14 +28,14 @@ WAIT_POLL_S = 5.0
 
 
 def _train_when_free(cfg: TrainConfig, out: str | Path, progress: bool = False) -> Path:
-    """:func:`dr2_lite.train.train` (the loop), except that a run folder another process is training (a second notebook
+    """:func:`dr2_lite.loop.train_loop`, except that a run folder another process is training (a second notebook
     kernel opened on the same shared run, or a test worker beside it) is waited for, with one line saying so,
     instead of refused: once that process lets go, the run is loaded if it finished, resumed otherwise. The
     command line keeps refusing at once (``train --out`` names a folder of its own)."""
     said = False
     while True:
         try:
-            return _train_now(cfg, out, progress=progress)
+            return train_loop(cfg, out, progress=progress)
         except FolderBusy as busy:
             if not said:
                 print(f"waiting: {str(busy).split('; ')[0]}; this goes on when it lets go", file=sys.stderr,
@@ -149,7 +149,7 @@ def run_grid(agents, variants, tasks, seeds, budget: str, out: str | Path, progr
 
 def use_shipped(budget: str, train: bool = False, task: str = "cartpole_swingup", seed: int = 1,
                 variants=("base", "dr2")) -> bool:
-    """Whether the notebooks load the shipped agents (``data/agents``, :func:`dr2_lite.pretrained.shipped_agent`)
+    """Whether the notebooks load the shipped agents (``data/agents``, :func:`dr2_lite.catalogue.shipped_agent`)
     instead of training: at ``small`` (the budget they were trained at), unless ``train``, when every file
     is there. A missing file at ``small`` is named on stderr, since training instead takes hours."""
     if train or budget != SHIPPED_BUDGET:
@@ -198,7 +198,7 @@ def trained_agents(budget: str, task: str = "cartpole_swingup", seed: int = 1, v
     if not (dr2_args or changes_the_run) and use_shipped(budget, train, task, seed, variants):
         agents = {v: shipped_agent(v, task, seed) for v in variants}
         for v, agent in agents.items():
-            p, where = agent.provenance, Path(agent.run_dir).relative_to(pretrained.AGENTS_DIR.parent.parent)
+            p, where = agent.provenance, Path(agent.run_dir).relative_to(catalogue.AGENTS_DIR.parent.parent)
             print(f"sac/{v}: loaded the shipped agent {where}/ "
                   f"(trained by `{p['command']}`: {p['trained_env_steps']} env steps, final evaluation return "
                   f"{p['final_eval_return']:.1f} over {p['eval_episodes']} episodes)")
@@ -268,9 +268,8 @@ def _lab_demo(budget: str, seeds: int, out: Path, task: str, progress: bool) -> 
         print(f"{int(table['seeds'].min())} seed(s) cannot tell DR2 from the base; the 5-seed comparison with "
               "the ablations and the oracle is data/results/lab_small (notebook 04b).")
     written = [out / "final_scores.csv", out / "learning_curve.png"]
-    from .pretrained import AGENTS_DIR
-
-    shipped = load_results(AGENTS_DIR) if AGENTS_DIR.is_dir() and any(AGENTS_DIR.rglob("eval.csv")) else None
+    agents_dir = catalogue.AGENTS_DIR
+    shipped = load_results(agents_dir) if agents_dir.is_dir() and any(agents_dir.rglob("eval.csv")) else None
     if shipped is not None and len(shipped):
         fig, _ = learning_curves(shipped, title="shipped pixel agents (data/agents), cartpole_swingup")
         fig.savefig(out / "shipped_pixel_agents.png", dpi=110, bbox_inches="tight")

@@ -43,7 +43,7 @@ def distracted_evaluation(agent, cfg, distractions=ALL, episodes: int = 10, seed
                           progress: bool = True) -> pd.DataFrame:
     """``agent`` (trained under the resolved run config ``cfg``) on the run's evaluation env under each of
     ``distractions``: one row per distraction (module docstring), nothing written."""
-    from .train import make_eval_env
+    from .loop import make_eval_env
 
     names = [check_distraction(d) for d in distractions]
     if not names:
@@ -102,7 +102,7 @@ def paired_observations(agent, cfg, distraction: str, steps: int = 100, seed: in
     import numpy as np
 
     from .envs import FrameStack
-    from .train import make_eval_env
+    from .loop import make_eval_env
 
     check_distractable(cfg.task)
     envs = [make_eval_env(cfg, agent.cfg.render_size) for _ in range(2)]

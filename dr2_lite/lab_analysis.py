@@ -25,14 +25,14 @@ import numpy as np
 import pandas as pd
 import torch
 
-from .agents import agent_config, make_agent
 from .analysis import correlation_matrix
 from .config import TrainConfig
 from .envs import make_env
 from .lab import is_lab_task
 from .replay import ReplayBuffer
 from .results import load_results
-from .device import run_bf16, settle_bf16
+from .device import run_bf16
+from .resolve import build_agent
 from . import stats
 from .stats import interval_estimates, score_matrix
 
@@ -91,8 +91,7 @@ def load_run_agent(run_dir: str | Path):
         raise FileNotFoundError(f"{path} not found: the run has no checkpoint (rerun its train command)")
     cfg = TrainConfig.from_dict(json.loads((run_dir / "config.json").read_text())["config"])
     env = make_env(cfg.task, seed=cfg.seed, mode="eval")
-    acfg = settle_bf16(agent_config(cfg.agent, cfg.task, cfg.agent_args, cfg.batch_size), run_bf16(run_dir))
-    agent = make_agent(cfg.agent, env, cfg.variant, acfg, cfg.dr2_args)
+    agent = build_agent(cfg, env, run_bf16(run_dir))
     agent.load_state_dict(torch.load(path, map_location="cpu", weights_only=True)["agent"])
     agent.train_config, agent.env = cfg, env
     return agent.eval()

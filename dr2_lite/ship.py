@@ -2,7 +2,7 @@
 checked against the run's own final evaluation. ``scripts/ship_agents.py RUN_DIR...`` calls :func:`ship_run`.
 
 What a shipped agent is worth rests on one check: the fp32 checkpoint, evaluated again here on the
-episodes of the run's last evaluation (the same eval env and seeds as ``train.py``'s ``run_eval``), must
+episodes of the run's last evaluation (the same eval env and seeds as ``loop.py``'s ``run_eval``), must
 give the mean that ``eval.csv`` recorded (relative tolerance :data:`FP32_RTOL`), or nothing is shipped.
 The exported fp16 policy is then evaluated on the same episodes, and both sets of per-episode returns go
 into the provenance file, so anyone can replay the first episodes and compare (``tests/test_pretrained.py``).
@@ -20,17 +20,16 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .agents import agent_config, make_agent
 from .config import TrainConfig
 from .envs import make_env
 from .evaluate import evaluate
-from . import pretrained
-from .pretrained import (export_policy, load_policy, read_provenance, run_path, ship_command, shipped_dir,
-                         shipped_table, train_command)
+from .catalogue import AGENTS_DIR, run_path, ship_command, shipped_dir, train_command, write_readme
+from .pretrained import export_policy, load_policy, read_provenance
 from .results import read_csv, run_finished
 from .runfolder import cpu_name
-from .device import run_bf16, settle_bf16
-from .train import make_eval_env
+from .device import run_bf16
+from .loop import make_eval_env
+from .resolve import agent_config, build_agent
 
 FP32_RTOL = 1e-6
 """How far the re-evaluated fp32 mean may be from ``eval.csv``'s last row (relative): float printing only."""
@@ -42,13 +41,13 @@ class ShipError(RuntimeError):
 
 
 def final_eval_seed(cfg: TrainConfig, env_step: int) -> int:
-    """The seed ``train.py``'s ``run_eval`` gives the evaluation at ``env_step``."""
+    """The seed ``loop.py``'s ``run_eval`` gives the evaluation at ``env_step``."""
     return cfg.seed * 100_000 + env_step
 
 
 def final_evaluation(agent, cfg: TrainConfig, env_step: int, episodes: int | None = None) -> np.ndarray:
     """Returns of the first ``episodes`` (default: all ``cfg.eval_episodes``) episodes of the evaluation
-    that run ``cfg`` made at ``env_step``: the run's eval env (``train.make_eval_env``) and seeds, so the
+    that run ``cfg`` made at ``env_step``: the run's eval env (``loop.make_eval_env``) and seeds, so the
     trained agent gives back the returns ``eval.csv`` recorded, episode ``i`` being episode ``i`` there."""
     cfg = cfg.resolved()
     acfg = agent_config(cfg.agent, cfg.task, cfg.agent_args, cfg.batch_size)
@@ -62,10 +61,10 @@ def final_evaluation(agent, cfg: TrainConfig, env_step: int, episodes: int | Non
 
 def checkpoint_agent(run_dir: Path, cfg: TrainConfig):
     """The run's last checkpoint as a full fp32 agent, in eval mode."""
-    acfg = settle_bf16(agent_config(cfg.agent, cfg.task, cfg.agent_args, cfg.batch_size), run_bf16(run_dir))
+    acfg = agent_config(cfg.agent, cfg.task, cfg.agent_args, cfg.batch_size)
     env = make_env(cfg.task, seed=cfg.seed, image_size=acfg.render_size)
     try:
-        agent = make_agent(cfg.agent, env, cfg.variant, acfg, cfg.dr2_args)
+        agent = build_agent(cfg, env, run_bf16(run_dir))
     finally:
         env.close()
     agent.load_state_dict(torch.load(run_dir / "checkpoint" / "agent.pt", map_location="cpu",
@@ -101,7 +100,7 @@ def ship_run(run_dir: str | Path, root: str | Path | None = None, log=print) -> 
     """Export finished run ``run_dir`` into ``root/<agent>-<variant>/<task>/seed<N>/`` (fp16 policy,
     provenance, the run's CSVs and config) after checking that its fp32 checkpoint reproduces the final
     evaluation; rewrite ``root/README.md``. Returns the folder. Nothing is written when a check fails."""
-    run_dir, root = Path(run_dir), Path(pretrained.AGENTS_DIR if root is None else root)
+    run_dir, root = Path(run_dir), Path(AGENTS_DIR if root is None else root)
     t0 = time.time()
     cfg, last = _check_run(run_dir)
     if cfg.threads:  # the thread count the run evaluated with: float sums can depend on it
@@ -145,34 +144,3 @@ def ship_run(run_dir: str | Path, root: str | Path | None = None, log=print) -> 
     log(f"{run_dir}: shipped to {dest} in {time.time() - t0:.0f} s (fp32 {fp32.mean():.1f} = eval.csv; "
         f"fp16 {fp16.mean():.1f}, largest episode difference {np.abs(fp16 - fp32).max():.2f})")
     return dest
-
-
-def write_readme(root: str | Path | None = None) -> Path:
-    """``root/README.md``: one line per shipped agent, every number read from its provenance file."""
-    root = Path(pretrained.AGENTS_DIR if root is None else root)
-    rows = [f"| `{r.folder}/` | `{r.command}` | `{r.budget}`: {r.env_steps} env steps | {r.final_return:.1f} "
-            f"(mean of {r.eval_episodes} episodes) | {r.fp32:.1f} | {r.fp16:.1f} | {r.max_episode_diff:.2f} | "
-            f"{r.policy_mib:.2f} MiB |" for r in shipped_table(root).itertuples()]
-    text = "\n".join([
-        "# data/agents/: trained agents, shipped so that notebooks load them in seconds",
-        "",
-        "Written by `scripts/ship_agents.py` (`dr2_lite/ship.py`) from each agent's `policy.pt.json`; do not edit.",
-        "Each folder holds `policy.pt` (encoder, actor and DR2 mask in fp16: no critic, no replay), its",
-        "provenance `policy.pt.json` (config, commands, per-episode returns of the final evaluation replayed",
-        "with the fp32 checkpoint and with the fp16 policy), and the run's `eval.csv`, `train.csv`,",
-        "`config.json` and `status.json`. Load one with `dr2_lite.pretrained.shipped_agent(variant)`.",
-        "",
-        "Final return: the run's last `eval.csv` row. fp32: its checkpoint evaluated again on those episodes",
-        "(shipping refuses a run where this differs). fp16: the shipped policy on the same episodes.",
-        "",
-        "| folder | command that trained it | budget | final return | fp32 again | fp16 | largest episode "
-        "difference fp16 vs fp32 | policy size |",
-        "|---|---|---|---|---|---|---|---|",
-        *rows,
-        "",
-        "To ship again after training: `python scripts/ship_agents.py RUN_DIR...` (from the repo root).",
-        "",
-    ])
-    root.mkdir(parents=True, exist_ok=True)
-    (root / "README.md").write_text(text)
-    return root / "README.md"

@@ -122,7 +122,7 @@ def make_grid(agents, variants, tasks, seeds, budget_name: str, overrides: dict 
     from .atari import ATARI_GAMES
     from .envs import TASKS, task_kind
     from .plugin import VARIANTS
-    from .train import check_config
+    from .resolve import check_config
 
     if budget_name not in BUDGETS:
         raise ValueError(f"unknown budget {budget_name!r}; valid budgets: {', '.join(BUDGETS)}")
@@ -169,15 +169,15 @@ def grid_runs(grid: dict, threads: int | None = None) -> dict[str, TrainConfig]:
 
 
 class TrainJob(submitit.helpers.Checkpointable):
-    """What one submitit job runs: train, resume or skip one run (:func:`dr2_lite.train.train`).
+    """What one submitit job runs: train, resume or skip one run (:func:`dr2_lite.loop.train_loop`).
 
     Checkpointable: on a time limit submitit requeues the same call, and the loop resumes.
     """
 
     def __call__(self, config: dict, run_dir: str, key: str) -> str:
-        from .train import train
+        from .loop import train_loop
 
-        train(TrainConfig.from_dict(config), run_dir, progress=False)
+        train_loop(TrainConfig.from_dict(config), run_dir, progress=False)
         return run_dir
 
 

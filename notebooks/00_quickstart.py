@@ -71,16 +71,16 @@ assert dr2.rr_loss(decorrelated, decorrelated, lambda_offdiag=1.0).item() < 1e-6
 # `run_grid` trains both here at seed `SEED` (resumable: rerunning this cell skips finished runs).
 
 # %%
-from dr2_lite import pretrained
+from dr2_lite import catalogue
 from dr2_lite.experiments import final_scores, run_grid, use_shipped
 from dr2_lite.results import load_results
 
 shipped = use_shipped(BUDGET, TRAIN, seed=SEED)
 if shipped:  # the committed runs: nothing is trained
-    for run in pretrained.shipped_table().itertuples():
+    for run in catalogue.shipped_table().itertuples():
         print(f'{run.agent}/{run.variant} ({run.task}, seed {run.seed}): {run.env_steps} env steps at budget '
               f'{run.budget!r}, final evaluation return {run.final_return:.1f}; trained by `{run.command}`')
-    evals = load_results(pretrained.AGENTS_DIR)
+    evals = load_results(catalogue.AGENTS_DIR)
     evals = evals[(evals['task'] == 'cartpole_swingup') & (evals['seed'] == SEED)]
     table = final_scores(evals)
 else:  # trained here, into the folders notebooks 01, 02, 05 and 09 read when they train

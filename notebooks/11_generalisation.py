@@ -254,7 +254,7 @@ from dr2_lite.evaluate import evaluate
 shift_hard = shift_by['video_hard_proxy']  # measured above
 top = np.argsort(shift_hard)[-max(1, len(shift_hard) // 10):]
 cfg = agent.train_config.resolved()
-from dr2_lite.train import make_eval_env
+from dr2_lite.loop import make_eval_env
 
 env = distractions.DistractedEnv(make_eval_env(cfg, agent.cfg.render_size), 'video_hard_proxy', seed=SEED)
 before = evaluate(agent, env, 1, seed=SEED)[0]

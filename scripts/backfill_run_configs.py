@@ -30,7 +30,7 @@ import dataclasses, json, sys
 sys.path.insert(0, sys.argv[1])
 import dr2_lite
 assert dr2_lite.__file__.startswith(sys.argv[1]), dr2_lite.__file__
-from dr2_lite.agents import agent_config
+from dr2_lite.resolve import agent_config
 from dr2_lite.plugin import DR2Config
 out = []
 for cfg in json.loads(sys.stdin.read()):

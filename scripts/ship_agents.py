@@ -18,7 +18,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's dr2_lite and data/agents
 
-from dr2_lite.pretrained import AGENTS_DIR  # noqa: E402
+from dr2_lite.catalogue import AGENTS_DIR  # noqa: E402
 from dr2_lite.ship import ShipError, ship_run  # noqa: E402
 
 

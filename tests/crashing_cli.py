@@ -1,17 +1,15 @@
 """``python tests/crashing_cli.py STEP ARGS...``: ``python -m dr2_lite ARGS...`` whose training loop exits
 at once with status 3 (no clean-up, as a killed process would) when env step STEP is reached.
 
-The fault is injected from the test side, through ``dr2_lite.train.train``'s ``on_step`` argument;
+The fault is injected from the test side, through ``dr2_lite.loop.train_loop``'s ``on_step`` argument;
 the package itself has no test hook.
 """
 import functools
-import importlib
 import os
 import sys
 
+from dr2_lite import loop
 from dr2_lite.cli import main
-
-train_module = importlib.import_module("dr2_lite.train")  # the module (``dr2_lite.train`` itself is dr2.train)
 
 
 def crash_at(step: int, env_step: int) -> None:
@@ -20,5 +18,5 @@ def crash_at(step: int, env_step: int) -> None:
 
 
 if __name__ == "__main__":
-    train_module.train = functools.partial(train_module.train, on_step=functools.partial(crash_at, int(sys.argv[1])))
+    loop.train_loop = functools.partial(loop.train_loop, on_step=functools.partial(crash_at, int(sys.argv[1])))
     sys.exit(main(sys.argv[2:]))

@@ -21,10 +21,11 @@ from types import SimpleNamespace
 import numpy as np
 import torch
 
-from dr2_lite.agents import AGENTS, agent_config, make_agent
+from dr2_lite.agents import AGENTS, make_agent
+from dr2_lite.resolve import agent_config
 from dr2_lite.plugin import VARIANTS
 from dr2_lite.runfolder import cpu_name
-from dr2_lite.train import make_replay
+from dr2_lite.loop import make_replay
 
 RECORD = Path(__file__).parent / "data" / "golden_numerics.json"
 SMALL = {"continuous": dict(batch_size=8, hidden_dim=32, num_filters=8, state_hidden_dim=32),

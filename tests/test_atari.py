@@ -12,14 +12,15 @@ import pytest
 import torch
 
 from dr2_lite import paper
-from dr2_lite.agents import UnknownAgentError, agent_config, make_agent
+from dr2_lite.agents import UnknownAgentError, make_agent
+from dr2_lite.resolve import agent_config
 from dr2_lite.atari import ATARI_GAMES, AtariEnv, UnknownGameError
 from dr2_lite.config import TrainConfig, eval_max_env_steps
 from dr2_lite.envs import FrameStack, UnknownTaskError, make_env, task_kind
 from dr2_lite.losses import project_distribution
 from dr2_lite.nets import NoisyLinear
 from dr2_lite.replay import PrioritizedReplayBuffer
-from dr2_lite.train import make_replay
+from dr2_lite.loop import make_replay
 
 
 def take(env, action):

@@ -14,13 +14,14 @@ import numpy as np
 import pytest
 import torch
 
-from dr2_lite import cli, device, pretrained
+from dr2_lite import catalogue, cli, device, pretrained
 from dr2_lite.agents import AGENTS
 from dr2_lite.config import ConfigError, TrainConfig
 from dr2_lite.experiments import run_label
 from dr2_lite.lab_analysis import load_run_agent
 from dr2_lite.replay import PrioritizedReplayBuffer
-from dr2_lite.train import check_config, train
+from dr2_lite.loop import train_loop
+from dr2_lite.resolve import check_config
 
 CUDA = torch.cuda.is_available()
 TINY = dict(budget="ci", env_steps=80, eval_every=80, eval_episodes=1, init_agent_steps=4, batch_size=4)
@@ -58,17 +59,17 @@ def test_the_device_is_how_a_run_is_computed_not_which_run_it_is(tmp_path):
     again (no RunConflict); the notebooks' folder names leave the device out; the recorded command keeps it;
     config.json and status.json say where it ran."""
     out = tmp_path / "run"
-    train(TrainConfig(device="cpu", **TINY), out)
+    train_loop(TrainConfig(device="cpu", **TINY), out)
     rows = (out / "eval.csv").read_text()
-    assert train(TrainConfig(device="auto", **TINY), out) == out and (out / "eval.csv").read_text() == rows
+    assert train_loop(TrainConfig(device="auto", **TINY), out) == out and (out / "eval.csv").read_text() == rows
     assert json.loads((out / "config.json").read_text())["provenance"]["device"] == "cpu"
     assert json.loads((out / "status.json").read_text())["provenance"]["device"] == "cpu"
     assert run_label("dr2", None, {"device": "cuda", "threads": 2, "env_steps": 80}) == "sac-dr2@env_steps=80"
     cfg = TrainConfig(device="cuda:1", **TINY)
-    words = pretrained.train_command(cfg, "runs/x").split()
+    words = catalogue.train_command(cfg, "runs/x").split()
     assert words[words.index("--device") + 1] == "cuda:1"
     assert check_config(cli._train_config(cli.build_parser().parse_args(words[3:]))).device == "cuda:1"
-    assert "--device" not in pretrained.train_command(TrainConfig(**TINY), "runs/x")
+    assert "--device" not in catalogue.train_command(TrainConfig(**TINY), "runs/x")
 
 
 def test_native_bf16_on_the_cpu_is_what_its_flags_say():
@@ -85,7 +86,7 @@ def test_bf16_auto_is_on_exactly_where_bf16_is_native_and_the_run_says_what_it_c
     provenance of config.json and status.json, as the device is; the default stays fp32 everywhere."""
     monkeypatch.setattr(device, "native_bf16", lambda dev: native)
     out = tmp_path / "auto"
-    train(TrainConfig(agent_args={"bf16_convs": "auto"}, **TINY), out)
+    train_loop(TrainConfig(agent_args={"bf16_convs": "auto"}, **TINY), out)
     config, status = (json.loads((out / name).read_text()) for name in ("config.json", "status.json"))
     assert config["agent_config"]["bf16_convs"] == "auto"
     assert config["provenance"]["bf16_convs"] is native and status["provenance"]["bf16_convs"] is native
@@ -94,7 +95,7 @@ def test_bf16_auto_is_on_exactly_where_bf16_is_native_and_the_run_says_what_it_c
     assert agent.encoder.bf16 is native and agent.target_encoder.bf16 is native  # the run's own precision
     policy = pretrained.load_policy(pretrained.export_policy(out, tmp_path / "policy.pt"))
     assert policy.encoder.bf16 is native
-    train(TrainConfig(**TINY), tmp_path / "default")
+    train_loop(TrainConfig(**TINY), tmp_path / "default")
     assert json.loads((tmp_path / "default" / "config.json").read_text())["provenance"]["bf16_convs"] is False
 
 
@@ -111,9 +112,9 @@ def test_a_run_keeps_the_precision_auto_chose_when_it_resumes_on_another_machine
     out = tmp_path / "run"
     monkeypatch.setattr(device, "native_bf16", lambda dev: True)
     with pytest.raises(Crash):
-        train(cfg, out, progress=False, on_step=crash_at)
+        train_loop(cfg, out, progress=False, on_step=crash_at)
     monkeypatch.setattr(device, "native_bf16", lambda dev: False)
-    train(cfg, out, progress=False)
+    train_loop(cfg, out, progress=False)
     assert json.loads((out / "status.json").read_text())["provenance"]["bf16_convs"] is True
     steps = [int(float(row.split(",")[4])) for row in (out / "eval.csv").read_text().splitlines()[1:]]
     assert steps == [0, 1000, 2000]

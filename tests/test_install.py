@@ -86,7 +86,7 @@ def test_the_installed_wheel_loads_a_shipped_agent_outside_the_checkout(installe
         folder = f"dr2_lite/data/agents/sac-{variant}/cartpole_swingup/seed1"
         assert {f"{folder}/{name}" for name in ("policy.pt", "policy.pt.json", "eval.csv", "train.csv",
                                                 "config.json", "status.json")} <= names
-    code = ("from dr2_lite.pretrained import AGENTS_DIR, shipped_agent; a = shipped_agent('dr2'); "
+    code = ("from dr2_lite.catalogue import AGENTS_DIR, shipped_agent; a = shipped_agent('dr2'); "
             "print(AGENTS_DIR); print(a.run_dir); print(a.shipped, a.train_config.variant, a.provenance['policy_sha256'])")
     agents_dir, run_dir, summary = _run(python, "-c", code, cwd=work).stdout.split("\n")[:3]
     assert "venv" in agents_dir and not agents_dir.startswith(str(ROOT))  # the wheel's copy, not the checkout

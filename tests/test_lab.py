@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 import torch
 
-from dr2_lite.agents import UnknownAgentError, agent_config, make_agent
+from dr2_lite.agents import UnknownAgentError, make_agent
+from dr2_lite.resolve import agent_config
 from dr2_lite.envs import check_task, make_env, task_kind
 from dr2_lite.lab import NOISE_STD, UnknownLabTaskError, parse_lab_task
 from dr2_lite.replay import ReplayBuffer

@@ -25,11 +25,13 @@ import numpy as np
 import pytest
 import torch
 
-from dr2_lite import cli, experiments, pretrained, ship
+from dr2_lite import catalogue, cli, experiments, pretrained, ship
 from dr2_lite.config import TrainConfig
-from dr2_lite.pretrained import KEEP, PolicyFileError, load_policy, shipped_agent
+from dr2_lite.catalogue import shipped_agent
+from dr2_lite.pretrained import KEEP, PolicyFileError, load_policy
 from dr2_lite.runfolder import cpu_name
-from dr2_lite.train import check_config, train
+from dr2_lite.loop import train_loop
+from dr2_lite.resolve import check_config
 
 REPLAY_EPISODES, REPLAY_ATOL, FP16_ATOL = 2, 0.01, 50.0
 
@@ -110,7 +112,7 @@ def test_a_missing_shipped_agent_names_the_file_and_the_commands_that_make_it(tm
 
 
 def fake_shipped(policy_file, root, variant="base", **provenance):
-    folder = pretrained.shipped_dir(variant, root=root)
+    folder = catalogue.shipped_dir(variant, root=root)
     folder.mkdir(parents=True)
     shutil.copy(policy_file, folder / "policy.pt")
     cfg = torch.load(policy_file, weights_only=True)["config"]
@@ -159,14 +161,14 @@ def test_a_shipped_agent_in_another_runs_folder_is_refused(policy_file, tmp_path
                 render_shadow_size=256),
 ])
 def test_the_recorded_train_command_parses_back_to_the_run(cfg):
-    words = shlex.split(pretrained.train_command(cfg, "runs/x"))
+    words = shlex.split(catalogue.train_command(cfg, "runs/x"))
     assert words[:3] == ["python", "-m", "dr2_lite"]
     args = cli.build_parser().parse_args(words[3:])
     assert args.out == "runs/x" and check_config(cli._train_config(args)) == check_config(cfg)
 
 
 def test_notebooks_train_where_nothing_is_shipped(tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(pretrained, "AGENTS_DIR", tmp_path)
+    monkeypatch.setattr(catalogue, "AGENTS_DIR", tmp_path)
     assert not experiments.use_shipped("ci") and not experiments.use_shipped("small", train=True)
     assert capsys.readouterr().err == ""
     assert not experiments.use_shipped("small")
@@ -198,7 +200,7 @@ def ci_run(tmp_path_factory):
     with a 256 shadow map (twice as fast; training and every evaluation alike, so the replays still hold)."""
     cfg = TrainConfig(agent="sac", variant="dr2", budget="ci", env_steps=1000, eval_every=1000, eval_episodes=2,
                       threads=1, render_shadow_size=256)
-    return train(cfg, tmp_path_factory.mktemp("runs") / "sac-dr2", progress=False)
+    return train_loop(cfg, tmp_path_factory.mktemp("runs") / "sac-dr2", progress=False)
 
 
 def test_a_ci_run_ships_loads_and_replays_its_final_evaluation(ci_run, tmp_path):
@@ -238,7 +240,7 @@ def test_a_run_that_does_not_reproduce_or_did_not_finish_is_not_shipped(ci_run, 
     assert not root.exists()
 
 
-SHIPPED = pretrained.shipped_table()
+SHIPPED = catalogue.shipped_table()
 
 
 @pytest.mark.parametrize("folder", list(SHIPPED["folder"]) or [
@@ -255,7 +257,7 @@ def test_each_shipped_agent_replays_its_recorded_final_evaluation(folder):
 def test_notebooks_load_the_shipped_agents_at_small_without_training():
     assert experiments.use_shipped("small")
     agents = experiments.trained_agents("small")
-    assert {v: a.run_dir for v, a in agents.items()} == {v: pretrained.shipped_dir(v) for v in ("base", "dr2")}
+    assert {v: a.run_dir for v, a in agents.items()} == {v: catalogue.shipped_dir(v) for v in ("base", "dr2")}
 
 
 def test_a_changed_knob_trains_into_its_own_folder(tmp_path):

@@ -19,7 +19,7 @@ import torch
 from dr2_lite.agents.sac import SACConfig
 from dr2_lite.config import ConfigError, TrainConfig
 from dr2_lite.runfolder import FolderBusy, FolderLock
-from dr2_lite.train import check_config
+from dr2_lite.resolve import check_config
 
 from .test_cli import TRAIN, cli
 

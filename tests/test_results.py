@@ -12,7 +12,7 @@ COLS = "agent,variant,task,seed,env_step,episode_return,return_std,eval_episodes
 
 def write_run(path, agent="sac", variant="base", task="cartpole_swingup", seed=1, budget="small",
               returns=((0, 1.0), (1000, 2.0)), env_steps=1000, finished=True, drop=()):
-    """A run folder as train.py leaves it: config.json, eval.csv, and status.json once finished."""
+    """A run folder as loop.py leaves it: config.json, eval.csv, and status.json once finished."""
     path.mkdir(parents=True)
     cfg = dict(agent=agent, task=task, variant=variant, seed=seed, budget=budget, env_steps=env_steps)
     (path / "config.json").write_text(json.dumps({"dr2_lite": "0.1.0", "config": cfg}))

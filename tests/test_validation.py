@@ -12,7 +12,6 @@ a fault has to be injected, through the real CLI where the one-line message is t
 """
 import dataclasses
 import errno
-import importlib
 import json
 import math
 import shutil
@@ -33,7 +32,7 @@ from dr2_lite.runfolder import FolderBusy, FolderLock
 from .test_cli import cli
 from .test_reliability import one_line_error
 
-train_module = importlib.import_module("dr2_lite.train")  # the module (``dr2_lite.train`` itself is dr2.train)
+from dr2_lite import loop, resolve
 
 TASK = "cartpole_swingup-states+noise2"
 TINY = dict(budget="ci", task=TASK, env_steps=2000, eval_every=1000, eval_episodes=1, init_agent_steps=100,
@@ -155,8 +154,8 @@ def test_a_config_json_read_back_is_checked_and_named(tmp_path):
 
 def test_a_nan_in_a_record_is_the_same_value_on_both_sides():
     # NaN is refused at entry; a record that holds one anyway (hand-edited, older code) still equals itself
-    cfg = train_module.check_config(TrainConfig(**TINY))
-    record = run_record(cfg, train_module.agent_config(cfg.agent, cfg.task, {}, cfg.batch_size))
+    cfg = resolve.check_config(TrainConfig(**TINY))
+    record = run_record(cfg, resolve.agent_config(cfg.agent, cfg.task, {}, cfg.batch_size))
     record["agent_config"]["lr"] = math.nan
     assert run_differences(json.loads(json.dumps(record)), record) == []
     assert run_differences({**record, "agent_config": {**record["agent_config"], "lr": 1.0}},
@@ -173,9 +172,9 @@ def test_config_json_records_the_batch_every_update_sampled(tmp_path, monkeypatc
     from dr2_lite.replay import ReplayBuffer
 
     sampled, built = [], []
-    real_sample, real_make = ReplayBuffer.sample, train_module.make_agent
+    real_sample, real_make = ReplayBuffer.sample, resolve.make_agent
     monkeypatch.setattr(ReplayBuffer, "sample", lambda self, n, *a, **k: (sampled.append(n), real_sample(self, n, *a, **k))[1])
-    monkeypatch.setattr(train_module, "make_agent", lambda *a, **k: built.append(real_make(*a, **k)) or built[-1])
+    monkeypatch.setattr(resolve, "make_agent", lambda *a, **k: built.append(real_make(*a, **k)) or built[-1])
     out = tmp_path / "run"
     try:
         dr2.train(**{**TINY, "budget": budget, "env_steps": 1000, "eval_every": 1000, "batch_size": batch}, out=out,
@@ -197,7 +196,7 @@ def test_config_json_records_the_batch_every_update_sampled(tmp_path, monkeypatc
 def test_a_checkpoint_is_resumed_only_by_its_own_run_with_or_without_config_json(tmp_path):
     out = tmp_path / "run"
     with pytest.raises(Stop):
-        train_module.train(TrainConfig(**TINY, seed=1), out, progress=False, on_step=stop_at(1500))
+        loop.train_loop(TrainConfig(**TINY, seed=1), out, progress=False, on_step=stop_at(1500))
     assert (out / "checkpoint" / "run.json").is_file()
     (out / "config.json").unlink()
     rows = {name: (out / name).read_text() for name in ("eval.csv", "train.csv")}
@@ -215,7 +214,7 @@ def test_a_checkpoint_is_resumed_only_by_its_own_run_with_or_without_config_json
 def test_a_checkpoint_from_before_run_json_without_config_json_is_refused(tmp_path):
     out = tmp_path / "run"
     with pytest.raises(Stop):
-        train_module.train(TrainConfig(**TINY), out, progress=False, on_step=stop_at(1500))
+        loop.train_loop(TrainConfig(**TINY), out, progress=False, on_step=stop_at(1500))
     (out / "checkpoint" / "run.json").unlink()  # as written before checkpoints recorded their run
     (out / "config.json").unlink()
     one_line_error(cli(*LAB, "--seed", "1", "--out", str(out), check=False), "no config.json", "cannot say")
@@ -241,8 +240,8 @@ def test_a_non_finite_action_stops_the_run_with_advice_true_for_its_folder(tmp_p
     # 1000 (agent step 125): NaN from the 11th training action is before it, from the 61st after it.
     out = tmp_path / "run"
     monkeypatch.setattr(SACAgent, "act", _nan_after(60 if after_checkpoint else 10))
-    with pytest.raises(train_module.TrainingDiverged) as err:
-        train_module.train(TrainConfig(**TINY), out, progress=False)
+    with pytest.raises(loop.TrainingDiverged) as err:
+        loop.train_loop(TrainConfig(**TINY), out, progress=False)
     message = str(err.value)
     assert "the policy's action became nan" in message and "\n" not in message
     if after_checkpoint:
@@ -251,15 +250,15 @@ def test_a_non_finite_action_stops_the_run_with_advice_true_for_its_folder(tmp_p
         assert not (out / "checkpoint").exists() and "No checkpoint had been written yet" in message
         assert "starts the run over" in message
         monkeypatch.undo()
-        train_module.train(TrainConfig(**TINY), out, progress=False)  # ... and so it does
+        loop.train_loop(TrainConfig(**TINY), out, progress=False)  # ... and so it does
         assert json.loads((out / "status.json").read_text())["finished"]
 
 
 def test_a_non_finite_loss_before_the_first_checkpoint_says_there_is_none(tmp_path, monkeypatch):
     real = SACAgent.update
     monkeypatch.setattr(SACAgent, "update", lambda self, *a, **k: {**real(self, *a, **k), "critic_loss": math.inf})
-    with pytest.raises(train_module.TrainingDiverged, match="critic_loss became inf .* No checkpoint had been"):
-        train_module.train(TrainConfig(**TINY), tmp_path / "run", progress=False)
+    with pytest.raises(loop.TrainingDiverged, match="critic_loss became inf .* No checkpoint had been"):
+        loop.train_loop(TrainConfig(**TINY), tmp_path / "run", progress=False)
 
 
 def test_a_full_disk_at_the_first_checkpoint_says_so_and_the_rerun_starts_over(tmp_path, monkeypatch):
@@ -275,12 +274,12 @@ def test_a_full_disk_at_the_first_checkpoint_says_so_and_the_rerun_starts_over(t
     monkeypatch.setattr(ck.torch, "save", torn_save)
     monkeypatch.setattr(ck.shutil, "disk_usage", lambda path: real_shutil._ntuple_diskusage(10**9, 10**9, 0))
     with pytest.raises(OSError) as err:
-        train_module.train(TrainConfig(**TINY), out, progress=False)
+        loop.train_loop(TrainConfig(**TINY), out, progress=False)
     assert err.value.errno == errno.ENOSPC and not (out / "checkpoint").exists()
     assert "no checkpoint had been written yet" in str(err.value) and "start the run over" in str(err.value)
     assert "previous checkpoint is kept" not in str(err.value)
     monkeypatch.undo()
-    train_module.train(TrainConfig(**TINY), out, progress=False)  # space again: the same command starts over
+    loop.train_loop(TrainConfig(**TINY), out, progress=False)  # space again: the same command starts over
     assert json.loads((out / "status.json").read_text())["finished"]
     assert list(pd.read_csv(out / "eval.csv")["env_step"]) == [0, 1000, 2000]
 
@@ -295,10 +294,10 @@ def test_a_busy_folder_is_refused_before_anything_is_built(tmp_path, monkeypatch
     def no_env(*args, **kwargs):
         raise AssertionError("an env was built before the folder's lock was taken")
 
-    monkeypatch.setattr(train_module, "make_env", no_env)
+    monkeypatch.setattr(loop, "make_env", no_env)
     with FolderLock(out / "run.lock", "training"):
         with pytest.raises(FolderBusy, match="another training process"):
-            train_module.train(TrainConfig(**TINY), out, progress=False)
+            loop.train_loop(TrainConfig(**TINY), out, progress=False)
     assert [p.name for p in out.iterdir()] == ["run.lock"]
 
 
@@ -306,9 +305,9 @@ def test_a_start_that_fails_before_writing_leaves_no_folder(tmp_path, monkeypatc
     def broken_env(*args, **kwargs):
         raise RuntimeError("no renderer here")
 
-    monkeypatch.setattr(train_module, "make_env", broken_env)
+    monkeypatch.setattr(loop, "make_env", broken_env)
     with pytest.raises(RuntimeError, match="no renderer"):
-        train_module.train(TrainConfig(**TINY), tmp_path / "a" / "b" / "run", progress=False)
+        loop.train_loop(TrainConfig(**TINY), tmp_path / "a" / "b" / "run", progress=False)
     assert list(tmp_path.iterdir()) == []  # the folders this call created are gone again
 
 
@@ -316,14 +315,14 @@ def test_an_agent_on_the_wrong_kind_of_task_is_refused_by_the_config_check():
     from dr2_lite.agents import UnknownAgentError
 
     with pytest.raises(UnknownAgentError, match="discrete actions but task"):
-        train_module.check_config(TrainConfig(agent="der", task=TASK, budget="ci"))
+        resolve.check_config(TrainConfig(agent="der", task=TASK, budget="ci"))
 
 
 # ------------------------------------------------------------------------------------------- the API
 
 
 def test_the_api_names_what_is_valid():
-    from dr2_lite.pretrained import shipped_agent
+    from dr2_lite.catalogue import shipped_agent
 
     with pytest.raises(ConfigError, match="unknown variant 'bogus'; valid variants: base, dr2, dr2_no_rr"):
         shipped_agent("bogus")

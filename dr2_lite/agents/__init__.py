@@ -5,14 +5,12 @@ from dataclasses import dataclass
 
 import torch
 
-from ..overrides import apply_overrides
 from ..device import settle_bf16
 from ..plugin import VARIANTS, DR2Config
 from .curl import CURLAgent, CURLConfig
 from .der import DERAgent, DERConfig, DrQEpsConfig
 from .playvirtual import PlayVirtualAgent, PlayVirtualConfig
 from .playvirtual_atari import PlayVirtualAtariAgent, PlayVirtualAtariConfig, PlayVirtualAtariCPUConfig
-from ..lab import is_lab_task
 from .sac import STATE_OVERRIDES as SAC_STATE_OVERRIDES
 from .sac import TASK_OVERRIDES as SAC_TASK_OVERRIDES
 from .sac import SACAgent, SACConfig
@@ -28,7 +26,8 @@ class AgentSpec:
     description: str
     task_overrides: dict
     state_overrides: dict | None = None
-    """Config changes for the confounder lab's state tasks (``dr2_lite/lab.py``); None: pixels only."""
+    """Config changes for the confounder lab's state tasks (``dr2_lite/lab.py``, applied by
+    ``resolve.agent_config``); None: pixels only."""
 
 
 AGENTS = {
@@ -76,23 +75,6 @@ def agent_spec(name: str) -> AgentSpec:
     if name not in AGENTS:
         raise UnknownAgentError(f"unknown agent {name!r}; valid agents: {', '.join(AGENTS)}")
     return AGENTS[name]
-
-
-def agent_config(name: str, task: str, agent_args: dict | None = None, batch_size: int | None = None):
-    """The agent's config for a task: paper defaults, per-task overrides (the state overrides on a
-    confounder-lab task), then the user's overrides."""
-    spec = agent_spec(name)
-    if is_lab_task(task):
-        if spec.state_overrides is None:
-            states = ", ".join(n for n, s in AGENTS.items() if s.state_overrides is not None)
-            raise UnknownAgentError(f"agent {name!r} learns from pixels only; the confounder lab's state task "
-                                    f"{task!r} takes: {states}")
-        cfg = apply_overrides(spec.config(), spec.state_overrides)
-    else:
-        cfg = apply_overrides(spec.config(), spec.task_overrides.get(task, {}))
-    if batch_size is not None:
-        cfg = apply_overrides(cfg, {"batch_size": batch_size})
-    return apply_overrides(cfg, agent_args or {})
 
 
 def make_agent(name: str, env, variant: str = "base", agent_cfg=None, dr2_args: dict | None = None,

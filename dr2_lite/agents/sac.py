@@ -93,7 +93,7 @@ class SACConfig:
 
 TASK_OVERRIDES = {"cheetah_run": {"lr": 2e-4}}  # PlayVirtual configs/cheetah_run.yaml:21,26,34
 STATE_OVERRIDES = {"hidden_dim": 256, "augmentation": "none"}
-"""What the confounder lab's state tasks change (``agents.agent_config``): 1024-wide MLPs are sized for
+"""What the confounder lab's state tasks change (``resolve.agent_config``): 1024-wide MLPs are sized for
 pixels and cost 16x the compute; shifting or cropping a state vector means nothing."""
 
 

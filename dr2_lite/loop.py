@@ -1,4 +1,5 @@
-"""The one training loop, for every agent and task. ``python -m dr2_lite train`` and notebooks call :func:`train`.
+"""The one training loop, for every agent and task: :func:`train_loop`, which ``python -m dr2_lite train`` and
+``dr2.train`` (``api.py``) call.
 
 A run folder holds ``config.json`` (the run's TrainConfig, the resolved agent and DR2 configs, and the
 code and machine that wrote it), ``train.csv``, ``eval.csv``, ``mask.csv`` (DR2's mask weights at every
@@ -15,7 +16,6 @@ call created is removed again if it fails before writing anything else.
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 import sys
 import time
@@ -27,21 +27,19 @@ import torch
 from tqdm.auto import tqdm
 
 from .version import __version__
-from .agents import UnknownAgentError, agent_config, agent_spec, make_agent
 from .checkpoint import checkpoint_dir, load_checkpoint, save_checkpoint
-from .config import ConfigError, TrainConfig, eval_max_env_steps
-from .envs import FrameStack, make_env, task_kind
+from .config import TrainConfig, eval_max_env_steps
+from .envs import FrameStack, make_env
 from .identity import (RunConflict, check_checkpoint_run, check_same_run, checkpoint_every,  # noqa: F401 (RunConflict: raised here, caught by its callers)
                        rows_without_checkpoint, run_identity, run_record)
 from .tblog import TensorBoardLog, require_tensorboard
 from .lab import is_lab_task
-from .overrides import typed_overrides
 from .evaluate import evaluate, evaluate_episodes
 from .perf import tune_allocator
-from .plugin import DR2Config
 from .replay import PrioritizedReplayBuffer, ReplayBuffer
 from .results import CsvLog, run_finished, write_json_atomic
-from .device import describe, on_device, resolve_device, run_bf16, settle_bf16
+from .device import describe, on_device, resolve_device, run_bf16
+from .resolve import RunSetup, build_agent, resolve
 from .runfolder import FolderLock, provenance
 
 EVAL_SEED_OFFSET = 10_000
@@ -111,8 +109,8 @@ def _finished(out: Path, record: dict) -> bool:
     return False
 
 
-def train(cfg: TrainConfig, out: str | Path, progress: bool = True,
-          on_step: Callable[[int], None] | None = None, tensorboard: bool = False) -> Path:
+def train_loop(cfg: TrainConfig, out: str | Path, progress: bool = True,
+               on_step: Callable[[int], None] | None = None, tensorboard: bool = False) -> Path:
     """Train (or resume, or skip if finished) the run ``cfg`` in folder ``out``; returns ``out``.
 
     ``tensorboard``: also write the CSVs' scalars under ``out/tensorboard`` (:mod:`dr2_lite.tblog`; a
@@ -120,11 +118,11 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True,
 
     ``on_step(env_step)``, if given, is called after every agent step, once its logging and any
     checkpoint are done (a progress sink, or a fault injected by the tests: ``tests/crashing_cli.py``)."""
-    cfg = check_config(cfg)  # every field in its range: nothing is built or written before
+    setup = resolve(cfg)  # every field in its range: nothing is built or written before
+    cfg = setup.cfg
     if tensorboard:
         require_tensorboard()  # fails before anything is built
-    acfg = agent_config(cfg.agent, cfg.task, cfg.agent_args, cfg.batch_size)
-    record = run_record(cfg, acfg)
+    record = run_record(cfg, setup.agent_cfg)
     out = Path(out)
     if _finished(out, record):
         return out
@@ -141,7 +139,7 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True,
             reason = None if ckpt else rows_without_checkpoint(out, cfg)
             if reason:
                 raise RunConflict(reason)
-            _build_and_train(cfg, acfg, record, out, ckpt, device, progress, on_step, tensorboard)
+            _build_and_train(setup, record, out, ckpt, device, progress, on_step, tensorboard)
         except BaseException:
             if created is not None:
                 _remove_if_untouched(out, created)
@@ -165,10 +163,11 @@ def _remove_if_untouched(out: Path, created: Path) -> None:
             return
 
 
-def _build_and_train(cfg: TrainConfig, acfg, record: dict, out: Path, ckpt: Path | None, device, progress: bool,
+def _build_and_train(setup: RunSetup, record: dict, out: Path, ckpt: Path | None, device, progress: bool,
                      on_step, tensorboard: bool) -> None:
     """Build the envs and the agent, write ``config.json`` if the folder has none (the command is known to be
     this folder's run by now), and train, in a folder this process holds."""
+    cfg, acfg = setup.cfg, setup.agent_cfg
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     tune_allocator()
@@ -180,8 +179,7 @@ def _build_and_train(cfg: TrainConfig, acfg, record: dict, out: Path, ckpt: Path
         # A lab task's evaluation episodes flip its spurious dimensions; this env scores the training distribution.
         train_dist_env = make_eval_env(cfg, acfg.render_size, mode="train") if is_lab_task(cfg.task) else None
         torch.manual_seed(cfg.seed)
-        agent = make_agent(cfg.agent, env, cfg.variant, settle_bf16(acfg, run_bf16(out), device), cfg.dr2_args,
-                           device)
+        agent = build_agent(cfg, env, run_bf16(out), device)
         record["provenance"].update(_computed_on(agent))
         if not (out / "config.json").exists():
             write_json_atomic(out / "config.json", record)
@@ -215,7 +213,7 @@ def make_replay(env, agent, capacity: int, total_agent_steps: int, seed: int) ->
 def _train(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None, progress: bool,
            train_dist_env=None, on_step: Callable[[int], None] | None = None, tensorboard: bool = False,
            identity: dict | None = None) -> None:
-    """The loop itself, in a folder this process holds (:func:`train`), from checkpoint ``ckpt`` if not None.
+    """The loop itself, in a folder this process holds (:func:`train_loop`), from checkpoint ``ckpt`` if not None.
     ``train_dist_env``: a second evaluation env on the training distribution (lab tasks), scored in
     ``eval.csv``'s ``train_dist_return``; ``tensorboard``: mirror the train and eval rows there; ``identity``
     (:func:`run_identity`): recorded in every checkpoint."""
@@ -322,28 +320,3 @@ def _loop(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None, 
     bar.close()
     write_json_atomic(out / "status.json", {"finished": True, "env_steps": state["agent_step"] * repeat,
                                             "provenance": {**provenance(__version__), **_computed_on(agent)}})
-
-
-def check_config(cfg: TrainConfig) -> TrainConfig:
-    """Validate a config without building anything (fast errors for the CLI); returns it resolved, its
-    ``agent_args`` and ``dr2_args`` converted to their fields' types (``"False"`` -> False)."""
-    cfg = cfg.resolved()
-    spec = agent_spec(cfg.agent)
-    if cfg.variant == "base" and cfg.dr2_args:
-        raise ConfigError(f"DR2 settings ({', '.join(sorted(cfg.dr2_args))}) given for the base agent, which has no "
-                          f"DR2: add --dr2, --dr2-no-rr or --dr2-no-mask, or drop --dr2-set")
-    cfg = dataclasses.replace(cfg, agent_args=typed_overrides(spec.config, cfg.agent_args),
-                              dr2_args=typed_overrides(DR2Config, cfg.dr2_args))
-    if "batch_size" in cfg.agent_args:  # one source of truth: the update samples TrainConfig.batch_size
-        raise ConfigError(f"batch_size is set by --batch-size N (batch_size=N in Python: TrainConfig.batch_size, "
-                          f"which the budget sets and every update samples), not by --set, got --set "
-                          f"batch_size={cfg.agent_args['batch_size']}")
-    if spec.kind != task_kind(cfg.task):
-        raise UnknownAgentError(f"agent {cfg.agent!r} is for {spec.kind} actions but task {cfg.task!r} has "
-                                f"{task_kind(cfg.task)} ones")
-    try:
-        agent_config(cfg.agent, cfg.task, cfg.agent_args, cfg.batch_size)
-        DR2Config.for_variant(cfg.variant, **cfg.dr2_args)
-    except (TypeError, ValueError) as err:
-        raise ConfigError(str(err)) from err
-    return cfg
