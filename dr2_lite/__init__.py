@@ -11,8 +11,9 @@ Use it as ``import dr2_lite as dr2``. From the ground up:
 
 For notebooks, at the top level: ``dr2.train(...)`` trains one run and returns it read back,
 ``dr2.load_run(path)`` reads a run folder (config, logs, the agent), ``dr2.plots`` draws,
-``dr2.report`` writes the report and ``dr2.compare`` sets a variant against its base seed by seed (all three
-imported on first use). Importing the package registers every
+``dr2.report`` writes the report, ``dr2.compare`` sets a variant against its base seed by seed,
+``dr2.power`` says how many seeds (and CPU-hours) a comparison would take and ``dr2.committed`` tabulates
+the committed comparisons (all five imported on first use). Importing the package registers every
 task with Gymnasium (``gymnasium.make("dr2_lite/cartpole_swingup-v0")``, ``dr2_lite/envs.py``).
 """
 import importlib
@@ -33,9 +34,10 @@ __all__ = [
     "DR2", "VARIANTS", "DR2Config", "MetaObjective",
     "cross_correlation", "mean_abs_offdiag", "rr_loss", "rr_terms",
     "paper", "human_normalized_score", "paper_table",
-    "Run", "load_run", "train", "envs", "plots", "report", "compare",
+    "Run", "load_run", "train", "envs", "plots", "report", "compare", "power", "committed",
 ]
-_LAZY = ("plots", "report", "compare")  # matplotlib, seaborn and scipy load when first used, not on ``import dr2_lite``
+# matplotlib, seaborn and scipy load when first used, not on ``import dr2_lite``
+_LAZY = ("plots", "report", "compare", "power", "committed")
 
 
 def __getattr__(name: str):

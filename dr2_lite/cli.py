@@ -319,12 +319,12 @@ def cmd_evaluate(args) -> int:
 
 
 def cmd_compare(args) -> int:
-    from . import compare
+    from . import compare, plans
 
     if args.plan:
         if args.runs:
             raise ValueError("--plan reads the plan's own run folders: give no RUNS with it")
-        print(compare.analyse_plan(args.plan, out=args.out))
+        print(plans.analyse_plan(args.plan, out=args.out))
         return 0
     if not args.runs:
         raise ValueError("give run folders to compare, or --plan PLAN.json")
@@ -341,12 +341,12 @@ def cmd_compare(args) -> int:
 
 
 def cmd_power(args) -> int:
-    from . import compare
+    from . import power
     from .runfolder import cpu_name
 
     if args.paper:
-        table = compare.paper_power_table(args.power)
-        print(compare.paper_power_reading(table, args.power))
+        table = power.paper_power_table(args.power)
+        print(power.paper_power_reading(table, args.power))
         if args.out:
             Path(args.out).mkdir(parents=True, exist_ok=True)
             table.to_csv(Path(args.out) / "paper_power.csv", index=False)
@@ -357,13 +357,13 @@ def cmd_power(args) -> int:
     if args.sd is not None:
         sd, where = args.sd, "given"
     else:
-        sd, pairs = compare.spread_from(args.spread_from, args.variant)
+        sd, pairs = power.spread_from(args.spread_from, args.variant)
         where = f"measured over {pairs} paired seeds in {', '.join(args.spread_from)}"
         if pairs < 5:
             where += " (a spread from so few pairs is itself uncertain: plan a margin)"
     print(f"sd of the per-seed differences: {sd:.3g} ({where})")
-    print(compare.plan_comparison(args.agent, args.task, args.budget, args.effect, sd, other=args.variant,
-                                  power=args.power, cpu=cpu_name()))
+    print(power.plan_comparison(args.agent, args.task, args.budget, args.effect, sd, other=args.variant,
+                                power=args.power, cpu=cpu_name()))
     return 0
 
 

@@ -139,15 +139,16 @@ gb.pivot_table(index=['setting', 'task'], columns='method', values='mean')
 # ## DR2 against its base, seed by seed: every committed comparison
 #
 # Every table above sets means side by side. A method is judged against its base by the per-seed
-# difference of their final returns, with a 95 % t interval over the seeds (`dr2.compare`; the README's
-# results table is this one). **Predict first:** of the committed comparisons (1 to 10 paired seeds or
-# game x seed pairs each), how many intervals do you expect to exclude 0?
+# difference of their final returns, with a 95 % t interval over the seeds (`dr2.compare`; for every
+# committed comparison, `dr2.committed`: the README's results table is this one). **Predict first:** of the
+# committed comparisons (1 to 10 paired seeds or game x seed pairs each), how many intervals do you expect
+# to exclude 0?
 
 # %%
 from IPython.display import Markdown
 
-display(Markdown(dr2.compare.results_table()))
-comparisons = dr2.compare.committed_comparisons()
+display(Markdown(dr2.committed.results_table()))
+comparisons = dr2.committed.committed_comparisons()
 rows = comparisons[comparisons['n'] >= 2]  # one seed has no interval
 apart = rows[(rows['t_low'] > 0) | (rows['t_high'] < 0)]
 print(f'{len(apart)} of the {len(rows)} intervals exclude 0; {len(comparisons) - len(rows)} comparison(s) rest on one seed')
@@ -157,11 +158,11 @@ print(f'{len(apart)} of the {len(rows)} intervals exclude 0; {len(comparisons) -
 # its DMC-100k gaps over PlayVirtual would need far more (`python -m dr2_lite power --paper`):
 
 # %%
-power = dr2.compare.paper_power_table()
+power = dr2.power.paper_power_table()
 display(power.pivot_table(index='task', columns='setting', values='seeds_per_arm'))
 for setting, g in power.groupby('setting', sort=False):
-    print(f"{setting}: {int((g['seeds_per_arm'] <= dr2.compare.PAPER_SEEDS).sum())} of {len(g)} gaps detectable at "
-          f"80 % power with {dr2.compare.PAPER_SEEDS} seeds per arm; median seeds needed {g['seeds_per_arm'].median():.0f}")
+    print(f"{setting}: {int((g['seeds_per_arm'] <= dr2.power.PAPER_SEEDS).sum())} of {len(g)} gaps detectable at "
+          f"80 % power with {dr2.power.PAPER_SEEDS} seeds per arm; median seeds needed {g['seeds_per_arm'].median():.0f}")
 
 # %% [markdown]
 # That is why this package runs one comparison designed to answer: `data/results/preregistered_cartpole_small/plan.json`
@@ -170,7 +171,7 @@ for setting, g in power.groupby('setting', sort=False):
 # the analysis refuses and says what is missing, so nobody reads a partial result as an answer:
 
 # %%
-from dr2_lite.compare import PlanMismatch, analyse_plan
+from dr2_lite.plans import PlanMismatch, analyse_plan
 
 try:
     print(analyse_plan('../data/results/preregistered_cartpole_small/plan.json'))

@@ -1,4 +1,4 @@
-"""Rewrite the README's results table from the committed runs (``dr2_lite.compare.results_table``).
+"""Rewrite the README's results table from the committed runs (``dr2_lite.committed.results_table``).
 
     .venv/bin/python scripts/results_table.py            # rewrite README.md's table in place
     .venv/bin/python scripts/results_table.py --check    # exit 1 if the README's table is stale
@@ -15,7 +15,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from dr2_lite import compare  # noqa: E402
+from dr2_lite import committed  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -25,7 +25,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     path = Path(args.readme)
     text = path.read_text()
-    new = compare.with_results_table(text, compare.results_table())
+    new = committed.with_results_table(text, committed.results_table())
     if args.check:
         if new != text:
             print(f"{path}: the results table is stale; run python scripts/results_table.py", file=sys.stderr)

@@ -1,4 +1,5 @@
-"""Issue 49: paired seed-level comparison, power, plans (dr2_lite.stats, dr2_lite.compare, `compare`, `power`)."""
+"""Issue 49: paired seed-level comparison, power, plans (dr2_lite.stats, dr2_lite.compare, dr2_lite.power,
+dr2_lite.plans, dr2_lite.committed, `compare`, `power`)."""
 import json
 import subprocess
 import sys
@@ -6,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from dr2_lite import compare, stats
+from dr2_lite import committed, compare, plans, power, stats
 
 CPU = "Test CPU (avx2)"
 STEPS = [0, 4000, 8000, 12000]
@@ -88,7 +89,7 @@ def test_power_is_the_noncentral_t_tail():
 
 
 def test_paper_power_table_from_table_2_and_3():
-    table = compare.paper_power_table()
+    table = power.paper_power_table()
     cart = table[(table["setting"] == "dmc100k") & (table["task"] == "cartpole_swingup")].iloc[0]
     # PlayVirtual 816 +- 36, DR2 804 +- 54: gap -12, pooled sd sqrt((36^2 + 54^2) / 2) = 45.891
     assert cart["gap"] == -12 and cart["pooled_sd"] == pytest.approx(45.891, abs=1e-3)
@@ -166,30 +167,30 @@ def _plan(tmp_path, seeds):
 
 def test_a_plan_refuses_runs_that_differ_and_analyses_those_that_match(tmp_path):
     folder = _plan(tmp_path, [1, 2, 3])
-    with pytest.raises(compare.PlanMismatch, match="no run to analyse"):
-        compare.analyse_plan(folder / "plan.json")
+    with pytest.raises(plans.PlanMismatch, match="no run to analyse"):
+        plans.analyse_plan(folder / "plan.json")
     grid(folder / "runs", [10.0, 30.0])
-    with pytest.raises(compare.PlanMismatch, match=r"sac\+base lacks seed\(s\) 3; sac\+dr2 lacks seed\(s\) 3"):
-        compare.analyse_plan(folder / "plan.json")
+    with pytest.raises(plans.PlanMismatch, match=r"sac\+base lacks seed\(s\) 3; sac\+dr2 lacks seed\(s\) 3"):
+        plans.analyse_plan(folder / "plan.json")
     write_run(folder / "runs", "base", 3, 240.0)
     write_run(folder / "runs", "dr2", 3, 260.0, threads=2)
-    with pytest.raises(compare.PlanMismatch, match=r"sac\+dr2 seed 3: threads is 2, the plan fixed 1"):
-        compare.analyse_plan(folder / "plan.json")
+    with pytest.raises(plans.PlanMismatch, match=r"sac\+dr2 seed 3: threads is 2, the plan fixed 1"):
+        plans.analyse_plan(folder / "plan.json")
     (folder / "runs" / "sac-dr2").rename(tmp_path / "aside")
     write_run(folder / "runs", "dr2", 1, 220.0, cpu="Another CPU")
     write_run(folder / "runs", "dr2", 2, 250.0)
     write_run(folder / "runs", "dr2", 3, 260.0)
-    with pytest.raises(compare.PlanMismatch, match="seed 1's runs were on different CPU kinds"):
-        compare.analyse_plan(folder / "plan.json")
+    with pytest.raises(plans.PlanMismatch, match="seed 1's runs were on different CPU kinds"):
+        plans.analyse_plan(folder / "plan.json")
     write_run(folder / "runs", "dr2", 4, 260.0)  # an extra seed, beside the CPU problem
-    with pytest.raises(compare.PlanMismatch, match=r"runs outside the plan: sac\+dr2 seed 4"):
-        compare.analyse_plan(folder / "plan.json")
+    with pytest.raises(plans.PlanMismatch, match=r"runs outside the plan: sac\+dr2 seed 4"):
+        plans.analyse_plan(folder / "plan.json")
 
 
 def test_a_matching_plan_writes_what_it_said(tmp_path):
     folder = _plan(tmp_path, [1, 2, 3])
     grid(folder / "runs", [10.0, 30.0, 20.0])
-    text = compare.analyse_plan(folder / "plan.json", out=folder)
+    text = plans.analyse_plan(folder / "plan.json", out=folder)
     assert "primary metric" in text and "secondary metric" in text and "sensitivity" in text
     assert "+20.0" in text and "over 3 paired seeds" in text
     assert {"analysis.csv", "paired.csv", "analysis.txt"} <= {p.name for p in folder.iterdir()}
@@ -207,8 +208,8 @@ def test_compare_and_power_commands(tmp_path):
     done = _cli("compare", tmp_path / "runs", "--effect", 10, "--out", tmp_path / "out")
     assert done.returncode == 0, done.stderr
     assert "over 3 paired seeds" in done.stdout and (tmp_path / "out" / "reading.txt").is_file()
-    power = _cli("power", "--effect", 40, "--sd", 39.5)
-    assert power.returncode == 0 and f"takes {stats.seeds_needed(40, 39.5)} paired seeds" in power.stdout
+    given = _cli("power", "--effect", 40, "--sd", 39.5)
+    assert given.returncode == 0 and f"takes {stats.seeds_needed(40, 39.5)} paired seeds" in given.stdout
     spread = _cli("power", "--effect", 10, "--spread-from", tmp_path / "runs")
     assert spread.returncode == 0 and "measured over 3 paired seeds" in spread.stdout
 
@@ -243,10 +244,10 @@ def test_the_readme_results_table_is_what_the_committed_runs_give():
 
 
 def test_with_results_table_replaces_only_the_block():
-    text = f"head\n{compare.TABLE_BEGIN}\nold\n{compare.TABLE_END}\ntail\n"
-    assert compare.with_results_table(text, "| new |") == f"head\n{compare.TABLE_BEGIN}\n| new |\n{compare.TABLE_END}\ntail\n"
+    text = f"head\n{committed.TABLE_BEGIN}\nold\n{committed.TABLE_END}\ntail\n"
+    assert committed.with_results_table(text, "| new |") == f"head\n{committed.TABLE_BEGIN}\n| new |\n{committed.TABLE_END}\ntail\n"
     with pytest.raises(ValueError, match="markers"):
-        compare.with_results_table("no markers", "| new |")
+        committed.with_results_table("no markers", "| new |")
 
 
 def test_report_and_summarize_state_the_paired_comparison(tmp_path):

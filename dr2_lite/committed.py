@@ -1,0 +1,101 @@
+"""The committed DR2-vs-base experiments, each compared seed by seed, as the README's one results table.
+
+    .venv/bin/python scripts/results_table.py [--check]
+
+Every experiment in :data:`COMMITTED` is compared with :func:`dr2_lite.compare.compare` (an Atari one pools
+its game x seed pairs in HNS); the pre-registered comparison shows how many of its pairs are in and no
+number before its end, as its plan (:mod:`dr2_lite.plans`) says.
+
+Layer: above ``compare`` and ``plans``; ``scripts/results_table.py`` and notebook 10 call it.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+from .compare import RESULTS_DIR, compare, run_scores
+from .plans import load_plan, plan_runs
+
+#: Every committed DR2-vs-base experiment: (experiment, run folders under ``data/results``, how scores pool).
+#: ``pool`` "hns" pools every game x seed pair on the human-normalised scale (an Atari experiment's one row).
+COMMITTED = (
+    ("cartpole_small", ("cartpole_small/runs",), None),
+    ("bf16_decision (fp32 arm)", ("bf16_decision/runs/amd-epyc-avx2-avx512f-avx512-bf16/fp32",), None),
+    ("ablations_small", ("ablations_small/runs",), None),
+    ("curl_small", ("curl_small/runs",), None),
+    ("svea_small (clean)", ("svea_small/runs",), None),
+    ("lab_small (shifted distribution)", ("lab_small/runs",), None),
+    ("atari_small", ("atari_small/runs",), "hns"),
+    ("atari_base_choice", ("atari_base_choice/runs", "atari_beta_rr/runs"), "hns"),
+    ("atari_pv", ("atari_pv/runs",), "hns"),
+)
+PREREGISTERED = "preregistered_cartpole_small"
+
+
+def pooled_hns(scores: pd.DataFrame) -> pd.DataFrame:
+    """``scores`` with every Atari game x seed pair as one unit: ``score`` in HNS, ``task`` "N games (HNS)",
+    ``seed`` "Game:seed" (so pairs stay paired by game and seed)."""
+    from .results import normalized_score
+
+    games = sorted(set(scores["task"]))
+    return scores.assign(score=normalized_score(scores["score"], scores["task"]),
+                         seed=[f"{t}:{s}" for t, s in zip(scores["task"], scores["seed"])],
+                         task=f"{len(games)} game{'s' * (len(games) != 1)} (HNS)")
+
+
+def _cell(r) -> str:
+    if r.n < 2:
+        return f"{r.mean:+.3g} on one seed: no interval"
+    return f"{r.mean:+.3g} [{r.t_low:+.3g}, {r.t_high:+.3g}]"
+
+
+def committed_comparisons(root: str | Path | None = None) -> pd.DataFrame:
+    """Every committed experiment's DR2-vs-base comparisons (:func:`compare`'s columns plus ``experiment``,
+    ``folder`` and ``pooled``: Atari experiments pool every game x seed pair in HNS), under ``root``
+    (default: the checkout's ``data/results``)."""
+    root = Path(RESULTS_DIR if root is None else root)
+    frames = []
+    for name, folders, pool in COMMITTED:
+        scores = run_scores([root / f for f in folders])
+        if pool == "hns":
+            scores = pooled_hns(scores)
+        frames.append(compare(scores, reps=2000).assign(experiment=name, folder=f"data/results/{folders[0].split('/')[0]}/",
+                                                         pooled=bool(pool)))
+    return pd.concat(frames, ignore_index=True)
+
+
+def results_table(root: str | Path | None = None) -> str:
+    """The README's results table (markdown), computed from the committed runs: one row per DR2-vs-base
+    comparison of each committed experiment (:func:`committed_comparisons`), with its seeds and the paired
+    difference's 95 % t interval over seeds (or "no interval"), then the pre-registered comparison's progress
+    (no numbers before its end, as its plan says)."""
+    root = Path(RESULTS_DIR if root is None else root)
+    rows = ["| experiment | agent | task | comparison | seeds | DR2 - base: final return (Atari: HNS) [95 % t interval over seeds] | folder |",
+            "|---|---|---|---|---|---|---|"]
+    for r in committed_comparisons(root).itertuples(index=False):
+        seeds = f"{r.n} game x seed pairs" if r.pooled else f"{r.n}"
+        rows.append(f"| {r.experiment} | `{r.agent}` | {r.task} | {r.other.split('+', 1)[1]} vs base | {seeds} | "
+                    f"{_cell(r)} | `{r.folder}` |")
+    plan_path = root / PREREGISTERED / "plan.json"
+    if plan_path.is_file():
+        plan = load_plan(plan_path)
+        have = [p for p in plan_runs(plan, plan_path) if p.exists()]
+        done = run_scores(have) if have else pd.DataFrame(columns=["variant", "seed"])
+        pairs = len(set(done.loc[done["variant"] == "base", "seed"]) & set(done.loc[done["variant"] == "dr2", "seed"]))
+        rows.append(f"| pre-registered ({PREREGISTERED}) | `{plan['grid']['agent']}` | {plan['grid']['task']} | dr2 vs "
+                    f"base | {pairs} of {len(plan['grid']['seeds'])} pairs in | analysed once all are in (`plan.json`) | "
+                    f"`data/results/{PREREGISTERED}/` |")
+    return "\n".join(rows)
+
+
+#: The README's results table lies between these two lines; ``scripts/results_table.py`` rewrites it.
+TABLE_BEGIN, TABLE_END = "<!-- results-table: python scripts/results_table.py -->", "<!-- /results-table -->"
+
+
+def with_results_table(text: str, table: str) -> str:
+    """``text`` (the README) with the block between ``TABLE_BEGIN`` and ``TABLE_END`` replaced by ``table``."""
+    if TABLE_BEGIN not in text or TABLE_END not in text:
+        raise ValueError(f"no results-table markers ({TABLE_BEGIN} ... {TABLE_END}) in the text")
+    head, rest = text.split(TABLE_BEGIN, 1)
+    return head + TABLE_BEGIN + "\n" + table + "\n" + TABLE_END + rest.split(TABLE_END, 1)[1]
