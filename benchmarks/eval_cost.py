@@ -21,7 +21,7 @@ import torch
 
 def eval_cost(task: str = "cartpole_swingup", episodes: int = 2, shadow_size: int | None = None,
               threads: int = 1, log=print) -> dict:
-    from dr2_lite.bench import build_agent
+    from dr2_lite.bench_inputs import build_agent
     from dr2_lite.dmc import repeat_action
     from dr2_lite.envs import FrameStack, make_env
     from dr2_lite.evaluate import evaluate_episodes

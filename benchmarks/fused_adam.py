@@ -19,7 +19,8 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's dr2_lite
 
-from dr2_lite.bench import agent_speed, filled_replay  # noqa: E402
+from dr2_lite.bench import agent_speed  # noqa: E402
+from dr2_lite.bench_inputs import filled_replay  # noqa: E402
 from dr2_lite.runfolder import cpu_name  # noqa: E402
 
 SETTINGS = {"der": ("der", "base"), "der --dr2": ("der", "dr2"), "drq_eps": ("drq_eps", "base")}

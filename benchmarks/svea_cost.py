@@ -18,11 +18,12 @@ SMALL_UPDATES = 40_000 // 8 - 1000  # cartpole_swingup at small: agent steps aft
 
 
 def svea_cost(threads: int = 1, n: int = 6, log=print) -> dict:
-    from dr2_lite.bench import _bench_replays, agent_speed, reference_speed
+    from dr2_lite.bench import agent_speed, reference_speed
+    from dr2_lite.bench_inputs import bench_replays
     from dr2_lite.runfolder import cpu_name
 
     torch.set_num_threads(threads)
-    replays = _bench_replays()
+    replays = bench_replays()
     before, _ = reference_speed(128, n)
     rows = {name: agent_speed(agent, variant, 128, replays, n)[0].per_s
             for name, agent, variant in (("sac", "sac", "base"), ("svea", "svea", "base"), ("svea --dr2", "svea", "dr2"))}

@@ -77,7 +77,7 @@ def split_by_module(events) -> dict:
 def update_profile(agent_name: str, dr2: bool, actions: int, batch: int | None, updates: int,
                    threads: int, log=print) -> dict:
     from dr2_lite.agents import AGENTS
-    from dr2_lite.bench import _bench_replays, build_agent, filled_replay
+    from dr2_lite.bench_inputs import bench_replays, build_agent, filled_replay
     from dr2_lite.runfolder import cpu_name
 
     torch.set_num_threads(threads)
@@ -88,7 +88,7 @@ def update_profile(agent_name: str, dr2: bool, actions: int, batch: int | None, 
         replay = filled_replay(600, (1, 84, 84), action_shape=(), action_dtype=np.int64)
         replay.actions[:] = np.random.default_rng(0).integers(actions, size=replay.actions.shape)
     else:
-        replay = _bench_replays()[agent.cfg.render_size]
+        replay = bench_replays()[agent.cfg.render_size]
     step = iter(range(10 ** 9))
     update = lambda: agent.update(replay, batch, env_step=60_000 + next(step))  # noqa: E731 (after the warm-ups)
     for _ in range(2):

@@ -12,7 +12,8 @@ Measured: updates/s of every DMC agent with and without DR2 (``meta_every`` 1 an
 steps/s per task (render included) and Atari agent steps/s; where a training iteration's time goes
 (env step, replay sampling, augmentation, update); achieved GFLOP/s of the update against a dense
 matmul measured in the same run; peak resident memory of a 100k-env-step DMC replay and a
-100k-agent-step Atari replay. ``--quick`` runs a reduced set in under a minute.
+100k-agent-step Atari replay. ``--quick`` runs a reduced set in under a minute. What the updates are timed
+on (stand-in envs, the agents built on them, filled replay buffers) is ``bench_inputs.py``.
 """
 from __future__ import annotations
 
@@ -23,18 +24,17 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
-from .agents import AGENTS, make_agent
+from .agents import AGENTS
 from .augment import augment
+from .bench_inputs import CPU, bench_replays, build_agent
 from .device import describe, on_device, resolve_device
 from .envs import TASKS, make_env
 from .perf import tune_allocator
-from .replay import ReplayBuffer
 from .runfolder import cpu_name
 
 DR2_SETTINGS = {  # row name -> (variant, DR2Config overrides), as ``train --dr2... --dr2-set`` would give them
@@ -46,9 +46,6 @@ DR2_SETTINGS = {  # row name -> (variant, DR2Config overrides), as ``train --dr2
     "dr2 meta_scope=all": ("dr2", {"meta_scope": "all"}),
     "dr2_no_mask (RR only)": ("dr2_no_mask", {}),
 }
-
-
-CPU = torch.device("cpu")
 
 
 @dataclass(frozen=True)
@@ -86,22 +83,6 @@ def _flops(fn) -> int:
     return int(counter.get_total_flops())
 
 
-def filled_replay(transitions: int, frame_shape=(3, 84, 84), episode: int = 125, action_shape=(1,),
-                  action_dtype=np.float32) -> ReplayBuffer:
-    """A replay buffer holding ``transitions`` random-pixel transitions in episodes of ``episode``."""
-    rng = np.random.default_rng(0)
-    buf = ReplayBuffer(transitions + transitions // episode + 2, frame_shape, action_shape,
-                       3 if frame_shape[0] == 3 else 4, action_dtype)
-    frame = rng.integers(0, 255, frame_shape, dtype=np.uint8)
-    buf.start_episode(frame)
-    for t in range(transitions):
-        end = (t + 1) % episode == 0
-        buf.add(np.zeros(action_shape, action_dtype), 0.0, frame, episode_end=end)
-        if end and t + 1 < transitions:
-            buf.start_episode(frame)
-    return buf
-
-
 def matmul_peak(n: int = 2048, reps: int = 5, device: torch.device = CPU) -> tuple[float, Timing]:
     """(GFLOP/s, timing of ``reps`` products) of a dense fp32 ``n x n`` matmul on ``device``: the practical
     peak the update is compared with (``2 n^3`` FLOPs a product)."""
@@ -119,33 +100,11 @@ def reference_speed(batch: int, n: int, device: torch.device = CPU) -> tuple[Tim
     return _time(lambda: model.update(*data), n, device=device), _flops(lambda: model.update(*data))
 
 
-ATARI_BENCH_ACTIONS = 6  # a mid-sized action set (Pong, Seaquest-like games have 6-18)
-
-
-def bench_env(kind: str, num_actions: int = ATARI_BENCH_ACTIONS) -> SimpleNamespace:
-    """What :func:`dr2_lite.agents.make_agent` reads of an env, without building one: DMC-shaped (3x84x84
-    frames, 3 stacked, 1 action dim) or Atari-shaped (1x84x84 frames, 4 stacked, ``num_actions`` actions)."""
-    if kind == "discrete":
-        return SimpleNamespace(name="atari-shaped", kind=kind, frame_shape=(1, 84, 84), frame_stack=4,
-                               action_shape=(), num_actions=num_actions)
-    return SimpleNamespace(name="dmc-shaped", kind=kind, frame_shape=(3, 84, 84), frame_stack=3,
-                           action_shape=(1,), num_actions=None)
-
-
-def build_agent(name: str, variant: str, batch: int, device: torch.device = CPU,
-                num_actions: int = ATARI_BENCH_ACTIONS, dr2_args: dict | None = None, **agent_args):
-    """Agent ``name`` as ``train`` builds it (:func:`dr2_lite.agents.make_agent`; ``variant`` and ``dr2_args``
-    as ``--dr2... --dr2-set``), on a :func:`bench_env` and seeded with 0; ``agent_args`` are config fields."""
-    cfg = AGENTS[name].config(batch_size=batch, **agent_args)
-    torch.manual_seed(0)
-    return make_agent(name, bench_env(AGENTS[name].kind, num_actions), variant, cfg, dr2_args, device)
-
-
 def agent_speed(name: str, variant: str, batch: int, replays: dict, n: int, device: torch.device = CPU,
                 dr2_args: dict | None = None, **agent_args) -> tuple[Timing, int]:
     """(timing of ``n`` updates, FLOPs per update) of agent ``name`` in ``variant`` on ``device`` (the replay
     stays on the host, as in training). ``replays`` maps a render size (DMC) or ``"atari"`` to a filled
-    buffer (:func:`_bench_replays`)."""
+    buffer (:func:`dr2_lite.bench_inputs.bench_replays`)."""
     agent = build_agent(name, variant, batch, device, dr2_args=dr2_args, **agent_args)
     replay = on_device(replays["atari" if AGENTS[name].kind == "discrete" else agent.cfg.render_size], device)
     step = iter(range(10 ** 9))
@@ -167,7 +126,7 @@ def update_row(timing: Timing, flops: int, base: Timing | None = None) -> dict:
 def compile_speed(batch: int, n: int) -> dict:
     """``sac`` base updates/s eager vs with ``torch.compile`` on the conv stacks (online and target
     encoder), the part that holds ~all the FLOPs; compilation time excluded, then reported."""
-    replays = _bench_replays()
+    replays = bench_replays()
     eager, _ = agent_speed("sac", "base", batch, replays, n)
     agent = build_agent("sac", "base", batch)
     try:
@@ -185,17 +144,6 @@ def compile_speed(batch: int, n: int) -> dict:
     return {"batch": batch, "eager_updates_per_s": round(eager.per_s, 3),
             "compiled_updates_per_s": round(compiled.per_s, 3), "compile_speedup": round(compiled.per_s / eager.per_s, 3),
             "compile_s": round(compile_s, 1), "eager_timing": eager.record(), "compiled_timing": compiled.record()}
-
-
-_REPLAYS: dict = {}
-
-
-def _bench_replays() -> dict:
-    """Filled replay buffers, built once: DMC at render size 84 and 100 (CURL's crop), and Atari."""
-    if not _REPLAYS:
-        _REPLAYS.update({84: filled_replay(600), 100: filled_replay(600, (3, 100, 100)),
-                         "atari": filled_replay(600, (1, 84, 84), action_shape=(), action_dtype=np.int64)})
-    return _REPLAYS
 
 
 _ALLOCATOR_SNIPPET = """
@@ -270,7 +218,8 @@ def iteration_breakdown(task: str, agent: str, batch: int, replays: dict, n: int
 def replay_memory(transitions: int, frame_shape: tuple[int, ...], action_shape, action_dtype) -> dict:
     """Frame-array size and peak resident memory of a fresh process that fills a replay buffer
     (a subprocess, so that what this process already holds does not hide the peak)."""
-    code = (f"import resource, numpy as np; from dr2_lite.bench import filled_replay; "
+    # dr2_lite.bench is imported as in a bench process, so that the baseline r0 holds the same modules
+    code = (f"import resource, numpy as np, dr2_lite.bench; from dr2_lite.bench_inputs import filled_replay; "
             f"r0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss; "
             f"b = filled_replay({transitions}, {tuple(frame_shape)!r}, action_shape={tuple(action_shape)!r}, "
             f"action_dtype=np.{np.dtype(action_dtype).name}); "
@@ -317,7 +266,7 @@ def bench(quick: bool = False, threads: int | None = None, log=print, device: st
     report["matmul_peak_timing"] = {"n": peak_n, **peak_timing.record()}
     log(f"dense fp32 matmul on {report['device']}: {peak:.1f} GFLOP/s")
 
-    replays = _bench_replays()
+    replays = bench_replays()
     report["updates"] = {}
     for batch in batches:
         settings = ["base", "dr2"] if quick or batch > 128 else list(DR2_SETTINGS)

@@ -6,7 +6,8 @@ import sys
 
 import numpy as np
 
-from dr2_lite.bench import Timing, filled_replay, update_row
+from dr2_lite.bench import Timing, update_row
+from dr2_lite.bench_inputs import filled_replay
 
 
 def per_s(timing: dict) -> float:
