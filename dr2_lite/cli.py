@@ -10,14 +10,10 @@ import errno
 import sys
 from pathlib import Path
 
-from .cli_flags import add_override_flags, comma_list, device_name, task_name
+from .cli_flags import (STEP_NOTE, TASK_HELP, add_device_flag, add_override_flags, comma_list, fraction,
+                        positive_float, task_name)
 from .config import BUDGETS, int_at_least
 from .overrides import parse_pairs
-
-STEP_NOTE = ("All step counts are ENVIRONMENT steps (simulator steps) = agent steps x action repeat, "
-             "as DMC-100k counts them: cartpole_swingup (action repeat 8) at 100000 env steps is 12500 "
-             "agent steps and updates.")
-
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, not usage + traceback
@@ -33,32 +29,6 @@ def _variant(args) -> str:
 
 
 _positive, _non_negative = int_at_least(1), int_at_least(0)
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = float("nan")
-    if not (value > 0 and value != float("inf")):
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
-    return value
-
-
-def _fraction(text: str) -> float:
-    value = _positive_float(text)
-    if value >= 1:
-        raise argparse.ArgumentTypeError(f"expected a number strictly between 0 and 1, got {text!r}")
-    return value
-
-
-TASK_HELP = "a DMC task, an Atari game or a confounder-lab task (`python -m dr2_lite tasks` lists them)"
-
-
-def add_device_flag(parser, what: str = "the networks") -> None:
-    parser.add_argument("--device", type=device_name, default="auto", metavar="auto|cpu|cuda",
-                        help=f"where {what} run: auto (a CUDA GPU when torch sees one, else the CPU), cpu, "
-                             f"cuda or cuda:N (default: auto)")
 
 
 def _os_error(err: OSError) -> str:
@@ -170,9 +140,9 @@ def build_parser() -> argparse.ArgumentParser:
                                                      "(refused, naming the difference, if the runs do not match it; default: none)")
     c.add_argument("--metric", choices=("final", "last3"), default="final",
                    help="final: the last evaluation's return (default); last3: the mean of the last three")
-    c.add_argument("--effect", type=_positive_float, metavar="X",
+    c.add_argument("--effect", type=positive_float, metavar="X",
                    help="the difference to plan for when printing the seeds needed (default: the one observed)")
-    c.add_argument("--power", type=_fraction, default=0.8, metavar="P", help="power for the seeds needed (default: 0.8)")
+    c.add_argument("--power", type=fraction, default=0.8, metavar="P", help="power for the seeds needed (default: 0.8)")
     c.add_argument("--out", metavar="DIR", help="also write comparison.csv and reading.txt (with --plan: the plan's "
                                                 "analysis.csv, paired.csv, analysis.txt) here (default: print only)")
 
@@ -183,15 +153,15 @@ def build_parser() -> argparse.ArgumentParser:
     pw.add_argument("--budget", choices=BUDGETS, default="small", help="default: small")
     pw.add_argument("--variant", default="dr2", choices=("dr2", "dr2_no_rr", "dr2_no_mask"),
                     help="the variant set against the base (default: dr2)")
-    pw.add_argument("--effect", type=_positive_float, metavar="X", help="the mean difference in final return to detect (default: none; required without --paper)")
+    pw.add_argument("--effect", type=positive_float, metavar="X", help="the mean difference in final return to detect (default: none; required without --paper)")
     pw.add_argument("--paper", action="store_true",
                     help="instead: the seeds per arm the paper's own DR2-vs-base gaps (Tables 2-3) need at their stds")
     pw.add_argument("--out", metavar="DIR", help="with --paper: also write paper_power.csv here (default: print only)")
     spread = pw.add_mutually_exclusive_group()
-    spread.add_argument("--sd", type=_positive_float, metavar="S", help="sd of the per-seed differences (default: none; this or --spread-from)")
+    spread.add_argument("--sd", type=positive_float, metavar="S", help="sd of the per-seed differences (default: none; this or --spread-from)")
     spread.add_argument("--spread-from", nargs="+", metavar="RUNS",
                         help="measure that sd from finished base and variant runs (one agent and task; default: none)")
-    pw.add_argument("--power", type=_fraction, default=0.8, metavar="P", help="default: 0.8")
+    pw.add_argument("--power", type=fraction, default=0.8, metavar="P", help="default: 0.8")
 
     m = sub.add_parser("summarize", help="collect run folders: eval_all.csv, final_scores.csv, learning_curve.png")
     m.add_argument("runs", help="folder holding run folders (any depth)")

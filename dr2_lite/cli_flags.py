@@ -1,6 +1,6 @@
-"""Argparse types and flags that the ``train`` parser (``cli.py``) and the ``sweep`` parser (``sweep_cli.py``)
-share: a bad name is refused while the flags are parsed, in one line naming the valid ones
-(``docs/reliability.md``)."""
+"""Argparse types, flags and help texts of the command line: those the ``train`` parser (``cli.py``) and the
+``sweep`` parser (``sweep_cli.py``) share, and the number types ``cli.py``'s commands take. A bad value is
+refused while the flags are parsed, in one line naming the valid ones (``docs/reliability.md``)."""
 from __future__ import annotations
 
 import argparse
@@ -57,3 +57,35 @@ def comma_list(what: str, valid=None, check=None):
                 check(item)
         return ",".join(items)
     return parse
+
+
+STEP_NOTE = ("All step counts are ENVIRONMENT steps (simulator steps) = agent steps x action repeat, "
+             "as DMC-100k counts them: cartpole_swingup (action repeat 8) at 100000 env steps is 12500 "
+             "agent steps and updates.")
+
+TASK_HELP = "a DMC task, an Atari game or a confounder-lab task (`python -m dr2_lite tasks` lists them)"
+
+
+def add_device_flag(parser, what: str = "the networks") -> None:
+    parser.add_argument("--device", type=device_name, default="auto", metavar="auto|cpu|cuda",
+                        help=f"where {what} run: auto (a CUDA GPU when torch sees one, else the CPU), cpu, "
+                             f"cuda or cuda:N (default: auto)")
+
+
+def positive_float(text: str) -> float:
+    """An argparse ``type``: a finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (value > 0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+    return value
+
+
+def fraction(text: str) -> float:
+    """An argparse ``type``: a number strictly between 0 and 1."""
+    value = positive_float(text)
+    if value >= 1:
+        raise argparse.ArgumentTypeError(f"expected a number strictly between 0 and 1, got {text!r}")
+    return value

@@ -35,11 +35,11 @@ and resumes. The local executor keeps ``jobs x threads_per_job <= CPUs``: submit
 starts every submitted job at once (it has no array parallelism), so this module submits a new job
 only when one of at most ``jobs`` running ones ends. Ctrl-C on a local sweep stops its jobs
 (:mod:`dr2_lite.local_jobs`); killing its process leaves them running, and the next sweep in the
-folder waits for them. The Slurm side (executor, job array, ``squeue``) is :mod:`dr2_lite.sweep_slurm`.
+folder waits for them. The grid and its runs are :mod:`dr2_lite.sweep_grid`; the Slurm side (executor, job array, ``squeue``) is
+:mod:`dr2_lite.sweep_slurm`.
 """
 from __future__ import annotations
 
-import dataclasses
 import os
 import time
 from pathlib import Path
@@ -49,15 +49,13 @@ import submitit
 from submitit.core.utils import JobPaths, pickle_load
 
 from .version import __version__
-from .config import BUDGETS, TrainConfig, budget
+from .config import TrainConfig, budget
 from .local_jobs import holding_ctrl_c, is_live_job, stop_jobs
 from .runfolder import FolderLock
 from .results import read_csv, read_json, run_finished, write_json_atomic
+from .sweep_grid import FIXED, GRID, grid_runs, make_grid
 from .sweep_slurm import require_slurm, squeue_states, submit_array, thread_setup
 
-GRID = ("agents", "variants", "tasks", "seeds")
-FIXED = ("budget", "overrides")  # what a rerun in the same folder must repeat (GRID lists may only grow)
-GRID_FIELDS = ("agent", "variant", "task", "seed", "budget", "threads")  # not overridable
 LOCAL_TIMEOUT_MIN = 30 * 24 * 60  # submitit's local default is 2 minutes; a run must never time out here
 STATES = ("done", "running", "failed", "pending")
 
@@ -65,107 +63,6 @@ STATES = ("done", "running", "failed", "pending")
 def cpu_count() -> int:
     """CPUs this process may use (the affinity mask, which containers and taskset shrink)."""
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-
-
-def parse_seeds(text: str) -> list[int]:
-    """``"1-5"`` -> [1, 2, 3, 4, 5]; ``"1,3,7"``; ``"1-3,10"``."""
-    seeds, down = [], []
-    try:
-        for part in str(text).split(","):
-            low, _, high = part.strip().partition("-")
-            low, high = int(low), int(high or low)
-            down += [part.strip()] if high < low else []  # range() would drop it without a word
-            seeds += range(low, high + 1)
-    except ValueError:
-        seeds = []
-    if down:
-        raise ValueError(f"bad seeds {text!r}: {', '.join(map(repr, down))} counts down; "
-                         f"use e.g. 1-5, 1,3,7 or 1-3,10")
-    if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
-        raise ValueError(f"bad seeds {text!r}: use e.g. 1-5, 1,3,7 or 1-3,10 (non-negative, no repeats)")
-    return seeds
-
-
-def grown_seeds(out: str | Path, seeds) -> list[int]:
-    """The seeds a sweep folder already holds, then ``seeds`` not among them: the ``--seeds`` that grows it.
-
-    A rerun may only grow a folder (:func:`_claim`), so a script that adds seed 3 to a folder holding 1 and
-    2 asks for ``1,2,3``. A folder without ``sweep.json`` (or an unreadable one) holds nothing yet.
-    """
-    held = (read_json(Path(out) / "sweep.json", {}, strict=False) or {}).get("seeds", [])
-    return list(dict.fromkeys([*held, *seeds]))
-
-
-def _names(value, valid, what: str) -> list[str]:
-    names = [n.strip() for n in value.split(",")] if isinstance(value, str) else list(value)
-    unknown = [n for n in names if n not in valid]
-    if unknown or not names:
-        raise ValueError(f"unknown {what}(s) {', '.join(map(repr, unknown)) or '(none given)'}; "
-                         f"valid {what}s: {', '.join(valid)}")
-    return list(dict.fromkeys(names))
-
-
-def _task_names(value, valid) -> list[str]:
-    """:func:`_names` for tasks, where a confounder-lab task (``<dmc task>-states+...``) is checked by its parser."""
-    from .lab import is_lab_task, parse_lab_task
-
-    names = [n.strip() for n in value.split(",")] if isinstance(value, str) else list(value)
-    for name in names:
-        if is_lab_task(name):
-            parse_lab_task(name)
-    return _names(names, valid + [n for n in names if is_lab_task(n)], "task")
-
-
-def make_grid(agents, variants, tasks, seeds, budget_name: str, overrides: dict | None = None) -> dict:
-    """Check the grid (names, seeds, budget, TrainConfig overrides) and return it as ``sweep.json`` holds it."""
-    from .agents import AGENTS
-    from .atari import ATARI_GAMES
-    from .envs import TASKS, task_kind
-    from .plugin import VARIANTS
-    from .resolve import check_config
-
-    if budget_name not in BUDGETS:
-        raise ValueError(f"unknown budget {budget_name!r}; valid budgets: {', '.join(BUDGETS)}")
-    overrides = dict(overrides or {})
-    fixed = sorted(set(overrides) & set(GRID_FIELDS))
-    if fixed:
-        raise ValueError(f"{', '.join(fixed)} are set by the sweep grid, not by overrides")
-    fields = [f.name for f in dataclasses.fields(TrainConfig) if f.name not in GRID_FIELDS]
-    unknown = sorted(set(overrides) - set(fields))
-    if unknown:
-        raise ValueError(f"unknown TrainConfig override(s) {', '.join(unknown)}; valid: {', '.join(fields)}")
-    grid = dict(agents=_names(agents, AGENTS, "agent"), variants=_names(variants, VARIANTS, "variant"),
-                tasks=_task_names(tasks, list(TASKS) + list(ATARI_GAMES)),
-                seeds=parse_seeds(seeds) if isinstance(seeds, str) else parse_seeds(",".join(map(str, seeds))),
-                budget=budget_name, overrides=overrides)
-    for agent in grid["agents"]:  # bad pairs and overrides fail here, not in every job
-        for task in grid["tasks"]:
-            if AGENTS[agent].kind != task_kind(task):
-                raise ValueError(f"agent {agent!r} is for {AGENTS[agent].kind} actions but task {task!r} has "
-                                 f"{task_kind(task)} ones; sweep agents and tasks of one kind")
-            for variant in grid["variants"]:
-                check_config(TrainConfig(agent=agent, task=task, variant=variant, budget=budget_name,
-                                         **run_overrides(overrides, variant)))
-    return grid
-
-
-def run_overrides(overrides: dict, variant: str) -> dict:
-    """The sweep's overrides as one run of ``variant`` takes them: a base run has no DR2, so it gets
-    no ``dr2_args`` (``--dr2-set`` configures the DR2 variants only)."""
-    return {k: v for k, v in overrides.items() if not (variant == "base" and k == "dr2_args")}
-
-
-def run_key(agent: str, variant: str, task: str, seed: int) -> str:
-    """A run's folder inside the sweep, ``agent-variant/task/seedN`` (the `train` command's default layout)."""
-    return f"{agent}-{variant}/{task}/seed{seed}"
-
-
-def grid_runs(grid: dict, threads: int | None = None) -> dict[str, TrainConfig]:
-    """Every run of the grid: key -> TrainConfig, in task, seed, agent, variant order, so that the runs
-    compared with each other (the variants of one task and seed) are submitted, and finish, together."""
-    return {run_key(a, v, t, s): TrainConfig(agent=a, variant=v, task=t, seed=s, budget=grid["budget"],
-                                             threads=threads, **run_overrides(grid["overrides"], v))
-            for t in grid["tasks"] for s in grid["seeds"] for a in grid["agents"] for v in grid["variants"]}
 
 
 class TrainJob(submitit.helpers.Checkpointable):

@@ -37,7 +37,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from dr2_lite import results  # noqa: E402
-from dr2_lite.sweep import grown_seeds, parse_seeds  # noqa: E402
+from dr2_lite.sweep_grid import grown_seeds, parse_seeds  # noqa: E402
 from dr2_lite.runfolder import cpu_name  # noqa: E402
 
 PRECISIONS = {"fp32": [], "bf16": ["--set", "bf16_convs=true"]}

@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from dr2_lite import results  # noqa: E402
-from dr2_lite.sweep import grown_seeds, parse_seeds  # noqa: E402
+from dr2_lite.sweep_grid import grown_seeds, parse_seeds  # noqa: E402
 
 TASK = "cartpole_swingup"
 CONDITIONS = ("clean", "color_hard", "video_easy_proxy", "video_hard_proxy")

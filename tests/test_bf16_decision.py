@@ -81,11 +81,12 @@ def test_one_cpu_kind_only(tmp_path):
 def _claim_in_turn(cmds):
     """Each command's grid claimed on its folder in order, as the sweeps would (a refused one raises)."""
     from dr2_lite import sweep as sw
+    from dr2_lite import sweep_grid as sg
 
     for c in cmds:
         arg = {k: c[c.index(f"--{k}") + 1] for k in ("out", "agents", "variants", "tasks", "seeds", "budget")}
         overrides = {"agent_args": {"bf16_convs": True}} if "bf16_convs=true" in c else None
-        sw._claim(Path(arg["out"]), sw.make_grid(arg["agents"], arg["variants"], arg["tasks"], arg["seeds"],
+        sw._claim(Path(arg["out"]), sg.make_grid(arg["agents"], arg["variants"], arg["tasks"], arg["seeds"],
                                                  arg["budget"], overrides), {})
 
 

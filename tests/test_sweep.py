@@ -11,6 +11,7 @@ import pytest
 
 from dr2_lite import local_jobs
 from dr2_lite import sweep as sw
+from dr2_lite import sweep_grid as sg
 from dr2_lite import sweep_cli as swcli
 from dr2_lite import sweep_slurm as sws
 from dr2_lite.results import load_results
@@ -93,23 +94,23 @@ def test_bad_input_names_the_valid_values(tmp_path):
         with pytest.raises(ValueError, match=words) as err:
             sw.sweep(tmp_path / "bad", **{**dict(budget_name="ci"), **kwargs})
         assert "\n" not in str(err.value)
-    assert sw.parse_seeds("1-3,10") == [1, 2, 3, 10] and sw.parse_seeds("0") == [0]
+    assert sg.parse_seeds("1-3,10") == [1, 2, 3, 10] and sg.parse_seeds("0") == [0]
 
 
 def test_a_rerun_may_grow_the_grid_but_not_change_it(tmp_path, capsys):
     out = tmp_path / "s"
-    sw._claim(out, sw.make_grid("sac", "base", "cartpole_swingup", "1", "ci"), {})
+    sw._claim(out, sg.make_grid("sac", "base", "cartpole_swingup", "1", "ci"), {})
     for grid, words in [(("sac", "dr2", "cartpole_swingup", "1", "ci"), "differs in: variants"),  # base dropped
                         (("sac", "base", "cartpole_swingup", "2", "ci"), "differs in: seeds"),
                         (("sac", "base", "cartpole_swingup", "1", "small"), "differs in: budget"),
                         (("sac", "base", "cartpole_swingup", "1", "ci", {"env_steps": 400}), "overrides")]:
         with pytest.raises(ValueError, match=words):
-            sw._claim(out, sw.make_grid(*grid), {})
+            sw._claim(out, sg.make_grid(*grid), {})
     assert sw.sweep_status(out)["state"].tolist() == ["pending"]
-    grown = sw._claim(out, sw.make_grid("sac", "dr2,base", "cartpole_swingup", "2,1", "ci"), {})
+    grown = sw._claim(out, sg.make_grid("sac", "dr2,base", "cartpole_swingup", "2,1", "ci"), {})
     assert (grown["variants"], grown["seeds"]) == (["base", "dr2"], [1, 2])  # the folder's order first
     assert "adding variants dr2; seeds 2" in capsys.readouterr().out
-    assert sw.sweep_status(out)["run"].tolist() == [sw.run_key("sac", v, "cartpole_swingup", s)
+    assert sw.sweep_status(out)["run"].tolist() == [sg.run_key("sac", v, "cartpole_swingup", s)
                                                     for s in (1, 2) for v in ("base", "dr2")]
 
 
@@ -117,9 +118,9 @@ def test_a_job_left_by_a_killed_driver_is_waited_for_not_resubmitted(tmp_path):
     # A sweep driver killed with SIGTERM leaves its local jobs running; the next driver must count them
     # against --jobs, wait for them and not start the same run twice. A sleeping process stands in for
     # the job (its command line names submitit, as a real local job's does).
-    out, key = tmp_path / "s", sw.run_key("sac", "base", "cartpole_swingup", 1)
+    out, key = tmp_path / "s", sg.run_key("sac", "base", "cartpole_swingup", 1)
     grid = dict(agents="sac", variants="base", tasks="cartpole_swingup", seeds="1", budget_name="ci")
-    sw._claim(out, sw.make_grid(*grid.values()), {})
+    sw._claim(out, sg.make_grid(*grid.values()), {})
     job = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(2)", "submitit"])
     sw._record(out, {}, key, {"executor": "local", "job_id": str(job.pid), "folder": f"logs/{key}"})
     assert sw.sweep_status(out)["state"].tolist() == ["running"]
@@ -137,7 +138,7 @@ def test_a_job_left_by_a_killed_driver_is_waited_for_not_resubmitted(tmp_path):
 def test_ctrl_c_stops_the_sweeps_jobs_and_none_escapes_jobs_json(tmp_path, monkeypatch):
     # Ctrl-C the moment a job has started, before the driver has written jobs.json: the job must still be
     # recorded (else a rerun would start the run twice) and its processes, training included, must end.
-    out, key = tmp_path / "s", sw.run_key("sac", "base", "cartpole_swingup", 1)
+    out, key = tmp_path / "s", sg.run_key("sac", "base", "cartpole_swingup", 1)
     submit = sw._local_submit
 
     def submit_then_ctrl_c(*args):
@@ -190,7 +191,7 @@ def test_cli_flags_fall_back_to_sweep_json(tmp_path):
     root = argparse.ArgumentParser()
     swcli.add_parsers(root.add_subparsers(dest="command"))
     out = tmp_path / "s"
-    sw._claim(out, sw.make_grid("sac", "dr2", "reacher_easy", "4-5", "ci", {"env_steps": 400}), {})
+    sw._claim(out, sg.make_grid("sac", "dr2", "reacher_easy", "4-5", "ci", {"env_steps": 400}), {})
     args = root.parse_args(["sweep", "--out", str(out), "--executor", "slurm", "--time", "1:30",
                             "--slurm", "qos=high"])
     assert args.handler is swcli.main_sweep
@@ -242,17 +243,17 @@ def test_slurm_sweep(tmp_path):
 
 
 def test_runs_compared_with_each_other_are_submitted_together():
-    grid = sw.make_grid("sac,curl", "base,dr2", "cartpole_swingup,reacher_easy", "1-2", "ci")
-    keys = list(sw.grid_runs(grid))
+    grid = sg.make_grid("sac,curl", "base,dr2", "cartpole_swingup,reacher_easy", "1-2", "ci")
+    keys = list(sg.grid_runs(grid))
     assert len(keys) == 16 and len(set(keys)) == 16
     # the four (agent, variant) runs of one task and seed come first, then the next seed, then the next task
-    assert keys[:4] == [sw.run_key(a, v, "cartpole_swingup", 1) for a in ("sac", "curl") for v in ("base", "dr2")]
-    assert keys[4] == sw.run_key("sac", "base", "cartpole_swingup", 2)
-    assert keys[8] == sw.run_key("sac", "base", "reacher_easy", 1)
+    assert keys[:4] == [sg.run_key(a, v, "cartpole_swingup", 1) for a in ("sac", "curl") for v in ("base", "dr2")]
+    assert keys[4] == sg.run_key("sac", "base", "cartpole_swingup", 2)
+    assert keys[8] == sg.run_key("sac", "base", "reacher_easy", 1)
 
 
 ONE = dict(agents="sac", variants="base", tasks="cartpole_swingup", seeds="1", budget_name="ci")
-ONE_KEY = sw.run_key("sac", "base", "cartpole_swingup", 1)
+ONE_KEY = sg.run_key("sac", "base", "cartpole_swingup", 1)
 
 
 class _EndedJob:
@@ -267,7 +268,7 @@ def test_an_empty_status_json_is_an_unfinished_run(tmp_path, monkeypatch, capsys
     # A crash while status.json was written leaves it empty: the run is not done, so sweep-status says
     # pending and the sweep submits it again (here to a stand-in job that ends at once, leaving it failed).
     out = tmp_path / "s"
-    sw._claim(out, sw.make_grid(*ONE.values()), {})
+    sw._claim(out, sg.make_grid(*ONE.values()), {})
     (out / ONE_KEY).mkdir(parents=True)
     (out / ONE_KEY / "status.json").write_text("")
     assert sw.sweep_status(out)["state"].tolist() == ["pending"]
@@ -282,8 +283,8 @@ def test_progress_follows_the_training_log_between_evaluations(tmp_path):
     # An Atari small run evaluates at 0, 50k and 100k frames only: its progress is its last training
     # episode's env step, not its last evaluation's; a corrupt log reads "?" without hiding the others.
     out = tmp_path / "s"
-    sw._claim(out, sw.make_grid(*{**ONE, "seeds": "1,2"}.values()), {})
-    run, other = out / ONE_KEY, out / sw.run_key("sac", "base", "cartpole_swingup", 2)
+    sw._claim(out, sg.make_grid(*{**ONE, "seeds": "1,2"}.values()), {})
+    run, other = out / ONE_KEY, out / sg.run_key("sac", "base", "cartpole_swingup", 2)
     run.mkdir(parents=True)
     assert sw.sweep_status(out)["progress"].tolist() == ["0/2000", "0/2000"]
     (run / "eval.csv").write_text("env_step,episode_return\n0,1.0\n")
@@ -298,7 +299,7 @@ def test_progress_follows_the_training_log_between_evaluations(tmp_path):
 
 def test_a_corrupt_sweep_or_jobs_json_is_one_line_naming_it(tmp_path):
     out = tmp_path / "s"
-    sw._claim(out, sw.make_grid(*ONE.values()), {})
+    sw._claim(out, sg.make_grid(*ONE.values()), {})
     (out / "jobs.json").write_text('{"sac-base')  # torn
     for name in ("jobs.json", "sweep.json"):
         with pytest.raises(ValueError, match=f"{name} is not valid JSON") as err:
@@ -311,17 +312,17 @@ def test_a_corrupt_sweep_or_jobs_json_is_one_line_naming_it(tmp_path):
 
 def test_a_descending_seed_range_is_an_error_naming_it():
     with pytest.raises(ValueError, match="'5-4' counts down") as err:
-        sw.parse_seeds("1-2,5-4")
+        sg.parse_seeds("1-2,5-4")
     assert "\n" not in str(err.value)
-    assert sw.parse_seeds("1-2,4-5") == [1, 2, 4, 5] and sw.parse_seeds("3-3") == [3]
+    assert sg.parse_seeds("1-2,4-5") == [1, 2, 4, 5] and sg.parse_seeds("3-3") == [3]
 
 
 def test_grown_seeds_lists_the_held_seeds_first_then_the_new_ones(tmp_path):
-    assert sw.grown_seeds(tmp_path, [3, 1]) == [3, 1]  # nothing held yet
+    assert sg.grown_seeds(tmp_path, [3, 1]) == [3, 1]  # nothing held yet
     (tmp_path / "sweep.json").write_text('{"seeds": [1, 2]}')
-    assert sw.grown_seeds(tmp_path, [3, 1]) == [1, 2, 3]
+    assert sg.grown_seeds(tmp_path, [3, 1]) == [1, 2, 3]
     (tmp_path / "sweep.json").write_text("{not json")
-    assert sw.grown_seeds(tmp_path, [2]) == [2]
+    assert sg.grown_seeds(tmp_path, [2]) == [2]
 
 
 @pytest.mark.parametrize("flag", ["--jobs", "--threads-per-job"])
@@ -369,7 +370,7 @@ def test_a_failed_slurm_submission_removes_what_it_wrote(tmp_path, monkeypatch):
     with pytest.raises(Exception, match="invalid partition"):
         sw.sweep(out, **ONE, executor="slurm", wait=False)
     assert not out.exists()
-    sw._claim(out, sw.make_grid(*ONE.values()), {})
+    sw._claim(out, sg.make_grid(*ONE.values()), {})
     with pytest.raises(Exception, match="invalid partition"):
         sw.sweep(out, **ONE, executor="slurm", wait=False)
     assert (out / "sweep.json").is_file()
@@ -396,10 +397,10 @@ def test_the_lock_names_its_holder_and_a_killed_holders_lock_is_taken_over(tmp_p
 
 def test_base_runs_get_no_dr2_args():
     # --dr2-set configures DR2; a base run has none, and train refuses dr2_args on it.
-    grid = sw.make_grid("sac", "base,dr2", "cartpole_swingup", "1-2", "ci",
+    grid = sg.make_grid("sac", "base,dr2", "cartpole_swingup", "1-2", "ci",
                         {"dr2_args": {"meta_every": 4}, "env_steps": 400})
-    runs = sw.grid_runs(grid)
+    runs = sg.grid_runs(grid)
     assert {k: (c.dr2_args, c.env_steps) for k, c in runs.items()} == {
-        sw.run_key("sac", v, "cartpole_swingup", s): ({"meta_every": 4} if v == "dr2" else {}, 400)
+        sg.run_key("sac", v, "cartpole_swingup", s): ({"meta_every": 4} if v == "dr2" else {}, 400)
         for s in (1, 2) for v in ("base", "dr2")}
     assert grid["overrides"]["dr2_args"] == {"meta_every": 4}  # sweep.json keeps what was asked

@@ -130,7 +130,7 @@ def test_the_cli_refuses_out_of_range_values_in_one_line_before_any_folder(tmp_p
 
 
 def test_the_api_and_a_sweep_refuse_the_same_values():
-    from dr2_lite.sweep import make_grid
+    from dr2_lite.sweep_grid import make_grid
 
     with pytest.raises(ConfigError, match=r"SACConfig.gamma must be a number in \[0, 1\], got 2"):
         dr2.train(**TINY, agent_args={"gamma": 2})
