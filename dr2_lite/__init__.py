@@ -20,7 +20,8 @@ import importlib
 from .version import __version__
 
 from . import envs, paper  # envs: registers the Gymnasium ids
-from .api import Run, load_run, train  # after every import of the dr2_lite.train module: ``dr2.train`` is this function
+from .run_reader import Run, load_run
+from .api import train  # after every import of the dr2_lite.train module: ``dr2.train`` is this function
 from .config import BUDGETS, ConfigError, TrainConfig, budget
 from .mask import DimensionalMask, mask_meta_grad, trial_weights
 from .plugin import DR2, VARIANTS, DR2Config, MetaObjective

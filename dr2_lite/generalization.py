@@ -72,7 +72,7 @@ def evaluate_distracted(run_dir: str | Path, distractions=ALL, episodes: int = 1
                         progress: bool = True) -> pd.DataFrame:
     """Evaluate one run under each of ``distractions`` (``clean`` included if named): the new rows
     (module docstring), also appended to ``run_dir/distraction_eval.csv``."""
-    from .api import load_run
+    from .run_reader import load_run
 
     for name in distractions:
         check_distraction(name)

@@ -245,8 +245,8 @@ def _paired_section(root: Path, out: Path) -> list[str]:
 
 def readable_runs(root: Path) -> list[Path]:
     """The run folders under ``root`` whose ``config.json`` (if any) is a valid run config
-    (:func:`dr2_lite.api.read_run_config`); each broken one is skipped with one line on stderr naming it."""
-    from .api import read_run_config
+    (:func:`dr2_lite.run_reader.read_run_config`); each broken one is skipped with one line on stderr naming it."""
+    from .run_reader import read_run_config
 
     keep, runs = [], results.run_dirs(root)
     if not runs:

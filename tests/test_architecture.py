@@ -15,9 +15,6 @@ EXCEPTIONS = {
                        "run's configuration is loop work, to move out of the agent registry (issue 52, item 3)",
     ("agents.svea", "distractions"): "SVEA's random overlay draws its images from distractions.image_pool, which "
                                      "lives with the test-time distractions; the image pool belongs lower",
-    ("report", "api"): "report reads run folders with api.read_run_config: the run reader (Run, load_run, "
-                       "read_run_config) lives in api.py beside the entry points and belongs lower",
-    ("generalization", "api"): "generalization reads run folders with api.load_run (as report does)",
 }
 """Imports that go upward today, ``(importer, imported): why, and what removes it``."""
 
