@@ -1,38 +1,27 @@
-"""Reading the confounder lab (``lab.py``): where a trained agent's mask, representation and return stand
-with respect to dimensions whose nature we know.
+"""Reading the confounder lab (``lab.py``) from its finished runs: their final returns, the per-run readings
+of their trained agents, and the report that puts them in words.
 
 - :func:`final_returns`: each run's final return on the training distribution and on the shifted
   evaluation one (spurious dimensions inverted), one row per run; :func:`lab_intervals` turns them
-  into rliable IQM point estimates with stratified-bootstrap 95% intervals (``stats.py``).
-- :func:`input_gain`: for any state encoder, how strongly each *observation* dimension moves the
-  representation the critic and actor read, with and without the mask: the mask's effective weight on
-  an observation dimension is the ratio (for ``dimwise`` it is exactly that dimension's weight);
-  :func:`effective_weights_over_training` reads every evaluation's mask (``mask.csv``) the same way.
-- :func:`meta_gradients`: the mask's meta-gradient per dimension on replay batches, nothing updated, and
-  :func:`gradient_by_kind`, :func:`common_mode_share` to read it (why a mask moves, or does not).
-- :func:`confounder_probe`: how much of each observation dimension a linear read-out of ``h`` recovers
-  (held-out R^2), with the confounder columns shuffled across samples so that they are independent of
-  the state: a probe-based reading in the spirit of the "denoising factor" of arXiv 2506.00563.
-- :func:`load_run_agent`: a run's full agent (critic and projector too) from its checkpoint.
+  into rliable IQM point estimates with stratified-bootstrap 95% intervals (``stats.py``), and
+  :func:`paired_lines` sets each DR2 variant against the base seed by seed.
+- :func:`run_readings`: one run's agent read with the diagnostics of ``lab_diagnostics.py`` (input gain,
+  confounder probe, correlations, the mask over training), from its checkpoint and replay (``run_reader.py``).
+- :func:`lab_report` writes the tables and figures and prints :func:`reading`, the plain reading of the
+  numbers; :func:`reading_from_folder` reads a committed ``lab-report`` folder the same way.
 """
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
-import torch
 
-from .agents import agent_config, make_agent
-from .analysis import correlation_matrix
-from .config import TrainConfig
-from .envs import make_env
 from .lab import is_lab_task
-from .replay import ReplayBuffer
+from .lab_diagnostics import (confounder_probe, correlations, effective_weights_over_training, input_gain,
+                              mean_abs_offdiagonal)
 from .results import load_results
-from .device import run_bf16, settle_bf16
+from .run_reader import load_run_agent, replay_observations
 from . import stats
 from .stats import interval_estimates, score_matrix
 
@@ -80,125 +69,6 @@ def lab_intervals(final: pd.DataFrame, reps: int = 2000, seed: int = 0) -> pd.Da
             rows.append({"method": method, "distribution": dist, "runs": m.shape[0],
                          "iqm": 1000 * iqm, "low": 1000 * low, "high": 1000 * high})
     return pd.DataFrame(rows)
-
-
-def load_run_agent(run_dir: str | Path):
-    """The agent of run ``run_dir`` as its last checkpoint left it (every module, critic and DR2
-    projector included), in eval mode, with ``.train_config`` and the run's evaluation env ``.env``."""
-    run_dir = Path(run_dir)
-    path = run_dir / "checkpoint" / "agent.pt"
-    if not path.is_file():
-        raise FileNotFoundError(f"{path} not found: the run has no checkpoint (rerun its train command)")
-    cfg = TrainConfig.from_dict(json.loads((run_dir / "config.json").read_text())["config"])
-    env = make_env(cfg.task, seed=cfg.seed, mode="eval")
-    acfg = settle_bf16(agent_config(cfg.agent, cfg.task, cfg.agent_args, cfg.batch_size), run_bf16(run_dir))
-    agent = make_agent(cfg.agent, env, cfg.variant, acfg, cfg.dr2_args)
-    agent.load_state_dict(torch.load(path, map_location="cpu", weights_only=True)["agent"])
-    agent.train_config, agent.env = cfg, env
-    return agent.eval()
-
-
-def replay_observations(run_dir: str | Path, n: int = 2000, seed: int = 0) -> np.ndarray:
-    """``n`` observations drawn from a run's saved replay buffer (its training distribution)."""
-    with np.load(Path(run_dir) / "checkpoint" / "replay.npz", allow_pickle=False) as data:
-        frames = data["frames"]
-    rng = np.random.default_rng(seed)
-    return frames[rng.choice(len(frames), size=min(n, len(frames)), replace=False)].astype(np.float32)
-
-
-def latent_input_gains(agent, obs: np.ndarray) -> np.ndarray:
-    """``G[k, d]``: root-mean-square over ``obs`` of ``d h_k / d x_d``, how strongly observation dimension
-    ``d`` moves latent dimension ``k`` of the (unmasked) representation."""
-    x = torch.as_tensor(obs, dtype=torch.float32)
-    jacobians = torch.func.vmap(torch.func.jacrev(lambda v: agent.encoder(v[None])[0]))(x)  # (N, K, D)
-    return jacobians.pow(2).mean(0).sqrt().detach().numpy()
-
-
-def effective_weights(gains: np.ndarray, omega) -> np.ndarray:
-    """The mask's effective weight on each observation dimension: ``|omega * G[:, d]| / |G[:, d]|``."""
-    omega = np.asarray(omega, dtype=float)[:, None]
-    plain = np.sqrt((gains ** 2).sum(0))
-    return np.sqrt(((omega * gains) ** 2).sum(0)) / np.where(plain > 0, plain, 1.0)
-
-
-def input_gain(agent, obs: np.ndarray) -> pd.DataFrame:
-    """Per observation dimension ``d``: how strongly it moves the representation (``gain``, the norm of
-    ``G[:, d]`` of :func:`latent_input_gains`), the same for the masked ``h * omega`` (``masked_gain``),
-    and their ratio (``effective_weight``: the mask's weight on that observation dimension; 1 without a
-    mask, exactly ``omega_d`` for a ``dimwise`` encoder)."""
-    gains = latent_input_gains(agent, obs)
-    dr2 = getattr(agent, "dr2", None)
-    omega = None if dr2 is None else dr2.weights()
-    omega = np.ones(gains.shape[0]) if omega is None else omega.numpy()
-    weight = effective_weights(gains, omega)
-    plain = np.sqrt((gains ** 2).sum(0))
-    return pd.DataFrame({"dim": np.arange(gains.shape[1]), "gain": plain, "masked_gain": weight * plain,
-                         "effective_weight": weight})
-
-
-def effective_weights_over_training(agent, obs: np.ndarray, mask_csv: str | Path, kinds) -> pd.DataFrame:
-    """The mask's effective weight per observation kind at every evaluation of ``mask.csv``: each
-    evaluation's ``omega`` through the *final* encoder's gains (an approximation: the encoder moved too).
-    Columns ``env_step``, ``kind``, ``weight``."""
-    gains = latent_input_gains(agent, obs)
-    df = pd.read_csv(mask_csv)
-    cols = [c for c in df.columns if c.startswith("w") and c[1:].isdigit()]
-    kinds = np.asarray(kinds)
-    rows = []
-    for step, omega in zip(df["env_step"], df[cols].to_numpy()):
-        w = effective_weights(gains, omega)
-        rows += [{"env_step": int(step), "kind": k, "weight": float(w[kinds == k].mean())} for k in dict.fromkeys(kinds)]
-    return pd.DataFrame(rows)
-
-
-def shuffled_confounders(obs: np.ndarray, kinds, seed: int = 0) -> np.ndarray:
-    """``obs`` with every non-state column permuted across samples on its own: marginals kept, and
-    independent of the state and of each other."""
-    rng = np.random.default_rng(seed)
-    out = obs.copy()
-    for d in np.flatnonzero(np.asarray(kinds) != "state"):
-        out[:, d] = out[rng.permutation(len(out)), d]
-    return out
-
-
-def confounder_probe(agent, obs: np.ndarray, kinds, ridge: float = 1e-3, seed: int = 0) -> pd.DataFrame:
-    """Held-out R^2 of a ridge read-out of each observation dimension from the representation ``h`` (and
-    from the masked ``h * omega``), with the confounders first made independent of the state
-    (:func:`shuffled_confounders`). Columns: ``dim``, ``kind``, ``r2_h``, ``r2_masked``. High R^2 on a
-    noise or spurious dimension: the representation still carries it."""
-    x = shuffled_confounders(obs, kinds, seed)
-    with torch.no_grad():
-        h = agent.encoder(torch.as_tensor(x))
-        feats = {"r2_h": h.numpy(), "r2_masked": agent.masked(h).numpy()}
-    half = len(x) // 2
-    out = {"dim": np.arange(x.shape[1]), "kind": np.asarray(kinds)}
-    for name, f in feats.items():
-        f = np.hstack([f, np.ones((len(f), 1))])
-        a, b = f[:half], f[half:]
-        w = np.linalg.solve(a.T @ a + ridge * len(a) * np.eye(a.shape[1]), a.T @ x[:half])
-        resid = ((b @ w - x[half:]) ** 2).sum(0)
-        total = ((x[half:] - x[half:].mean(0)) ** 2).sum(0)
-        out[name] = 1.0 - resid / np.where(total > 0, total, 1.0)
-    return pd.DataFrame(out)
-
-
-def mean_abs_offdiagonal(c: np.ndarray) -> float:
-    """Mean ``|C_ij|`` over ``i != j`` of a correlation matrix (0: no redundancy between dimensions)."""
-    d = c.shape[0]
-    return float((np.abs(c).sum() - np.abs(np.diag(c)).sum()) / max(d * (d - 1), 1))
-
-
-def correlations(agent, obs: np.ndarray) -> dict[str, np.ndarray]:
-    """Correlation matrices of ``h`` (the encoder's representation) and, with DR2's RR loss, of ``z``
-    (the online projector's output): ``{'h': (F, F), 'z': (D, D)}``."""
-    with torch.no_grad():
-        h = agent.encoder(torch.as_tensor(obs, dtype=torch.float32))
-        out = {"h": correlation_matrix(h)}
-        z = None if getattr(agent, "dr2", None) is None else agent.dr2.project(h)
-        if z is not None:
-            out["z"] = correlation_matrix(z)
-    return out
-
 
 
 def run_readings(run_dir: str | Path, n: int = 2000) -> dict[str, pd.DataFrame]:
@@ -342,47 +212,3 @@ def reading_from_folder(folder: str | Path) -> str:
         if (folder / f"{name}.csv").is_file():
             tables[name] = pd.read_csv(folder / f"{name}.csv")
     return reading(tables)
-
-
-def load_run_replay(run_dir: str | Path, env) -> ReplayBuffer:
-    """A run's saved replay buffer (its checkpoint's ``replay.npz``), for a lab env's shapes."""
-    path = Path(run_dir) / "checkpoint" / "replay.npz"
-    with np.load(path, allow_pickle=False) as data:
-        n = len(data["frames"])
-    replay = ReplayBuffer(n, env.frame_shape, env.action_shape, env.frame_stack, np.float32,
-                          frame_dtype=getattr(env, "frame_dtype", np.uint8))
-    replay.load(path)
-    return replay
-
-
-def meta_gradients(agent, replay: ReplayBuffer, batches: int = 32, batch_size: int = 128,
-                   meta_lr: float | None = None, seed: int = 0, mode: str | None = None,
-                   fd_eps: float | None = None) -> np.ndarray:
-    """DR2's meta-gradient ``d L_RL(theta'(omega), omega) / d logits`` (Eq. 5-6, the agent's meta mode) on
-    ``batches`` replay batches at the agent's current weights, nothing updated: ``(batches, mask dims)``.
-    A positive mean pushes a weight down (the optimiser descends). ``meta_lr``, ``mode`` and ``fd_eps``
-    replace the agent's trial step size, meta mode and finite-difference step; the same ``seed`` draws
-    the same batches."""
-    if getattr(agent, "dr2", None) is None or agent.dr2.weights() is None:
-        raise ValueError("the agent has no DR2 mask")
-    torch.manual_seed(seed)
-    replay.rng = np.random.default_rng(seed)
-    return np.array([agent.dr2.meta_gradient(agent.rl_objective(replay, batch_size), lr=meta_lr, mode=mode,
-                                             fd_eps=fd_eps).numpy() for _ in range(batches)])
-
-
-def gradient_by_kind(grads: np.ndarray, kinds) -> pd.DataFrame:
-    """Per observation kind (dims of a ``dimwise`` mask): the mean meta-gradient, its mean magnitude, and
-    its sign consistency ``|mean g| / mean |g|`` per dim (1: every batch pushes the same way; near 0: the
-    pushes cancel, and Adam moves the weight by far less than ``mask_lr`` per step)."""
-    kinds = np.asarray(kinds)
-    consistency = np.abs(grads.mean(0)) / np.maximum(np.abs(grads).mean(0), 1e-12)
-    return pd.DataFrame([{"kind": k, "mean_grad": float(grads[:, kinds == k].mean()),
-                          "mean_abs_grad": float(np.abs(grads[:, kinds == k]).mean()),
-                          "sign_consistency": float(consistency[kinds == k].mean())} for k in dict.fromkeys(kinds)])
-
-
-def common_mode_share(grads: np.ndarray) -> float:
-    """Mean over batches of ``mean_d(g)^2 / mean_d(g^2)``: the share of the meta-gradient that pushes every
-    mask weight the same way (a gain on the whole representation, not a choice between dimensions)."""
-    return float(((grads.mean(1) ** 2) / np.maximum((grads ** 2).mean(1), 1e-24)).mean())

@@ -24,7 +24,7 @@ after the layers that ``meta_scope="head"`` leaves out of the trial step, the pa
 those layers, and ``loss(out, *loss_args)``. DR2 alone reads its settings: ``meta_batch`` (how many
 rows), ``meta_scope`` (inputs or features), ``meta_every``, ``meta_mode``, the trial step size.
 :meth:`DR2.meta_gradient` is the one place the meta-gradient is computed: by the meta step, and by the
-measurements of trained agents (``lab_analysis.meta_gradients``, ``scripts/measure_*.py``).
+measurements of trained agents (``lab_diagnostics.meta_gradients``, ``scripts/measure_*.py``).
 
 The maths it runs is the library's named maths: Eq. 1-2 is :func:`dr2_lite.redundancy.rr_loss_terms`,
 Eq. 3 is :class:`dr2_lite.mask.DimensionalMask`, Eq. 5-6 is :func:`dr2_lite.mask.mask_meta_grad`.

@@ -1,16 +1,25 @@
 """Reading a run folder (one that ``dr2.train`` or ``python -m dr2_lite train`` wrote): :func:`load_run` reads
 its config, logs and whether it finished into a :class:`Run` (``dr2.load_run``; ``Run.agent()`` rebuilds the
-trained agent), :func:`read_run_config` its ``config.json`` alone, checked as a command's would be.
+trained agent), :func:`read_run_config` its ``config.json`` alone, checked as a command's would be;
+:func:`load_run_agent` its full agent (critic and projector too) from its checkpoint, with the run's
+evaluation env, and :func:`replay_observations`, :func:`load_run_replay` its saved replay buffer.
 """
 from __future__ import annotations
 
 import dataclasses
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
+import torch
 
+from .agents import agent_config, make_agent
 from .config import ConfigError, TrainConfig
+from .device import run_bf16, settle_bf16
+from .envs import make_env
+from .replay import ReplayBuffer
 from .results import read_csv, read_json, run_finished
 from .train import check_config
 
@@ -88,3 +97,38 @@ def load_run(path: str | Path) -> Run:
 
     mask = log("mask")
     return Run(path, config, record, log("eval"), log("train"), mask if len(mask) else None, run_finished(path))
+
+
+def load_run_agent(run_dir: str | Path):
+    """The agent of run ``run_dir`` as its last checkpoint left it (every module, critic and DR2
+    projector included), in eval mode, with ``.train_config`` and the run's evaluation env ``.env``."""
+    run_dir = Path(run_dir)
+    path = run_dir / "checkpoint" / "agent.pt"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} not found: the run has no checkpoint (rerun its train command)")
+    cfg = TrainConfig.from_dict(json.loads((run_dir / "config.json").read_text())["config"])
+    env = make_env(cfg.task, seed=cfg.seed, mode="eval")
+    acfg = settle_bf16(agent_config(cfg.agent, cfg.task, cfg.agent_args, cfg.batch_size), run_bf16(run_dir))
+    agent = make_agent(cfg.agent, env, cfg.variant, acfg, cfg.dr2_args)
+    agent.load_state_dict(torch.load(path, map_location="cpu", weights_only=True)["agent"])
+    agent.train_config, agent.env = cfg, env
+    return agent.eval()
+
+
+def replay_observations(run_dir: str | Path, n: int = 2000, seed: int = 0) -> np.ndarray:
+    """``n`` observations drawn from a run's saved replay buffer (its training distribution)."""
+    with np.load(Path(run_dir) / "checkpoint" / "replay.npz", allow_pickle=False) as data:
+        frames = data["frames"]
+    rng = np.random.default_rng(seed)
+    return frames[rng.choice(len(frames), size=min(n, len(frames)), replace=False)].astype(np.float32)
+
+
+def load_run_replay(run_dir: str | Path, env) -> ReplayBuffer:
+    """A run's saved replay buffer (its checkpoint's ``replay.npz``), for a lab env's shapes."""
+    path = Path(run_dir) / "checkpoint" / "replay.npz"
+    with np.load(path, allow_pickle=False) as data:
+        n = len(data["frames"])
+    replay = ReplayBuffer(n, env.frame_shape, env.action_shape, env.frame_stack, np.float32,
+                          frame_dtype=getattr(env, "frame_dtype", np.uint8))
+    replay.load(path)
+    return replay

@@ -109,7 +109,7 @@ stats
 # matrices side by side.
 
 # %%
-from dr2_lite import lab_analysis
+from dr2_lite import lab_diagnostics
 from dr2_lite.augment import center_crop
 
 if agents['dr2'].shipped:
@@ -121,10 +121,10 @@ if agents['dr2'].shipped:
     hz_source = 'the confounder lab (data/results/lab_small/correlation.csv, 5 seeds each)'
 else:
     obs = center_crop(torch.from_numpy(np.ascontiguousarray(frames)), 84).float()
-    mats = {'base: h': lab_analysis.correlations(agents['base'], obs)['h'],
-            **{f'dr2: {k}': c for k, c in lab_analysis.correlations(agents['dr2'], obs).items()}}
+    mats = {'base: h': lab_diagnostics.correlations(agents['base'], obs)['h'],
+            **{f'dr2: {k}': c for k, c in lab_diagnostics.correlations(agents['dr2'], obs).items()}}
     fig, axes = correlation_heatmaps(mats)
-    hz = {k: lab_analysis.mean_abs_offdiagonal(c) for k, c in mats.items()}
+    hz = {k: lab_diagnostics.mean_abs_offdiagonal(c) for k, c in mats.items()}
     hz_source = f'the agents trained here ({n_obs} observations)'
 print(f'mean |off-diagonal correlation| from {hz_source}: ' + ', '.join(f'{k} {v:.3f}' for k, v in hz.items()))
 print(f"DR2's z is {hz['dr2: h'] / hz['dr2: z']:.1f}x less correlated than its h; its h is "

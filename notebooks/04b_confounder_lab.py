@@ -100,12 +100,12 @@ fig, axes = lab_returns(evals)
 #
 # The mask weighs the 50 latent dimensions of `h`, which mix all 18 observation dimensions. Its
 # *effective weight on an observation dimension* is how much less that dimension moves the masked
-# representation than the unmasked one (`lab_analysis.input_gain`); with no preference the three kinds
+# representation than the unmasked one (`lab_diagnostics.input_gain`); with no preference the three kinds
 # sit at the same value. A linear probe (`confounder_probe`) tells how much of each dimension `h` still
 # carries, after shuffling the planted dimensions so that they are independent of the state.
 
 # %%
-from dr2_lite import lab_analysis
+from dr2_lite import lab_analysis, lab_diagnostics, run_reader
 
 readings = {m: lab_analysis.run_readings(f'{LAB}/sac-{v}/{t}/seed{SEED}') for m, v, t in
             [('base', 'base', TASK), ('dr2', 'dr2', TASK)]}
@@ -118,14 +118,14 @@ summary
 # %%
 from dr2_lite.plots import correlation_heatmaps
 
-agent = lab_analysis.load_run_agent(f'{LAB}/sac-dr2/{TASK}/seed{SEED}')
-obs = lab_analysis.replay_observations(f'{LAB}/sac-dr2/{TASK}/seed{SEED}', 1000)
-mats = lab_analysis.correlations(agent, obs)
-base_agent = lab_analysis.load_run_agent(f'{LAB}/sac-base/{TASK}/seed{SEED}')
-mats = {'base: h': lab_analysis.correlations(base_agent, obs)['h'], 'DR2: h': mats['h'], 'DR2: z': mats['z']}
+agent = run_reader.load_run_agent(f'{LAB}/sac-dr2/{TASK}/seed{SEED}')
+obs = run_reader.replay_observations(f'{LAB}/sac-dr2/{TASK}/seed{SEED}', 1000)
+mats = lab_diagnostics.correlations(agent, obs)
+base_agent = run_reader.load_run_agent(f'{LAB}/sac-base/{TASK}/seed{SEED}')
+mats = {'base: h': lab_diagnostics.correlations(base_agent, obs)['h'], 'DR2: h': mats['h'], 'DR2: z': mats['z']}
 fig, axes = correlation_heatmaps(mats)
 print('mean |off-diagonal correlation|: ' + ', '.join(
-    f'{k} {lab_analysis.mean_abs_offdiagonal(c):.3f}' for k, c in mats.items()))
+    f'{k} {lab_diagnostics.mean_abs_offdiagonal(c):.3f}' for k, c in mats.items()))
 
 # %% [markdown]
 # ### RR decorrelates `z`; the mask weighs `h`
@@ -137,7 +137,7 @@ print('mean |off-diagonal correlation|: ' + ', '.join(
 # as correlated as the base's. The next cell reads that from the numbers.
 
 # %%
-off = {k: lab_analysis.mean_abs_offdiagonal(c) for k, c in mats.items()}
+off = {k: lab_diagnostics.mean_abs_offdiagonal(c) for k, c in mats.items()}
 print(f"DR2's z is {off['DR2: h'] / off['DR2: z']:.1f}x less correlated than its own h "
       f"({off['DR2: z']:.3f} vs {off['DR2: h']:.3f}).")
 same = abs(off['DR2: h'] - off['base: h']) < 0.5 * off['base: h']

@@ -27,7 +27,7 @@ sys.path.insert(0, str(ROOT))
 
 from dr2_lite import analysis  # noqa: E402
 from dr2_lite.envs import make_env  # noqa: E402
-from dr2_lite.lab_analysis import load_run_agent  # noqa: E402
+from dr2_lite.run_reader import load_run_agent  # noqa: E402
 
 
 @torch.no_grad()

@@ -3,7 +3,7 @@ runs whose mask sits on the observation dimensions (``--set state_encoder=dimwis
 
 - the mask's weight per kind (state / noise / spurious) over training (``mask.csv``);
 - the meta-gradient of Eq. 5-6 per kind on replay batches at the final weights, nothing updated, for the
-  run's trial-step size and for larger ones (``lab_analysis.meta_gradients``): its mean, magnitude, sign
+  run's trial-step size and for larger ones (``lab_diagnostics.meta_gradients``): its mean, magnitude, sign
   consistency, and the share that pushes every weight the same way (``common_mode_share``);
 
     .venv/bin/python scripts/lab_mask_investigation.py RUN_DIR [RUN_DIR ...] --out data/results/lab_small/investigate
@@ -16,8 +16,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from dr2_lite.lab_analysis import (common_mode_share, effective_weights_over_training, gradient_by_kind,
-                                   load_run_agent, load_run_replay, meta_gradients, replay_observations)
+from dr2_lite.lab_diagnostics import (common_mode_share, effective_weights_over_training, gradient_by_kind,
+                                      meta_gradients)
+from dr2_lite.run_reader import load_run_agent, load_run_replay, replay_observations
 
 
 def main() -> None:

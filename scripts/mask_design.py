@@ -2,7 +2,7 @@
 only in DR2 settings, grouped by the settings they changed from the defaults.
 
 For every run with a checkpoint: its final returns on both distributions, and the mask's effective
-weight on each kind of observation dimension (state / noise / spurious, ``lab_analysis.input_gain``).
+weight on each kind of observation dimension (state / noise / spurious, ``lab_diagnostics.input_gain``).
 Per design: IQM with 95% stratified-bootstrap intervals (``lab_analysis.lab_intervals``), the mean
 effective weight per kind, and the noise / state and spurious / state ratios (1: the mask does not tell
 the kinds apart; below 1: it turns that kind down relative to the state). Writes ``runs.csv`` and
@@ -20,9 +20,11 @@ from pathlib import Path
 import pandas as pd
 
 from dr2_lite.lab import is_lab_task
-from dr2_lite.lab_analysis import input_gain, lab_intervals, load_run_agent, replay_observations
+from dr2_lite.lab_analysis import lab_intervals
+from dr2_lite.lab_diagnostics import input_gain
 from dr2_lite.plugin import DR2Config
 from dr2_lite.results import run_dirs, run_finished
+from dr2_lite.run_reader import load_run_agent, replay_observations
 
 DEFAULTS = dataclasses.asdict(DR2Config())
 

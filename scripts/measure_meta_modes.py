@@ -3,7 +3,7 @@
     python scripts/measure_meta_modes.py RUN_DIR [RUN_DIR ...] --out data/results/meta_modes
 
 Each RUN_DIR is a finished DR2 run folder with its checkpoint (a lab run of ``sweep``, or a pixel run).
-On the same replay batches at the run's final weights (``lab_analysis.meta_gradients``, nothing is
+On the same replay batches at the run's final weights (``lab_diagnostics.meta_gradients``, nothing is
 updated) it computes the exact gradient (``second_order``), the ``first_order`` one, and the
 ``finite_difference`` one at several ``fd_eps``. The second-order *correction* is what separates exact
 from first order (``exact - first``); each finite-difference step is scored by how well it estimates that
@@ -23,19 +23,19 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's dr2_lite
 
-from dr2_lite import lab_analysis  # noqa: E402
+from dr2_lite import lab_diagnostics, run_reader  # noqa: E402
 from dr2_lite.runfolder import cpu_name  # noqa: E402
 
 FD_EPS = (1e-2, 1e-3, 1e-4, 1e-5)
 
 
 def measure(run_dir: Path, batches: int, fd_eps=FD_EPS) -> list[dict]:
-    agent = lab_analysis.load_run_agent(run_dir)
-    replay = lab_analysis.load_run_replay(run_dir, agent.env)
+    agent = run_reader.load_run_agent(run_dir)
+    replay = run_reader.load_run_replay(run_dir, agent.env)
     batch = agent.train_config.batch_size or agent.cfg.batch_size
 
     def grads(mode, eps=None):
-        return lab_analysis.meta_gradients(agent, replay, batches, batch, mode=mode, fd_eps=eps).astype(np.float64)
+        return lab_diagnostics.meta_gradients(agent, replay, batches, batch, mode=mode, fd_eps=eps).astype(np.float64)
 
     exact, first = grads("second_order"), grads("first_order")
     correction = np.linalg.norm(exact - first, axis=1)

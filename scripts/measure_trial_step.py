@@ -30,7 +30,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's dr2_lite
 
-from dr2_lite import lab_analysis  # noqa: E402
+from dr2_lite import run_reader  # noqa: E402
 from dr2_lite.runfolder import cpu_name  # noqa: E402
 
 
@@ -43,10 +43,10 @@ def adam_step(optimizer: torch.optim.Adam, p: torch.Tensor) -> torch.Tensor:
 
 
 def measure(run_dir: Path, batches: int) -> list[dict]:
-    agent = lab_analysis.load_run_agent(run_dir)
+    agent = run_reader.load_run_agent(run_dir)
     blob = torch.load(run_dir / "checkpoint" / "agent.pt", map_location="cpu", weights_only=True)
     agent.critic_optimizer.load_state_dict(blob["optimizers"]["critic"])
-    replay = lab_analysis.load_run_replay(run_dir, agent.env)
+    replay = run_reader.load_run_replay(run_dir, agent.env)
     dr2, cfg = agent.dr2, agent.cfg
     torch.manual_seed(0)
     replay.rng = np.random.default_rng(0)

@@ -18,7 +18,7 @@ from dr2_lite import cli, device, pretrained
 from dr2_lite.agents import AGENTS
 from dr2_lite.config import ConfigError, TrainConfig
 from dr2_lite.experiments import run_label
-from dr2_lite.lab_analysis import load_run_agent
+from dr2_lite.run_reader import load_run_agent
 from dr2_lite.replay import PrioritizedReplayBuffer
 from dr2_lite.train import check_config, train
 

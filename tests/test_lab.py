@@ -139,7 +139,7 @@ def _dimwise_dr2(task=TASK):
 
 
 def test_input_gain_of_a_dimwise_mask_is_the_mask_itself():
-    from dr2_lite.lab_analysis import input_gain
+    from dr2_lite.lab_diagnostics import input_gain
 
     agent, env = _dimwise_dr2()
     with torch.no_grad():
@@ -152,7 +152,7 @@ def test_input_gain_of_a_dimwise_mask_is_the_mask_itself():
 
 
 def test_latent_input_gains_are_per_sample_gradients_of_the_mlp_encoder():
-    from dr2_lite.lab_analysis import latent_input_gains
+    from dr2_lite.lab_diagnostics import latent_input_gains
 
     env = make_env(TASK, seed=0)
     torch.manual_seed(0)
@@ -167,7 +167,7 @@ def test_latent_input_gains_are_per_sample_gradients_of_the_mlp_encoder():
 
 
 def test_probe_sees_what_the_encoder_keeps_and_not_what_it_drops():
-    from dr2_lite.lab_analysis import confounder_probe
+    from dr2_lite.lab_diagnostics import confounder_probe
 
     agent, env = _dimwise_dr2()
     with torch.no_grad():  # an encoder that passes the state and blocks every planted dimension
@@ -181,7 +181,7 @@ def test_probe_sees_what_the_encoder_keeps_and_not_what_it_drops():
 def test_effective_weights_over_training_read_a_dimwise_mask_csv_exactly(tmp_path):
     import pandas as pd
 
-    from dr2_lite.lab_analysis import effective_weights_over_training
+    from dr2_lite.lab_diagnostics import effective_weights_over_training
 
     agent, env = _dimwise_dr2()
     kinds = env.kinds()
