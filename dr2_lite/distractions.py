@@ -1,5 +1,4 @@
-"""Test-time distractions for the DMC pixel tasks, after DMC-GB (Hansen & Wang 2021), and the local
-images they and SVEA's overlay augmentation draw on.
+"""Test-time distractions for the DMC pixel tasks, after DMC-GB (Hansen & Wang 2021).
 
 ``DistractedEnv(env, name, seed)`` wraps a :class:`dr2_lite.dmc.DMCEnv` (a ``gymnasium.Wrapper``):
 
@@ -11,7 +10,8 @@ images they and SVEA's overlay augmentation draw on.
 - ``video_easy_proxy`` / ``video_hard_proxy``: the skybox (easy) or the skybox and the floor (hard) are
   replaced by a moving texture, one frame per agent step. DMC-GB plays DAVIS videos there, which we cannot
   download; our "videos" pan a window across a texture image that ships inside an installed package
-  (:func:`image_pool`), 10 of them for easy and 100 for hard (DMC-GB's counts), one per episode in order.
+  (:func:`dr2_lite.images.image_pool`), 10 of them for easy and 100 for hard (DMC-GB's counts), one per
+  episode in order.
   The pixels to replace come from MuJoCo's segmentation render (exact), where DMC-GB paints them green
   and chroma-keys them (so shadows and anti-aliased edges differ). ``proxy`` is in every name on purpose.
 
@@ -19,20 +19,18 @@ Only pixels change: the physics, the rewards and the initial states are the wrap
 seed and actions (``tests/test_distractions.py``). ``reset(seed=s)`` also re-seeds the distraction's own
 ``RandomState``, so an evaluation episode seeded ``s`` always sees the same colours.
 
-Images. ``image_pool("overlay")`` (SVEA's strong augmentation; DMC-GB uses Places365) and
-``image_pool("video")`` (the video proxies; DMC-GB uses DAVIS) are disjoint sets of texture images from
-``labmaze`` (installed with dm_control) plus, for the videos, dm_control's outdoor skybox and grass and
-matplotlib's sample photograph: textures and a few photos, not scene photographs. Nothing is downloaded.
+The images the videos pan across (and SVEA's overlay images) are ``images.py``'s: local textures and a few
+photos from installed packages, nothing downloaded.
 """
 from __future__ import annotations
 
 import functools
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 
 from .dmc import DMCEnv
+from .images import image_pool
 
 COLOR_SIGMA = {"color_easy": 0.1, "color_hard": 0.2}
 VIDEO_COUNT = {"video_easy_proxy": 10, "video_hard_proxy": 100}
@@ -55,51 +53,6 @@ def check_distraction(name: str) -> str:
     if name != CLEAN and name not in DISTRACTIONS:
         raise UnknownDistractionError(f"unknown distraction {name!r}; valid: {CLEAN}, {', '.join(DISTRACTIONS)}")
     return name
-
-
-# ---------------------------------------------------------------------------------------------- images
-def _site_packages_dir(module: str) -> Path:
-    import importlib
-
-    return Path(importlib.import_module(module).__file__).parent
-
-
-def image_files(split: str) -> list[Path]:
-    """The image files of one split (``overlay`` or ``video``), sorted, from installed packages."""
-    if split not in ("overlay", "video"):
-        raise ValueError(f"split must be 'overlay' or 'video', got {split!r}")
-    labmaze = _site_packages_dir("labmaze") / "assets"
-    if split == "overlay":
-        files = [p for d in ("style_01", "style_02", "style_03") for p in sorted((labmaze / d).glob("*.png"))]
-    else:
-        from .gl import ensure_backend
-
-        ensure_backend()  # dm_control's import needs the GL backend chosen first
-        outdoor = _site_packages_dir("dm_control") / "locomotion" / "arenas" / "assets" / "outdoor_natural"
-        files = [p for d in ("style_04", "style_05", "sky_01", "sky_02", "sky_03")
-                 for p in sorted((labmaze / d).glob("*.png"))]
-        files += sorted(outdoor.glob("*.png"))
-        files.append(_site_packages_dir("matplotlib") / "mpl-data" / "sample_data" / "grace_hopper.jpg")
-    missing = [str(p) for p in files if not p.is_file()]
-    if not files or missing:
-        raise FileNotFoundError(f"the {split} images are missing from the installed packages: {missing or 'none found'}")
-    return files
-
-
-@functools.lru_cache(maxsize=4)
-def image_pool(split: str, size: int = 168) -> np.ndarray:
-    """Every image of ``split`` as RGB uint8, resized to ``(N, size, size, 3)`` (cached)."""
-    import cv2
-
-    images = []
-    for path in image_files(split):
-        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-        if bgr is None:
-            raise OSError(f"cannot read image {path}")
-        images.append(cv2.resize(bgr, (size, size), interpolation=cv2.INTER_AREA)[..., ::-1])
-    pool = np.stack(images)
-    pool.setflags(write=False)
-    return pool
 
 
 class ProxyVideo:

@@ -13,8 +13,6 @@ DOC = ROOT / "docs" / "architecture.md"
 EXCEPTIONS = {
     ("agents", "lab"): "agent_config picks the state overrides for a confounder-lab task (is_lab_task): resolving a "
                        "run's configuration is loop work, to move out of the agent registry (issue 52, item 3)",
-    ("agents.svea", "distractions"): "SVEA's random overlay draws its images from distractions.image_pool, which "
-                                     "lives with the test-time distractions; the image pool belongs lower",
 }
 """Imports that go upward today, ``(importer, imported): why, and what removes it``."""
 

@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from dr2_lite import distractions as dis
+from dr2_lite import images
 from dr2_lite.augment import random_conv, random_overlay
 from dr2_lite.envs import DMCEnv, make_env
 
@@ -87,9 +88,9 @@ def test_bad_names_and_tasks_are_refused():
 
 
 def test_overlay_and_video_images_are_local_and_disjoint():
-    overlay, video = dis.image_files("overlay"), dis.image_files("video")
+    overlay, video = images.image_files("overlay"), images.image_files("video")
     assert len(overlay) >= 20 and len(video) >= 20 and not set(overlay) & set(video)
-    assert dis.image_pool("overlay").shape[1:] == (168, 168, 3)
+    assert images.image_pool("overlay").shape[1:] == (168, 168, 3)
 
 
 def test_random_overlay_and_random_conv_by_hand():

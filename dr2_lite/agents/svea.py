@@ -17,7 +17,7 @@ the strong view's term is not in it (``docs/implementation-details.md``).
 Settings from ``nicklashansen/dmcontrol-generalization-benchmark`` (``src/arguments.py``,
 ``src/algorithms/svea.py``): alpha = beta = 0.5, batch 128, lr 1e-3, projection to 100 dims with
 LayerNorm and tanh, hidden 1024, the rest SAC's. Our encoder keeps SAC's 4 conv layers (SVEA: 11) and
-the overlay images are local textures (``distractions.image_pool("overlay")``; SVEA: Places365).
+the overlay images are local textures (``images.image_pool("overlay")``; SVEA: Places365).
 """
 from __future__ import annotations
 
@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import torch
 
 from ..augment import random_conv, random_overlay
+from ..images import image_pool
 from ..ranges import ConfigError, bounded, one_of
 from .sac import SACAgent, SACConfig, twin_td_loss
 
@@ -64,8 +65,6 @@ class SVEAAgent(SACAgent):
     def overlay_images(self) -> torch.Tensor:
         """The overlay pool as ``(N, 3, S, S)`` float in [0, 255] (local textures, see module docstring)."""
         if self._overlay_images is None:
-            from ..distractions import image_pool
-
             pool = image_pool("overlay")
             self._overlay_images = torch.from_numpy(pool.copy()).permute(0, 3, 1, 2).float().contiguous()
         if self._overlay_images.device != self.device:  # the agent moved (``--device cuda``)
