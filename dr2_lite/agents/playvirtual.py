@@ -33,29 +33,41 @@ from .sac import SACAgent, SACConfig
 
 
 @dataclass
-class PlayVirtualConfig(SACConfig):
-    """PlayVirtual's DMC settings on top of CURL's SAC (``SACConfig``)."""
+class PlayVirtualLossConfig:
+    """The settings of PlayVirtual's prediction and cycle losses (:func:`playvirtual_loss`) and of their
+    batch, shared by the DMC and the Atari agent: each agent's config inherits them after its base agent's
+    fields (``class C(PlayVirtualLossConfig, SACConfig)``) and redeclares a default where it differs (its
+    range stays the one declared here). Defaults: PlayVirtual's DMC ones."""
+
+    jumps: int = bounded(6, ge=1)
+    """K, prediction steps (configs: ``jumps: 6``)."""
+    fp_weight: float = bounded(1.0, ge=0)
+    """Forward-prediction loss weight, summed over the K steps (DMC configs: ``fp_loss_weight: 1``; Atari
+    README ``--fp-weight 1``)."""
+    vc_weight: float = bounded(1.0, ge=0)
+    """Virtual-cycle loss weight (DMC configs: ``vc_loss_weight: 1``; Atari README ``--vc-weight 1``)."""
+    vc_warmup_env_steps: int = bounded(50_000, ge=0)
+    """Env steps over which the cycle weight ramps up (hard-coded 50000 in ``cycdm_sac.py``)."""
+    aux_batch: int | None = bounded(None, ge=1)
+    """Windows per auxiliary batch; None means the agent's default: batch_size // 4 on DMC (PlayVirtual: 128
+    beside an RL batch of 512), the RL batch size on Atari (SPR draws both from the same 32 samples)."""
+
+
+@dataclass
+class PlayVirtualConfig(PlayVirtualLossConfig, SACConfig):
+    """PlayVirtual's DMC settings on top of CURL's SAC (``SACConfig``), the loss settings of
+    :class:`PlayVirtualLossConfig` after SAC's."""
 
     augmentation: str = "crop"
     """100 -> 84 random crops for the RL batch (configs: pre_image_size 100, image_size 84)."""
     tanh_feature: bool = False
     """The CURL encoder: LayerNorm, no tanh."""
-    jumps: int = bounded(6, ge=1)
-    """K, prediction steps (configs: ``jumps: 6``)."""
     virtual_sequences: int = bounded(10, ge=1)
     """M, virtual action sequences per sample (configs: ``num_aug_actions: 10``)."""
     model_hidden: int = bounded(512, ge=1)
     """Hidden width of the forward and backward transition models (``transition_model.py``)."""
     head_hidden: int = bounded(100, ge=1)
     """Hidden width of the projection and prediction heads (configs: ``latent_dim: 100``)."""
-    fp_weight: float = bounded(1.0, ge=0)
-    """Forward-prediction loss weight, summed over the K steps (configs: ``fp_loss_weight: 1``)."""
-    vc_weight: float = bounded(1.0, ge=0)
-    """Virtual-cycle loss weight (configs: ``vc_loss_weight: 1``)."""
-    vc_warmup_env_steps: int = bounded(50_000, ge=0)
-    """Env steps over which the cycle weight ramps up (hard-coded 50000 in ``cycdm_sac.py``)."""
-    aux_batch: int | None = bounded(None, ge=1)
-    """Windows per auxiliary batch; None means batch_size // 4 (PlayVirtual: 128 beside an RL batch of 512)."""
     head_tau: float = bounded(0.05, ge=0, le=1)
     """EMA rate of the target projection (configs: ``encoder_tau: 0.05``)."""
 

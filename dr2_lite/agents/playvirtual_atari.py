@@ -31,29 +31,24 @@ from torch import nn
 from ..nets import renormalize
 from ..ranges import bounded
 from .der import DERAgent, DERConfig
-from .playvirtual import playvirtual_loss
+from .playvirtual import PlayVirtualLossConfig, playvirtual_loss
 
 
 @dataclass
-class PlayVirtualAtariConfig(DERConfig):
-    """PlayVirtual-Atari's settings on top of SPR's Rainbow (``DERConfig``), baselines.md §5-6."""
+class PlayVirtualAtariConfig(PlayVirtualLossConfig, DERConfig):
+    """PlayVirtual-Atari's settings on top of SPR's Rainbow (``DERConfig``), baselines.md §5-6, the loss
+    settings of :class:`PlayVirtualLossConfig` after DER's."""
 
     noisy_std: float = 0.1
     """PlayVirtual's noisy-net sigma_0 (Atari/scripts/run.py:108-109; SPR 0.5)."""
     updates_per_step: int = 2
     """SPR/PlayVirtual: 2 updates per agent step (replay ratio 64 / batch 32)."""
-    jumps: int = bounded(9, ge=1)
+    jumps: int = 9
     """K, prediction and cycle steps (README ``--jumps 9 --cycle-step 9``; SPR 5)."""
+    vc_warmup_env_steps: int = 200_000
+    """Cycle-weight ramp: 50000 sampler iterations (agent steps) x frame skip 4 (algos.py:154-164)."""
     aug_num: float = bounded(2.0, ge=0)
     """M = int(aug_num * |A|) virtual action sequences per sample (models.py:87)."""
-    fp_weight: float = bounded(1.0, ge=0)
-    """Forward-prediction weight, summed over the K steps (README ``--fp-weight 1``)."""
-    vc_weight: float = bounded(1.0, ge=0)
-    """Virtual-cycle weight (README ``--vc-weight 1``)."""
-    vc_warmup_env_steps: int = bounded(200_000, ge=0)
-    """Cycle-weight ramp: 50000 sampler iterations (agent steps) x frame skip 4 (algos.py:154-164)."""
-    aux_batch: int | None = bounded(None, ge=1)
-    """Windows per auxiliary batch; None = the RL batch size (SPR draws both from the same 32 samples)."""
 
 
 @dataclass
