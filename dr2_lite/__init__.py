@@ -22,7 +22,8 @@ import importlib
 from .version import __version__
 
 from . import envs, paper  # envs: registers the Gymnasium ids
-from .api import Run, load_run, train
+from .run_reader import Run, load_run
+from .api import train
 from .config import BUDGETS, ConfigError, TrainConfig, budget
 from .mask import DimensionalMask, mask_meta_grad, trial_weights
 from .plugin import DR2, VARIANTS, DR2Config, MetaObjective
