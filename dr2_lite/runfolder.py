@@ -12,6 +12,7 @@ from __future__ import annotations
 import fcntl
 import os
 import platform
+import re
 import subprocess
 from pathlib import Path
 
@@ -63,6 +64,13 @@ def cpu_name() -> str:
         return f"{model} ({', '.join(isa)})"
     except (OSError, StopIteration, IndexError):
         return platform.processor() or platform.machine()
+
+
+def cpu_slug(cpu: str | None = None) -> str:
+    """``cpu`` (default: :func:`cpu_name`) as a folder name: lower case, every other run of characters one
+    ``-`` (``"AMD EPYC (avx2, avx512f, avx512_bf16)"`` -> ``amd-epyc-avx2-avx512f-avx512-bf16``); results
+    and records that hold on one CPU kind only are filed under it."""
+    return re.sub(r"[^a-z0-9]+", "-", (cpu_name() if cpu is None else cpu).lower()).strip("-")
 
 
 def git_commit() -> str | None:

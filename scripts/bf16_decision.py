@@ -24,7 +24,6 @@ difference seen", which with 3 seeds is weak evidence of equality.
 from __future__ import annotations
 
 import argparse
-import re
 import subprocess
 import sys
 from pathlib import Path
@@ -38,15 +37,11 @@ sys.path.insert(0, str(ROOT))
 
 from dr2_lite import results  # noqa: E402
 from dr2_lite.sweep_grid import grown_seeds, parse_seeds  # noqa: E402
-from dr2_lite.runfolder import cpu_name  # noqa: E402
+from dr2_lite.runfolder import cpu_name, cpu_slug  # noqa: E402
 
 PRECISIONS = {"fp32": [], "bf16": ["--set", "bf16_convs=true"]}
 SIGNALS = ["rr_loss", "meta_grad_norm", "mask_min", "mask_mean", "mask_max"]
 MIN_SEEDS = 3
-
-
-def cpu_slug(cpu: str) -> str:
-    return re.sub(r"[^a-z0-9]+", "-", cpu.lower()).strip("-")
 
 
 def sweep_commands(out: Path, seeds: list[int], budget: str = "small") -> list[list[str]]:

@@ -1,6 +1,8 @@
 """What every agent computes, with and without each DR2 variant, fingerprinted so that a refactor which
-changes a number cannot pass: ``python -m tests.golden_numerics`` records ``tests/data/golden_numerics.json``,
-``tests/test_golden_numerics.py`` checks the code against it.
+changes a number cannot pass: ``python -m tests.golden_numerics`` records this CPU kind's numbers in
+``tests/data/golden_numerics/<cpu slug>.json``, ``tests/test_golden_numerics.py`` checks the code against them.
+A record is made once per CPU kind, from a commit whose numbers are the reference (say which in the commit):
+torch's kernels round differently on each kind, and some cases amplify that (see the test).
 
 One case is an agent, a DR2 variant and an observation kind (pixels; the confounder lab's state
 vectors for ``sac``), built small (narrow MLPs, 8 conv filters, batch 8) from torch seed 0, then:
@@ -24,10 +26,11 @@ import torch
 from dr2_lite.agents import AGENTS, make_agent
 from dr2_lite.resolve import agent_config
 from dr2_lite.plugin import VARIANTS
-from dr2_lite.runfolder import cpu_name
+from dr2_lite.runfolder import cpu_name, cpu_slug
 from dr2_lite.loop import make_replay
 
-RECORD = Path(__file__).parent / "data" / "golden_numerics.json"
+RECORDS = Path(__file__).parent / "data" / "golden_numerics"
+"""One record per CPU kind, ``<cpu slug>.json`` (:func:`dr2_lite.runfolder.cpu_slug`)."""
 SMALL = {"continuous": dict(batch_size=8, hidden_dim=32, num_filters=8, state_hidden_dim=32),
          "discrete": dict(batch_size=8, hidden=32)}
 LAB_TASK = "cartpole_swingup-states+noise3+spurious4"
@@ -100,15 +103,16 @@ def fingerprint(name: str, variant: str, obs: str) -> dict:
         torch.set_num_threads(threads)
 
 
-def record(path: Path = RECORD) -> dict:
+def record(path: Path | None = None) -> dict:
     data = {"cpu": cpu_name(), "torch": torch.__version__,
             "cases": {case_id(c): fingerprint(*c) for c in CASES}}
+    path = RECORDS / f"{cpu_slug()}.json" if path is None else path
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
     return data
 
 
 if __name__ == "__main__":
-    out = Path(sys.argv[1]) if len(sys.argv) > 1 else RECORD
+    out = Path(sys.argv[1]) if len(sys.argv) > 1 else RECORDS / f"{cpu_slug()}.json"
     record(out)
     print(f"recorded {len(CASES)} cases in {out}")
