@@ -22,14 +22,34 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # # 03 · The redundancy-reduction loss (Eq. 1-2), from scratch
 #
 # **You will learn** how the batch-normalised cross-correlation $C$ of Eq. 2 and the RR loss of Eq. 1 are
-# computed, what each of the loss's two terms does, what $\lambda$ and centring change, and you will watch
-# an encoder's correlation matrix go to the identity.
+# computed, what each of the loss's two terms does, what $\lambda$ and centring change (and which $C$ the
+# agents train: uncentred), how DR2's target branch differs from Barlow Twins' (stop-gradient, EMA), and
+# you will watch an encoder's correlation matrix go to the identity.
 #
 # **How long:** under a minute at every budget (no environment involved; `small`/`full` only train the toy
 # encoder longer).
 #
 # Notation: $z^A, z^B \in \mathbb{R}^{B\times D}$ are the online- and target-projector outputs of two
 # augmented views of the same $B$ observations.
+#
+# ### Notation box: the paper and the code
+#
+# The paper uses $z$ twice: for the projector outputs of Eq. 1-2 and for the representation the mask
+# multiplies in Eq. 3. The code keeps them apart: the representation is `h`, the projector output `z`.
+#
+# | paper | code (`dr2_lite/plugin.py`, `agents/base.py`) | what it is |
+# |---|---|---|
+# | $z_t^1$ (Eq. 3) | `h = encoder(aug1(obs))`, `(B, F)`, $F = 50$ | the representation the critic, the actor and the mask read |
+# | $\tilde z_t^1 = z_t^1 \otimes \omega$ (Eq. 3) | `dr2.masked(h)` $=$ `h * omega`, omega detached | what the RL head reads (notebook 04) |
+# | $z^A$ (Eq. 1-2) | `z_a = projector(h)`, `(B, D)`, $D$ = `proj_dim` 50 | online branch, trained |
+# | $z^B$ (Eq. 1-2) | `z_b = target_projector(target_encoder(aug2(obs)))` | target branch: **no gradient**, weights an EMA of the online ones |
+# | $C$ (Eq. 2) | `dr2.cross_correlation(z_a, z_b, center=False)` | uncentred in the agents (`DR2Config.center=False`) |
+# | $\lambda$, $\beta$ (Eq. 1, 4) | `lambda_offdiag` ($1/D$ when None), `beta_rr` (0.1) | |
+# | $\omega$ (Eq. 3, 5) | `DR2.mask`: `omega = mask_scale * sigmoid(logits)` | trained only by the meta step |
+# | $\theta = (\theta_E, \theta_P, \theta_\pi)$ (Eq. 4) | `agent.theta_parameters(encoder, critic)`: encoder, critic, projector | the Eq. 4 step; SAC's actor takes its own step on the detached `h * omega` |
+# | $\ell_\theta$ (Eq. 6) | `meta_lr` ($10^{-3}$) | the trial step (notebook 04) |
+#
+# This notebook works with `z_a`, `z_b` only; notebook 05 puts the whole update together.
 
 # %% [markdown]
 # ## Eq. 2: the cross-correlation
@@ -104,6 +124,10 @@ assert abs(dr2.rr_terms(*cases['redundant copies'])[1].item() - D * (D - 1)) < 1
 # The paper's Eq. 2 does **not** subtract the batch mean. If every dimension has a large common offset,
 # the uncentred $C$ sees the offset, not the content: all entries approach 1. Centring (`center=True`)
 # gives the Pearson correlation that Barlow Twins uses.
+#
+# **What the agents use:** `DR2Config.center=False`, the paper's Eq. 2 as written (`docs/implementation-details.md`,
+# row "Centering in Eq. 2"). The toy encoder below trains with `center=True`, so that the $C$ it drives to the
+# identity is the Pearson correlation; the section after it trains the same toy the agents' way.
 
 # %%
 offset = z_a + 5.0                            # same content, shifted
@@ -169,6 +193,86 @@ before, after = dr2.mean_abs_offdiag(C_before).item(), dr2.mean_abs_offdiag(C_af
 print(f'mean |off-diagonal C|: {before:.3f} before, {after:.3f} after {steps} steps of L_RR alone')
 print(f'mean diagonal C: {C_before.diagonal().mean():.3f} before, {C_after.diagonal().mean():.3f} after')
 assert after < before
+
+# %% [markdown]
+# Both plots above show the **centred** $C$ (Pearson) of the toy encoder's outputs for two views, the
+# loss the toy trained on. The `rr_mean_abs_offdiag` that the agents log (notebook 05) is the mean
+# |off-diagonal| of the **uncentred** $C$ of Eq. 2 between the projector outputs $z^A$ and $z^B$, the $C$
+# their loss reads.
+#
+# ## The same toy, trained the agents' way (`center=False`)
+#
+# **Predict first:** trained on the uncentred loss, will the toy's outputs be as decorrelated in the
+# Pearson sense as when it trained on the centred one?
+
+# %%
+def toy_offdiag(center, n_steps, seed=SEED):
+    """Train the toy encoder on L_RR (centred or not); mean |off-diagonal C| after, both ways."""
+    torch.manual_seed(seed)
+    mix, enc = torch.randn(3, 12), torch.nn.Linear(12, D)
+    optimiser = torch.optim.Adam(enc.parameters(), lr=1e-2)
+
+    def two_views():
+        x = torch.randn(512, 3) @ mix + 0.5 * torch.randn(512, 12)
+        return x + 0.1 * torch.randn_like(x), x + 0.1 * torch.randn_like(x)
+
+    for _ in range(n_steps):
+        loss = dr2.rr_loss(*[enc(v) for v in two_views()], lambda_offdiag=1 / D, center=center)
+        optimiser.zero_grad(); loss.backward(); optimiser.step()
+    with torch.no_grad():
+        outs = [enc(v) for v in two_views()]
+        return {f'C {"centred" if c else "uncentred"}': dr2.mean_abs_offdiag(dr2.cross_correlation(*outs, center=c)).item()
+                for c in (True, False)}
+
+trained_on = {f'trained center={c}': toy_offdiag(c, steps) for c in (True, False)}
+print('mean |off-diagonal C| after training, read both ways:')
+for name, row in trained_on.items():
+    print(f'  {name:>19}: ' + ', '.join(f'{k} {v:.3f}' for k, v in row.items()))
+
+# %%
+unc = trained_on['trained center=False']
+cen = trained_on['trained center=True']
+print(f"Each loss decorrelates the C it reads: trained uncentred, the uncentred C ends at {unc['C uncentred']:.3f} "
+      f"but the Pearson (centred) C at {unc['C centred']:.3f}, {unc['C centred'] / cen['C centred']:.1f}x what the "
+      f"centred loss reaches ({cen['C centred']:.3f}). The uncentred C counts each dimension's batch mean as "
+      "content, so driving it to the identity is not the same goal as decorrelating the dimensions' variations; "
+      "it is the C the agents train (one toy, one seed).")
+assert unc['C uncentred'] < unc['C centred'] and cen['C centred'] < cen['C uncentred']
+
+# %% [markdown]
+# ## The target branch: stop-gradient and EMA (not Barlow Twins)
+#
+# Barlow Twins feeds both views through the **same** network and back-propagates through both. DR2, as the
+# paper writes it ("online projector" and "target projector"), has two branches: $z^A$ from the online
+# encoder and projector, trained; $z^B$ from the *target* encoder and projector, computed without gradient
+# (`DR2.rr_loss` runs the target projector under `torch.no_grad()`, and the agent computes the target
+# encoder's view in a no-gradient block, `agents/base.py`), and their weights follow the online ones by an
+# exponential moving average, $\bar\phi \leftarrow (1 - \tau)\,\bar\phi + \tau\,\phi$ (`DR2Config.target_tau`
+# 0.05 for the projector; the SAC agent's `tau_encoder` 0.05 for the encoder). So the RR loss moves only
+# the online branch towards a slowly moving target. Checked on the library's plug-in:
+
+# %%
+torch.manual_seed(SEED)
+plug = dr2.DR2(feature_dim=8, cfg=dr2.DR2Config(proj_hidden=16, proj_dim=D))
+h_online, h_target = torch.randn(32, 8, requires_grad=True), torch.randn(32, 8, requires_grad=True)
+weighted_rr, _ = plug.rr_loss(h_online, h_target)
+weighted_rr.backward()
+assert h_online.grad is not None and h_online.grad.abs().sum() > 0   # the online branch gets a gradient
+assert h_target.grad is None                                          # the target branch gets none
+assert all(p.grad is None for p in plug.target_projector.parameters())
+with torch.no_grad():                                                  # what the loss is: beta * Eq. 1, uncentred
+    z_a, z_b = plug.projector(h_online), plug.target_projector(h_target)
+torch.testing.assert_close(weighted_rr.detach(), plug.cfg.beta_rr * dr2.rr_loss(z_a, z_b, 1 / D, center=False))
+
+with torch.no_grad():                                                  # move the online projector, then one EMA step
+    for p in plug.projector.parameters():
+        p.add_(torch.randn_like(p))
+online_w = plug.projector.net[0].weight.detach().clone()
+target_w = plug.target_projector.net[0].weight.detach().clone()
+plug.update_target()
+tau = plug.cfg.target_tau
+torch.testing.assert_close(plug.target_projector.net[0].weight, (1 - tau) * target_w + tau * online_w)
+print(f'target branch: no gradient; EMA step with tau = {tau}; the loss is beta ({plug.cfg.beta_rr}) * Eq. 1, uncentred')
 
 # %% [markdown]
 # ## Exercises
