@@ -25,8 +25,10 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # # 05 · The full agent: SAC + DR2 on DeepMind Control
 #
 # **You will learn** how the pieces of notebooks 03 and 04 assemble into one update (Eq. 4 on $\theta$, then
-# Eq. 5-6 on $\omega$), and how to read what DR2 does during training: the two RR terms, the mean
-# |off-diagonal C|, and the mask weights, all logged per episode in `train.csv`.
+# Eq. 5-6 on $\omega$), checked on one library update (the encoder's gradient is that of
+# $L_{TD} + \beta L_{RR}$ at frozen $\omega$; the mask moves by an Adam step), and how to read what DR2 does
+# during training: the two RR terms, the mean |off-diagonal C|, and the mask weights, all logged per episode
+# in `train.csv`.
 #
 # **How long:** at `small` (the default) seconds: it reads the `sac + DR2` run shipped in
 # `data/agents/sac-dr2/cartpole_swingup/seed1/` (its `train.csv`, `eval.csv` and fp16 policy; 40k env
@@ -34,6 +36,48 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # clone, `data/results/notebooks_small/timing.csv`). `TRAIN = True` trains it here instead:
 # about 2 hours (one 40k-env-step run), or seconds if notebook 00 or 01 already trained it with `TRAIN`
 # (the run is shared: `runs/trained/<budget>/`). `ci` about 1 minute (a pipeline check); `full` several hours.
+
+# %% [markdown]
+# ## Notation: the paper and the code
+#
+# | paper | code | |
+# |---|---|---|
+# | $z_t^1$ (Eq. 3), the representation | `h = encoder(aug1(obs))`, 50-d | what the critic, the actor and the mask read |
+# | $\omega$, $\tilde z = z \otimes \omega$ (Eq. 3) | `dr2.mask`, `omega = sigmoid(logits)`; `agent.masked(h)` | omega detached in the Eq. 4 step |
+# | $z^A$, $z^B$ (Eq. 1-2) | `projector(h)`; `target_projector(target_encoder(aug2(obs)))` | the target branch: no gradient, EMA weights (`target_tau`, `tau_encoder`, both 0.05) |
+# | $C$ (Eq. 2) | `cross_correlation(z_a, z_b, center=False)` | uncentred, as the paper writes it (notebook 03) |
+# | $\theta$ (Eq. 4) | encoder, critic, projector: `critic_optimizer` | SAC's actor and temperature have their own steps |
+# | $\mathcal L_{RL}$ | `twin_td_loss`: MSE of both Q heads to the TD target | `L_TD` below |
+# | $\beta$, $\lambda$, $\ell_\theta$ | `beta_rr` 0.1, `lambda_offdiag` $1/D$, `meta_lr` $10^{-3}$ | `DR2Config`, none given by the paper |
+#
+# ## Key equations and one update in pseudocode
+#
+# $$\theta \leftarrow \text{Adam}\big(\nabla_\theta\, [\,L_{TD}(\theta, \omega) + \beta\, L_{RR}(\theta)\,]\big)
+#   \quad \text{(Eq. 4, } \omega \text{ frozen)}$$
+#
+# $$\theta' = \theta - \ell_\theta\, \nabla_\theta L_{TD}(\theta, \omega) \quad \text{(Eq. 6)}, \qquad
+#   \text{logits} \leftarrow \text{Adam}\Big(\frac{d}{d\,\text{logits}}\, L_{TD}\big(\theta'(\omega), \omega\big)\Big)
+#   \quad \text{(Eq. 5)}$$
+#
+# ```
+# batch = replay.sample(); obs1, next_obs = aug(obs), aug(next_obs); obs2 = aug(obs)
+# with no_grad:  h_next = target_encoder(next_obs) * omega        # the masked target features
+#                target = r + gamma * (min Q'(h_next, a') - alpha log pi(a'|h_next)),  a' ~ pi(h_next)
+#                z_b = target_projector(target_encoder(obs2))    # stop-gradient branch
+# h = encoder(obs1)
+# L_TD = mse(Q1(h * omega.detach(), a), target) + mse(Q2(...), target)
+# L_RR = sum_i (1 - C_ii)^2 + lambda * sum_{i!=j} C_ij^2,  C = C(projector(h), z_b)   # uncentred
+# critic_optimizer (Adam, theta).step on L_TD + beta * L_RR                         # Eq. 4
+# g = d/d logits L_TD(theta'(logits), logits), theta' = theta_head - meta_lr * grad   # Eq. 5-6
+# mask_optimizer (Adam, mask_lr).step on g        # each logit moves by about mask_lr, whatever |g|
+# every 2 updates: actor, alpha on h * omega (detached); EMA of target encoder, critic, projector
+# ```
+#
+# Why Adam and not the paper's plain gradient step: the paper does not name the mask's optimiser;
+# MetaMask uses SGD with momentum, and dr2_lite keeps Adam at `mask_lr` $10^{-3}$ because
+# `data/results/mask_design` found no design that beat it on the confounder lab (`DR2Config.mask_lr`,
+# `mask_optimizer`). Adam divides by the gradient's running scale, so the mask's step size is set by
+# `mask_lr`, not by the meta-gradient's size (checked below).
 
 # %% [markdown]
 # ## One update, in order (`dr2_lite/agents/sac.py`)
@@ -60,10 +104,101 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 #  obs ~aug2~> conv' -> trunk' -> h' --> projector' --> z^B +--> C (Eq. 2) --> beta * L_RR --+
 #
 #  meta step (Eq. 5-6): theta' = theta_head - lr * grad L_TD(theta_head, omega)   [conv features held]
-#                       omega <- omega - mask_lr * d/d omega L_TD(theta'(omega), omega)
+#                       logits <- Adam(mask_lr) step on d/d logits L_TD(theta'(omega), omega)
 # ```
 #
 # The same code runs from the command line: `python -m dr2_lite train --agent sac --dr2 --task cartpole_swingup`.
+
+# %% [markdown]
+# ## Eq. 4, checked on one library update
+#
+# A small `sac + DR2` (the library's `SACAgent` with the default `DR2Config`, narrow networks so it is
+# fast) makes one `update` on a replay of random frames. A hook on its critic optimiser records the
+# encoder's gradient at the moment of the $\theta$ step, and one on the mask optimiser the meta-gradient.
+# Then, from a copy of the agent taken before the update and the same random draws, the loss of Eq. 4 is
+# written out by hand: the TD target from the target networks, $L_{TD}$ on `h * omega` with $\omega$ a
+# constant, $L_{RR}$ of Eq. 1 (uncentred) against the target branch, and its gradient in the encoder.
+
+# %%
+import copy
+
+import torch.nn.functional as F
+
+from dr2_lite.agents import AGENTS
+from dr2_lite.replay import ReplayBuffer
+
+torch.manual_seed(SEED)
+rng = np.random.default_rng(SEED)
+replay = ReplayBuffer(100, (3, 84, 84), (1,), frame_stack=3, seed=SEED)
+for episode in range(2):
+    replay.start_episode(rng.integers(0, 255, (3, 84, 84), dtype=np.uint8))
+    for t in range(20):
+        replay.add(rng.uniform(-1, 1, 1).astype(np.float32), float(rng.random()),
+                   rng.integers(0, 255, (3, 84, 84), dtype=np.uint8), episode_end=t == 19)
+sac = AGENTS['sac']
+small_sac = sac.cls((9, 84, 84), (1,), sac.config(batch_size=16, hidden_dim=64, num_filters=8), dr2.DR2Config())
+before, replay_before = copy.deepcopy(small_sac), copy.deepcopy(replay)
+
+seen = {}
+def at_theta_step(optimizer, args, kwargs):
+    seen['encoder'] = [p.grad.clone() for p in small_sac.encoder.parameters()]
+    seen['logits'] = small_sac.dr2.mask.logits.grad       # None: L_TD + beta L_RR did not reach omega
+
+def at_mask_step(optimizer, args, kwargs):
+    seen['meta_grad'] = small_sac.dr2.mask.logits.grad.clone()
+
+hooks = [small_sac.critic_optimizer.register_step_pre_hook(at_theta_step),
+         small_sac.dr2.mask_optimizer.register_step_pre_hook(at_mask_step)]
+torch.manual_seed(SEED + 1)
+small_sac.update(replay)                                  # the library's update, steps 1-7 of agents/base.py
+for hook in hooks:
+    hook.remove()
+
+# %%
+torch.manual_seed(SEED + 1)                               # the same draws, in the update's order
+batch = replay_before.sample(16, n_step=1, gamma=before.cfg.gamma)
+obs1, next_obs, obs2 = before.augment(batch['obs']), before.augment(batch['next_obs']), before.augment(batch['obs'])
+omega = before.dr2.weights()                              # a constant: omega frozen
+with torch.no_grad():
+    h_next = before.target_encoder(next_obs) * omega
+    z_b = before.dr2.target_projector(before.target_encoder(obs2))
+    next_action, next_log_prob = before.actor(h_next)
+    target = batch['reward'] + batch['discount'] * (torch.min(*before.target_critic(h_next, next_action))
+                                                    - before.log_alpha.exp() * next_log_prob)
+h = before.encoder(obs1)
+q1, q2 = before.critic(h * omega, batch['action'])
+L_td = F.mse_loss(q1, target) + F.mse_loss(q2, target)
+L_rr = dr2.rr_loss(before.dr2.projector(h), z_b, lambda_offdiag=1 / before.dr2.cfg.proj_dim, center=False)
+beta = before.dr2.cfg.beta_rr
+encoder_params = list(before.encoder.parameters())
+eq4 = torch.autograd.grad(L_td + beta * L_rr, encoder_params, retain_graph=True)
+td_only = torch.autograd.grad(L_td, encoder_params)
+
+for got, want in zip(seen['encoder'], eq4):
+    torch.testing.assert_close(got, want)
+assert seen['logits'] is None
+flat = lambda grads: torch.cat([g.flatten() for g in grads])  # noqa: E731
+rr_part = ((flat(eq4) - flat(td_only)).norm() / flat(eq4).norm()).item()
+td_part = (flat(td_only).norm() / flat(eq4).norm()).item()
+assert rr_part > 0.01  # without the RR term the check would fail
+print(f'the encoder gradient of one library update = grad of L_TD + {beta} * L_RR at frozen omega '
+      f'({sum(p.numel() for p in encoder_params)} numbers); the mask had no gradient at that step')
+print(f'in norm, the beta * L_RR part is {rr_part:.2f} and the L_TD part {td_part:.3f} of that gradient: at this '
+      'fresh agent (random frames, untrained critic) the RR term dominates the encoder\'s gradient')
+assert rr_part > td_part
+
+# %% [markdown]
+# The meta step that followed, read from the same update: Adam's first step is
+# $-\text{lr}\; g / (|g| + \epsilon)$, so every logit moves by `mask_lr`, however large its meta-gradient.
+
+# %%
+moved = small_sac.dr2.logits() - before.dr2.logits()
+g = seen['meta_grad']
+mask_lr = before.dr2.cfg.mask_lr
+torch.testing.assert_close(moved, -mask_lr * g / (g.abs() + 1e-8))   # Adam's first step (eps 1e-8)
+print(f'|meta-gradient| per logit from {g.abs().min():.1e} to {g.abs().max():.1e} '
+      f'({g.abs().max() / g.abs().min():.0f}x); |logit step| from {moved.abs().min():.2e} to {moved.abs().max():.2e} '
+      f'(mask_lr {mask_lr:g})')
 
 # %% [markdown]
 # `trained_agents` loads the shipped run at `small` (unless `TRAIN`) and otherwise trains it here with
@@ -100,8 +235,9 @@ fig, axes = training_logs(logs, ['episode_return', 'critic_loss', 'rr_invariance
                                  'mask_mean', 'meta_grad_norm'])
 
 # %% [markdown]
-# Note what the logged C is about: the projector's output $z$, not the representation $h$ the critic, the
-# actor and the mask read. A falling mean |off-diagonal C| says the *projector's* dimensions decorrelate;
+# Note what the logged C is about: the **uncentred** $C$ of Eq. 2 (`center=False`) between the projector
+# outputs $z^A$ and $z^B$ of one update's batch, averaged over the episode's updates; not the
+# representation $h$ the critic, the actor and the mask read. A falling mean |off-diagonal C| says the *projector's* dimensions decorrelate;
 # notebook 01 (section "`h` is not `z`") and notebook 04b set $h$'s and $z$'s correlations side by side,
 # and in the confounder lab DR2's $h$ stays about as correlated as the base's.
 #
