@@ -364,9 +364,14 @@ noise_eff, inf_eff = np.abs(effective[d_inf:]).max(), np.abs(effective[:d_inf]).
 by_omega = final[:d_inf].min() / final[d_inf:].max()
 print(f"In the trained toy the noise dimensions' weights are {final[d_inf:].min():.2f}-{final[d_inf:].max():.2f}, "
       f"but their effective gains |W[0, k] omega_k| are at most {noise_eff:.1e} against at least {inf_eff:.3f} for the "
-      f"informative ones: the function has switched them off by a factor of {inf_eff / noise_eff:.0f} or more, of "
+      f"informative ones: the function has switched them off by a factor of {inf_eff / noise_eff:.0e} or more, of "
       f"which omega accounts for {by_omega:.1f}; the rest is in W.")
 assert noise_eff < inf_eff and inf_eff / noise_eff > 10 * by_omega
+late = trace[-steps // 10:, d_inf:]
+print(f"And once W[0, k] is near 0 the mask stops: the direct (first-order) term of dL/d omega_k carries a factor "
+      f"W[0, k], and the noise weights "
+      f"moved by at most {np.abs(late - late[0]).max():.1e} over the last {steps // 10} steps. That is why none "
+      "of them reaches 0.")
 
 # %% [markdown]
 # Exercise 2 below shows the same thing from the other side: dimensions that carry as much of $y$ as the
