@@ -179,7 +179,7 @@ def _build_and_train(setup: RunSetup, record: dict, out: Path, ckpt: Path | None
         # A lab task's evaluation episodes flip its spurious dimensions; this env scores the training distribution.
         train_dist_env = make_eval_env(cfg, acfg.render_size, mode="train") if is_lab_task(cfg.task) else None
         torch.manual_seed(cfg.seed)
-        agent = build_agent(cfg, env, run_bf16(out), device)
+        agent = build_agent(cfg, env, run_bf16(out), device, acfg)
         record["provenance"].update(_computed_on(agent))
         if not (out / "config.json").exists():
             write_json_atomic(out / "config.json", record)

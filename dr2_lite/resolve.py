@@ -30,11 +30,6 @@ class RunSetup:
     cfg: TrainConfig
     agent_cfg: object
 
-    @property
-    def dr2_cfg(self) -> DR2Config | None:
-        """The variant's DR2 settings (None for the base agent)."""
-        return DR2Config.for_variant(self.cfg.variant, **self.cfg.dr2_args)
-
 
 def agent_config(name: str, task: str | None, agent_args: dict | None = None, batch_size: int | None = None):
     """The config of agent ``name`` for ``task``: the paper's defaults, the task's overrides (the state
@@ -84,10 +79,13 @@ def check_config(cfg: TrainConfig) -> TrainConfig:
     return resolve(cfg).cfg
 
 
-def build_agent(cfg: TrainConfig, env, started_bf16: bool | None = None, device=None):
+def build_agent(cfg: TrainConfig, env, started_bf16: bool | None = None, device=None, agent_cfg=None):
     """The agent of run ``cfg`` (one resolved, or read back from a run's ``config.json``) for ``env``
     (:func:`dr2_lite.agents.make_agent` with :func:`agent_config`), on ``device`` (None: the CPU), with
     ``bf16_convs=auto`` settled as the run first settled it (``started_bf16``, :func:`dr2_lite.device.run_bf16`)
-    or, for a run not begun, as is native on ``device``."""
-    acfg = settle_bf16(agent_config(cfg.agent, cfg.task, cfg.agent_args, cfg.batch_size), started_bf16, device)
+    or, for a run not begun, as is native on ``device``. ``agent_cfg``: the run's :func:`agent_config` where the
+    caller has it already (None: computed here)."""
+    if agent_cfg is None:
+        agent_cfg = agent_config(cfg.agent, cfg.task, cfg.agent_args, cfg.batch_size)
+    acfg = settle_bf16(agent_cfg, started_bf16, device)
     return make_agent(cfg.agent, env, cfg.variant, acfg, cfg.dr2_args, device)

@@ -64,7 +64,7 @@ def checkpoint_agent(run_dir: Path, cfg: TrainConfig):
     acfg = agent_config(cfg.agent, cfg.task, cfg.agent_args, cfg.batch_size)
     env = make_env(cfg.task, seed=cfg.seed, image_size=acfg.render_size)
     try:
-        agent = build_agent(cfg, env, run_bf16(run_dir))
+        agent = build_agent(cfg, env, run_bf16(run_dir), agent_cfg=acfg)
     finally:
         env.close()
     agent.load_state_dict(torch.load(run_dir / "checkpoint" / "agent.pt", map_location="cpu",
