@@ -206,7 +206,7 @@ def grad_cam(agent, obs: np.ndarray, target: str = "actor") -> np.ndarray:
     h = agent.masked(enc.forward_head(a.flatten(1)))
     if agent.test_mask is not None:
         h = h * agent.test_mask
-    action, _ = agent.actor(h, deterministic=True)
+    action = agent.mean_action(h)
     if target == "q":
         q1, q2 = agent.critic(h, action)
         out = torch.min(q1, q2).sum()

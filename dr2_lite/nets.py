@@ -163,6 +163,29 @@ class Actor(nn.Module):
         return action, log_prob
 
 
+class DeterministicActor(nn.Module):
+    """DrQ-v2's (and DrM's) actor on a representation ``h (B, F)``: the mean action ``mu = tanh(mlp(h))``,
+    explored with Gaussian noise of a scheduled ``std`` (not learnt), clipped to ``+-clip`` where given (the
+    actor's loss and the TD target) and the action clamped into ``[-1, 1]`` with a straight-through gradient
+    (``TruncatedNormal.sample`` of facebookresearch/drqv2:utils.py)."""
+
+    def __init__(self, feature_dim: int, action_dim: int, hidden: int = 1024):
+        super().__init__()
+        self.net = mlp(feature_dim, hidden, action_dim)
+        self.apply(weight_init)
+
+    def forward(self, h: torch.Tensor, std: float, clip: float | None = None,
+                deterministic: bool = False) -> torch.Tensor:
+        mu = torch.tanh(self.net(h))
+        if deterministic:
+            return mu
+        noise = torch.randn_like(mu) * std
+        if clip is not None:
+            noise = noise.clamp(-clip, clip)
+        x = mu + noise
+        return x - x.detach() + x.detach().clamp(-1.0 + 1e-6, 1.0 - 1e-6)
+
+
 class Critic(nn.Module):
     """Twin Q-functions ``Q_1, Q_2 (h, a) -> (B, 1)`` (clipped double Q)."""
 
@@ -252,8 +275,10 @@ class DuelingHead(nn.Module):
                                         NoisyLinear(hidden, num_actions * num_atoms, std0, noisy)])
 
     def forward(self, h: torch.Tensor) -> torch.Tensor:
-        v = self.value[1](torch.relu(self.value[0](h))).view(-1, 1, self.num_atoms)
-        a = self.advantage[1](torch.relu(self.advantage[0](h))).view(-1, self.num_actions, self.num_atoms)
+        # ReLU in place, as in ``mlp``: a forward hook on a hidden layer then sees its activation (the dormant
+        # ratio, ``plasticity.dormant_units``)
+        v = self.value[1](torch.relu_(self.value[0](h))).view(-1, 1, self.num_atoms)
+        a = self.advantage[1](torch.relu_(self.advantage[0](h))).view(-1, self.num_actions, self.num_atoms)
         out = v + a - a.mean(1, keepdim=True)
         return F.log_softmax(out, dim=-1) if self.distributional else out
 

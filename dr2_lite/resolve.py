@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from .agents import AGENTS, UnknownAgentError, agent_spec, make_agent
+from .agents import AGENTS, UnknownAgentError, agent_spec, make_agent, mismatch_error
 from .config import ConfigError, TrainConfig
 from .device import settle_bf16
 from .envs import task_kind
@@ -64,8 +64,7 @@ def resolve(cfg: TrainConfig) -> RunSetup:
                           f"which the budget sets and every update samples), not by --set, got --set "
                           f"batch_size={cfg.agent_args['batch_size']}")
     if spec.kind != task_kind(cfg.task):
-        raise UnknownAgentError(f"agent {cfg.agent!r} is for {spec.kind} actions but task {cfg.task!r} has "
-                                f"{task_kind(cfg.task)} ones")
+        raise mismatch_error(cfg.agent, cfg.task, task_kind(cfg.task))
     try:
         acfg = agent_config(cfg.agent, cfg.task, cfg.agent_args, cfg.batch_size)
         DR2Config.for_variant(cfg.variant, **cfg.dr2_args)  # its ranges

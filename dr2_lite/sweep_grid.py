@@ -65,7 +65,7 @@ def _task_names(value, valid) -> list[str]:
 
 def make_grid(agents, variants, tasks, seeds, budget_name: str, overrides: dict | None = None) -> dict:
     """Check the grid (names, seeds, budget, TrainConfig overrides) and return it as ``sweep.json`` holds it."""
-    from .agents import AGENTS
+    from .agents import AGENTS, mismatch_error
     from .atari import ATARI_GAMES
     from .envs import TASKS, task_kind
     from .plugin import VARIANTS
@@ -88,8 +88,7 @@ def make_grid(agents, variants, tasks, seeds, budget_name: str, overrides: dict 
     for agent in grid["agents"]:  # bad pairs and overrides fail here, not in every job
         for task in grid["tasks"]:
             if AGENTS[agent].kind != task_kind(task):
-                raise ValueError(f"agent {agent!r} is for {AGENTS[agent].kind} actions but task {task!r} has "
-                                 f"{task_kind(task)} ones; sweep agents and tasks of one kind")
+                raise ValueError(f"{mismatch_error(agent, task, task_kind(task))}; sweep agents and tasks of one kind")
             for variant in grid["variants"]:
                 check_config(TrainConfig(agent=agent, task=task, variant=variant, budget=budget_name,
                                          **run_overrides(overrides, variant)))

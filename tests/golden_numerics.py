@@ -1,6 +1,7 @@
 """What every agent computes, with and without each DR2 variant, fingerprinted so that a refactor which
 changes a number cannot pass: ``python -m tests.golden_numerics`` records this CPU kind's numbers in
-``tests/data/golden_numerics/<cpu slug>.json``, ``tests/test_golden_numerics.py`` checks the code against them.
+``tests/data/golden_numerics/<cpu slug>.json`` (``--add``: only the cases it lacks, e.g. a new agent's),
+``tests/test_golden_numerics.py`` checks the code against them.
 A record is made once per CPU kind, from a commit whose numbers are the reference (say which in the commit):
 torch's kernels round differently on each kind, and some cases amplify that (see the test).
 
@@ -103,16 +104,26 @@ def fingerprint(name: str, variant: str, obs: str) -> dict:
         torch.set_num_threads(threads)
 
 
-def record(path: Path | None = None) -> dict:
-    data = {"cpu": cpu_name(), "torch": torch.__version__,
-            "cases": {case_id(c): fingerprint(*c) for c in CASES}}
+def record(path: Path | None = None, add: bool = False) -> dict:
+    """Record every case in ``path`` (this CPU kind's record by default); with ``add``, only the cases
+    ``path`` lacks (an agent added since), keeping the recorded ones as they are."""
     path = RECORDS / f"{cpu_slug()}.json" if path is None else path
+    if add:
+        data = json.loads(path.read_text())
+        if data["cpu"] != cpu_name():
+            raise SystemExit(f"{path} was recorded on {data['cpu']}, this is {cpu_name()}")
+        data["cases"].update({case_id(c): fingerprint(*c) for c in CASES if case_id(c) not in data["cases"]})
+    else:
+        data = {"cpu": cpu_name(), "torch": torch.__version__,
+                "cases": {case_id(c): fingerprint(*c) for c in CASES}}
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
     return data
 
 
 if __name__ == "__main__":
-    out = Path(sys.argv[1]) if len(sys.argv) > 1 else RECORDS / f"{cpu_slug()}.json"
-    record(out)
-    print(f"recorded {len(CASES)} cases in {out}")
+    args = [a for a in sys.argv[1:] if a != "--add"]
+    out = Path(args[0]) if args else RECORDS / f"{cpu_slug()}.json"
+    before = len(json.loads(out.read_text())["cases"]) if "--add" in sys.argv[1:] else 0
+    data = record(out, add="--add" in sys.argv[1:])
+    print(f"recorded {len(data['cases']) - before} cases in {out}")

@@ -57,9 +57,10 @@ TINY = ["train", "--budget", "ci", "--task", "cartpole_swingup", "--seed", "2", 
         "--eval-every", "1000", "--eval-episodes", "1", "--init-agent-steps", "100", "--batch-size", "16",
         "--set", "hidden_dim=64", "--no-progress"]
 VARIANT_FLAGS = {"base": [], "dr2": ["--dr2"], "dr2_no_rr": ["--dr2-no-rr"], "dr2_no_mask": ["--dr2-no-mask"]}
-OWN_LOGS = {"sac": [], "curl": ["curl_loss"], "playvirtual": ["fp_loss", "vc_loss"], "svea": ["svea_strong_loss"]}
+OWN_LOGS = {"sac": ["dormant_ratio"], "curl": ["curl_loss"], "playvirtual": ["fp_loss", "vc_loss"],
+            "svea": ["svea_strong_loss"], "drm": ["dormant_ratio", "value_loss", "stddev", "target_lambda"]}
 AGENT_KINDS = {"sac": "continuous", "curl": "continuous", "playvirtual": "continuous", "svea": "continuous",
-               "der": "discrete", "drq_eps": "discrete", "playvirtual_atari": "discrete",
+               "drm": "continuous", "der": "discrete", "drq_eps": "discrete", "playvirtual_atari": "discrete",
                "playvirtual_atari_cpu": "discrete"}
 """Every agent and its action space, written out: the registry is checked against this list, not against itself."""
 MATRIX = [(a, v) for a, kind in AGENT_KINDS.items() if kind == "continuous" for v in VARIANT_FLAGS
@@ -72,7 +73,7 @@ def test_the_registry_holds_the_agents_written_out_here_and_the_matrix_runs_ever
     """An agent added to the registry, dropped from it or given the other action space fails here until
     AGENT_KINDS (and so MATRIX) takes it in."""
     assert {name: spec.kind for name, spec in AGENTS.items()} == AGENT_KINDS
-    assert {a for a, _ in MATRIX} == {"sac", "curl", "playvirtual", "svea"}
+    assert {a for a, _ in MATRIX} == {"sac", "curl", "playvirtual", "svea", "drm"}
 
 
 @pytest.mark.parametrize("name,variant", MATRIX)

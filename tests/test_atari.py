@@ -286,7 +286,7 @@ def test_fused_adam_takes_the_same_step():
 
 
 def test_continuous_agent_on_atari_is_refused():
-    with pytest.raises(UnknownAgentError, match="continuous actions but task 'Pong' has discrete"):
+    with pytest.raises(UnknownAgentError, match=r"continuous actions\) but task 'Pong' is one of the Atari games.*agents for it: der"):
         make_agent("sac", make_env("Pong"))
 
 

@@ -22,33 +22,63 @@ from dr2_lite.runfolder import cpu_name, cpu_slug
 from tests.golden_numerics import CASES, RECORDS, case_id, fingerprint
 
 OWN = RECORDS / f"{cpu_slug()}.json"
-RECORDED = json.loads((OWN if OWN.exists() else sorted(RECORDS.glob("*.json"))[0]).read_text())
-SAME_CPU = RECORDED["cpu"] == cpu_name()
+RECORDS_FIRST_OWN = sorted(RECORDS.glob("*.json"), key=lambda p: p != OWN)
+"""Every record, this CPU kind's first: a case is checked against the first record that holds it."""
 AMPLIFIED = {"playvirtual_atari", "playvirtual_atari_cpu"}
 """Agents whose numbers another CPU kind's rounding moves beyond 1e-3 (module docstring)."""
+ORIGINAL_AGENTS = {"sac", "curl", "playvirtual", "svea", "der", "drq_eps", "playvirtual_atari",
+                   "playvirtual_atari_cpu"}
+"""The agents every record holds (both were made with them); an agent added since is recorded on the CPU
+kinds its author had (``python -m tests.golden_numerics --add``) and checked elsewhere at 1e-3."""
+ADDED_LOG_KEYS = {"dormant_ratio"}
+"""Log keys added after the first records were made, by a change that moved no other number; a record
+without one is compared without it (cases recorded since hold it, and ``tests/test_plasticity.py`` checks
+its value)."""
 
 
 def test_every_record_covers_every_case_and_is_filed_under_its_cpu():
-    records = sorted(RECORDS.glob("*.json"))
-    assert records
-    for path in records:
+    assert RECORDS_FIRST_OWN
+    ids = {case_id(c) for c in CASES}
+    original = {case_id(c) for c in CASES if c[0] in ORIGINAL_AGENTS}
+    assert len(original) == 36
+    held = set()
+    for path in RECORDS_FIRST_OWN:
         data = json.loads(path.read_text())
         assert path.stem == cpu_slug(data["cpu"]), path
-        assert sorted(data["cases"]) == sorted(case_id(c) for c in CASES) and len(CASES) == 36, path
+        assert original <= set(data["cases"]) <= ids, (path, sorted(set(data["cases"]) ^ ids))
+        held |= set(data["cases"])
+    assert held == ids, f"cases in no record: {sorted(ids - held)} (run python -m tests.golden_numerics --add)"
 
 
-def differences(recorded, now, path="", rel_tol: float | None = 1e-3):
-    """Where two fingerprints differ: ``[(path, recorded, now)]``; numbers equal to the last bit on the
-    recording CPU kind, else within ``rel_tol`` (None: any finite number)."""
+def record_for(case) -> dict:
+    """The first record holding ``case`` (this CPU kind's if it does)."""
+    for path in RECORDS_FIRST_OWN:
+        data = json.loads(path.read_text())
+        if case_id(case) in data["cases"]:
+            return data
+    raise AssertionError(f"no record holds {case_id(case)}")
+
+
+def without_added_keys(recorded: dict, now: dict) -> dict:
+    """``now`` without the :data:`ADDED_LOG_KEYS` that ``recorded``'s logs lack."""
+    logs = [{k: v for k, v in n.items() if k in r or k not in ADDED_LOG_KEYS}
+            for r, n in zip(recorded["logs"], now["logs"])] + now["logs"][len(recorded["logs"]):]
+    return {**now, "logs": logs}
+
+
+def differences(recorded, now, path="", rel_tol: float | None = 1e-3, same_cpu: bool = True):
+    """Where two fingerprints differ: ``[(path, recorded, now)]``; numbers equal to the last bit when
+    ``same_cpu`` (the record's CPU kind is this one), else within ``rel_tol`` (None: any finite number)."""
     if isinstance(recorded, dict) and isinstance(now, dict):
         if set(recorded) != set(now):
             return [(path + " keys", sorted(set(recorded) ^ set(now)), None)]
-        return [d for k in recorded for d in differences(recorded[k], now[k], f"{path}/{k}", rel_tol)]
+        return [d for k in recorded for d in differences(recorded[k], now[k], f"{path}/{k}", rel_tol, same_cpu)]
     if isinstance(recorded, list) and isinstance(now, list):
         if len(recorded) != len(now):
             return [(path + " length", len(recorded), len(now))]
-        return [d for i, (r, n) in enumerate(zip(recorded, now)) for d in differences(r, n, f"{path}[{i}]", rel_tol)]
-    if SAME_CPU:
+        return [d for i, (r, n) in enumerate(zip(recorded, now))
+                for d in differences(r, n, f"{path}[{i}]", rel_tol, same_cpu)]
+    if same_cpu:
         same = recorded == now
     elif rel_tol is None:
         same = math.isfinite(now)
@@ -65,8 +95,20 @@ def test_a_changed_number_is_found():
     assert differences(recorded, {"logs": [{}], "state": {"w": [2.0, 4.0]}}) == [("/logs[0] keys", ["critic_loss"], None)]
 
 
+def test_an_added_log_key_is_compared_only_where_recorded():
+    recorded = {"logs": [{"critic_loss": 1.0}], "state": {}}
+    now = {"logs": [{"critic_loss": 1.0, "dormant_ratio": 0.1}], "state": {}}
+    assert differences(recorded, without_added_keys(recorded, now)) == []
+    other = {"logs": [{"critic_loss": 1.0, "other": 0.1}], "state": {}}
+    assert differences(recorded, without_added_keys(recorded, other)) == [("/logs[0] keys", ["other"], None)]
+    assert without_added_keys(now, now) == now
+
+
 @pytest.mark.parametrize("case", CASES, ids=case_id)
 def test_numerics_match_the_record(case):
+    data = record_for(case)
+    recorded = data["cases"][case_id(case)]
     tolerance = None if case[0] in AMPLIFIED else 1e-3
-    found = differences(RECORDED["cases"][case_id(case)], fingerprint(*case), rel_tol=tolerance)
-    assert not found, f"{len(found)} numbers differ from the record (made on {RECORDED['cpu']}), first: {found[:5]}"
+    found = differences(recorded, without_added_keys(recorded, fingerprint(*case)), rel_tol=tolerance,
+                        same_cpu=data["cpu"] == cpu_name())
+    assert not found, f"{len(found)} numbers differ from the record (made on {data['cpu']}), first: {found[:5]}"

@@ -14,7 +14,7 @@ from dr2_lite.redundancy import rr_loss
 from dr2_lite.replay import ReplayBuffer
 
 SMALL = dict(batch_size=8, hidden_dim=32, num_filters=8, actor_update_every=1, target_update_every=1)
-DMC_AGENTS = ("sac", "curl", "playvirtual", "svea")
+DMC_AGENTS = ("sac", "curl", "playvirtual", "svea", "drm")
 
 
 def small_config(name="sac"):

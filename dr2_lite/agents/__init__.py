@@ -9,6 +9,7 @@ from ..device import settle_bf16
 from ..plugin import VARIANTS, DR2Config
 from .curl import CURLAgent, CURLConfig
 from .der import DERAgent, DERConfig, DrQEpsConfig
+from .drm import DrMAgent, DrMConfig
 from .playvirtual import PlayVirtualAgent, PlayVirtualConfig
 from .playvirtual_atari import PlayVirtualAtariAgent, PlayVirtualAtariConfig, PlayVirtualAtariCPUConfig
 from .sac import STATE_OVERRIDES as SAC_STATE_OVERRIDES
@@ -44,6 +45,10 @@ AGENTS = {
     "svea": AgentSpec(SVEAAgent, SVEAConfig, "continuous",
                       "SVEA: SAC whose critic also learns from a strongly augmented view (random overlay), "
                       "Q targets from the shifted view only (the paper's DMC-GB base)", {}),
+    "drm": AgentSpec(DrMAgent, DrMConfig, "continuous",
+                     "DrM: SAC's encoder and critic with a deterministic actor, the actor's dormant ratio driving "
+                     "awaken exploration, periodic perturbation toward a fresh init and an expectile V-target "
+                     "(a plug-and-play base of the paper's Fig. 5)", SAC_TASK_OVERRIDES),
     "der": AgentSpec(DERAgent, DERConfig, "discrete",
                      "DER-lite: SPR's Rainbow (dueling noisy C51, double Q, n-step 10) with shift+intensity "
                      "augmentation, no auxiliary loss", {}),
@@ -71,6 +76,16 @@ class UnknownAgentError(ValueError):
     """An agent name not in :data:`AGENTS`, or an agent that does not fit the task's action space."""
 
 
+TASK_FAMILY = {"continuous": "DMC tasks (continuous actions)", "discrete": "Atari games (discrete actions)"}
+
+
+def mismatch_error(name: str, task: str, task_kind: str) -> "UnknownAgentError":
+    """The one-line error for agent ``name`` on a task of the other action kind, naming what fits each."""
+    fits = [a for a, spec in AGENTS.items() if spec.kind == task_kind]
+    return UnknownAgentError(f"agent {name!r} is for {TASK_FAMILY[AGENTS[name].kind]} but task {task!r} is one of "
+                             f"the {TASK_FAMILY[task_kind]}; agents for it: {', '.join(fits)}")
+
+
 def agent_spec(name: str) -> AgentSpec:
     if name not in AGENTS:
         raise UnknownAgentError(f"unknown agent {name!r}; valid agents: {', '.join(AGENTS)}")
@@ -83,8 +98,7 @@ def make_agent(name: str, env, variant: str = "base", agent_cfg=None, dr2_args: 
     on ``device`` (a resolved torch device; None: the CPU)."""
     spec = agent_spec(name)
     if spec.kind != env.kind:
-        raise UnknownAgentError(f"agent {name!r} is for {spec.kind} actions but task {env.name!r} "
-                                f"has {env.kind} actions")
+        raise mismatch_error(name, env.name, env.kind)
     dr2_cfg = DR2Config.for_variant(variant, **(dr2_args or {}))
     obs_shape = (env.frame_shape[0] * env.frame_stack, *env.frame_shape[1:])
     extra = {"num_actions": env.num_actions} if spec.kind == "discrete" else {}

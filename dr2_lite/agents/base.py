@@ -13,7 +13,9 @@ One update (:meth:`Agent.update_once`), the same for every agent, with the agent
    bases), plus ``beta * L_RR`` (``DR2.add_rr``): Eq. 4;
 5. one optimiser step on theta (``self.theta_optimizer``; gradient norm clipped to ``grad_clip`` if set);
 6. DR2's meta step on ``self.meta_objective(batch, features, target)``: omega from L_RL alone (Eq. 5-6);
-7. ``self.after_update(batch, h_masked, replay, logs)``: the agent's other steps (SAC's actor and
+7. ``logs["dormant_ratio"]`` from ``self.policy_dormant_ratio(h_masked)`` (the acting network's dormant
+   units on this batch, DrM's diagnostic), then ``self.after_update(batch, h_masked, replay, logs)``: the
+   agent's other steps (SAC's actor and
    temperature, priorities, target networks and ``DR2.update_target``).
 
 An agent subclasses :class:`Agent`, builds its networks (``encoder`` and ``target_encoder`` among them),
@@ -100,6 +102,9 @@ class Agent(nn.Module):
         self.theta_optimizer.step()
         logs.update(dr2.meta_step(self.meta_objective(batch, features, target)))
         self.num_updates += 1
+        ratio = self.policy_dormant_ratio(h_masked.detach())
+        if ratio is not None:
+            logs["dormant_ratio"] = ratio
         self.after_update(batch, h_masked, replay, logs)
         return logs
 
@@ -149,6 +154,12 @@ class Agent(nn.Module):
     def meta_objective(self, batch: dict, features: torch.Tensor, target: torch.Tensor) -> MetaObjective:
         """DR2's L_RL of Eq. 5-6 as a function of theta and omega (see ``plugin.MetaObjective``)."""
         raise NotImplementedError
+
+    def policy_dormant_ratio(self, h_masked: torch.Tensor) -> float | None:
+        """The dormant ratio (:func:`dr2_lite.plasticity.dormant_ratio`) of the network that acts from the
+        masked representation, on this update's batch (before :meth:`after_update` steps it): logged as
+        ``dormant_ratio``; None (the default): not logged. One forward pass, no gradient, no random draw."""
+        return None
 
     def after_update(self, batch: dict, h_masked: torch.Tensor, replay, logs: dict) -> None:
         """Everything after the meta step (``num_updates`` already counts this update): by default DR2's

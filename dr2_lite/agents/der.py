@@ -42,6 +42,7 @@ from torch import nn
 from ..augment import intensity, random_shift
 from ..losses import project_distribution
 from ..nets import AtariEncoder, DuelingHead, soft_update
+from ..plasticity import dormant_ratio
 from ..ranges import ConfigError, bounded, check_fields
 from ..plugin import DR2Config, MetaObjective
 from .base import Agent
@@ -261,6 +262,10 @@ class DERAgent(Agent):
         with the encoder output ``h`` for ``meta_scope="head"`` (the trial step then moves the head only)."""
         return MetaObjective(self.encoder_head, inputs=batch["obs"], features=features, feature_prefix="encoder.",
                              loss=self._taken_td_loss, loss_args=(batch["action"], target))
+
+    def policy_dormant_ratio(self, h_masked: torch.Tensor) -> float:
+        """The dueling head's dormant ratio (its four linear layers, noisy ones with this update's noise)."""
+        return dormant_ratio(self.head, h_masked)
 
     def after_update(self, batch: dict, h_masked: torch.Tensor, replay, logs: dict) -> None:
         """New priorities under prioritised replay, then the target nets (and DR2's target projector)."""

@@ -31,6 +31,7 @@ from torch import nn
 
 from ..augment import AUGMENTATIONS, augment, center_crop
 from ..nets import STATE_ENCODERS, Actor, Critic, Encoder, StateEncoder, soft_update
+from ..plasticity import dormant_ratio
 from ..plugin import DR2Config, MetaObjective
 from ..ranges import bounded, check_fields, one_of
 from .base import Agent
@@ -145,19 +146,32 @@ class SACAgent(Agent):
             self.encoder = Encoder((obs_shape[0], 84, 84), cfg.feature_dim, cfg.num_filters, tanh=cfg.tanh_feature)
         feature_dim = self.encoder.feature_dim
         self.critic = Critic(feature_dim, action_dim, cfg.hidden_dim)
-        self.actor = Actor(feature_dim, action_dim, cfg.hidden_dim)
+        self.actor = self.build_actor(feature_dim, action_dim)
         self.encoder.bf16 = cfg.bf16_convs
         self.target_encoder = copy.deepcopy(self.encoder).requires_grad_(False)
         self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
-        self.log_alpha = nn.Parameter(torch.tensor(float(np.log(cfg.init_temperature))))
-        self.target_entropy = -float(action_dim)
+        self.build_policy_extras(feature_dim, action_dim)
         self.attach_dr2(feature_dim, dr2)
         self.encoder_q = EncoderQ(self.encoder, self.critic)
         self.build_auxiliary(action_dim)
 
         self.critic_optimizer = torch.optim.Adam(self.theta_parameters(self.encoder, self.critic), lr=cfg.lr)
-        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
-        self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr, betas=(0.5, 0.999))
+        self.build_policy_optimizers()
+
+    # ------------------------------------------------------------------ the policy (DrM's is another)
+    def build_actor(self, feature_dim: int, action_dim: int) -> nn.Module:
+        """SAC's tanh-Gaussian actor."""
+        return Actor(feature_dim, action_dim, self.cfg.hidden_dim)
+
+    def build_policy_extras(self, feature_dim: int, action_dim: int) -> None:
+        """What the policy needs beside the actor: SAC's temperature ``log_alpha`` and entropy target."""
+        self.log_alpha = nn.Parameter(torch.tensor(float(np.log(self.cfg.init_temperature))))
+        self.target_entropy = -float(action_dim)
+
+    def build_policy_optimizers(self) -> None:
+        """The actor's Adam and the temperature's (beta1 0.5, CURL)."""
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=self.cfg.lr)
+        self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=self.cfg.alpha_lr, betas=(0.5, 0.999))
 
     @property
     def theta_optimizer(self) -> torch.optim.Optimizer:
@@ -180,6 +194,10 @@ class SACAgent(Agent):
         """The representation the actor reads for pixels ``x (B, k*C, 84, 84)``: masked, test mask applied."""
         h = self.masked(self.encoder(x))
         return h if self.test_mask is None else h * self.test_mask
+
+    def mean_action(self, h: torch.Tensor) -> torch.Tensor:
+        """The actor's mean action (with gradient) for a representation ``h``: what Grad-CAM explains."""
+        return self.actor(h, deterministic=True)[0]
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
@@ -210,6 +228,10 @@ class SACAgent(Agent):
         return MetaObjective(self.encoder_q, inputs=batch["obs"], features=features,
                              feature_prefix="encoder.convs.", loss=twin_td_loss, net_args=(batch["action"],),
                              loss_args=(target,))
+
+    def policy_dormant_ratio(self, h_masked: torch.Tensor) -> float:
+        """The actor MLP's dormant ratio (its three linear layers; the trunk is the encoder's)."""
+        return dormant_ratio(self.actor.net, h_masked)
 
     def after_update(self, batch: dict, h_masked: torch.Tensor, replay, logs: dict) -> None:
         """Every ``actor_update_every`` updates the actor and temperature on the (detached) masked

@@ -1,0 +1,218 @@
+"""DrM's maths (``dr2_lite/plasticity.py``) against hand computations, and DrM's agent (``agents/drm.py``):
+its schedules, its perturbation, its bad input and an exact resume through the real CLI."""
+import copy
+import json
+import math
+
+import pandas as pd
+import pytest
+import torch
+from torch import nn
+
+import dr2_lite as dr2
+from dr2_lite.agents import AGENTS
+from dr2_lite.agents.drm import DrMConfig
+from dr2_lite.nets import weight_init
+from dr2_lite.plasticity import (dormant_ratio, dormant_units, expectile_loss, forget_optimizer_state, perturb,
+                                 perturb_factor)
+from dr2_lite.ranges import ConfigError
+
+from .test_cli import TRAIN, cli
+from .test_plugin import make_replay
+
+
+@pytest.fixture(scope="module")
+def replay():
+    return make_replay(84)
+
+
+def known_net():
+    """Linear(2, 4) - ReLU (in place) - Linear(4, 2): hidden unit 0 dead (pre-activation -10 on every
+    input), unit 1 at 0.01 against 1 for units 2 and 3, output units at 1 and 2 whatever the input."""
+    net = nn.Sequential(nn.Linear(2, 4), nn.ReLU(inplace=True), nn.Linear(4, 2))
+    with torch.no_grad():
+        net[0].weight.zero_()
+        net[0].bias.copy_(torch.tensor([-10.0, 0.01, 1.0, 1.0]))
+        net[2].weight.zero_()
+        net[2].bias.copy_(torch.tensor([1.0, 2.0]))
+    return net
+
+
+def test_dormant_ratio_counts_dead_and_nearly_silent_units():
+    x = torch.randn(16, 2)
+    # hidden activations (0, 0.01, 1, 1): layer mean 0.5025, threshold 0.025 * 0.5025 = 0.0126, so units 0 and
+    # 1 are dormant; outputs (1, 2): none. 2 of 6 units.
+    assert dormant_units(known_net(), x) == (2, 6)
+    assert dormant_ratio(known_net(), x) == pytest.approx(1 / 3)
+    # a threshold of 0.01 spares unit 1 (0.01 >= 0.005025); 0.9 also takes output unit 1 (1 < 0.9 * 1.5)
+    assert dormant_units(known_net(), x, threshold=0.01) == (1, 6)
+    assert dormant_units(known_net(), x, threshold=0.9) == (3, 6)
+    assert dormant_ratio(nn.ReLU(), x) == 0.0  # no linear layer
+
+
+def test_dormant_ratio_of_every_agent_draws_nothing_and_changes_nothing(replay):
+    from .test_plugin import agent
+
+    a = agent("base", "sac")  # SAC's actor samples its noise in forward: the ratio must run its MLP only
+    h = torch.randn(8, a.cfg.feature_dim)
+    before, rng = copy.deepcopy(a.state_dict()), torch.get_rng_state()
+    ratio = a.policy_dormant_ratio(h)
+    assert 0.0 <= ratio <= 1.0 and torch.equal(rng, torch.get_rng_state())
+    for k, v in a.state_dict().items():
+        assert not torch.is_tensor(v) or torch.equal(v, before[k]), k
+    assert 0.0 <= a.update(replay)["dormant_ratio"] <= 1.0
+
+
+@pytest.mark.parametrize("name", sorted(AGENTS))
+def test_every_agent_logs_the_dormant_ratio_of_its_acting_network(name):
+    from tests.golden_numerics import fingerprint
+
+    logs = fingerprint(name, "base", "pixels")["logs"]
+    assert all(0.0 <= row["dormant_ratio"] <= 1.0 for row in logs)
+
+
+def test_perturb_factor_is_clipped():
+    assert perturb_factor(0.1, 2.0, 0.2, 1.0) == pytest.approx(0.8)
+    assert perturb_factor(0.5, 2.0, 0.2, 1.0) == 0.2  # 1 - 1 = 0, clipped up
+    assert perturb_factor(0.0, 2.0, 0.2, 0.7) == 0.7  # 1, clipped down
+
+
+def test_perturb_moves_linear_layers_toward_a_fresh_init_and_keeps_the_rest():
+    torch.manual_seed(0)
+    net = nn.Sequential(nn.Conv2d(1, 2, 3), nn.Flatten(), nn.Linear(2, 3), nn.LayerNorm(3), nn.Linear(3, 1))
+    net.apply(weight_init)
+    with torch.no_grad():
+        for p in net.parameters():
+            p.add_(1.0)  # away from any init, biases too
+    trained = copy.deepcopy(net)
+    state = torch.get_rng_state()
+    fresh = copy.deepcopy(net)
+    fresh.apply(weight_init)  # what perturb draws, from the same RNG state
+    torch.set_rng_state(state)
+    perturb(net, 0.3)
+    for i in (2, 4):
+        torch.testing.assert_close(net[i].weight, 0.3 * trained[i].weight + 0.7 * fresh[i].weight)
+        torch.testing.assert_close(net[i].bias, 0.3 * trained[i].bias)  # a fresh bias is 0
+    for i in (0, 3):
+        for p, q in zip(net[i].parameters(), trained[i].parameters()):
+            assert torch.equal(p, q)
+
+
+def test_forget_optimizer_state_drops_only_the_given_modules():
+    a, b = nn.Linear(2, 2), nn.Linear(2, 2)
+    opt = torch.optim.Adam([*a.parameters(), *b.parameters()])
+    (a(torch.ones(1, 2)).sum() + b(torch.ones(1, 2)).sum()).backward()
+    opt.step()
+    forget_optimizer_state(opt, [a])
+    assert all(p not in opt.state for p in a.parameters()) and all(p in opt.state for p in b.parameters())
+
+
+def test_expectile_loss_by_hand():
+    v, q = torch.tensor([1.0, 3.0, 2.0]), torch.tensor([2.0, 2.0, 0.0])
+    # errors -1 (below: weight 0.9), +1 (above: 0.1), +2 (above: 0.1 * 4)
+    assert expectile_loss(v, q, 0.9).item() == pytest.approx((0.9 + 0.1 + 0.4) / 3)
+    assert expectile_loss(v, q, 0.5).item() == pytest.approx(0.5 * (1 + 1 + 4) / 3)
+
+
+# ---------------------------------------------------------------------------------------------- DrM's agent
+def drm_agent(variant="base", **cfg):
+    torch.manual_seed(0)
+    config = DrMConfig(batch_size=8, hidden_dim=32, num_filters=8, **cfg)
+    return AGENTS["drm"].cls((9, 84, 84), (1,), config, dr2.DR2Config.for_variant(variant))
+
+
+def test_drm_schedules_by_hand():
+    a = drm_agent()
+    a.dormant = 0.3
+    assert a.stddev() == pytest.approx(0.8 / (1 + math.exp(-10 * 0.1)))  # asleep: the dormant ratio's noise
+    assert a.target_lambda() == pytest.approx(0.6 / (1 + math.exp(50 * 0.1)))
+    a.dormant, a.awaken_update, a.num_updates = 0.1, 100, 600  # awake since update 100, decay over 2000
+    sleepy = 0.8 / (1 + math.exp(-10 * -0.1))
+    assert a.stddev() == pytest.approx(max(sleepy, 0.75 * 1.0 + 0.25 * 0.1))
+    a.num_updates = 5000  # the schedule's end (0.1) is below the dormant noise (0.215)
+    assert a.stddev() == pytest.approx(sleepy)
+    a.dormant = 1.0
+    assert a.target_lambda() == pytest.approx(0.0, abs=1e-15)  # exp(40) does not overflow
+
+
+def test_drm_perturbs_on_schedule(replay):
+    a = drm_agent("dr2", perturb_every=2)
+    assert "perturb_factor" not in a.update(replay)
+    assert a.update(replay)["perturb_factor"] == pytest.approx(perturb_factor(a.dormant, 2.0, 0.2, 1.0))
+    assert "perturb_factor" not in a.update(replay)
+
+
+def test_drm_perturbation_keeps_convs_and_norms_and_restarts_the_perturbed_optimiser_state(replay):
+    a = drm_agent("dr2", actor_update_every=1)
+    a.update(replay)  # every optimiser has state
+    a.dormant = 0.3
+    kept = {k: v.clone() for k, v in a.state_dict().items() if ".convs." in k or ".norm." in k}
+    trunk = a.encoder.trunk.weight.detach().clone()
+    proj_state = a.critic_optimizer.state[next(a.dr2.projector.parameters())]
+    assert a.perturb_networks() == pytest.approx(0.4)  # 1 - 2 * 0.3
+    assert kept and all(torch.equal(a.state_dict()[k], v) for k, v in kept.items())
+    assert not torch.equal(a.encoder.trunk.weight, trunk)
+    for optimizer, module in ((a.critic_optimizer, a.encoder), (a.critic_optimizer, a.critic),
+                              (a.actor_optimizer, a.actor), (a.value_optimizer, a.value)):
+        assert all(p not in optimizer.state for p in module.parameters())
+    assert a.critic_optimizer.state[next(a.dr2.projector.parameters())] is proj_state  # DR2's is not DrM's
+    assert a.dr2.mask.logits.requires_grad
+
+
+def test_drm_real_awakening_is_recorded_and_checkpointed(replay):
+    a = drm_agent()
+    a.dormant = 0.5
+    ratio = a.policy_dormant_ratio(torch.randn(8, a.cfg.feature_dim))
+    assert a.dormant == ratio
+    assert (a.awaken_update is None) == (ratio >= 0.2)
+    state = a.get_extra_state()
+    b = drm_agent()
+    b.set_extra_state(state)
+    assert (b.dormant, b.awaken_update) == (a.dormant, a.awaken_update)
+
+
+@pytest.mark.parametrize("field, value, phrase", [
+    ("expectile", 1.0, "DrMConfig.expectile must be a number in (0, 1), got 1.0"),
+    ("dormant_threshold", 0.0, "DrMConfig.dormant_threshold must be a number in (0, 1)"),
+    ("perturb_every", 0, "DrMConfig.perturb_every must be an integer >= 1"),
+    ("max_perturb_factor", 1.5, "DrMConfig.max_perturb_factor must be a number in [0, 1]"),
+    ("min_perturb_factor", 0.95, "min_perturb_factor must not exceed max_perturb_factor, got 0.95 > 0.9"),
+])
+def test_drm_bad_values_name_the_field_and_range(field, value, phrase):
+    extra = {"max_perturb_factor": 0.9} if field == "min_perturb_factor" else {}
+    with pytest.raises(ConfigError) as err:
+        DrMConfig(**{field: value}, **extra)
+    assert phrase in str(err.value) and "\n" not in str(err.value)
+
+
+def test_drm_on_atari_is_one_line_naming_the_agents_that_fit(tmp_path):
+    result = cli("train", "--agent", "drm", "--task", "Pong", "--budget", "ci", "--out", str(tmp_path / "x"),
+                 check=False)
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 1 and len(lines) == 1, result.stderr
+    assert "agent 'drm' is for DMC tasks" in lines[0] and "agents for it: der, drq_eps" in lines[0]
+
+
+DRM_COLS = ("env_step", "episode_return", "critic_loss", "value_loss", "dormant_ratio", "stddev", "rr_loss",
+            "mask_mean")
+
+
+def test_drm_with_dr2_resumes_exactly_with_its_schedules(tmp_path):
+    # Perturbations every 20 updates: one before the checkpoint at env step 1000 (update 25), several after;
+    # the awaken update and the dormant ratio resume with the agent.
+    args = [*TRAIN, "--agent", "drm", "--dr2", "--batch-size", "8", "--set", "perturb_every=20", "--threads", "1"]
+    whole, resumed = tmp_path / "whole", tmp_path / "resumed"
+    cli(*args, "--out", str(whole))
+    assert cli(*args, "--out", str(resumed), crash_at=1500, check=False).returncode == 3
+    cli(*args, "--out", str(resumed))
+    evals = pd.read_csv(whole / "eval.csv")
+    assert list(evals["env_step"]) == [0, 1000, 2000]
+    for a, b in ((whole, resumed),):
+        pd.testing.assert_frame_equal(pd.read_csv(a / "eval.csv").drop(columns=["eval_s"]),
+                                      pd.read_csv(b / "eval.csv").drop(columns=["eval_s"]))
+        pd.testing.assert_frame_equal(pd.read_csv(a / "train.csv")[list(DRM_COLS)],
+                                      pd.read_csv(b / "train.csv")[list(DRM_COLS)])
+    train = pd.read_csv(whole / "train.csv")
+    assert train["perturb_factor"].between(0.2, 1.0).all()
+    config = json.loads((whole / "config.json").read_text())
+    assert config["agent_config"]["perturb_every"] == 20 and config["agent_config"]["expectile"] == 0.9
