@@ -242,14 +242,30 @@ def renormalize(x: torch.Tensor) -> torch.Tensor:
     return ((flat - lo) / (hi - lo).clamp_min(1e-5)).view_as(x)
 
 
-class AtariEncoder(nn.Module):
-    """Nature CNN (32/64/64, kernels 8/4/3, strides 4/2/1): ``(B, 4, 84, 84)`` -> ``h (B, 3136)``, renormalised."""
+class ChannelLayerNorm(nn.Module):
+    """LayerNorm over the channels of ``(B, C, H, W)`` at every pixel, with a gain and bias per channel
+    (PLASTIC's ``LayerNorm(data_format="channels_first")``, eps 1e-6)."""
 
-    def __init__(self, in_channels: int):
+    def __init__(self, channels: int, eps: float = 1e-6):
         super().__init__()
-        self.convs = nn.Sequential(nn.Conv2d(in_channels, 32, 8, stride=4), nn.ReLU(),
-                                   nn.Conv2d(32, 64, 4, stride=2), nn.ReLU(),
-                                   nn.Conv2d(64, 64, 3, stride=1), nn.ReLU())
+        self.norm = nn.LayerNorm(channels, eps=eps)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.norm(x.permute(0, 2, 3, 1)).permute(0, 3, 1, 2)
+
+
+class AtariEncoder(nn.Module):
+    """Nature CNN (32/64/64, kernels 8/4/3, strides 4/2/1): ``(B, 4, 84, 84)`` -> ``h (B, 3136)``, renormalised.
+    ``conv_norm``: a :class:`ChannelLayerNorm` after each conv, before its ReLU (PLASTIC)."""
+
+    def __init__(self, in_channels: int, conv_norm: bool = False):
+        super().__init__()
+        layers, c_in = [], in_channels
+        for c_out, kernel, stride in ((32, 8, 4), (64, 4, 2), (64, 3, 1)):
+            layers.append(nn.Conv2d(c_in, c_out, kernel, stride=stride))
+            layers += [ChannelLayerNorm(c_out), nn.ReLU()] if conv_norm else [nn.ReLU()]
+            c_in = c_out
+        self.convs = nn.Sequential(*layers)
         self.feature_dim, self.latent_shape = 64 * 7 * 7, (64, 7, 7)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
@@ -266,19 +282,23 @@ class DuelingHead(nn.Module):
     """
 
     def __init__(self, in_dim: int, num_actions: int, num_atoms: int, hidden: int, std0: float,
-                 distributional: bool = True, noisy: bool = True):
+                 distributional: bool = True, noisy: bool = True, crelu: bool = False):
         super().__init__()
         num_atoms = num_atoms if distributional else 1
-        self.num_actions, self.num_atoms, self.distributional = num_actions, num_atoms, distributional
-        self.value = nn.ModuleList([NoisyLinear(in_dim, hidden, std0, noisy), NoisyLinear(hidden, num_atoms, std0, noisy)])
-        self.advantage = nn.ModuleList([NoisyLinear(in_dim, hidden, std0, noisy),
+        self.num_actions, self.num_atoms, self.distributional, self.crelu = num_actions, num_atoms, distributional, crelu
+        first = hidden // 2 if crelu else hidden  # CReLU doubles the width back to ``hidden`` (PLASTIC)
+        self.value = nn.ModuleList([NoisyLinear(in_dim, first, std0, noisy), NoisyLinear(hidden, num_atoms, std0, noisy)])
+        self.advantage = nn.ModuleList([NoisyLinear(in_dim, first, std0, noisy),
                                         NoisyLinear(hidden, num_actions * num_atoms, std0, noisy)])
 
+    def activation(self, x: torch.Tensor) -> torch.Tensor:
+        """ReLU in place, as in ``mlp``, so a forward hook on a hidden layer sees its activation (the dormant
+        ratio, ``plasticity.dormant_units``); CReLU ``[relu(x), relu(-x)]`` with ``crelu``."""
+        return torch.cat([torch.relu(x), torch.relu(-x)], dim=-1) if self.crelu else torch.relu_(x)
+
     def forward(self, h: torch.Tensor) -> torch.Tensor:
-        # ReLU in place, as in ``mlp``: a forward hook on a hidden layer then sees its activation (the dormant
-        # ratio, ``plasticity.dormant_units``)
-        v = self.value[1](torch.relu_(self.value[0](h))).view(-1, 1, self.num_atoms)
-        a = self.advantage[1](torch.relu_(self.advantage[0](h))).view(-1, self.num_actions, self.num_atoms)
+        v = self.value[1](self.activation(self.value[0](h))).view(-1, 1, self.num_atoms)
+        a = self.advantage[1](self.activation(self.advantage[0](h))).view(-1, self.num_actions, self.num_atoms)
         out = v + a - a.mean(1, keepdim=True)
         return F.log_softmax(out, dim=-1) if self.distributional else out
 

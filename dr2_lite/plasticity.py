@@ -7,13 +7,22 @@ perturbation toward a fresh initialisation and its expectile value loss (``agent
   dormant units over all units of all linear layers (the output layer included). The hooks keep each
   layer's output tensor and read it after the pass: a hidden layer's ReLU works in place in our networks
   (``nets.mlp``, ``nets.DuelingHead``) as in DrM's, so what is read is the unit's activation after the ReLU
-  (a dead ReLU unit counts as dormant), and the output layer's raw output.
+  (a dead ReLU unit counts as dormant), and the output layer's raw output. PLASTIC's CReLU head
+  (``[relu(x), relu(-x)]``, not in place) is read before its activation.
 - **Perturbation** (DrM utils.py:193-208): every linear layer's parameters become
   ``alpha * theta + (1 - alpha) * theta_fresh``, ``theta_fresh`` drawn from the network's own
   initialisation; everything else (convs, LayerNorms) is kept. DrM's factor is
   ``alpha = clip(1 - rate * dormant_ratio, min_factor, max_factor)`` (:func:`perturb_factor`).
 - **Expectile loss** (DrM agents/drm.py:243-257): ``mean(|tau - 1[v > q]| * (v - q)^2)``, so with
   ``tau = 0.9`` the fitted ``v`` sits near the top of the values ``q`` takes.
+
+And PLASTIC's (Lee et al. 2023; ``agents/plastic.py``):
+
+- **SAM** (Foret et al. 2021, ``davda54/sam`` as PLASTIC uses it): from the gradient ``g`` of the loss at
+  ``theta``, step to ``theta + e``, ``e = rho * g / (||g|| + 1e-12)`` (:func:`sam_ascent`), take the
+  gradient there, come back to ``theta`` (:func:`sam_return`) and let the base optimiser step with that
+  gradient. PLASTIC on Atari does this for the backbone only (``sam_head=False``): the head steps with
+  the plain gradient.
 
 Layer 1: imports only :mod:`nets`.
 """
@@ -93,3 +102,28 @@ def expectile_loss(v: torch.Tensor, q: torch.Tensor, tau: float) -> torch.Tensor
     err = v - q
     weight = torch.where(err > 0, 1.0 - tau, tau)
     return (weight * err.square()).mean()
+
+
+@torch.no_grad()
+def sam_ascent(params: list[nn.Parameter], rho: float) -> list[torch.Tensor | None]:
+    """SAM's first step: move ``params`` by ``e = rho * g / (||g|| + 1e-12)`` in place, ``g`` their gradients
+    (the norm over all of them; a parameter without a gradient stays). Returns the weights before, for
+    :func:`sam_return` (None where nothing moved)."""
+    grads = [p.grad for p in params if p.grad is not None]
+    if not grads:
+        return [None] * len(params)
+    scale = rho / (torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(g) for g in grads])) + 1e-12)
+    before = []
+    for p in params:
+        before.append(None if p.grad is None else p.detach().clone())
+        if p.grad is not None:
+            p.add_(p.grad * scale)
+    return before
+
+
+@torch.no_grad()
+def sam_return(params: list[nn.Parameter], before: list[torch.Tensor | None]) -> None:
+    """Put ``params`` back where :func:`sam_ascent` found them (exactly: the weights are copied back)."""
+    for p, old in zip(params, before):
+        if old is not None:
+            p.copy_(old)

@@ -60,7 +60,8 @@ VARIANT_FLAGS = {"base": [], "dr2": ["--dr2"], "dr2_no_rr": ["--dr2-no-rr"], "dr
 OWN_LOGS = {"sac": ["dormant_ratio"], "curl": ["curl_loss"], "playvirtual": ["fp_loss", "vc_loss"],
             "svea": ["svea_strong_loss"], "drm": ["dormant_ratio", "value_loss", "stddev", "target_lambda"]}
 AGENT_KINDS = {"sac": "continuous", "curl": "continuous", "playvirtual": "continuous", "svea": "continuous",
-               "drm": "continuous", "der": "discrete", "drq_eps": "discrete", "playvirtual_atari": "discrete",
+               "drm": "continuous", "der": "discrete", "plastic": "discrete", "drq_eps": "discrete",
+               "playvirtual_atari": "discrete",
                "playvirtual_atari_cpu": "discrete"}
 """Every agent and its action space, written out: the registry is checked against this list, not against itself."""
 MATRIX = [(a, v) for a, kind in AGENT_KINDS.items() if kind == "continuous" for v in VARIANT_FLAGS

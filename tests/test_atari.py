@@ -323,7 +323,7 @@ def test_der_pong_smoke(tmp_path):
     ("der", ["--dr2"]), ("der", ["--dr2-no-rr"]), ("der", ["--dr2-no-mask"]), ("drq_eps", ["--dr2"]),
     ("playvirtual_atari_cpu", []), ("playvirtual_atari_cpu", ["--dr2"]),
     ("playvirtual_atari_cpu", ["--dr2-no-rr"]), ("playvirtual_atari_cpu", ["--dr2-no-mask"]),
-    ("playvirtual_atari", ["--set", "jumps=2"]),
+    ("playvirtual_atari", ["--set", "jumps=2"]), ("plastic", ["--set", "reset_every=40"]),
 ])
 def test_agent_smoke(tmp_path, agent, flags):
     cli("--agent", agent, "--task", "Breakout", "--budget", "ci", "--env-steps", "1600", "--eval-every", "1600",
@@ -336,3 +336,5 @@ def test_agent_smoke(tmp_path, agent, flags):
         assert {"rr_loss", "mask_mean"} <= set(train)
     if agent.startswith("playvirtual"):
         assert {"fp_loss", "vc_loss"} <= set(train)
+    if agent == "plastic":
+        assert {"sam_sharpness", "head_reset", "dormant_ratio"} <= set(train)

@@ -4,17 +4,19 @@ import copy
 import json
 import math
 
+import numpy as np
 import pandas as pd
 import pytest
 import torch
 from torch import nn
 
 import dr2_lite as dr2
-from dr2_lite.agents import AGENTS
+from dr2_lite.agents import AGENTS, make_agent
 from dr2_lite.agents.drm import DrMConfig
+from dr2_lite.agents.plastic import PlasticConfig
 from dr2_lite.nets import weight_init
 from dr2_lite.plasticity import (dormant_ratio, dormant_units, expectile_loss, forget_optimizer_state, perturb,
-                                 perturb_factor)
+                                 perturb_factor, sam_ascent, sam_return)
 from dr2_lite.ranges import ConfigError
 
 from .test_cli import TRAIN, cli
@@ -185,12 +187,14 @@ def test_drm_bad_values_name_the_field_and_range(field, value, phrase):
     assert phrase in str(err.value) and "\n" not in str(err.value)
 
 
-def test_drm_on_atari_is_one_line_naming_the_agents_that_fit(tmp_path):
-    result = cli("train", "--agent", "drm", "--task", "Pong", "--budget", "ci", "--out", str(tmp_path / "x"),
+@pytest.mark.parametrize("agent, task, fits", [("drm", "Pong", "der, drq_eps"),
+                                              ("plastic", "cartpole_swingup", "sac, curl")])
+def test_a_base_on_the_other_benchmark_is_one_line_naming_the_agents_that_fit(tmp_path, agent, task, fits):
+    result = cli("train", "--agent", agent, "--task", task, "--budget", "ci", "--out", str(tmp_path / "x"),
                  check=False)
     lines = result.stderr.strip().splitlines()
     assert result.returncode == 1 and len(lines) == 1, result.stderr
-    assert "agent 'drm' is for DMC tasks" in lines[0] and "agents for it: der, drq_eps" in lines[0]
+    assert f"agent {agent!r} is for" in lines[0] and f"agents for it: {fits}" in lines[0]
 
 
 DRM_COLS = ("env_step", "episode_return", "critic_loss", "value_loss", "dormant_ratio", "stddev", "rr_loss",
@@ -216,3 +220,102 @@ def test_drm_with_dr2_resumes_exactly_with_its_schedules(tmp_path):
     assert train["perturb_factor"].between(0.2, 1.0).all()
     config = json.loads((whole / "config.json").read_text())
     assert config["agent_config"]["perturb_every"] == 20 and config["agent_config"]["expectile"] == 0.9
+
+
+# ---------------------------------------------------------------------------------------------- PLASTIC
+def test_sam_ascent_and_return_by_hand():
+    # L(w) = |w|^2 / 2 + c.w: gradient w + c. At w = (1, 2), c = (1, 0): g = (2, 2), |g| = 2 sqrt 2, so with
+    # rho 0.1 the ascent goes to w + 0.1 (2, 2) / (2 sqrt 2) = w + (0.0707, 0.0707), where the gradient is
+    # (2.0707, 2.0707); a parameter without a gradient stays.
+    w, still = nn.Parameter(torch.tensor([1.0, 2.0])), nn.Parameter(torch.tensor([5.0]))
+    c = torch.tensor([1.0, 0.0])
+    (0.5 * w.square().sum() + (c * w).sum()).backward()
+    before = sam_ascent([w, still], 0.1)
+    e = 0.1 / math.sqrt(2)
+    torch.testing.assert_close(w.detach(), torch.tensor([1.0 + e, 2.0 + e]))
+    assert before[1] is None and still.item() == 5.0
+    w.grad = None
+    (0.5 * w.square().sum() + (c * w).sum()).backward()
+    torch.testing.assert_close(w.grad, torch.tensor([2.0 + e, 2.0 + e]))
+    sam_return([w, still], before)
+    assert w.detach().tolist() == [1.0, 2.0]  # exactly: copied back, not subtracted
+
+
+def plastic_agent(variant="dr2", **cfg):
+    from tests.golden_numerics import fake_env
+
+    torch.manual_seed(0)
+    config = PlasticConfig(batch_size=8, hidden=32, **cfg)
+    return make_agent("plastic", fake_env("discrete", "pixels", 84), variant, config)
+
+
+def test_plastic_steps_the_encoder_with_the_sharp_gradient_and_the_rest_with_the_plain_one():
+    a = plastic_agent(grad_clip=1e9)  # no clipping, so the gradients can be compared as computed
+    x = torch.rand(4, 4, 84, 84) * 255
+
+    def objective():
+        h = a.encoder(x)
+        return a.head(h).square().mean() + a.dr2.projector(h).square().mean(), {}, None, None
+
+    params = a.theta_parameter_list()
+    encoder = list(a.encoder.parameters())
+    a.theta_optimizer.zero_grad()
+    objective()[0].backward()
+    plain = [p.grad.clone() for p in params]
+    weights = [p.detach().clone() for p in params]
+    before = sam_ascent(encoder, 0.1)
+    a.theta_optimizer.zero_grad()
+    objective()[0].backward()
+    sharp = {id(p): p.grad.clone() for p in encoder}
+    sam_return(encoder, before)
+
+    stepped = {}
+    a.theta_optimizer.step = lambda: stepped.update({id(p): p.grad.clone() for p in params})
+    logs = {}
+    a.theta_step(objective()[0], objective, logs)
+    for p, g, w in zip(params, plain, weights):
+        torch.testing.assert_close(stepped[id(p)], sharp.get(id(p), g), rtol=0, atol=0)
+        assert torch.equal(p.detach(), w)  # the ascent was undone exactly
+    assert any(not torch.equal(sharp[id(p)], g) for p, g in zip(params, plain) if id(p) in sharp)
+    assert logs["sam_sharpness"] > 0
+
+
+def atari_replay(agent):
+    from tests.golden_numerics import fake_env, fill
+    from dr2_lite.loop import make_replay as make_atari_replay
+
+    env = fake_env("discrete", "pixels", 84)
+    buffer = make_atari_replay(env, agent, 200, total_agent_steps=100, seed=0)
+    fill(buffer, env, np.random.default_rng(0))
+    return buffer
+
+
+def test_plastic_head_reset_keeps_the_encoder_and_restarts_the_head():
+    a = plastic_agent()
+    a.update(atari_replay(a))  # every optimiser state exists
+    encoder = {k: v.clone() for k, v in a.encoder.state_dict().items()}
+    head = {k: v.clone() for k, v in a.head.state_dict().items()}
+    proj_state = a.theta_optimizer.state[next(a.dr2.projector.parameters())]
+    a.reset_head()
+    assert all(torch.equal(v, encoder[k]) for k, v in a.encoder.state_dict().items())
+    assert all(not torch.equal(v, head[k]) for k, v in a.head.state_dict().items() if k.endswith("weight_mu"))
+    assert all(torch.equal(v, a.target_head.state_dict()[k]) for k, v in a.head.state_dict().items())
+    assert all(p not in a.theta_optimizer.state for p in [*a.encoder.parameters(), *a.head.parameters()])
+    assert a.theta_optimizer.state[next(a.dr2.projector.parameters())] is proj_state  # DR2's is not PLASTIC's
+
+
+def test_plastic_resets_on_schedule():
+    a = plastic_agent("base", reset_every=2)
+    buffer = atari_replay(a)
+    assert ["head_reset" in a.update(buffer) for _ in range(4)] == [False, True, False, True]
+
+
+@pytest.mark.parametrize("field, value, phrase", [
+    ("sam_rho", 0.0, "PlasticConfig.sam_rho must be a number in (0, 1], got 0.0"),
+    ("sam_rho", 2.0, "PlasticConfig.sam_rho must be a number in (0, 1], got 2.0"),
+    ("reset_every", 0, "PlasticConfig.reset_every must be an integer >= 1, got 0"),
+])
+def test_plastic_bad_values_name_the_field_and_range(field, value, phrase):
+    with pytest.raises(ConfigError) as err:
+        PlasticConfig(**{field: value})
+    assert phrase in str(err.value) and "\n" not in str(err.value)

@@ -249,20 +249,23 @@ def test_sac_dr2_with_meta_every_4_resumes_exactly(tmp_path):
     assert json.loads((whole / "config.json").read_text())["dr2_config"]["meta_every"] == 4
 
 
-@pytest.mark.parametrize("agent", ["der", "playvirtual_atari_cpu"])
+@pytest.mark.parametrize("agent", ["der", "playvirtual_atari_cpu", "plastic"])
 def test_an_atari_agent_with_dr2_resumes_exactly(tmp_path, agent):
     # Breakout loses a life every few dozen random agent steps, so checkpoints come soon after each evaluation.
-    # playvirtual_atari_cpu adds the transition and backward models and the cycle weight's ramp.
+    # playvirtual_atari_cpu adds the transition and backward models and the cycle weight's ramp; plastic its
+    # SAM step and head resets every 20 updates (before and after the crash).
     args = ["train", "--agent", agent, "--dr2", "--task", "Breakout", "--budget", "ci", "--seed", "2",
             "--env-steps", "800", "--eval-every", "400", "--eval-episodes", "1", "--init-agent-steps", "100",
-            "--batch-size", "8", "--threads", "1", "--no-progress"]
+            "--batch-size", "8", "--threads", "1", "--no-progress",
+            *(["--set", "reset_every=20"] if agent == "plastic" else [])]
     whole, resumed = tmp_path / "whole", tmp_path / "resumed"
     cli(*args, "--out", str(whole))
     assert cli(*args, "--out", str(resumed), crash_at=700, check=False).returncode == 3
     assert (resumed / "checkpoint").exists()
     cli(*args, "--out", str(resumed))
     cols = ("env_step", "episode_return", "rl_loss", "rr_loss", "mask_mean")
-    same_rows(resumed, whole, cols + (("fp_loss", "vc_loss") if agent.startswith("playvirtual") else ()))
+    own = {"playvirtual_atari_cpu": ("fp_loss", "vc_loss"), "plastic": ("sam_sharpness", "dormant_ratio")}
+    same_rows(resumed, whole, cols + own.get(agent, ()))
 
 
 def test_checkpoint_every_saves_between_evaluations_and_is_not_part_of_the_run(tmp_path):

@@ -10,6 +10,7 @@ from ..plugin import VARIANTS, DR2Config
 from .curl import CURLAgent, CURLConfig
 from .der import DERAgent, DERConfig, DrQEpsConfig
 from .drm import DrMAgent, DrMConfig
+from .plastic import PlasticAgent, PlasticConfig
 from .playvirtual import PlayVirtualAgent, PlayVirtualConfig
 from .playvirtual_atari import PlayVirtualAtariAgent, PlayVirtualAtariConfig, PlayVirtualAtariCPUConfig
 from .sac import STATE_OVERRIDES as SAC_STATE_OVERRIDES
@@ -55,6 +56,9 @@ AGENTS = {
     "drq_eps": AgentSpec(DERAgent, DrQEpsConfig, "discrete",
                          "DrQ(eps): dueling double DQN (no noisy layers, no C51, Huber loss), eps-greedy 1 -> 0.01 "
                          "over 5000 steps, shift+intensity augmentation (dopamine's Atari-100k recipe)", {}),
+    "plastic": AgentSpec(PlasticAgent, PlasticConfig, "discrete",
+                         "PLASTIC on DrQ(eps): LayerNorm after each conv, CReLU in the head, SAM (rho 0.1) on the "
+                         "backbone, the head reset periodically (a plug-and-play base of the paper's Fig. 5)", {}),
     "playvirtual_atari": AgentSpec(PlayVirtualAtariAgent, PlayVirtualAtariConfig, "discrete",
                                    "PlayVirtual on SPR: K=9 latent prediction + virtual cycles, 2 updates per "
                                    "step (the paper's Atari base)", {}),

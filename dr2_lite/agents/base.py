@@ -11,7 +11,8 @@ One update (:meth:`Agent.update_once`), the same for every agent, with the agent
 4. ``loss = self.rl_loss(self.masked(h), batch, target)`` (omega frozen, Eq. 3 in Eq. 4), plus
    ``self.auxiliary_loss(h, h_view2, replay, env_step)`` (CURL's, PlayVirtual's; none for the plain
    bases), plus ``beta * L_RR`` (``DR2.add_rr``): Eq. 4;
-5. one optimiser step on theta (``self.theta_optimizer``; gradient norm clipped to ``grad_clip`` if set);
+5. one optimiser step on theta (``self.theta_step``: ``self.theta_optimizer`` down the gradient, its norm
+   clipped to ``grad_clip`` if set; PLASTIC's SAM step recomputes steps 3-4 at perturbed weights);
 6. DR2's meta step on ``self.meta_objective(batch, features, target)``: omega from L_RL alone (Eq. 5-6);
 7. ``logs["dormant_ratio"]`` from ``self.policy_dormant_ratio(h_masked)`` (the acting network's dormant
    units on this batch, DrM's diagnostic), then ``self.after_update(batch, h_masked, replay, logs)``: the
@@ -86,20 +87,20 @@ class Agent(nn.Module):
             h_next, h_view2 = dr2.target_views(self.target_encoder, batch["next_obs"],
                                                lambda: self.augment(batch["raw_obs"]), self.needs_second_view)
             target = self.rl_target(batch, h_next)
-        h, features = self.represent(batch["obs"])
-        h_masked = self.masked(h)
-        loss, logs = self.rl_loss(h_masked, batch, target)
-        aux, aux_logs = self.auxiliary_loss(h, h_view2, replay, env_step)
-        if aux is not None:
-            loss = loss + aux
-            logs.update(aux_logs)
-        loss = dr2.add_rr(loss, h, h_view2, logs)
-        self.theta_optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        if self.grad_clip is not None:
-            params = [p for group in self.theta_optimizer.param_groups for p in group["params"]]
-            logs["grad_norm"] = nn.utils.clip_grad_norm_(params, self.grad_clip).item()
-        self.theta_optimizer.step()
+
+        def objective():
+            """Steps 3-4 at the current weights: ``(loss, logs, h_masked, features)``."""
+            h, features = self.represent(batch["obs"])
+            h_masked = self.masked(h)
+            loss, logs = self.rl_loss(h_masked, batch, target)
+            aux, aux_logs = self.auxiliary_loss(h, h_view2, replay, env_step)
+            if aux is not None:
+                loss = loss + aux
+                logs.update(aux_logs)
+            return dr2.add_rr(loss, h, h_view2, logs), logs, h_masked, features
+
+        loss, logs, h_masked, features = objective()
+        self.theta_step(loss, objective, logs)
         logs.update(dr2.meta_step(self.meta_objective(batch, features, target)))
         self.num_updates += 1
         ratio = self.policy_dormant_ratio(h_masked.detach())
@@ -107,6 +108,24 @@ class Agent(nn.Module):
             logs["dormant_ratio"] = ratio
         self.after_update(batch, h_masked, replay, logs)
         return logs
+
+    def theta_step(self, loss: torch.Tensor, objective, logs: dict) -> None:
+        """Step 5: one optimiser step on theta down ``loss``'s gradient, its norm clipped to ``grad_clip``
+        (if set). ``objective()`` recomputes the loss (and what goes with it) at the weights as they are
+        then, for a step that needs a second pass (PLASTIC's SAM); this one does not call it."""
+        self.theta_optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.clip_theta_gradient(logs)
+        self.theta_optimizer.step()
+
+    def clip_theta_gradient(self, logs: dict) -> None:
+        """Clip theta's gradient norm to ``grad_clip`` (if set), logging the norm before as ``grad_norm``."""
+        if self.grad_clip is not None:
+            logs["grad_norm"] = nn.utils.clip_grad_norm_(self.theta_parameter_list(), self.grad_clip).item()
+
+    def theta_parameter_list(self) -> list[nn.Parameter]:
+        """Every parameter ``theta_optimizer`` steps."""
+        return [p for group in self.theta_optimizer.param_groups for p in group["params"]]
 
     def rl_objective(self, replay, batch_size: int) -> MetaObjective:
         """L_RL on one replay batch exactly as the meta step of :meth:`update_once` sees it, nothing updated

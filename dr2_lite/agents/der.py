@@ -150,9 +150,9 @@ class DERAgent(Agent):
         if num_actions is None:
             raise ValueError("DERAgent needs the number of discrete actions (num_actions)")
         self.cfg, self.num_actions = cfg, num_actions
-        self.encoder = AtariEncoder(obs_shape[0])
+        self.encoder = self.build_encoder(obs_shape[0])
         f = self.encoder.feature_dim
-        self.head = DuelingHead(f, num_actions, cfg.num_atoms, cfg.hidden, cfg.noisy_std, cfg.distributional, cfg.noisy)
+        self.head = self.build_head(f)
         self.target_encoder = copy.deepcopy(self.encoder).requires_grad_(False)
         self.target_head = copy.deepcopy(self.head).requires_grad_(False)
         self.register_buffer("support", torch.linspace(cfg.v_min, cfg.v_max, cfg.num_atoms))
@@ -163,6 +163,16 @@ class DERAgent(Agent):
                                           eps=cfg.adam_eps, fused=cfg.fused_adam or None)
         self.grad_clip = cfg.grad_clip
         self.eval_rng = torch.Generator().manual_seed(0)
+
+    def build_encoder(self, in_channels: int) -> AtariEncoder:
+        """The Nature CNN (PLASTIC's adds LayerNorms)."""
+        return AtariEncoder(in_channels)
+
+    def build_head(self, in_dim: int) -> DuelingHead:
+        """The dueling head on the encoder's ``in_dim``-wide output (PLASTIC's has CReLUs)."""
+        cfg = self.cfg
+        return DuelingHead(in_dim, self.num_actions, cfg.num_atoms, cfg.hidden, cfg.noisy_std, cfg.distributional,
+                           cfg.noisy)
 
     # ------------------------------------------------------------------ acting
     def augment(self, x: torch.Tensor) -> torch.Tensor:
@@ -245,13 +255,14 @@ class DERAgent(Agent):
 
     def rl_loss(self, h_masked: torch.Tensor, batch: dict, target: torch.Tensor) -> tuple[torch.Tensor, dict]:
         """The mean TD loss of the taken actions (importance-weighted under prioritised replay); each
-        sample's loss is kept in ``batch["per_sample"]`` for the new priorities."""
+        sample's loss is kept in ``batch["per_sample"]`` for the new priorities (the first pass's, if a SAM
+        step computes the loss twice)."""
         action = batch["action"]
         out = self.head(h_masked)[torch.arange(action.shape[0], device=action.device), action]
         per_sample = self.td_loss(out, target)
         weights = batch.get("weights")  # prioritised replay's importance weights
         rl_loss = per_sample.mean() if weights is None else (weights[:, 0] * per_sample).mean()
-        batch["per_sample"] = per_sample.detach()
+        batch.setdefault("per_sample", per_sample.detach())
         logs = {"rl_loss": rl_loss.item(), "q_mean": self.q_values(out.detach()).mean().item()}
         if self.cfg.epsilon_decay_steps > 0 or self.cfg.train_epsilon > 0:
             logs["epsilon"] = self.train_epsilon()
