@@ -44,11 +44,12 @@ from torch.func import functional_call
 from .mask import META_MODES, DimensionalMask, mask_meta_grad
 from .nets import soft_update
 from .overrides import typed_overrides
-from .ranges import bounded, check_fields, one_of
+from .ranges import ConfigError, bounded, check_fields, one_of
 from .redundancy import mean_abs_offdiag, rr_loss_terms
 
 META_SCOPES = ("head", "all")
 MASK_OPTIMIZERS = ("adam", "sgd")
+BETA_MODES = ("absolute", "relative")
 VARIANTS = {
     "base": None,
     "dr2": dict(use_rr=True, use_mask=True),
@@ -71,6 +72,17 @@ class DR2Config:
     """beta of Eq. 4. Paper silent; our choice, so that beta * L_RR starts near the critic loss' scale. On
     the Atari base ``drq_eps`` it drowns the Huber TD loss and 0.01 helps two of three games
     (``data/results/atari_beta_rr``, one seed): no single value fits every base (issue 55)."""
+    beta_mode: str = one_of("absolute", BETA_MODES)
+    """``absolute``: the RR term is ``beta_rr * L_RR`` (Eq. 4 as written). ``relative``: its weight is set on
+    the fly so that the norm of the RR term's gradient at the representation ``h`` is ``rr_share`` times
+    that of every other term's (L_RL and the base's own loss), from running averages of both norms over
+    past updates (``rr_share_momentum``); ``beta_rr`` is then only the weight of the first update
+    (issue 55; ``docs/implementation-details.md``)."""
+    rr_share: float = bounded(0.1, gt=0)
+    """``beta_mode="relative"`` only: the RR gradient's norm at ``h`` as a share of the other terms'.
+    Not yet chosen by a measurement (issue 55, item 3)."""
+    rr_share_momentum: float = bounded(0.99, ge=0, lt=1)
+    """``beta_mode="relative"`` only: the running averages' momentum (0.99: about the last 100 updates)."""
     lambda_offdiag: float | None = bounded(None, ge=0)
     """lambda of Eq. 1. None means 1/D (D = projector width): the 1/D scaling of Barlow Twins' lambda."""
     center: bool = False
@@ -115,6 +127,9 @@ class DR2Config:
 
     def __post_init__(self):
         check_fields(self)
+        if self.beta_mode == "relative" and not self.use_rr:
+            raise ConfigError("DR2Config.beta_mode='relative' scales the RR loss, and this variant has none "
+                              "(use_rr=False, dr2_no_rr): use beta_mode='absolute'")
 
     @classmethod
     def for_variant(cls, variant: str, **overrides) -> DR2Config | None:
@@ -182,6 +197,9 @@ class DR2(nn.Module):
         elif self.mask is not None:
             self.mask_optimizer = torch.optim.Adam(self.mask.parameters(), lr=cfg.mask_lr)
         self.updates = 0
+        self.grad_norms: list[float] | None = None
+        """Running averages ``[other terms, unweighted L_RR]`` of the gradient norms at ``h`` (relative beta)."""
+        self._last_view, self._beta_now = None, None
 
     @property
     def enabled(self) -> bool:
@@ -199,10 +217,11 @@ class DR2(nn.Module):
 
     def get_state(self) -> dict:
         """DR2's counters for the agent's extra state (checkpoints); :meth:`set_state` reads them back."""
-        return {"dr2_updates": self.updates}
+        return {"dr2_updates": self.updates, "dr2_grad_norms": self.grad_norms}
 
     def set_state(self, state: dict) -> None:
         self.updates = state.get("dr2_updates", 0)
+        self.grad_norms = state.get("dr2_grad_norms")
 
     # ---- Eq. 3, with omega frozen (the regular theta step) ----
     def masked(self, h: torch.Tensor) -> torch.Tensor:
@@ -247,12 +266,61 @@ class DR2(nn.Module):
         (then ``h_target`` may be None: see :attr:`needs_target_view`)."""
         if self.projector is None:
             return loss
-        rr, rr_logs = self.rr_loss(h_online, h_target)
+        first = h_target is not self._last_view  # a second pass of the same update (SAM) has the same view
+        if first:
+            self._last_view, self._beta_now = h_target, self.beta()
+        h_rr = h_online.view_as(h_online)  # its own node, so a hook sees the RR term's gradient alone
+        rr, rr_logs = self.rr_loss(h_rr, h_target, beta=self._beta_now)
         logs.update(rr_logs)
+        if first and h_online.requires_grad:
+            self._watch_gradients(h_online, h_rr, logs, self._beta_now)
         return loss + rr
 
-    def rr_loss(self, h_online: torch.Tensor, h_target: torch.Tensor) -> tuple[torch.Tensor, dict]:
-        """``beta * L_RR`` between ``z^A = projector(h_online)`` and ``z^B = target_projector(h_target)``.
+    def beta(self) -> float:
+        """The RR term's weight now: ``beta_rr``, or with ``beta_mode="relative"`` ``rr_share`` times the
+        ratio of the running averages of the other terms' and the unweighted L_RR's gradient norms at ``h``."""
+        cfg = self.cfg
+        if cfg.beta_mode == "absolute" or self.grad_norms is None:
+            return cfg.beta_rr
+        rest, rr = self.grad_norms
+        return cfg.rr_share * rest / rr if rr > 0 else cfg.beta_rr
+
+    def _watch_gradients(self, h: torch.Tensor, h_rr: torch.Tensor, logs: dict, beta: float) -> None:
+        """Hooks on ``h`` (every term's gradient) and ``h_rr`` (the RR term's) that, during the update's one
+        backward pass, log the norms at ``h`` of ``beta * grad L_RR`` (``grad_rr``) and of every other term's
+        gradient (``grad_rest``: L_RL and the base's own loss), their ratio and cosine, and feed the relative
+        beta's running averages. Nothing is added to the backward; each hook reads once."""
+        seen: dict = {}
+
+        def on_rr(grad):
+            seen.setdefault("rr", grad.detach())
+
+        def on_total(grad):
+            if "rr" not in seen or "done" in seen:
+                return
+            seen["done"] = True
+            g_rr = seen["rr"].flatten()
+            g_rest = grad.detach().flatten() - g_rr
+            n_rr, n_rest = float(g_rr.norm()), float(g_rest.norm())
+            logs.update(grad_rr=n_rr, grad_rest=n_rest, grad_rr_share=n_rr / max(n_rest, 1e-30),
+                        grad_cos=float(g_rr @ g_rest) / max(n_rr * n_rest, 1e-30))
+            self._average_gradient_norms(n_rest, n_rr / beta if beta > 0 else 0.0)
+
+        h_rr.register_hook(on_rr)
+        h.register_hook(on_total)
+        logs["beta_rr"] = beta
+
+    def _average_gradient_norms(self, rest: float, rr_unit: float) -> None:
+        m = self.cfg.rr_share_momentum
+        if self.grad_norms is None:
+            self.grad_norms = [rest, rr_unit]
+        else:
+            self.grad_norms = [m * self.grad_norms[0] + (1 - m) * rest, m * self.grad_norms[1] + (1 - m) * rr_unit]
+
+    def rr_loss(self, h_online: torch.Tensor, h_target: torch.Tensor,
+                beta: float | None = None) -> tuple[torch.Tensor, dict]:
+        """``beta * L_RR`` between ``z^A = projector(h_online)`` and ``z^B = target_projector(h_target)``
+        (``beta`` None: :meth:`beta`).
 
         ``h_online: (B, F)`` is the online encoder's representation of one augmented view (with
         gradient), ``h_target: (B, F)`` the target encoder's of another view. Returns the weighted loss
@@ -266,7 +334,7 @@ class DR2(nn.Module):
         rr = rr_loss_terms(z_a, z_b, self.lambda_offdiag, center=self.cfg.center)
         logs = {"rr_loss": rr.loss.item(), "rr_invariance": rr.invariance.item(),
                 "rr_redundancy": rr.redundancy.item(), "rr_mean_abs_offdiag": mean_abs_offdiag(rr.c.detach()).item()}
-        return self.cfg.beta_rr * rr.loss, logs
+        return (self.beta() if beta is None else beta) * rr.loss, logs
 
     @torch.no_grad()
     def update_target(self) -> None:

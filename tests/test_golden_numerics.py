@@ -30,10 +30,10 @@ ORIGINAL_AGENTS = {"sac", "curl", "playvirtual", "svea", "der", "drq_eps", "play
                    "playvirtual_atari_cpu"}
 """The agents every record holds (both were made with them); an agent added since is recorded on the CPU
 kinds its author had (``python -m tests.golden_numerics --add``) and checked elsewhere at 1e-3."""
-ADDED_LOG_KEYS = {"dormant_ratio"}
+ADDED_LOG_KEYS = {"dormant_ratio", "beta_rr", "grad_rr", "grad_rest", "grad_rr_share", "grad_cos"}
 """Log keys added after the first records were made, by a change that moved no other number; a record
-without one is compared without it (cases recorded since hold it, and ``tests/test_plasticity.py`` checks
-its value)."""
+without one is compared without it (cases recorded since hold it; ``tests/test_plasticity.py`` and
+``tests/test_relative_beta.py`` check their values)."""
 
 
 def test_every_record_covers_every_case_and_is_filed_under_its_cpu():

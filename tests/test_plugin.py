@@ -155,7 +155,9 @@ def test_plugin_contract_on_a_minimal_agent(variant):
     cfg = dr2.DR2Config.for_variant(variant)
     assert ("rr_loss" in logs) == bool(cfg and cfg.use_rr) == (a.dr2.project(torch.zeros(1, 8)) is not None)
     assert ("meta_grad_norm" in logs) == bool(cfg and cfg.use_mask) == ("mask" in a.optimizers())
-    assert a.dr2.get_state() == {"dr2_updates": 200 if cfg and cfg.use_mask else 0} and a.num_updates == 200
+    state = a.dr2.get_state()
+    assert state["dr2_updates"] == (200 if cfg and cfg.use_mask else 0) and a.num_updates == 200
+    assert (state["dr2_grad_norms"] is not None) == bool(cfg and cfg.use_rr)  # the RR gradient is watched
     if cfg is None:
         h = torch.randn(3, 8)
         assert a.dr2.masked(h) is h and a.dr2.theta_parameters() == [] and a.dr2.meta_step(None) == {}

@@ -237,16 +237,19 @@ def test_a_config_json_from_before_the_resolved_configs_is_compared_on_its_train
 DR2_TRAIN_COLS = ("env_step", "episode_return", "critic_loss", "rr_loss", "mask_mean", "meta_grad_norm")
 
 
-def test_sac_dr2_with_meta_every_4_resumes_exactly(tmp_path):
-    # The mask optimiser's state and DR2's update counter (which decides when the meta step runs) resume too.
+def test_sac_dr2_with_meta_every_4_and_the_relative_beta_resumes_exactly(tmp_path):
+    # The mask optimiser's state and DR2's update counter (which decides when the meta step runs) resume too,
+    # and so do the relative beta's running averages of the gradient norms.
     # 25 updates before the checkpoint at env step 1000 (not a multiple of 4: the meta step's phase must resume).
-    args = [*TRAIN, "--batch-size", "8", "--dr2", "--dr2-set", "meta_every=4"]
+    args = [*TRAIN, "--batch-size", "8", "--dr2", "--dr2-set", "meta_every=4", "--dr2-set", "beta_mode=relative"]
     whole, resumed = tmp_path / "whole", tmp_path / "resumed"
     cli(*args, "--out", str(whole))
     assert cli(*args, "--out", str(resumed), crash_at=1500, check=False).returncode == 3
     cli(*args, "--out", str(resumed))
-    same_rows(resumed, whole, DR2_TRAIN_COLS)
-    assert json.loads((whole / "config.json").read_text())["dr2_config"]["meta_every"] == 4
+    same_rows(resumed, whole, DR2_TRAIN_COLS + ("beta_rr", "grad_rr", "grad_rest", "grad_cos"))
+    config = json.loads((whole / "config.json").read_text())["dr2_config"]
+    assert config["meta_every"] == 4 and config["beta_mode"] == "relative"
+    assert pd.read_csv(whole / "train.csv")["beta_rr"].iloc[-1] != 0.1
 
 
 @pytest.mark.parametrize("agent", ["der", "playvirtual_atari_cpu", "plastic"])

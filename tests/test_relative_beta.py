@@ -1,0 +1,104 @@
+"""Issue 55: the gradient each of DR2's terms sends into the representation, logged at every update, and
+the relative beta that holds the RR term's share of it (``plugin.DR2``, ``beta_mode``)."""
+import pytest
+import torch
+
+import dr2_lite as dr2
+from dr2_lite.ranges import ConfigError
+from dr2_lite.redundancy import rr_loss
+
+from .test_cli import TRAIN, cli
+from .test_plugin import Regression, TinyAgent
+
+
+def test_the_logged_gradient_norms_are_the_hand_computed_ones():
+    torch.manual_seed(0)
+    d = dr2.DR2(feature_dim=6, cfg=dr2.DR2Config(beta_rr=0.3))
+    w = torch.randn(6, 6, requires_grad=True)
+    x, h_target, c = torch.randn(16, 6), torch.randn(16, 6), torch.randn(16, 6)
+    h = x @ w
+    logs = {}
+    loss = d.add_rr((h * c).sum(), h, h_target, logs)  # the other term's gradient at h is c
+    loss.backward()
+    h2 = (x @ w).detach().requires_grad_(True)
+    (g_rr,) = torch.autograd.grad(0.3 * rr_loss(d.projector(h2), d.target_projector(h_target), 1.0 / 50), [h2])
+    assert logs["beta_rr"] == 0.3
+    assert logs["grad_rest"] == pytest.approx(float(c.norm()), rel=1e-5)
+    assert logs["grad_rr"] == pytest.approx(float(g_rr.norm()), rel=1e-5)
+    assert logs["grad_rr_share"] == pytest.approx(float(g_rr.norm() / c.norm()), rel=1e-5)
+    assert logs["grad_cos"] == pytest.approx(float((g_rr * c).sum() / (g_rr.norm() * c.norm())), rel=1e-4, abs=1e-6)
+    assert d.grad_norms == pytest.approx([float(c.norm()), float(g_rr.norm()) / 0.3], rel=1e-5)
+
+
+def test_a_second_pass_of_the_same_update_keeps_beta_and_is_not_averaged_twice():
+    d = dr2.DR2(feature_dim=4, cfg=dr2.DR2Config(beta_mode="relative", rr_share_momentum=0.0))
+    h_target = torch.randn(8, 4)
+    for _ in range(2):  # SAM computes the loss twice on one update's second view
+        h = torch.randn(8, 4, requires_grad=True)
+        logs = {}
+        d.add_rr(h.sum(), h, h_target, logs).backward()
+    assert "grad_rr" not in logs and d.grad_norms is not None
+    before = list(d.grad_norms)
+    h = torch.randn(8, 4, requires_grad=True)
+    d.add_rr(h.sum(), h, h_target, {}).backward()
+    assert d.grad_norms == before
+
+
+@pytest.mark.parametrize("share", [0.05, 0.5])
+def test_the_relative_beta_holds_the_rr_share_of_the_gradient_after_warm_up(share):
+    # Stationary gradients (fresh inputs of one distribution each update, nothing learnt): after the running
+    # averages warm up (momentum 0.9: ~10 updates), the RR gradient's share at h is the configured one
+    # within 10 % in the median. The first update uses beta_rr alone.
+    torch.manual_seed(0)
+    d = dr2.DR2(feature_dim=6, cfg=dr2.DR2Config(beta_mode="relative", rr_share=share, rr_share_momentum=0.9,
+                                                 beta_rr=5.0))
+    w = torch.randn(6, 6, requires_grad=True)
+    shares, betas = [], []
+    for _ in range(200):
+        h = torch.randn(32, 6) @ w
+        logs = {}
+        d.add_rr((h * torch.randn(32, 6)).sum(), h, torch.randn(32, 6), logs).backward()
+        shares.append(logs["grad_rr_share"])
+        betas.append(logs["beta_rr"])
+    assert betas[0] == 5.0 and betas[-1] != 5.0
+    late = sorted(shares[50:])
+    assert late[len(late) // 2] == pytest.approx(share, rel=0.1), late
+
+
+def test_on_a_learning_agent_the_relative_beta_follows_the_shrinking_rl_gradient():
+    # TinyAgent's regression gradient shrinks as it learns, so the running average lags it and the share
+    # runs above its target: within a factor 2 here (a bias the issue's Atari and DMC runs will measure).
+    torch.manual_seed(0)
+    a = TinyAgent(dr2.DR2Config(beta_mode="relative", rr_share=0.2, rr_share_momentum=0.9))
+    logs = [a.update(Regression()) for _ in range(150)]
+    late = sorted(row["grad_rr_share"] for row in logs[100:])
+    assert 0.1 < late[len(late) // 2] < 0.4, late
+    assert logs[-1]["beta_rr"] != logs[0]["beta_rr"] == 0.1
+
+
+def test_the_running_averages_are_checkpointed():
+    torch.manual_seed(0)
+    a = TinyAgent(dr2.DR2Config(beta_mode="relative"))
+    for _ in range(3):
+        a.update(Regression())
+    b = TinyAgent(dr2.DR2Config(beta_mode="relative"))
+    b.set_extra_state(a.get_extra_state())
+    assert b.dr2.grad_norms == a.dr2.grad_norms and b.dr2.beta() == a.dr2.beta() != 0.1
+
+
+@pytest.mark.parametrize("overrides, phrase", [
+    (dict(beta_mode="scaled"), "DR2Config.beta_mode must be one of 'absolute', 'relative', got 'scaled'"),
+    (dict(beta_mode="relative", rr_share=0.0), "DR2Config.rr_share must be a number > 0, got 0.0"),
+    (dict(beta_mode="relative", rr_share=float("nan")), "DR2Config.rr_share must be"),
+    (dict(beta_mode="relative", use_rr=False), "beta_mode='relative' scales the RR loss, and this variant has none"),
+])
+def test_bad_beta_settings_are_one_line(overrides, phrase):
+    with pytest.raises(ConfigError) as err:
+        dr2.DR2Config(**overrides)
+    assert phrase in str(err.value) and "\n" not in str(err.value)
+
+
+def test_relative_beta_on_the_variant_without_rr_is_refused_in_one_line(tmp_path):
+    result = cli(*TRAIN, "--dr2-no-rr", "--dr2-set", "beta_mode=relative", "--out", str(tmp_path / "x"), check=False)
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 1 and len(lines) == 1 and "beta_mode='relative'" in lines[0], result.stderr
