@@ -77,6 +77,7 @@ def test_perturb_factor_is_clipped():
     assert perturb_factor(0.1, 2.0, 0.2, 1.0) == pytest.approx(0.8)
     assert perturb_factor(0.5, 2.0, 0.2, 1.0) == 0.2  # 1 - 1 = 0, clipped up
     assert perturb_factor(0.0, 2.0, 0.2, 0.7) == 0.7  # 1, clipped down
+    assert perturb_factor(0.5, 2.0, 0.3, 0.1) == 0.1  # a max below the min wins (DrM's min(max(...), max))
 
 
 def test_perturb_moves_linear_layers_toward_a_fresh_init_and_keeps_the_rest():
@@ -178,12 +179,10 @@ def test_drm_real_awakening_is_recorded_and_checkpointed(replay):
     ("dormant_threshold", 0.0, "DrMConfig.dormant_threshold must be a number in (0, 1)"),
     ("perturb_every", 0, "DrMConfig.perturb_every must be an integer >= 1"),
     ("max_perturb_factor", 1.5, "DrMConfig.max_perturb_factor must be a number in [0, 1]"),
-    ("min_perturb_factor", 0.95, "min_perturb_factor must not exceed max_perturb_factor, got 0.95 > 0.9"),
 ])
 def test_drm_bad_values_name_the_field_and_range(field, value, phrase):
-    extra = {"max_perturb_factor": 0.9} if field == "min_perturb_factor" else {}
     with pytest.raises(ConfigError) as err:
-        DrMConfig(**{field: value}, **extra)
+        DrMConfig(**{field: value})
     assert phrase in str(err.value) and "\n" not in str(err.value)
 
 

@@ -174,7 +174,7 @@ def test_overrides_take_their_fields_types():
     (["--set", "bf16_convs=maybe"], ["SACConfig.bf16_convs takes bool | 'auto'", "'maybe'"]),
     (["--set", "lr=abc"], ["SACConfig.lr takes float", "'abc'"]),
     (["--dr2", "--dr2-set", "beta_rr=abc"], ["DR2Config.beta_rr takes float"]),
-    (["--dr2", "--dr2-set", "nosuch=1"], ["unknown DR2Config field(s) nosuch", "valid: beta_rr"]),
+    (["--dr2", "--dr2-set", "nosuch=1"], ["unknown DR2Config field(s) nosuch", "valid: beta_mode, beta_rr"]),
     (["--dr2-set", "meta_every=4"], ["given for the base agent", "--dr2"]),
     (["--seed", "-1"], ["--seed", "non-negative"]),
     (["--init-agent-steps", "-3"], ["--init-agent-steps", "non-negative"]),

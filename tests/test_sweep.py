@@ -83,7 +83,7 @@ def test_bad_input_names_the_valid_values(tmp_path):
     for kwargs, words in [(dict(agents="sac,nope"), "valid agents: sac"),
                           (dict(variants="dr3"), "valid variants: base, dr2, dr2_no_rr, dr2_no_mask"),
                           (dict(tasks="pong"), "valid tasks: cartpole_swingup"),
-                          (dict(tasks="cartpole_swingup,Pong"), "for DMC tasks (continuous actions) but task 'Pong'"),
+                          (dict(tasks="cartpole_swingup,Pong"), r"for DMC tasks \(continuous actions\) but task 'Pong'.*agents for it: der"),
                           (dict(seeds="3-1"), "use e.g. 1-5"), (dict(seeds="a"), "use e.g. 1-5"),
                           (dict(budget_name="huge"), "valid budgets: ci, small, full"),
                           (dict(executor="k8s"), "valid executors: local, slurm"),

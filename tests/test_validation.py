@@ -314,7 +314,7 @@ def test_a_start_that_fails_before_writing_leaves_no_folder(tmp_path, monkeypatc
 def test_an_agent_on_the_wrong_kind_of_task_is_refused_by_the_config_check():
     from dr2_lite.agents import UnknownAgentError
 
-    with pytest.raises(UnknownAgentError, match="discrete actions but task"):
+    with pytest.raises(UnknownAgentError, match=r"\(discrete actions\) but task .*agents for it: sac"):
         resolve.check_config(TrainConfig(agent="der", task=TASK, budget="ci"))
 
 

@@ -44,7 +44,7 @@ from torch import nn
 from ..augment import center_crop
 from ..nets import DeterministicActor, mlp, soft_update, weight_init
 from ..plasticity import dormant_ratio, expectile_loss, forget_optimizer_state, perturb, perturb_factor
-from ..ranges import ConfigError, bounded
+from ..ranges import bounded
 from .sac import SACAgent, SACConfig, frozen
 
 
@@ -84,7 +84,8 @@ class DrMConfig(SACConfig):
     min_perturb_factor: float = bounded(0.2, ge=0, le=1)
     """Lower clip of alpha (DrM: 0.2)."""
     max_perturb_factor: float = bounded(1.0, ge=0, le=1)
-    """Upper clip of alpha (DrM's reacher_easy and cheetah_run: 1.0)."""
+    """Upper clip of alpha (DrM's reacher_easy and cheetah_run: 1.0); applied after the lower one, so below
+    ``min_perturb_factor`` it wins, as in DrM's formula."""
     stddev_init: float = bounded(1.0, gt=0)
     """Start of the exploration-noise schedule (DrM: 1.0)."""
     stddev_final: float = bounded(0.1, gt=0)
@@ -94,12 +95,6 @@ class DrMConfig(SACConfig):
     here half a ``small`` cartpole run)."""
     stddev_clip: float = bounded(0.3, gt=0)
     """Clip of the noise in the actor's loss and the TD target (DrQ-v2/DrM: 0.3)."""
-
-    def __post_init__(self):
-        super().__post_init__()
-        if self.min_perturb_factor > self.max_perturb_factor:
-            raise ConfigError(f"DrMConfig.min_perturb_factor must not exceed max_perturb_factor, got "
-                              f"{self.min_perturb_factor:g} > {self.max_perturb_factor:g}")
 
 
 class DrMAgent(SACAgent):
