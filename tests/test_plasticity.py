@@ -203,7 +203,8 @@ DRM_COLS = ("env_step", "episode_return", "critic_loss", "value_loss", "dormant_
 def test_drm_with_dr2_resumes_exactly_with_its_schedules(tmp_path):
     # Perturbations every 20 updates: one before the checkpoint at env step 1000 (update 25), several after;
     # the awaken update and the dormant ratio resume with the agent.
-    args = [*TRAIN, "--agent", "drm", "--dr2", "--batch-size", "8", "--set", "perturb_every=20", "--threads", "1"]
+    args = [*TRAIN, "--agent", "drm", "--dr2", "--batch-size", "8", "--set", "perturb_every=20", "--set", "hidden_dim=64",
+            "--threads", "1"]
     whole, resumed = tmp_path / "whole", tmp_path / "resumed"
     cli(*args, "--out", str(whole))
     assert cli(*args, "--out", str(resumed), crash_at=1500, check=False).returncode == 3
