@@ -49,7 +49,8 @@ AGENTS = {
     "drm": AgentSpec(DrMAgent, DrMConfig, "continuous",
                      "DrM: SAC's encoder and critic with a deterministic actor, the actor's dormant ratio driving "
                      "awaken exploration, periodic perturbation toward a fresh init and an expectile V-target "
-                     "(a plug-and-play base of the paper's Fig. 5)", SAC_TASK_OVERRIDES),
+                     "(a plug-and-play base of the paper's Fig. 5); from states on the confounder lab's tasks",
+                     SAC_TASK_OVERRIDES, SAC_STATE_OVERRIDES),
     "der": AgentSpec(DERAgent, DERConfig, "discrete",
                      "DER-lite: SPR's Rainbow (dueling noisy C51, double Q, n-step 10) with shift+intensity "
                      "augmentation, no auxiliary loss", {}),
