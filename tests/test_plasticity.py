@@ -174,15 +174,18 @@ def test_drm_real_awakening_is_recorded_and_checkpointed(replay):
     assert (b.dormant, b.awaken_update) == (a.dormant, a.awaken_update)
 
 
-@pytest.mark.parametrize("field, value, phrase", [
-    ("expectile", 1.0, "DrMConfig.expectile must be a number in (0, 1), got 1.0"),
-    ("dormant_threshold", 0.0, "DrMConfig.dormant_threshold must be a number in (0, 1)"),
-    ("perturb_every", 0, "DrMConfig.perturb_every must be an integer >= 1"),
-    ("max_perturb_factor", 1.5, "DrMConfig.max_perturb_factor must be a number in [0, 1]"),
+@pytest.mark.parametrize("config, field, value, phrase", [
+    (DrMConfig, "expectile", 1.0, "DrMConfig.expectile must be a number in (0, 1), got 1.0"),
+    (DrMConfig, "dormant_threshold", 0.0, "DrMConfig.dormant_threshold must be a number in (0, 1)"),
+    (DrMConfig, "perturb_every", 0, "DrMConfig.perturb_every must be an integer >= 1"),
+    (DrMConfig, "max_perturb_factor", 1.5, "DrMConfig.max_perturb_factor must be a number in [0, 1]"),
+    (PlasticConfig, "sam_rho", 0.0, "PlasticConfig.sam_rho must be a number in (0, 1], got 0.0"),
+    (PlasticConfig, "sam_rho", 2.0, "PlasticConfig.sam_rho must be a number in (0, 1], got 2.0"),
+    (PlasticConfig, "reset_every", 0, "PlasticConfig.reset_every must be an integer >= 1, got 0"),
 ])
-def test_drm_bad_values_name_the_field_and_range(field, value, phrase):
+def test_bad_values_name_the_field_and_range(config, field, value, phrase):
     with pytest.raises(ConfigError) as err:
-        DrMConfig(**{field: value})
+        config(**{field: value})
     assert phrase in str(err.value) and "\n" not in str(err.value)
 
 
@@ -308,14 +311,3 @@ def test_plastic_resets_on_schedule():
     a = plastic_agent("base", reset_every=2)
     buffer = atari_replay(a)
     assert ["head_reset" in a.update(buffer) for _ in range(4)] == [False, True, False, True]
-
-
-@pytest.mark.parametrize("field, value, phrase", [
-    ("sam_rho", 0.0, "PlasticConfig.sam_rho must be a number in (0, 1], got 0.0"),
-    ("sam_rho", 2.0, "PlasticConfig.sam_rho must be a number in (0, 1], got 2.0"),
-    ("reset_every", 0, "PlasticConfig.reset_every must be an integer >= 1, got 0"),
-])
-def test_plastic_bad_values_name_the_field_and_range(field, value, phrase):
-    with pytest.raises(ConfigError) as err:
-        PlasticConfig(**{field: value})
-    assert phrase in str(err.value) and "\n" not in str(err.value)
