@@ -163,27 +163,29 @@ for (game, recipe), row in final.iterrows():
 # when the two means of one seed differ by more than two standard errors of their difference,
 # `2 * sqrt(s_b^2 / n_b + s_d^2 / n_d)`. That spread is how much *this seed's* games vary: it says nothing
 # about how much another seed (another initialisation, another stream of experience) would move the run.
-# **Predict first:** on Frostbite both seeds of `drq_eps` and `drq_eps + DR2` are committed. If seed 1 puts
-# DR2 below its base beyond two standard errors, what do you expect seed 2 to show?
+# **Predict first:** on Frostbite both seeds of `drq_eps` and `drq_eps + DR2` are committed. If seed 1's gap
+# is larger than that seed's own evaluation noise (its two standard errors), what do you expect seed 2 to show?
 
 # %%
 frost = comparison[(comparison['game'] == 'Frostbite') & comparison['recipe'].isin(['drq_eps', 'drq_eps+dr2'])]
 frost = frost.sort_values('env_step').groupby(['recipe', 'seed']).tail(1).set_index(['seed', 'recipe'])
-gaps = {}
+gaps, outside_noise = {}, {}
 for seed in sorted(frost.index.get_level_values('seed').unique()):
     b, d = frost.loc[(seed, 'drq_eps')], frost.loc[(seed, 'drq_eps+dr2')]
     gap, two_se = stats.score_gap(b, d)
     by_hand = 2 * np.sqrt(b.score_std ** 2 / b.eval_episodes + d.score_std ** 2 / d.eval_episodes)
     assert abs(two_se - by_hand) < 1e-9  # the formula above
-    gaps[seed] = gap
+    gaps[seed], outside_noise[seed] = gap, abs(gap) > two_se
     print(f'Frostbite seed {seed}: DR2 {d.score:.1f} +- {d.score_std:.1f}, base {b.score:.1f} +- {b.score_std:.1f}: '
-          f'{gap:+.1f}, {"beyond" if abs(gap) > two_se else "inside"} its own 2 SE ({two_se:.1f})')
+          f'{gap:+.1f}, {"larger than" if outside_noise[seed] else "within"} this seed\'s evaluation noise '
+          f'(2 SE of its games: {two_se:.1f})')
 c = stats.paired_comparison({s: frost.loc[(s, 'drq_eps'), 'score'] for s in gaps},
                             {s: frost.loc[(s, 'drq_eps+dr2'), 'score'] for s in gaps})
 print(f'across the seeds: {c.line()}; {c.verdict("DR2")}')
 if len(gaps) > 1 and min(gaps.values()) < 0 < max(gaps.values()):
-    print('the two seeds point opposite ways, each "beyond two standard errors" of its own games: the '
-          'within-seed spread measured evaluation noise, and only the spread across seeds judges the method')
+    noise = 'each larger than its own games\' noise' if all(outside_noise.values()) else 'not both outside their noise'
+    print(f'the two seeds point opposite ways ({noise}): the within-seed spread measures evaluation noise, and '
+          'only the spread across seeds, paired, judges the method')
 
 # %% [markdown]
 # Two seeds give a t interval with `t_{0.975, 1} = 12.7` times the standard error: wide enough to hold almost

@@ -37,11 +37,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 from torch import nn
 
-from ..augment import center_crop
 from ..nets import DeterministicActor, mlp, soft_update, weight_init
 from ..plasticity import dormant_ratio, expectile_loss, forget_optimizer_state, perturb, perturb_factor
 from ..ranges import bounded
@@ -143,15 +141,9 @@ class DrMAgent(SACAgent):
         return cfg.target_lambda * _sigmoid(-cfg.lambda_temp * (self.dormant - cfg.target_dormant_ratio))
 
     # ------------------------------------------------------------------ acting
-    def mean_action(self, h: torch.Tensor) -> torch.Tensor:
-        return self.actor(h, 0.0, deterministic=True)
-
-    @torch.no_grad()
-    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
-        x = torch.from_numpy(obs)[None].to(self.device)
-        x = center_crop(x, 84) if x.ndim == 4 else x
-        action = self.actor(self.policy_features(x), self.stddev(), deterministic=deterministic)
-        return action[0].cpu().numpy()
+    def policy_action(self, h: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
+        """The mean action, or with exploration noise of the scheduled std (unclipped, as DrM acts)."""
+        return self.actor(h, self.stddev(), deterministic=deterministic)
 
     # ------------------------------------------------------------------ learning
     def _td_from_features(self, h_next, reward, discount) -> torch.Tensor:

@@ -195,17 +195,20 @@ class SACAgent(Agent):
         h = self.masked(self.encoder(x))
         return h if self.test_mask is None else h * self.test_mask
 
+    def policy_action(self, h: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
+        """The actor's action for a representation ``h``: sampled, or its mean when ``deterministic``."""
+        return self.actor(h, deterministic=deterministic)[0]
+
     def mean_action(self, h: torch.Tensor) -> torch.Tensor:
         """The actor's mean action (with gradient) for a representation ``h``: what Grad-CAM explains."""
-        return self.actor(h, deterministic=True)[0]
+        return self.policy_action(h, deterministic=True)
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         """Action in ``[-1, 1]^A`` for one stacked uint8 observation ``(k*C, H, W)`` (or a state vector)."""
         x = torch.from_numpy(obs)[None].to(self.device)
         x = center_crop(x, 84) if x.ndim == 4 else x
-        action, _ = self.actor(self.policy_features(x), deterministic=deterministic)
-        return action[0].cpu().numpy()
+        return self.policy_action(self.policy_features(x), deterministic)[0].cpu().numpy()
 
     def agent_optimizers(self) -> dict[str, torch.optim.Optimizer]:
         return {"critic": self.critic_optimizer, "actor": self.actor_optimizer, "alpha": self.alpha_optimizer}
