@@ -8,11 +8,24 @@ them ourselves. A lab task is named ``<dmc task>-states[+<kind><k>]...``, e.g.
 - ``cartpole_swingup-states+spurious5``: plus 5 dimensions that, in training, track a state dimension
   (``spurious_j`` follows state dimension ``j mod S``, with a little noise) and, in evaluation, are the
   same signal **inverted**: a policy that leans on them fails at test time;
-- ``cartpole_swingup-states+noise8+spurious5``: both.
+- ``cartpole_swingup-states+noise8+spurious5``: both;
+- ``cartpole_swingup-states+flaky5``: 5 spurious copies whose link to the state **breaks in training too**:
+  in a share :data:`FLAKY_BREAK_SHARE` of training episodes (drawn once per episode) they are the inverted
+  signal, as in every evaluation episode;
+- ``cartpole_swingup-states+heavy8``: 8 dimensions of heavy-tailed noise (Student-t, :data:`HEAVY_DF`
+  degrees of freedom) that carry nothing and, now and then, are huge.
 
-The observation is ``[true state (S dims), noise dims, spurious dims]`` in that order; :attr:`StateEnv.layout`
-names every dimension (``state:<name>``, ``noise``, ``spurious:<state name>``), so a mask's weights or a
-probe's scores can be read per kind. The agent is the library's ``sac`` with a state encoder in place of
+Why the last two: on the training distribution a ``spurious`` copy *is* its state dimension (plus a little
+noise), so nothing computed from training data, the mask's meta-gradient included, can tell them apart;
+and a ``noise`` dimension is already ignored by the critic's own weights, so turning it down barely changes
+``L_RL``. A ``flaky`` copy contradicts its state dimension in about one training episode in three, so a
+critic that reads it mispredicts there and the TD loss (the meta-objective) rewards turning it down; a
+``heavy`` dimension's rare large draws move any read-out of it by far more than its typical size, so even a
+small weight shows up in the TD loss (``docs/implementation-details.md``, "The confounder lab").
+
+The observation is ``[true state (S dims), noise, spurious, flaky, heavy dims]`` in that order;
+:attr:`StateEnv.layout` names every dimension (``state:<name>``, ``noise``, ``spurious:<state name>``,
+``flaky:<state name>``, ``heavy``), so a mask's weights or a probe's scores can be read per kind. The agent is the library's ``sac`` with a state encoder in place of
 the conv encoder (``agents/sac.py``), trained by the same loop, logged to the same CSVs, swept by the same
 ``sweep`` command. Design notes and how this relates to published distractor benchmarks (arXiv 2506.00563's
 IID Gaussian distractors, arXiv 2603.18257's masked observation dimensions) are in
@@ -35,13 +48,22 @@ NOISE_STD = 1.0
 """Standard deviation of a noise dimension: as large as the cart's position spread, "loud"."""
 SPURIOUS_NOISE_STD = 0.1
 """Standard deviation of the noise on a spurious dimension (it tracks its state dimension closely)."""
+FLAKY_BREAK_SHARE = 0.3
+"""Share of training episodes in which a ``flaky`` dimension is the inverted signal (drawn per episode)."""
+HEAVY_DF = 3
+"""Degrees of freedom of a ``heavy`` dimension's Student-t (scale 1: variance 3, median |x| 0.77, about
+1 draw in 500 beyond 10)."""
 CONFOUNDER_KINDS = {
     "noise": "IID N(0, 1) noise, new every step, in training and evaluation alike",
     "spurious": "tracks state dimension j mod S in training; the same signal inverted in evaluation",
+    "flaky": (f"tracks state dimension j mod S, inverted in {FLAKY_BREAK_SHARE:.0%} of training episodes "
+              "and in every evaluation one (the training loss can see it)"),
+    "heavy": (f"IID Student-t noise ({HEAVY_DF} degrees of freedom), rare large draws, in training and "
+              "evaluation alike (the training loss can see it)"),
 }
 SUFFIX = "-states"
-FORMS = (f"<dmc task>{SUFFIX}, <dmc task>{SUFFIX}+noise<k>, <dmc task>{SUFFIX}+spurious<k>, or both "
-         f"(+noise<k>+spurious<k>), k >= 0, each kind at most once")
+FORMS = (f"<dmc task>{SUFFIX}[+<kind><k>]... with kinds {', '.join(CONFOUNDER_KINDS)}, each at most once, "
+         f"k a whole number >= 0 (e.g. <dmc task>{SUFFIX}+noise8+spurious5)")
 
 
 class UnknownLabTaskError(ValueError):
@@ -55,6 +77,15 @@ class LabTask:
     base: str
     noise: int = 0
     spurious: int = 0
+    flaky: int = 0
+    heavy: int = 0
+
+    def __post_init__(self):
+        for kind in CONFOUNDER_KINDS:
+            count = getattr(self, kind)
+            if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 0:
+                raise UnknownLabTaskError(f"bad lab task: {kind}={count!r} must be a whole number >= 0; "
+                                          f"valid forms: {FORMS}")
 
     @property
     def name(self) -> str:
@@ -82,13 +113,20 @@ def parse_lab_task(name: str) -> LabTask:
         raise UnknownLabTaskError(f"bad lab task {name!r}: {rest!r} after {SUFFIX!r}; valid forms: {FORMS}")
     counts: dict[str, int] = {}
     for part in rest.split("+")[1:]:
-        m = re.fullmatch(r"([a-z_]+)(-?\d+)", part)
-        if m is None or m.group(1) not in CONFOUNDER_KINDS or m.group(1) in counts or int(m.group(2)) < 0:
-            why = ("a negative count" if m and int(m.group(2)) < 0 else
-                   f"{m.group(1)!r} given twice" if m and m.group(1) in counts else
-                   f"unknown confounder {part!r} (kinds: {', '.join(CONFOUNDER_KINDS)})")
-            raise UnknownLabTaskError(f"bad lab task {name!r}: {why}; valid forms: {FORMS}")
-        counts[m.group(1)] = int(m.group(2))
+        m = re.fullmatch(r"([a-z_]+)(-?[\d.]*)", part)
+        kind, count = (m.group(1), m.group(2)) if m else (None, "")
+        if kind not in CONFOUNDER_KINDS:
+            why = f"unknown confounder {part!r} (kinds: {', '.join(CONFOUNDER_KINDS)})"
+        elif kind in counts:
+            why = f"{kind!r} given twice"
+        elif count.startswith("-"):
+            why = f"a negative count in {part!r}"
+        elif not count.isdigit():
+            why = f"{part!r}: the count must be a whole number"
+        else:
+            counts[kind] = int(count)
+            continue
+        raise UnknownLabTaskError(f"bad lab task {name!r}: {why}; valid forms: {FORMS}")
     return LabTask(base, **counts)
 
 
@@ -98,8 +136,11 @@ class StateEnv(gym.Env):
     ``gymnasium.Env``); a "frame" is the float32 observation vector and ``frame_stack`` is 1.
 
     ``mode='train'`` or ``'eval'``: the spurious dimensions track their state dimensions in training and
-    are inverted in evaluation. The confounders' generator is seeded with the task (``seed``) and saved
-    in :meth:`get_state`, so runs resume exactly.
+    are inverted in evaluation; the flaky ones are inverted in evaluation and in a share
+    :data:`FLAKY_BREAK_SHARE` of training episodes (:attr:`broken` says whether this episode is one). The
+    confounders' generator is seeded with the task (``seed``) and saved in :meth:`get_state`, so runs
+    resume exactly; tasks without flaky or heavy dimensions draw exactly what they drew before those kinds
+    existed.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
@@ -133,15 +174,22 @@ class StateEnv(gym.Env):
                  for key, shape in self._env.observation_spec().items()
                  for i in range(int(np.prod(shape.shape)))]
         self.state_dim = len(names)
+        if self.state_dim == 0:
+            raise UnknownLabTaskError(f"lab task {task!r} has no state dimension left: every dimension "
+                                      f"would be a confounder")
         self.layout = ([f"state:{n}" for n in names] + ["noise"] * self.lab.noise
-                       + [f"spurious:{names[j % self.state_dim]}" for j in range(self.lab.spurious)])
+                       + [f"spurious:{names[j % self.state_dim]}" for j in range(self.lab.spurious)]
+                       + [f"flaky:{names[j % self.state_dim]}" for j in range(self.lab.flaky)]
+                       + ["heavy"] * self.lab.heavy)
+        self.broken = mode == "eval"
+        """Whether this episode's flaky dimensions are inverted (always in evaluation)."""
         self.frame_shape = (len(self.layout),)
         self.camera_id, self.render_mode = 0, render_mode
         self.observation_space = spaces.Box(-np.inf, np.inf, self.frame_shape, np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, self.action_shape, np.float32)
 
     def kinds(self) -> np.ndarray:
-        """The kind of every observation dimension: ``state``, ``noise`` or ``spurious``."""
+        """The kind of every observation dimension: ``state`` or one of :data:`CONFOUNDER_KINDS`."""
         return np.array([entry.split(":")[0] for entry in self.layout])
 
     def _observe(self, ts) -> np.ndarray:
@@ -150,14 +198,28 @@ class StateEnv(gym.Env):
         tracked = state[np.arange(self.lab.spurious) % self.state_dim]
         sign = 1.0 if self.mode == "train" else -1.0
         spurious = sign * tracked + self.rng.normal(0.0, SPURIOUS_NOISE_STD, self.lab.spurious)
-        return np.concatenate([state, noise, spurious]).astype(np.float32)
+        parts = [state, noise, spurious]
+        if self.lab.flaky:
+            flaky_sign = -1.0 if self.broken else 1.0
+            parts.append(flaky_sign * state[np.arange(self.lab.flaky) % self.state_dim]
+                         + self.rng.normal(0.0, SPURIOUS_NOISE_STD, self.lab.flaky))
+        if self.lab.heavy:
+            parts.append(self.rng.standard_t(HEAVY_DF, self.lab.heavy))
+        return np.concatenate(parts).astype(np.float32)
+
+    def _new_episode(self) -> None:
+        """Draw whether the coming training episode's flaky dimensions are inverted (no draw without them)."""
+        if self.lab.flaky and self.mode == "train":
+            self.broken = bool(self.rng.random() < FLAKY_BREAK_SHARE)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
         """Start an episode: ``(first observation, {})``; ``seed`` re-seeds as :meth:`dr2_lite.dmc.DMCEnv.reset`."""
         super().reset(seed=seed)
         if seed is not None:
             self._reseed(seed)
-        return self._observe(self._env.reset()), {}
+        ts = self._env.reset()
+        self._new_episode()
+        return self._observe(ts), {}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         """As :meth:`dr2_lite.dmc.DMCEnv.step`, observing the state and confounder vector."""
@@ -177,17 +239,19 @@ class StateEnv(gym.Env):
         self.rng = np.random.default_rng([seed, 1])
 
     def get_state(self) -> dict:
-        return {**DMCEnv.get_state(self), "confounder_random": self.rng.bit_generator.state}
+        return {**DMCEnv.get_state(self), "confounder_random": self.rng.bit_generator.state, "broken": self.broken}
 
     def set_state(self, state: dict) -> None:
         DMCEnv.set_state(self, state)
         self.rng.bit_generator.state = state["confounder_random"]
+        self.broken = state.get("broken", self.mode == "eval")
 
     def close(self) -> None:
         DMCEnv.close(self)
 
 
-def state_env(base: str, noise: int = 0, spurious: int = 0, **kwargs) -> StateEnv:
-    """The lab task ``<base>-states[+noise<k>][+spurious<k>]`` (what ``gymnasium.make("dr2_lite/<base>-states-v0",
-    noise=, spurious=)`` builds); other keyword arguments go to :class:`StateEnv`."""
-    return StateEnv(LabTask(base, noise, spurious).name, **kwargs)
+def state_env(base: str, noise: int = 0, spurious: int = 0, flaky: int = 0, heavy: int = 0, **kwargs) -> StateEnv:
+    """The lab task ``<base>-states[+noise<k>][+spurious<k>][+flaky<k>][+heavy<k>]`` (what
+    ``gymnasium.make("dr2_lite/<base>-states-v0", noise=, spurious=, flaky=, heavy=)`` builds); other keyword
+    arguments go to :class:`StateEnv`."""
+    return StateEnv(LabTask(base, noise, spurious, flaky, heavy).name, **kwargs)

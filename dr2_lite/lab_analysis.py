@@ -19,9 +19,9 @@ import pandas as pd
 
 from .lab import is_lab_task
 from .lab_diagnostics import (confounder_probe, correlations, effective_weights_over_training, input_gain,
-                              mean_abs_offdiagonal)
+                              mean_abs_offdiagonal, meta_window_by_kind)
 from .results import load_results
-from .run_reader import load_run_agent, replay_observations
+from .run_reader import load_run_agent, read_run_config, replay_observations
 from . import stats
 from .stats import interval_estimates, score_matrix
 
@@ -31,7 +31,7 @@ def method_name(variant: str, task: str) -> str:
     from .lab import parse_lab_task
 
     lab = parse_lab_task(task)
-    return "oracle" if lab.noise == lab.spurious == 0 and variant == "base" else variant
+    return "oracle" if lab.name == lab.oracle and variant == "base" else variant
 
 
 def final_returns(*roots) -> pd.DataFrame:
@@ -71,6 +71,27 @@ def lab_intervals(final: pd.DataFrame, reps: int = 2000, seed: int = 0) -> pd.Da
     return pd.DataFrame(rows)
 
 
+def meta_window_over_training(run_dir: str | Path, kinds=None) -> pd.DataFrame | None:
+    """:func:`dr2_lite.lab_diagnostics.meta_window_by_kind` of a run folder's ``meta_grad.csv``, tagged with
+    the run's method and seed; None where the run has no such file or its mask is not on the observation
+    dimensions (``state_encoder`` other than ``dimwise``). ``kinds``: the task's (built from it if None)."""
+    run_dir = Path(run_dir)
+    path = run_dir / "meta_grad.csv"
+    if not path.is_file():
+        return None
+    cfg, record = read_run_config(run_dir)
+    if record.get("agent_config", {}).get("state_encoder") != "dimwise" or not is_lab_task(cfg.task):
+        return None
+    if kinds is None:
+        from .envs import make_env
+
+        env = make_env(cfg.task)
+        kinds = env.kinds()
+        env.close()
+    return meta_window_by_kind(pd.read_csv(path), kinds).assign(method=method_name(cfg.variant, cfg.task),
+                                                                seed=cfg.seed)
+
+
 def run_readings(run_dir: str | Path, n: int = 2000) -> dict[str, pd.DataFrame]:
     """The per-run readings of a finished lab run, from its checkpoint and replay: ``gain``
     (:func:`input_gain`) and ``probe`` (:func:`confounder_probe`), each with the run's method and seed."""
@@ -96,8 +117,10 @@ def run_readings(run_dir: str | Path, n: int = 2000) -> dict[str, pd.DataFrame]:
 def lab_report(roots, out: str | Path, reps: int = 2000, seed: int = 0) -> dict[str, pd.DataFrame]:
     """Write the lab's tables and figures from the run trees ``roots`` into ``out`` and print a reading
     computed from them: ``final_returns.csv``, ``iqm.csv`` (both distributions) and, from every run with a
-    checkpoint, ``input_gain.csv``, ``probe.csv``, ``correlation.csv`` and ``mask_over_training.csv``; figures
-    ``lab_returns.png`` (both distributions), ``lab_mask.png``, ``lab_probe.png``, ``lab_correlations.png``."""
+    checkpoint, ``input_gain.csv``, ``probe.csv``, ``correlation.csv`` and ``mask_over_training.csv``, and from
+    every run with an input-site mask ``meta_window.csv`` (:func:`meta_window_over_training`); figures
+    ``lab_returns.png`` (both distributions), ``lab_mask.png``, ``lab_probe.png``, ``lab_correlations.png``,
+    ``lab_meta_window.png``."""
     from .plots import lab_figures
     from .results import run_dirs
 
@@ -107,9 +130,12 @@ def lab_report(roots, out: str | Path, reps: int = 2000, seed: int = 0) -> dict[
     final.to_csv(out / "final_returns.csv", index=False)
     iqm = lab_intervals(final, reps=reps, seed=seed)
     iqm.to_csv(out / "iqm.csv", index=False)
-    gains, probes, masks, corrs, first = [], [], [], [], {}
+    gains, probes, masks, corrs, windows, first = [], [], [], [], [], {}
     for root in roots:
         for d in run_dirs(Path(root)):
+            window = meta_window_over_training(d)
+            if window is not None:
+                windows.append(window)
             if (d / "checkpoint" / "agent.pt").is_file():
                 r = run_readings(d)
                 gains.append(r["gain"])
@@ -121,7 +147,8 @@ def lab_report(roots, out: str | Path, reps: int = 2000, seed: int = 0) -> dict[
                 if method in ("base", "dr2") and method not in first:  # the lowest seed's matrices
                     first[method] = r["matrices"]
     tables = {"final": final, "iqm": iqm}
-    for name, parts in (("input_gain", gains), ("probe", probes), ("mask_over_training", masks), ("correlation", corrs)):
+    for name, parts in (("input_gain", gains), ("probe", probes), ("mask_over_training", masks), ("correlation", corrs),
+                        ("meta_window", windows)):
         if parts:
             tables[name] = pd.concat(parts, ignore_index=True)
             tables[name].to_csv(out / f"{name}.csv", index=False)
@@ -166,12 +193,39 @@ def reading(tables: dict[str, pd.DataFrame]) -> str:
         c = corr.groupby(["method", "of"])["mean_abs_offdiag"].mean()
         lines.append("  Mean |off-diagonal correlation| (mean over seeds): "
                      + ", ".join(f"{m} {of} {v:.3f}" for (m, of), v in c.items()))
+    lines += meta_window_lines(tables.get("meta_window"))
     probe = tables.get("probe")
     if probe is not None:
         p = probe.groupby(["method", "kind"])["r2_h"].mean().unstack()
         lines.append("  Linear probe R^2 of each kind from h (confounders shuffled; mean over dims and seeds):")
         lines += [f"    {m}: " + ", ".join(f"{k} {v:.2f}" for k, v in row.dropna().items()) for m, row in p.iterrows()]
     return "\n".join(lines)
+
+
+def meta_window_lines(window: pd.DataFrame | None) -> list[str]:
+    """The reading of ``meta_window`` (:func:`meta_window_over_training` of every run): per method with a
+    mask, whether the first window's meta-gradient turned each confounder kind down relative to the state
+    (on how many seeds, with the paired mean over seeds and its interval where there are seeds enough), and
+    how far the logits travelled by the end against the travel Adam allows."""
+    if window is None or window.empty:
+        return []
+    lines = ["  What the mask's meta step saw (input-site mask; positive push = turned down relative to the state):"]
+    for method, g in window.groupby("method"):
+        first = g[g["env_step"] == g.groupby("seed")["env_step"].transform("min")]
+        last = g[g["env_step"] == g.groupby("seed")["env_step"].transform("max")]
+        parts = []
+        for kind in [k for k in dict.fromkeys(g["kind"]) if k != "state"]:
+            push = first[first["kind"] == kind].set_index("seed")["push_vs_state"]
+            text = f"{kind} {int((push > 0).sum())}/{len(push)} seeds the right way"
+            if len(push) >= 2:
+                c = stats.paired_comparison(dict.fromkeys(push.index, 0.0), push.to_dict())
+                text += f" (mean push {c.mean:+.2g} [{c.t_low:+.2g}, {c.t_high:+.2g}])"
+            parts.append(text)
+        travel = last.groupby("kind")["travel"].mean()
+        allowed = float(last["allowed_travel"].mean())
+        lines.append(f"    {method}, first window: " + "; ".join(parts) + "; logits' travel by the end: "
+                     + ", ".join(f"{k} {v:.2f}" for k, v in travel.items()) + f" of {allowed:.2f} allowed")
+    return lines
 
 
 #: The two distributions of a lab run's final evaluation, as ``final_returns`` names their columns.
@@ -208,7 +262,7 @@ def reading_from_folder(folder: str | Path) -> str:
     checkpoints were not committed."""
     folder = Path(folder)
     tables = {"final": pd.read_csv(folder / "final_returns.csv"), "iqm": pd.read_csv(folder / "iqm.csv")}
-    for name in ("input_gain", "correlation", "probe"):
+    for name in ("input_gain", "correlation", "probe", "meta_window"):
         if (folder / f"{name}.csv").is_file():
             tables[name] = pd.read_csv(folder / f"{name}.csv")
     return reading(tables)

@@ -9,6 +9,9 @@ folder is ``run_reader.py``'s job, the lab's tables and report ``lab_analysis.py
   :func:`effective_weights_over_training` reads every evaluation's mask (``mask.csv``) the same way.
 - :func:`meta_gradients`: the mask's meta-gradient per dimension on replay batches, nothing updated, and
   :func:`gradient_by_kind`, :func:`common_mode_share` to read it (why a mask moves, or does not).
+- :func:`meta_window_by_kind`: what the mask's meta step saw during training (``meta_grad.csv``, written
+  by the loop from ``DR2.drain_meta_window``) per observation kind of an input-site (``dimwise``) mask,
+  and :func:`first_window_direction`: whether, before the mask had moved, it pointed the right way.
 - :func:`confounder_probe`: how much of each observation dimension a linear read-out of ``h`` recovers
   (held-out R^2), with the confounder columns shuffled across samples so that they are independent of
   the state: a probe-based reading in the spirit of the "denoising factor" of arXiv 2506.00563.
@@ -151,3 +154,41 @@ def common_mode_share(grads: np.ndarray) -> float:
     """Mean over batches of ``mean_d(g)^2 / mean_d(g^2)``: the share of the meta-gradient that pushes every
     mask weight the same way (a gain on the whole representation, not a choice between dimensions)."""
     return float(((grads.mean(1) ** 2) / np.maximum((grads ** 2).mean(1), 1e-24)).mean())
+
+
+def meta_window_by_kind(meta: pd.DataFrame, kinds) -> pd.DataFrame:
+    """``meta_grad.csv``'s per-dimension columns averaged per observation kind at every evaluation, for a
+    mask whose dimensions are the observation dimensions (the input-site ``dimwise`` mask): ``env_step``,
+    ``kind``, ``mean_grad`` (positive pushes the kind's weights down), ``grad_sd`` (the steps' spread),
+    ``sign_agree`` (share of steps whose sign agrees with the window's mean), ``push_vs_state``
+    (``mean_grad`` minus the state dimensions': positive turns the kind down *relative to* the state, the
+    right way for a confounder), ``travel`` (mean distance of its logits from their start) and
+    ``allowed_travel`` (``mask_lr`` times the meta steps so far)."""
+    kinds = np.asarray(kinds)
+    width = sum(1 for c in meta.columns if c.startswith("g") and c[1:].isdigit())
+    if width != len(kinds):
+        raise ValueError(f"meta_grad.csv has {width} mask dimensions and the task {len(kinds)} observation "
+                         f"dimensions: per-kind readings need the input-site mask (--set state_encoder=dimwise)")
+    rows = []
+    for row in meta.itertuples(index=False):
+        r = row._asdict()
+        per = {name: np.array([r[f"{name}{i}"] for i in range(width)]) for name in ("g", "gsd", "agree", "travel")}
+        state = per["g"][kinds == "state"].mean()
+        for k in dict.fromkeys(kinds):
+            sel = kinds == k
+            rows.append({"env_step": int(r["env_step"]), "kind": str(k), "mean_grad": per["g"][sel].mean(),
+                         "grad_sd": per["gsd"][sel].mean(), "sign_agree": per["agree"][sel].mean(),
+                         "push_vs_state": per["g"][sel].mean() - state, "travel": per["travel"][sel].mean(),
+                         "allowed_travel": float(r["allowed_travel"]), "meta_steps": int(r["meta_steps"])})
+    return pd.DataFrame(rows)
+
+
+def first_window_direction(by_kind: pd.DataFrame) -> pd.DataFrame:
+    """Per confounder kind, from the first window of :func:`meta_window_by_kind` (before the mask has moved
+    far): ``push_vs_state`` and ``right_way`` (the meta-gradient turns the kind down relative to the state),
+    with that window's ``travel`` against ``allowed_travel``."""
+    first = by_kind[by_kind["env_step"] == by_kind["env_step"].min()]
+    out = first[first["kind"] != "state"][["env_step", "kind", "push_vs_state", "sign_agree", "travel",
+                                           "allowed_travel"]].copy()
+    out["right_way"] = out["push_vs_state"] > 0
+    return out.reset_index(drop=True)

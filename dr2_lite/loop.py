@@ -3,7 +3,8 @@
 
 A run folder holds ``config.json`` (the run's TrainConfig, the resolved agent and DR2 configs, and the
 code and machine that wrote it), ``train.csv``, ``eval.csv``, ``mask.csv`` (DR2's mask weights at every
-evaluation, with a mask), ``checkpoint/``, ``run.lock`` and, once done, ``status.json``. Rerunning the
+evaluation, with a mask), ``meta_grad.csv`` (what the mask's meta step saw since the previous evaluation,
+per mask dimension: ``DR2.drain_meta_window``), ``checkpoint/``, ``run.lock`` and, once done, ``status.json``. Rerunning the
 same command resumes from the last checkpoint (taken at the first episode end after each evaluation, or
 after every ``checkpoint_every`` env steps) and gives exactly the rows an uninterrupted run would; a
 finished run is not redone. Refused, with the folder left as it was: a folder holding a different run (or
@@ -236,6 +237,7 @@ def _loop(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None, 
     train_log = CsvLog(out / "train.csv", mirror=tb.mirror("train") if tb else None)
     eval_log = CsvLog(out / "eval.csv", mirror=tb.mirror("eval") if tb else None)
     mask_log = CsvLog(out / "mask.csv")
+    meta_log = CsvLog(out / "meta_grad.csv")
     ident = dict(agent=cfg.agent, variant=cfg.variant, task=cfg.task, seed=cfg.seed)
 
     state = dict(agent_step=0, episode=0, next_eval=0, next_checkpoint=checkpoint_every(cfg))
@@ -244,7 +246,7 @@ def _loop(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None, 
         rng.bit_generator.state = state.pop("rng")
         env.set_state(state.pop("env"))
     resumed_at = state["agent_step"] * repeat
-    for log in (train_log, eval_log, mask_log):
+    for log in (train_log, eval_log, mask_log, meta_log):
         log.truncate(resumed_at if ckpt else -1)
 
     def run_eval(env_step: int) -> None:
@@ -261,6 +263,9 @@ def _loop(cfg: TrainConfig, out: Path, env, eval_env, agent, ckpt: Path | None, 
         weights = _mask_row(agent)
         if weights:
             mask_log.append({**ident, "env_step": env_step, **weights})
+        window = agent.dr2.drain_meta_window() if getattr(agent, "dr2", None) is not None else {}
+        if window:
+            meta_log.append({**ident, "env_step": env_step, **window})
         bar.set_postfix_str(f"eval {returns.mean():.1f}", refresh=False)
 
     bar = tqdm(total=total_agent_steps * repeat, initial=resumed_at, unit=" env step", disable=not progress,

@@ -36,6 +36,7 @@ class DimensionalMask(nn.Module):
             raise ValueError(f"mask scale must be > 0, got {scale}")
         self.scale = float(scale)
         self.logits = nn.Parameter(torch.full((dim,), float(init_logit)))
+        self.init_logit = float(init_logit)
 
     def weights(self, logits: torch.Tensor | None = None) -> torch.Tensor:
         """Effective weights ``omega``, shape ``(D,)``; from ``logits`` if given (for the meta step)."""

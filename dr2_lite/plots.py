@@ -368,7 +368,7 @@ def lab_returns(evals: pd.DataFrame):
     evaluation distribution (``episode_return``) against env steps, a curve per ``method``."""
     fig, axes = _panels(2, 5.0, 3.8)
     for ax, (column, title) in zip(axes, (("train_dist_return", "training distribution"),
-                                          ("episode_return", "shifted evaluation (spurious dims inverted)"))):
+                                          ("episode_return", "shifted evaluation (spurious, flaky dims inverted)"))):
         learning_curves(evals.assign(episode_return=evals[column]).drop(columns="task"), hue="method", ax=ax,
                         title=title)
     axes[1].get_legend().remove()
@@ -385,7 +385,7 @@ def lab_kind_bars(df: pd.DataFrame, value: str, ylabel: str, ax=None):
     fig, ax = (ax.figure, ax) if ax is not None else plt.subplots(figsize=(6, 3.6))
     per_seed = df.groupby(["method", "kind", "seed"], as_index=False)[value].mean()
     sns.barplot(per_seed, x="method", y=value, hue="kind", ax=ax, errorbar=("pi", 100),
-                hue_order=[k for k in ("state", "noise", "spurious") if k in set(df["kind"])])
+                hue_order=sorted(set(df["kind"]), key=lambda k: (k != "state", list(df["kind"]).index(k))))
     ax.set_ylabel(ylabel)
     ax.set_xlabel("")
     fig.tight_layout()
@@ -406,4 +406,31 @@ def lab_figures(evals: pd.DataFrame, tables: dict) -> dict:
         figs["lab_mask"] = fig
     if "probe" in tables:
         figs["lab_probe"] = lab_kind_bars(tables["probe"], "r2_h", "linear-probe R² from h")[0]
+    if "meta_window" in tables:
+        figs["lab_meta_window"] = meta_window(tables["meta_window"])[0]
     return figs
+
+
+@_styled
+def meta_window(df: pd.DataFrame):
+    """What the mask's meta step saw over training (``lab_analysis.meta_window_over_training``), per
+    observation kind, a line per kind (style: method; band: range over seeds): the push relative to the
+    state (positive turns the kind down), the share of steps that agree with the window's sign, and the
+    logits' travel beside the travel Adam allows (dashed)."""
+    fig, axes = _panels(3, 4.2, 3.4)
+    style = "method" if df["method"].nunique() > 1 else None
+    order = sorted(set(df["kind"]), key=lambda k: (k != "state", list(df["kind"]).index(k)))
+    for ax, (column, label) in zip(axes, (("push_vs_state", "meta-gradient minus the state's"),
+                                          ("sign_agree", "sign agreement (share of steps)"),
+                                          ("travel", "logits' travel from the start"))):
+        sns.lineplot(df, x="env_step", y=column, hue="kind", hue_order=order, style=style, ax=ax,
+                     errorbar=("pi", 100), marker="o")
+        ax.set_ylabel(label)
+        ax.set_xlabel("environment steps")
+        if ax is not axes[0]:
+            ax.get_legend().remove()
+    axes[0].axhline(0.0, color="0.4", lw=0.8)
+    allowed = df.groupby("env_step")["allowed_travel"].mean()
+    axes[2].plot(allowed.index, allowed.to_numpy(), ls="--", color="0.3", label="allowed (Adam)")
+    fig.tight_layout()
+    return fig, axes

@@ -200,6 +200,10 @@ class DR2(nn.Module):
         self.grad_norms: list[float] | None = None
         """Running averages ``[other terms, unweighted L_RR]`` of the gradient norms at ``h`` (relative beta)."""
         self._last_view, self._beta_now = None, None
+        self.meta_window: list[list[float]] | None = None
+        """Per mask dimension since the last :meth:`drain_meta_window`: ``[count, sum, sum of squares,
+        positive count]`` of the meta-gradient (``meta_grad.csv``, what the meta step sees)."""
+        self.meta_steps = 0
 
     @property
     def enabled(self) -> bool:
@@ -217,11 +221,14 @@ class DR2(nn.Module):
 
     def get_state(self) -> dict:
         """DR2's counters for the agent's extra state (checkpoints); :meth:`set_state` reads them back."""
-        return {"dr2_updates": self.updates, "dr2_grad_norms": self.grad_norms}
+        return {"dr2_updates": self.updates, "dr2_grad_norms": self.grad_norms,
+                "dr2_meta_window": self.meta_window, "dr2_meta_steps": self.meta_steps}
 
     def set_state(self, state: dict) -> None:
         self.updates = state.get("dr2_updates", 0)
         self.grad_norms = state.get("dr2_grad_norms")
+        self.meta_window = state.get("dr2_meta_window")
+        self.meta_steps = state.get("dr2_meta_steps", 0)
 
     # ---- Eq. 3, with omega frozen (the regular theta step) ----
     def masked(self, h: torch.Tensor) -> torch.Tensor:
@@ -386,10 +393,41 @@ class DR2(nn.Module):
         if (self.updates - 1) % self.cfg.meta_every:
             return {}
         grad = self.meta_gradient(objective)
+        self._record_meta_gradient(grad)
         self.mask_optimizer.zero_grad(set_to_none=True)
         self.mask.logits.grad = grad
         self.mask_optimizer.step()
         return {"meta_grad_norm": grad.norm().item(), **self.mask_summary()}
+
+    def _record_meta_gradient(self, grad: torch.Tensor) -> None:
+        g = grad.detach().double()
+        stats = torch.stack([torch.ones_like(g), g, g * g, (g > 0).double()])
+        if self.meta_window is not None:
+            stats += torch.tensor(self.meta_window, dtype=torch.float64).T
+        self.meta_window = stats.T.tolist()
+        self.meta_steps += 1
+
+    @torch.no_grad()
+    def drain_meta_window(self) -> dict:
+        """What the meta step saw since the last call, per mask dimension ``i``, and empties the window:
+        ``g<i>`` the mean meta-gradient (positive pushes ``omega_i`` down), ``gsd<i>`` its standard deviation
+        over the window's steps, ``agree<i>`` the share of steps whose sign agrees with that mean, ``travel<i>``
+        how far logit ``i`` has moved from its start; ``meta_steps`` in the window, ``meta_steps_total``, and
+        ``allowed_travel``: ``mask_lr`` times all meta steps so far, how far Adam moves a logit whose
+        gradient keeps its sign and size (a step can reach 3.16x ``mask_lr`` when the size jumps; empty for SGD). Empty dict without a mask or before the window's first meta step."""
+        if self.mask is None or self.meta_window is None:
+            return {}
+        n, total, squares, positive = torch.tensor(self.meta_window, dtype=torch.float64).T
+        mean = total / n
+        sd = (squares / n - mean ** 2).clamp_min(0).sqrt()
+        agree = torch.where(mean > 0, positive / n, torch.where(mean < 0, 1 - positive / n, torch.zeros_like(n)))
+        travel = (self.mask.logits.detach().double() - self.mask.init_logit).abs()
+        self.meta_window = None
+        row = {"meta_steps": int(n[0]), "meta_steps_total": self.meta_steps,
+               "allowed_travel": self.cfg.mask_lr * self.meta_steps if self.cfg.mask_optimizer == "adam" else float("nan")}
+        for name, values in (("g", mean), ("gsd", sd), ("agree", agree), ("travel", travel)):
+            row.update({f"{name}{i}": float(v) for i, v in enumerate(values)})
+        return row
 
     @torch.no_grad()
     def mask_summary(self) -> dict:

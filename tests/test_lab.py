@@ -121,7 +121,7 @@ def test_a_tiny_lab_run_through_the_cli_logs_both_distributions_and_the_mask(tmp
     assert resumed.returncode == 0, resumed.stderr
     import pandas as pd
 
-    for name in ("eval.csv", "mask.csv"):
+    for name in ("eval.csv", "mask.csv", "meta_grad.csv"):
         a, b = pd.read_csv(whole / name), pd.read_csv(cut / name)
         pd.testing.assert_frame_equal(a.drop(columns=["eval_s"], errors="ignore"),
                                       b.drop(columns=["eval_s"], errors="ignore"))
