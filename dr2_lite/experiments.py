@@ -238,9 +238,24 @@ def demo(budget: str = "small", seeds: int = 1, out: Path = Path("runs/demo"), t
     return _lab_demo(budget, seeds, out, task, progress)
 
 
+def _lab_demo_mask_weights(out: Path, task: str, budget: str) -> pd.DataFrame | None:
+    """The mask's effective weight on every observation dim (``lab_diagnostics.input_gain``) of each DR2
+    run of the demo under ``out``, with its kind and seed; None without such a run."""
+    from .lab_analysis import run_readings
+    from .results import run_dirs
+    from .run_reader import read_run_config
+
+    parts = []
+    for d in run_dirs(out):
+        cfg, _ = read_run_config(d)
+        if cfg.variant == "dr2" and cfg.task == task and cfg.budget == budget and (d / "checkpoint").is_dir():
+            parts.append(run_readings(d)["gain"])
+    return pd.concat(parts, ignore_index=True) if parts else None
+
+
 def _lab_demo(budget: str, seeds: int, out: Path, task: str, progress: bool) -> pd.DataFrame:
     from .config import budget_defaults
-    from .plots import lab_returns, learning_curves
+    from .plots import lab_kind_bars, lab_returns, learning_curves
 
     evals = run_grid(["sac"], ["base", "dr2"], [task], range(1, seeds + 1), budget, out, progress=progress)
     evals = evals[(evals["task"] == task) & (evals["budget"] == budget)].assign(method=evals["variant"])
@@ -268,6 +283,18 @@ def _lab_demo(budget: str, seeds: int, out: Path, task: str, progress: bool) -> 
         print(f"{int(table['seeds'].min())} seed(s) cannot tell DR2 from the base; the 5-seed comparison with "
               "the ablations and the oracle is data/results/lab_small (notebook 04b).")
     written = [out / "final_scores.csv", out / "learning_curve.png"]
+    weights = _lab_demo_mask_weights(out, task, budget)
+    if weights is not None:
+        weights.to_csv(out / "mask_weights.csv", index=False)
+        fig, _ = lab_kind_bars(weights, "effective_weight", "mask's effective weight")
+        fig.savefig(out / "mask_weights.png", dpi=110, bbox_inches="tight")
+        written += [out / "mask_weights.csv", out / "mask_weights.png"]
+        per_kind = weights.groupby("kind", sort=False)["effective_weight"].mean()
+        print("DR2's mask, effective weight per observation kind (mean over the kind's dims, "
+              f"{weights['seed'].nunique()} seed(s); the weights start at 0.5): "
+              + ", ".join(f"{k} {v:.3f}" for k, v in per_kind.items()))
+        print("A mask that found the confounders would weigh noise and spurious below state; one seed shows "
+              "one seed; the lab's multi-seed readings are data/results/lab_small (notebook 04b).")
     agents_dir = catalogue.AGENTS_DIR
     shipped = load_results(agents_dir) if agents_dir.is_dir() and any(agents_dir.rglob("eval.csv")) else None
     if shipped is not None and len(shipped):

@@ -15,6 +15,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from .lab import is_lab_task
@@ -71,23 +72,65 @@ def lab_intervals(final: pd.DataFrame, reps: int = 2000, seed: int = 0) -> pd.Da
     return pd.DataFrame(rows)
 
 
+def _input_site_kinds(run_dir: Path):
+    """``(TrainConfig, kinds of its observation dims)`` of a lab run whose mask is on the observation dims
+    (``state_encoder=dimwise``); None for any other run."""
+    cfg, record = read_run_config(run_dir)
+    if record.get("agent_config", {}).get("state_encoder") != "dimwise" or not is_lab_task(cfg.task):
+        return None
+    from .envs import make_env
+
+    env = make_env(cfg.task)
+    try:
+        return cfg, env.kinds()
+    finally:
+        env.close()
+
+
+def mask_weight_ratios(run_dir: str | Path) -> pd.DataFrame | None:
+    """The input-site mask's final weights (``mask.csv``'s last row) per observation kind of a lab run:
+    ``method``, ``seed``, ``kind``, ``weight`` (mean over the kind's dims) and ``ratio`` (that over the state
+    dims' mean: below 1, the kind is turned down relative to the state); None without an input-site mask."""
+    run_dir = Path(run_dir)
+    if not (run_dir / "mask.csv").is_file() or (found := _input_site_kinds(run_dir)) is None:
+        return None
+    cfg, kinds = found
+    mask = pd.read_csv(run_dir / "mask.csv").sort_values("env_step").iloc[-1]
+    w = np.array([mask[f"w{i}"] for i in range(len(kinds))])
+    state = w[kinds == "state"].mean()
+    return pd.DataFrame([{"method": method_name(cfg.variant, cfg.task), "seed": cfg.seed,
+                          "env_step": int(mask["env_step"]), "kind": str(k), "weight": w[kinds == k].mean(),
+                          "ratio": w[kinds == k].mean() / state} for k in dict.fromkeys(kinds)])
+
+
+def ratio_lines(ratios: pd.DataFrame | None) -> list[str]:
+    """Per method and confounder kind, the final weight ratio kind/state over seeds: its mean with the 95 %
+    t interval (the paired machinery against a ratio of 1 on every seed) and on how many seeds it is below 1."""
+    if ratios is None or ratios.empty:
+        return []
+    lines = ["  The input-site mask's final weight ratio kind/state (1: not told apart; below 1: turned down):"]
+    for (method, kind), g in ratios[ratios["kind"] != "state"].groupby(["method", "kind"], sort=False):
+        r = g.set_index("seed")["ratio"]
+        text = f"    {method}, {kind}/state: {r.mean():.3f}"
+        if len(r) >= 2:
+            c = stats.paired_comparison(dict.fromkeys(r.index, 1.0), r.to_dict())
+            text += f" (t [{1 + c.t_low:.3f}, {1 + c.t_high:.3f}]) over {c.n} seeds; below 1 on {c.behind} of {c.n}"
+        else:
+            text += " (one seed: no interval)"
+        lines.append(text)
+    return lines
+
+
 def meta_window_over_training(run_dir: str | Path, kinds=None) -> pd.DataFrame | None:
     """:func:`dr2_lite.lab_diagnostics.meta_window_by_kind` of a run folder's ``meta_grad.csv``, tagged with
     the run's method and seed; None where the run has no such file or its mask is not on the observation
     dimensions (``state_encoder`` other than ``dimwise``). ``kinds``: the task's (built from it if None)."""
     run_dir = Path(run_dir)
     path = run_dir / "meta_grad.csv"
-    if not path.is_file():
+    if not path.is_file() or (found := _input_site_kinds(run_dir)) is None:
         return None
-    cfg, record = read_run_config(run_dir)
-    if record.get("agent_config", {}).get("state_encoder") != "dimwise" or not is_lab_task(cfg.task):
-        return None
-    if kinds is None:
-        from .envs import make_env
-
-        env = make_env(cfg.task)
-        kinds = env.kinds()
-        env.close()
+    cfg, task_kinds = found
+    kinds = task_kinds if kinds is None else kinds
     return meta_window_by_kind(pd.read_csv(path), kinds).assign(method=method_name(cfg.variant, cfg.task),
                                                                 seed=cfg.seed)
 
@@ -118,7 +161,8 @@ def lab_report(roots, out: str | Path, reps: int = 2000, seed: int = 0) -> dict[
     """Write the lab's tables and figures from the run trees ``roots`` into ``out`` and print a reading
     computed from them: ``final_returns.csv``, ``iqm.csv`` (both distributions) and, from every run with a
     checkpoint, ``input_gain.csv``, ``probe.csv``, ``correlation.csv`` and ``mask_over_training.csv``, and from
-    every run with an input-site mask ``meta_window.csv`` (:func:`meta_window_over_training`); figures
+    every run with an input-site mask ``meta_window.csv`` (:func:`meta_window_over_training`) and
+    ``mask_ratio.csv`` (:func:`mask_weight_ratios`); figures
     ``lab_returns.png`` (both distributions), ``lab_mask.png``, ``lab_probe.png``, ``lab_correlations.png``,
     ``lab_meta_window.png``."""
     from .plots import lab_figures
@@ -130,12 +174,12 @@ def lab_report(roots, out: str | Path, reps: int = 2000, seed: int = 0) -> dict[
     final.to_csv(out / "final_returns.csv", index=False)
     iqm = lab_intervals(final, reps=reps, seed=seed)
     iqm.to_csv(out / "iqm.csv", index=False)
-    gains, probes, masks, corrs, windows, first = [], [], [], [], [], {}
+    gains, probes, masks, corrs, windows, ratios, first = [], [], [], [], [], [], {}
     for root in roots:
         for d in run_dirs(Path(root)):
-            window = meta_window_over_training(d)
-            if window is not None:
-                windows.append(window)
+            for found, parts in ((meta_window_over_training(d), windows), (mask_weight_ratios(d), ratios)):
+                if found is not None:
+                    parts.append(found)
             if (d / "checkpoint" / "agent.pt").is_file():
                 r = run_readings(d)
                 gains.append(r["gain"])
@@ -148,7 +192,7 @@ def lab_report(roots, out: str | Path, reps: int = 2000, seed: int = 0) -> dict[
                     first[method] = r["matrices"]
     tables = {"final": final, "iqm": iqm}
     for name, parts in (("input_gain", gains), ("probe", probes), ("mask_over_training", masks), ("correlation", corrs),
-                        ("meta_window", windows)):
+                        ("meta_window", windows), ("mask_ratio", ratios)):
         if parts:
             tables[name] = pd.concat(parts, ignore_index=True)
             tables[name].to_csv(out / f"{name}.csv", index=False)
@@ -193,6 +237,7 @@ def reading(tables: dict[str, pd.DataFrame]) -> str:
         c = corr.groupby(["method", "of"])["mean_abs_offdiag"].mean()
         lines.append("  Mean |off-diagonal correlation| (mean over seeds): "
                      + ", ".join(f"{m} {of} {v:.3f}" for (m, of), v in c.items()))
+    lines += ratio_lines(tables.get("mask_ratio"))
     lines += meta_window_lines(tables.get("meta_window"))
     probe = tables.get("probe")
     if probe is not None:
@@ -262,7 +307,7 @@ def reading_from_folder(folder: str | Path) -> str:
     checkpoints were not committed."""
     folder = Path(folder)
     tables = {"final": pd.read_csv(folder / "final_returns.csv"), "iqm": pd.read_csv(folder / "iqm.csv")}
-    for name in ("input_gain", "correlation", "probe", "meta_window"):
+    for name in ("input_gain", "correlation", "probe", "meta_window", "mask_ratio"):
         if (folder / f"{name}.csv").is_file():
             tables[name] = pd.read_csv(folder / f"{name}.csv")
     return reading(tables)

@@ -228,3 +228,7 @@ def test_demo_trains_the_lab_pair_and_says_what_its_budget_shows(tmp_path):
     table = pd.read_csv(out / "final_scores.csv")
     assert list(table["variant"]) == ["base", "dr2"] and (table["env_step"] == 2000).all()
     assert (out / "learning_curve.png").stat().st_size > 10_000
+    assert "DR2's mask, effective weight per observation kind" in done.stdout and "one seed shows" in done.stdout
+    weights = pd.read_csv(out / "mask_weights.csv")
+    assert set(weights["kind"]) == {"state", "noise", "spurious"} and weights["effective_weight"].between(0, 1).all()
+    assert (out / "mask_weights.png").is_file()

@@ -230,3 +230,8 @@ def test_the_lab_report_reads_the_meta_window_of_an_input_site_run(tmp_path):
     tables = lab_report([tmp_path / "runs"], tmp_path / "report", reps=50)
     assert (tmp_path / "report" / "meta_window.csv").is_file() and (tmp_path / "report" / "lab_meta_window.png").is_file()
     assert len(tables["meta_window"]) == len(window)
+    ratio = tables["mask_ratio"].set_index("kind")
+    mask = pd.read_csv(out / "mask.csv").iloc[-1]
+    assert ratio.loc["state", "ratio"] == 1.0
+    assert ratio.loc["flaky", "weight"] == pytest.approx(np.mean([mask[f"w{i}"] for i in range(5, 7)]))
+    assert ratio.loc["flaky", "ratio"] == pytest.approx(ratio.loc["flaky", "weight"] / np.mean([mask[f"w{i}"] for i in range(5)]))
