@@ -139,6 +139,18 @@ for name, group in masked.groupby('agent'):
     else:
         print(f'    reading: every win clears the noise band; with one agent and {settings["episodes"]} '
               'episode(s) per mask still a hint, not evidence.')
+    # Many masks, one band: if masking did nothing, a masked return and the k unmasked ones would be
+    # exchangeable draws, so each mask would clear the band with probability 1/(k + 1) by luck alone.
+    k, n = len(unmasked), len(masked_rows)
+    p_luck = 1 / (k + 1)
+    print(f'    multiple comparisons: with {n} masks against a band of {k} unmasked evaluations, a mask that '
+          f'does nothing clears the band with probability {p_luck:.2f}; by luck alone about {n * p_luck:.1f} '
+          f'of {n} would, and at least one would with probability {1 - (1 - p_luck) ** n:.2f}. {beyond} did.')
+
+# %% [markdown]
+# The last line of each reading is the catch in picking the best of many masks: the more masks one
+# evaluates, the more of them clear any band by luck. The paper's Fig. 2 reads a distribution over many
+# masks for this reason; a handful of wins out of many masks is what chance alone gives.
 
 # %% [markdown]
 # ## Exercises
@@ -176,7 +188,12 @@ for ratio in (1 / 8, 1 / 4, 1 / 2):
     print(f'ratio {ratio:.3f}: {wins} of 30 random masks beat the unmasked model')
 
 # %% tags=["solution"] jupyter={"source_hidden": true}
-# Solution 3
+# Solution 3, counted by hand from the returns and checked against the table's flags
 per_ratio = masked[masked['ratio'] > 0].groupby(['agent', 'ratio'])[['beats_unmasked', 'beats_band']].sum()
 display(per_ratio.astype(int))
-assert (per_ratio['beats_band'] <= per_ratio['beats_unmasked']).all()
+for (name, ratio), row in per_ratio.iterrows():
+    group = masked[masked['agent'] == name]
+    unmasked = group.loc[group['ratio'] == 0, 'episode_return']
+    returns = group.loc[group['ratio'] == ratio, 'episode_return']
+    assert row['beats_unmasked'] == (returns > unmasked.iloc[0]).sum()  # the same episodes as the masks
+    assert row['beats_band'] == (returns > unmasked.max()).sum()  # above every unmasked evaluation

@@ -215,7 +215,13 @@ print(f"oracle - base on the shifted distribution: {room:.1f}")
 for v in ('dr2', 'dr2_no_rr', 'dr2_no_mask'):
     share_won = (shifted.loc[v, 'iqm'] - shifted.loc['base', 'iqm']) / room
     print(f'  {v}: recovers {share_won:+.0%} of it')
-assert room != 0
+# by hand: rliable's IQM is the mean of the middle half of the runs (scipy's trim_mean, 25 % cut each side)
+from scipy.stats import trim_mean
+
+final_runs = pd.read_csv(COMMITTED / 'final_returns.csv')
+for method in ('base', 'oracle'):
+    by_hand = trim_mean(final_runs.loc[final_runs['method'] == method, 'eval_return'], 0.25)
+    assert abs(by_hand - shifted.loc[method, 'iqm']) < 1e-6 * max(1.0, abs(by_hand))
 
 # %% tags=["solution"] jupyter={"source_hidden": true}
 # Solution 3: a mask that found the confounders would give the spurious (and noise) dims a clearly lower

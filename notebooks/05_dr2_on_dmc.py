@@ -293,6 +293,14 @@ if BUDGET == 'ci':
 #    to agree, or do both terms fall together?
 # 3. **How fast does RR act?** Find the first logged episode at which the mean |off-diagonal C| is below
 #    half its first logged value, and how many updates that took.
+# 4. **One DR2 update by hand.** The cells of "Eq. 4 on one library update" wrote the theta step's gradient.
+#    Finish that update yourself and check each part against the library's (`small_sac` after
+#    `small_sac.update(replay)`, `before` as it was):
+#    (a) **the meta step**: with the conv features as constants (`meta_scope='head'`) and theta the weights
+#    after the theta step (the library runs the meta step second), the trial weights
+#    $\theta' = \theta - \ell\,\nabla_\theta L_{TD}(\theta, \omega)$ (Eq. 6, kept in the graph), the
+#    meta-gradient $\nabla_{\text{logits}} L_{TD}(\theta', \omega)$ (Eq. 5) and the mask's Adam step;
+#    (b) **the theta step**: the encoder's new weights after Adam's first step on the Eq. 4 gradient.
 
 # %% tags=["solution"] jupyter={"source_hidden": true}
 # Solution 1: each logged value is a mean over the episode's updates, and L_RR is linear in the two terms,
@@ -315,7 +323,8 @@ trend = 'rose' if share.iloc[-1] > share.iloc[0] + 0.05 else 'fell' if share.ilo
 print(f'redundancy share: first {share.iloc[0]:.2f}, last {share.iloc[-1]:.2f}: it {trend} '
       '(by more than 0.05)' if trend != 'stayed' else f'redundancy share: first {share.iloc[0]:.2f}, '
       f'last {share.iloc[-1]:.2f}: within 0.05, both terms fell together')
-assert ((share >= 0) & (share <= 1)).all()
+# rr_loss = invariance + lambda * redundancy (Solution 1), so the share is also 1 - invariance / rr_loss
+np.testing.assert_allclose(share, 1 - rr_rows['rr_invariance'] / rr_rows['rr_loss'], rtol=1e-3, atol=1e-6)
 
 # %% tags=["solution"] jupyter={"source_hidden": true}
 # Solution 3
@@ -328,3 +337,32 @@ if len(below):
           f'after {updates_then} updates')
 else:
     print(f'mean |off-diag C| never fell below half its first value ({offdiag.iloc[0]:.3f}) in this run')
+
+# %% tags=["solution"] jupyter={"source_hidden": true}
+# Solution 4: (a) the meta step, from the trial step to the mask update
+from torch.func import functional_call
+
+cfg = before.dr2.cfg
+features = before.encoder.forward_conv(obs1).detach()   # this update's conv features, constants ('head')
+theta = {k: v.detach().requires_grad_(True) for k, v in small_sac.encoder_q.named_parameters()
+         if not k.startswith('encoder.convs.')}          # trunk, LayerNorm, critic: after the theta step
+logits = before.dr2.logits().requires_grad_(True)
+
+def L_td_at(params, lg):
+    mask = lambda h: h * cfg.mask_scale * torch.sigmoid(lg)  # noqa: E731  (Eq. 3 at logits lg)
+    q = functional_call(small_sac.encoder_q, params, (features, mask, True, batch['action']))
+    return F.mse_loss(q[0], target) + F.mse_loss(q[1], target)
+
+grads = torch.autograd.grad(L_td_at(theta, logits), list(theta.values()), create_graph=True)
+trial = {k: v - cfg.meta_lr * g for (k, v), g in zip(theta.items(), grads)}   # Eq. 6, in the graph
+meta_grad, = torch.autograd.grad(L_td_at(trial, logits), logits)               # Eq. 5, second order
+torch.testing.assert_close(meta_grad, seen['meta_grad'])
+new_logits = before.dr2.logits() - cfg.mask_lr * meta_grad / (meta_grad.abs() + 1e-8)  # Adam's first step
+torch.testing.assert_close(new_logits, small_sac.dr2.logits())
+
+# (b) the theta step: Adam's first step on the Eq. 4 gradient, for every encoder weight
+lr = before.cfg.lr
+for old, g, new in zip(before.encoder.parameters(), eq4, small_sac.encoder.parameters()):
+    torch.testing.assert_close(old.detach() - lr * g / (g.abs() + 1e-8), new.detach())
+print(f'by hand = library: the meta-gradient ({meta_grad.numel()} logits), the new logits, and all '
+      f'{sum(p.numel() for p in small_sac.encoder.parameters())} encoder weights after the theta step')

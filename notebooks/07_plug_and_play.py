@@ -105,15 +105,20 @@ print('same sign' if len({np.sign(d) for d in diffs.values()}) == 1 else 'opposi
 
 # %% tags=["solution"] jupyter={"source_hidden": true}
 # Solution 2: the ratio is measured in this run folder on this machine; compare ratios, not seconds.
+from pathlib import Path
+
 from dr2_lite.results import run_wall_time
 
 walls = {}
 for (agent, variant), g in evals.groupby(['agent', 'variant']):
     walls[agent, variant] = np.mean([run_wall_time(d)['total_s'] for d in g['run_dir'].unique()])
+    for d in g['run_dir'].unique():  # by hand: every training episode's wall_s plus the evaluation at step 0
+        train_rows, eval_rows = pd.read_csv(Path(d) / 'train.csv'), pd.read_csv(Path(d) / 'eval.csv')
+        by_hand = train_rows['wall_s'].sum() + eval_rows.loc[eval_rows['env_step'] == 0, 'eval_s'].sum()
+        assert abs(run_wall_time(d)['total_s'] - by_hand) < 0.06
 for agent in sorted({a for a, _ in walls}):
     ratio = walls[agent, 'dr2'] / walls[agent, 'base']
     print(f'{agent}: +DR2 run took {ratio:.2f}x its base here')
-    assert ratio > 0
 
 # %% tags=["solution"] jupyter={"source_hidden": true}
 # Solution 3

@@ -372,4 +372,5 @@ measured = pd.read_csv('../data/results/atari_base_choice/random_policy.csv')
 for row in measured.itertuples():
     print(f'{row.task}: our random policy {row.mean_return:.1f} ({row.episodes} games), Table 1 Random '
           f"{ref.loc[row.task, 'Random']}: HNS {dr2.human_normalized_score(row.mean_return, row.task):+.4f}")
-    assert dr2.human_normalized_score(ref.loc[row.task, 'Random'], row.task) == 0.0
+    human, random_ = ref.loc[row.task, 'Human'], ref.loc[row.task, 'Random']  # by hand, from Table 1's rows
+    assert abs(dr2.human_normalized_score(row.mean_return, row.task) - (row.mean_return - random_) / (human - random_)) < 1e-12

@@ -167,7 +167,11 @@ spread = pd.Series(unmasked.std(axis=0))
 rho = spread.corr(pd.Series(omega), method='spearman')
 print(f'Spearman correlation of the mask weights with the dimensions\' std: {rho:+.2f} over {len(omega)} dims'
       + ('' if abs(rho) > 0.3 else ' (weak: the mask is not simply a variance filter here)'))
-assert -1.0 <= rho <= 1.0
+# by hand: Spearman's rho is Pearson's correlation of the ranks
+from scipy.stats import rankdata
+
+ranks = rankdata(spread.to_numpy()), rankdata(omega)
+assert abs(rho - np.corrcoef(*ranks)[0, 1]) < 1e-9
 
 # %% tags=["solution"] jupyter={"source_hidden": true}
 # Solution 3

@@ -235,7 +235,11 @@ for bench in ('dmc100k', 'dmc500k'):
     g = dr2.paper.dr2_gap(tasks, benchmark=bench)
     print(f'{bench}: DR2 ahead by more than one std on {int((~g.within_std & (g.gap > 0)).sum())} of {len(g)} '
           f'tasks; inside one std on {int(g.within_std.sum())}')
-    assert len(g) > 0
+    for row in g.itertuples():  # by hand from Table 2's rows
+        r = dmc[(dmc.benchmark == bench) & (dmc.task == row.task)].set_index('method')
+        gap = r.loc['DR2', 'mean'] - r.loc['PlayVirtual', 'mean']
+        assert abs(row.gap - gap) < 1e-9
+        assert row.within_std == (abs(gap) <= max(r.loc['DR2', 'std'], r.loc['PlayVirtual', 'std']))
 
 # %% tags=["solution"] jupyter={"source_hidden": true}
 # Solution 2

@@ -227,8 +227,9 @@ print(f'(mask weights from {omega.min():.2f} to {omega.max():.2f}; the agent saw
 # 2. **Does the return follow the pixels?** Across the four distractions, rank-correlate the share of pixels
 #    each one changes (`changed`, above) with the share of its clean return the base agent keeps (`kept`).
 # 3. **Switch the moved dimensions off.** Zero the 10 % of DR2's dimensions that `video_hard_proxy` moves
-#    most (`agent.test_mask`, as in notebook 02) and play one episode under that distraction. Does the
-#    return go up (they carried the distraction) or down (they carried the task too)?
+#    most (`agent.test_mask`, as in notebook 02) and play the same episodes under that distraction with and
+#    without them (paired by episode seed). Does the return go up (they carried the distraction) or down
+#    (they carried the task too), and what can one agent's episodes say about that?
 
 # %% tags=["solution"] jupyter={"source_hidden": true}
 # Solution 1
@@ -245,7 +246,13 @@ pixels = pd.Series(changed)
 kept_base = kept.loc['base', pixels.index] if 'base' in kept.index else kept.iloc[0][pixels.index]
 rho_pixels = pixels.corr(kept_base, method='spearman')
 print(f'Spearman(share of pixels changed, share of clean return kept) = {rho_pixels:+.2f} over {len(pixels)} '
-      'distractions' + (': more changed pixels, less return kept' if rho_pixels < 0 else ''))
+      'distractions' + (': more changed pixels, less return kept' if rho_pixels < 0 else '')
+      + f'; with {len(pixels)} points a rank correlation this size is no evidence either way')
+# by hand: Spearman's rho is Pearson's correlation of the ranks
+from scipy.stats import rankdata
+
+by_hand = np.corrcoef(rankdata(pixels.to_numpy()), rankdata(kept_base.to_numpy()))[0, 1]
+assert abs(rho_pixels - by_hand) < 1e-9
 
 # %% tags=["solution"] jupyter={"source_hidden": true}
 # Solution 3
@@ -256,12 +263,16 @@ top = np.argsort(shift_hard)[-max(1, len(shift_hard) // 10):]
 cfg = agent.train_config.resolved()
 from dr2_lite.loop import make_eval_env
 
+episodes = {'ci': 1, 'small': 2, 'full': 5}[BUDGET]
 env = distractions.DistractedEnv(make_eval_env(cfg, agent.cfg.render_size), 'video_hard_proxy', seed=SEED)
-before = evaluate(agent, env, 1, seed=SEED)[0]
+before = evaluate(agent, env, episodes, seed=SEED)  # the same episode seeds twice: paired episodes
 agent.test_mask = torch.ones(len(shift_hard))
 agent.test_mask[torch.from_numpy(top)] = 0.0
-after = evaluate(agent, env, 1, seed=SEED)[0]
+after = evaluate(agent, env, episodes, seed=SEED)
 agent.test_mask = None
 env.close()
-print(f'video_hard_proxy, one episode: {before:.1f} as trained, {after:.1f} with the {len(top)} most-moved '
-      f'dimensions zeroed ({"up" if after > before else "down"})')
+diffs = after - before
+print(f'video_hard_proxy, {episodes} paired episode(s): {before.mean():.1f} as trained, {after.mean():.1f} with the '
+      f'{len(top)} most-moved dimensions zeroed; per episode {", ".join(f"{d:+.1f}" for d in diffs)}')
+print(f'{int((diffs > 0).sum())} of {episodes} episode(s) up: episodes of one agent measure this agent\'s '
+      'evaluation noise, not a direction; a direction needs the comparison repeated over training seeds')
