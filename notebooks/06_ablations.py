@@ -14,6 +14,7 @@ import dr2_lite as dr2
 
 SEED = 1
 BUDGET = dr2.budget()  # DR2_BUDGET=ci|small|full; default small
+TRAIN = False  # small: read the committed runs of data/results/ablations_small; True: train them here (hours)
 torch.manual_seed(SEED)
 np.random.seed(SEED)
 print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
@@ -25,11 +26,14 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # The paper ablates on PlayVirtual (finger_spin, reacher_easy, ball_in_cup_catch, 5 seeds, 100k steps);
 # the same grid runs here on any agent through `dr2.experiments.run_grid`.
 #
-# **How long:** `ci` about 3 minutes (4 sac runs of 1000 env steps: a pipeline check); `small`
-# playvirtual on cartpole_swingup, 4 variants x 2 seeds at 40k env steps: about 11 CPU-hours (73-91 min
-# per run on one core of an Intel Xeon, `data/results/ablations_small/wall_time.csv`; 5-6 hours with two
-# runs at a time on 2 cores), so train it in the background first with the sweep below (same folder; this
-# notebook then only reads the finished runs); `full` the paper's grid, a cluster job.
+# **How long:** at `small` (the default) about a minute (65 s measured with two training runs sharing the
+# cores, `data/results/notebooks_small/timing.csv`): it reads the committed runs of
+# `data/results/ablations_small/` (playvirtual on cartpole_swingup, 4 variants x 2 seeds at 40k env steps;
+# its README has the commands) and trains nothing. `TRAIN = True` trains that grid here instead: about 11
+# CPU-hours (73-91 min per run on one core of an Intel Xeon, `data/results/ablations_small/wall_time.csv`;
+# 5-6 hours with two runs at a time on 2 cores), best started in the background with the sweep below (same
+# folder; the notebook then only reads the finished runs). `ci` about 3 minutes (4 sac runs of 1000 env
+# steps: a pipeline check); `full` the paper's grid, a cluster job.
 #
 # ```
 # python -m dr2_lite sweep --out runs/ablations-small --agents playvirtual \
@@ -44,8 +48,15 @@ grid = {'ci': dict(agents=['sac'], tasks=['cartpole_swingup'], seeds=[1], env_st
         'full': dict(agents=['playvirtual'], tasks=['finger_spin', 'reacher_easy', 'ball_in_cup_catch'],
                      seeds=[1, 2, 3, 4, 5], env_steps=None)}[BUDGET]
 variants = ['base', 'dr2', 'dr2_no_rr', 'dr2_no_mask']
-out = '../runs/nb06-ci' if BUDGET == 'ci' else f'../runs/ablations-{BUDGET}'  # small/full: the sweep's folder
-evals = run_grid(grid['agents'], variants, grid['tasks'], grid['seeds'], BUDGET, out, env_steps=grid['env_steps'])
+from dr2_lite.results import load_results
+
+if BUDGET == 'small' and not TRAIN:  # the committed runs, made by the sweep below
+    out = '../data/results/ablations_small/runs'
+    evals = load_results(out)
+    print(f'read the committed runs in {out} (TRAIN = True trains them here instead)')
+else:
+    out = '../runs/nb06-ci' if BUDGET == 'ci' else f'../runs/ablations-{BUDGET}'  # small/full: the sweep's folder
+    evals = run_grid(grid['agents'], variants, grid['tasks'], grid['seeds'], BUDGET, out, env_steps=grid['env_steps'])
 table = final_scores(evals)
 table
 

@@ -14,6 +14,7 @@ import dr2_lite as dr2
 
 SEED = 1
 BUDGET = dr2.budget()  # DR2_BUDGET=ci|small|full; default small
+TRAIN = False  # small: read the committed runs (data/results/curl_small, ablations_small); True: train here (hours)
 torch.manual_seed(SEED)
 np.random.seed(SEED)
 print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
@@ -24,11 +25,14 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # **You will learn** that DR2 is one plug-in (`dr2_lite/plugin.py`) that any agent hands its
 # representation to, and how to compare each base with and without it.
 #
-# **How long:** `ci` about 3 minutes (4 runs of 1000 env steps); `small` 2 bases × 2 variants × 1 seed on
-# cartpole_swingup at 40k env steps, 4.6 CPU-hours measured (`wall_time.csv` of `data/results/curl_small`,
-# CURL 53-59 min a run, and of `data/results/ablations_small`, PlayVirtual 73-89 min); the playvirtual runs
-# are those of notebook 06's sweep (`runs/ablations-small`), so only CURL's two (1.9 h) are trained here;
-# `full` a cluster job.
+# **How long:** at `small` (the default) about a minute (55 s measured with two training runs sharing the
+# cores, `data/results/notebooks_small/timing.csv`): it reads the committed runs, 2 bases × 2 variants on
+# cartpole_swingup at 40k env steps (`data/results/curl_small/` and `data/results/ablations_small/`, whose
+# READMEs have the commands), and trains nothing. `TRAIN = True` trains them here instead: 4.6 CPU-hours
+# measured (`wall_time.csv` of `data/results/curl_small`, CURL 53-59 min a run, and of
+# `data/results/ablations_small`, PlayVirtual 73-89 min); the playvirtual runs are those of notebook 06's
+# sweep (`runs/ablations-small`), so only CURL's two (1.9 h) are trained here. `ci` about 3 minutes (4 runs
+# of 1000 env steps: a pipeline check); `full` a cluster job.
 
 # %% [markdown]
 # What each base hands to DR2 (see `docs/implementation-details.md`): the 50-d encoder output `h` that
@@ -49,11 +53,19 @@ steps = {'ci': 1000, 'small': None, 'full': None}[BUDGET]
 seeds = {'ci': [1], 'small': [1], 'full': [1, 2, 3, 4, 5]}[BUDGET]
 import pandas as pd
 
-pv_out = '../runs/nb07-ci-playvirtual' if BUDGET == 'ci' else f'../runs/ablations-{BUDGET}'  # shared with notebook 06
-evals = pd.concat([run_grid(['curl'], ['base', 'dr2'], ['cartpole_swingup'], seeds, BUDGET,
-                            f'../runs/nb07-{BUDGET}', env_steps=steps),
-                   run_grid(['playvirtual'], ['base', 'dr2'], ['cartpole_swingup'], seeds, BUDGET,
-                            pv_out, env_steps=steps)], ignore_index=True)
+from dr2_lite.results import load_results
+
+if BUDGET == 'small' and not TRAIN:  # the committed runs
+    curl_out, pv_out = '../data/results/curl_small/runs', '../data/results/ablations_small/runs'
+    evals = pd.concat([load_results(curl_out), load_results(pv_out)], ignore_index=True)
+    print(f'read the committed runs in {curl_out} and {pv_out} (TRAIN = True trains them here instead)')
+else:
+    curl_out = f'../runs/nb07-{BUDGET}'
+    pv_out = '../runs/nb07-ci-playvirtual' if BUDGET == 'ci' else f'../runs/ablations-{BUDGET}'  # shared with 06
+    evals = pd.concat([run_grid(['curl'], ['base', 'dr2'], ['cartpole_swingup'], seeds, BUDGET, curl_out,
+                                env_steps=steps),
+                       run_grid(['playvirtual'], ['base', 'dr2'], ['cartpole_swingup'], seeds, BUDGET,
+                                pv_out, env_steps=steps)], ignore_index=True)
 evals = evals[evals['seed'].isin(seeds) & evals['variant'].isin(['base', 'dr2'])]
 table = final_scores(evals)
 table
@@ -72,7 +84,7 @@ for agent, group in table.groupby('agent'):
     scores = group.set_index('variant')['mean']
     print(f"{agent}: base {scores['base']:.1f}, +DR2 {scores['dr2']:.1f} "
           f"(budget {BUDGET!r}, {len(seeds)} seed(s), {int(group['env_step'].max())} env steps)")
-scores = dr2.compare.run_scores([f'../runs/nb07-{BUDGET}', pv_out])
+scores = dr2.compare.run_scores([curl_out, pv_out])
 print(dr2.compare.reading(dr2.compare.compare(scores[scores['seed'].isin(seeds) & scores['variant'].isin(['base', 'dr2'])])))
 print(f'{len(seeds)} seed(s) at budget {BUDGET!r} show the plug-in runs on every base; an improvement needs the '
       'interval over seeds above (`python -m dr2_lite power` says how many seeds).')
@@ -114,7 +126,8 @@ for (agent, variant), g in evals.groupby(['agent', 'variant']):
     walls[agent, variant] = np.mean([run_wall_time(d)['total_s'] for d in g['run_dir'].unique()])
     for d in g['run_dir'].unique():  # by hand: every training episode's wall_s plus the evaluation at step 0
         train_rows, eval_rows = pd.read_csv(Path(d) / 'train.csv'), pd.read_csv(Path(d) / 'eval.csv')
-        by_hand = train_rows['wall_s'].sum() + eval_rows.loc[eval_rows['env_step'] == 0, 'eval_s'].sum()
+        timed = 'eval_s' in eval_rows and eval_rows['eval_s'].notna().all()  # runs older than eval_s: 0
+        by_hand = train_rows['wall_s'].sum() + (eval_rows.loc[eval_rows['env_step'] == 0, 'eval_s'].sum() if timed else 0)
         assert abs(run_wall_time(d)['total_s'] - by_hand) < 0.06
 for agent in sorted({a for a, _ in walls}):
     ratio = walls[agent, 'dr2'] / walls[agent, 'base']
