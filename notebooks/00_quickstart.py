@@ -25,7 +25,8 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # **You will learn** what the two parts of DR2 are and how to train a pixel SAC agent with and without
 # them from Python.
 #
-# **How long:** at `small` (the default) seconds: nothing is trained, nothing is evaluated. The two agents,
+# **How long:** at `small` (the default) seconds (16 s measured from a fresh clone, `data/results/notebooks_small/timing.csv`):
+# nothing is trained, nothing is evaluated. The two agents,
 # `sac` and `sac + DR2` on `cartpole_swingup` (seed 1, 40k environment steps each), are shipped in
 # `data/agents/`, where `data/agents/README.md` gives the command that trained each one; this notebook draws
 # their committed learning curves. With `TRAIN = True` (first cell) it trains them here instead, roughly 1.5-2 hours on 2

@@ -30,7 +30,7 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 #
 # **How long:** `ci` 34 s under nbval here (three tiny runs); `small` trains three runs of 24k env steps
 # one after another (base about 1.5 minutes, DR2 3, the oracle 2 on one core of this 2-core Xeon,
-# `data/results/lab_small/rerun_eval8000/wall_time.csv`): about 7 minutes for the whole notebook (432 s
+# `data/results/lab_small/rerun_eval8000/wall_time.csv`): about 7.5 minutes for the whole notebook (450 s
 # measured from a fresh clone, `data/results/notebooks_small/timing.csv`). `full` (100k env steps) about four
 # times the training. The 5-seed comparison at
 # the end is loaded from `data/results/lab_small/` (its README has the commands).

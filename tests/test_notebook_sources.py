@@ -74,3 +74,52 @@ def test_exercises_end_the_notebook_with_a_hidden_solution_each(name):
     for cell in solutions:
         assert cell.cell_type == "code" and cell.metadata.get("jupyter", {}).get("source_hidden") is True
         assert cell.source.startswith("# Solution"), cell.source[:40]
+
+
+TIMING = NOTEBOOKS.parent / "data" / "results" / "notebooks_small" / "timing.csv"
+#: How far a header's measured seconds may sit from the latest ``timing.csv`` row of its notebook.
+HEADER_TIME_MARGIN = 0.25
+
+
+def header_seconds(source: str) -> list[int]:
+    """The ``N s measured`` figures of a notebook source's **How long:** paragraph."""
+    lines = source.splitlines()
+    start = next((i for i, line in enumerate(lines) if "**How long:**" in line), None)
+    if start is None:
+        return []
+    paragraph = []
+    for line in lines[start:]:
+        if line.strip() in ("#", "") or not line.startswith("#"):
+            break
+        paragraph.append(line.lstrip("# "))
+    return [int(n) for n in re.findall(r"\((\d+) s measured", " ".join(paragraph))]
+
+
+def latest_small_seconds() -> dict[str, int]:
+    """Per notebook, the seconds of the last ``timing.csv`` row at ``small`` that finished (status 0)."""
+    import csv
+
+    out = {}
+    with TIMING.open() as f:
+        for row in csv.DictReader(f):
+            if row["budget"] == "small" and row["status"] == "0":
+                out[row["notebook"]] = int(row["seconds"])
+    return out
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_each_header_states_the_time_its_latest_timing_row_measured(name):
+    """Every header's **How long:** says ``(N s measured`` at ``small``, and N is within 25 % of the latest
+    finished row of ``data/results/notebooks_small/timing.csv`` for that notebook: re-timing a notebook
+    (``scripts/run_notebooks.sh small NAME``) and not its header, or the reverse, fails here."""
+    claimed = header_seconds((NOTEBOOKS / f"{name}.py").read_text())
+    assert claimed, f"{name}: its **How long:** paragraph states no '(N s measured' figure at small"
+    measured = latest_small_seconds().get(name)
+    assert measured is not None, f"{name}: no finished small row in {TIMING}"
+    assert abs(claimed[0] - measured) <= HEADER_TIME_MARGIN * measured, (
+        f"{name}: its header says {claimed[0]} s, the latest timing.csv row {measured} s")
+
+
+def test_the_header_time_check_can_fail():
+    assert header_seconds("# **How long:** about a minute (65 s measured, here).\n#\n# (9 s measured") == [65]
+    assert header_seconds("# no paragraph") == []
