@@ -188,6 +188,31 @@ def masked_evaluation(agent, env, ratios=(0.0, 0.1, 0.2, 0.3, 0.5), masks_per_ra
     return df
 
 
+MASKED_EVALUATION_SETTINGS = {
+    "ci": dict(ratios=(0.0, 0.1, 0.3), masks_per_ratio=3, episodes=1, unmasked_repeats=2),
+    "small": dict(ratios=(0.0, 0.1, 0.3, 0.5), masks_per_ratio=3, episodes=2, unmasked_repeats=4),
+    "full": dict(ratios=(0.0, 0.1, 0.2, 0.3, 0.4, 0.5), masks_per_ratio=10, episodes=5, unmasked_repeats=5),
+}
+"""Notebook 02's Fig. 2 sweep per budget (:func:`masked_evaluations`)."""
+
+
+def masked_evaluations(agents: dict, budget: str, task: str = "cartpole_swingup", seed: int = 1) -> pd.DataFrame:
+    """:func:`masked_evaluation` of every agent of ``agents`` (``{variant: agent}``) on ``task`` with the
+    budget's :data:`MASKED_EVALUATION_SETTINGS`, one table with an ``agent`` column (``sac/<variant>``):
+    notebook 02's Fig. 2, and ``data/results/notebook_tables_small/`` at ``small``."""
+    from .envs import make_env
+
+    parts = []
+    for variant, agent in agents.items():
+        env = make_env(task, seed=seed)
+        try:
+            parts.append(masked_evaluation(agent, env, seed=seed, **MASKED_EVALUATION_SETTINGS[budget])
+                         .assign(agent=f"sac/{variant}"))
+        finally:
+            env.close()
+    return pd.concat(parts, ignore_index=True)
+
+
 def grad_cam(agent, obs: np.ndarray, target: str = "actor") -> np.ndarray:
     """Fig. 6: Grad-CAM (Selvaraju et al. 2017) of the agent's last conv layer for one stacked
     observation ``obs: (k*C, H, W)`` uint8; returns a ``(84, 84)`` heat map in [0, 1].

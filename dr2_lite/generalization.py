@@ -39,6 +39,11 @@ def check_distractable(task: str) -> None:
                                       f"{task!r} is not one (Atari games and the lab's state tasks have none)")
 
 
+DISTRACTED_EPISODES = {"ci": 1, "small": 3, "full": 10}
+"""Notebook 11's episodes per (agent, distraction) cell, per budget (``data/results/notebook_tables_small/``
+at ``small``)."""
+
+
 def distracted_evaluation(agent, cfg, distractions=ALL, episodes: int = 10, seed: int = 0,
                           progress: bool = True) -> pd.DataFrame:
     """``agent`` (trained under the resolved run config ``cfg``) on the run's evaluation env under each of

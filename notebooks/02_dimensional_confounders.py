@@ -94,20 +94,19 @@ print(f'those masks zeroed noise dims {better[:, 4:].size - better[:, 4:].sum():
 # %%
 import pandas as pd
 
-from dr2_lite.envs import make_env
+from pathlib import Path
+
 from dr2_lite.experiments import trained_agents
 
 agents = trained_agents(BUDGET, seed=SEED, runs='../runs/trained', train=TRAIN)  # prints where each agent comes from
-settings = {'ci': dict(ratios=(0.0, 0.1, 0.3), masks_per_ratio=3, episodes=1, unmasked_repeats=2),
-            'small': dict(ratios=(0.0, 0.1, 0.3, 0.5), masks_per_ratio=3, episodes=2, unmasked_repeats=4),
-            'full': dict(ratios=(0.0, 0.1, 0.2, 0.3, 0.4, 0.5), masks_per_ratio=10, episodes=5,
-                         unmasked_repeats=5)}[BUDGET]
-results = {}
-for variant, agent in agents.items():
-    env = make_env('cartpole_swingup', seed=SEED)
-    results[variant] = analysis.masked_evaluation(agent, env, seed=SEED, **settings).assign(agent=f'sac/{variant}')
-    env.close()
-masked = pd.concat(results.values(), ignore_index=True)
+settings = analysis.MASKED_EVALUATION_SETTINGS[BUDGET]
+COMMITTED = Path('../data/results/notebook_tables_small/masked_evaluation.csv')
+if BUDGET == 'small' and not TRAIN and SEED == 1 and COMMITTED.is_file():  # the shipped agents' sweep, committed
+    masked = pd.read_csv(COMMITTED)
+    print(f'read {COMMITTED}: the shipped agents under these masks, evaluated by '
+          'scripts/notebook_tables_small.py; TRAIN = True trains and evaluates here instead')
+else:
+    masked = analysis.masked_evaluations(agents, BUDGET, seed=SEED)
 masked.groupby(['agent', 'ratio'])['episode_return'].agg(['mean', 'min', 'max', 'count'])
 
 # %%
