@@ -29,10 +29,11 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 #
 # **How long:** at `small` (the default) the agents shipped in `data/agents/` (`sac` and `sac + DR2` on
 # `cartpole_swingup`, seed 1, 40k env steps; `data/agents/README.md` gives the command that trained each)
-# load in seconds; what takes time is evaluating each under 10 masks, 2 episodes per mask (a pixel episode
-# renders 125 frames, about 10 s here): about 9 minutes (569 s measured from a fresh clone, noise band
-# included, with an Atari training run sharing the two cores: `data/results/notebooks_small/timing.csv`).
-# `TRAIN = True` trains the agents here first (1-2 hours each, shared with notebooks 00, 01, 05 and 09).
+# load in seconds, and their Fig. 2 sweep (10 masks, 2 episodes per mask, and the noise band) is read from
+# `data/results/notebook_tables_small/` (made by `scripts/notebook_tables_small.py`, 3 minutes of pixel
+# episodes): seconds in all (11 s measured with a training run sharing the cores,
+# `data/results/notebooks_small/timing.csv`). `TRAIN = True` trains the agents here first (1-2 hours each,
+# shared with notebooks 00, 01, 05 and 09) and evaluates them under the masks here.
 # `ci` about 2 minutes (the agents trained for 2000 env steps, 1 episode per mask); `full` trains and
 # evaluates more.
 
@@ -122,6 +123,8 @@ trained = agents['base'].train_config
 source = 'shipped in data/agents' if agents['base'].shipped else 'trained here'
 print(f"agents trained at budget {trained.budget!r} ({trained.env_steps} env steps; {source}); masks evaluated "
       f"over {settings['episodes']} episode(s) each")
+from scipy.stats import binom
+
 for name, group in masked.groupby('agent'):
     unmasked = group.loc[group['ratio'] == 0, 'episode_return']
     masked_rows = group[group['ratio'] > 0]
@@ -129,26 +132,30 @@ for name, group in masked.groupby('agent'):
     print(f"  {name}: unmasked return {unmasked.iloc[0]:.1f} on the masks' episodes, {unmasked.min():.1f} to "
           f"{unmasked.max():.1f} over {len(unmasked)} evaluations; of {len(masked_rows)} random masks {paired} "
           f"beat the first, {beyond} clear the whole band")
+    # Many masks, one band: if masking did nothing, a masked return and the k unmasked ones would be
+    # exchangeable draws, so each mask would clear the band with probability 1/(k + 1) by luck alone; the
+    # count of masks that do is then about binomial (treating the masks as independent, which they are not
+    # quite: they share their episodes).
+    k, n = len(unmasked), len(masked_rows)
+    p_luck = 1 / (k + 1)
+    p_value = float(binom.sf(beyond - 1, n, p_luck)) if beyond else 1.0
+    print(f'    by luck alone: with {n} masks against a band of {k} unmasked evaluations, a mask that does '
+          f'nothing clears it with probability {p_luck:.2f}, so about {n * p_luck:.1f} of {n} would, and '
+          f'{beyond} or more with probability {p_value:.2f}')
     if beyond == 0:
         print(f'    reading: no random mask beats {name} by more than its evaluation noise; this run shows no '
               'confounder that zeroing removes.')
-    elif beyond < paired:
-        print(f'    reading: {paired - beyond} of the {paired} wins are inside the noise band; '
-              f'{beyond} clear it, a hint (one agent, {settings["episodes"]} episode(s) per mask), not evidence.')
+    elif p_value > 0.05:
+        print(f'    reading: {beyond} of {n} masks clear the band, no more than luck alone plausibly gives '
+              f'(p {p_value:.2f}): no evidence of a confounder that zeroing removes (one agent, '
+              f'{settings["episodes"]} episode(s) per mask).')
     else:
-        print(f'    reading: every win clears the noise band; with one agent and {settings["episodes"]} '
-              'episode(s) per mask still a hint, not evidence.')
-    # Many masks, one band: if masking did nothing, a masked return and the k unmasked ones would be
-    # exchangeable draws, so each mask would clear the band with probability 1/(k + 1) by luck alone.
-    k, n = len(unmasked), len(masked_rows)
-    p_luck = 1 / (k + 1)
-    print(f'    multiple comparisons: with {n} masks against a band of {k} unmasked evaluations, a mask that '
-          f'does nothing clears the band with probability {p_luck:.2f}; by luck alone about {n * p_luck:.1f} '
-          f'of {n} would, and at least one would with probability {1 - (1 - p_luck) ** n:.2f}. {beyond} did.')
+        print(f'    reading: {beyond} of {n} masks clear the band, more than luck alone would give (p {p_value:.2f}): '
+              f'a hint for this one agent ({settings["episodes"]} episode(s) per mask), not evidence about a method.')
 
 # %% [markdown]
-# The last line of each reading is the catch in picking the best of many masks: the more masks one
-# evaluates, the more of them clear any band by luck. The paper's Fig. 2 reads a distribution over many
+# The "by luck alone" line is the catch in picking the best of many masks: the more masks one evaluates,
+# the more of them clear any band by luck. The paper's Fig. 2 reads a distribution over many
 # masks for this reason; a handful of wins out of many masks is what chance alone gives.
 
 # %% [markdown]

@@ -28,10 +28,11 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # and nothing about the task.
 #
 # **How long:** at `small` (the default) the shipped `sac` and `sac + DR2` agents of `data/agents/`
-# (cartpole_swingup, seed 1, 40k env steps) load in seconds; the evaluations (2 agents x 5 conditions x
-# 3 episodes of 125 agent steps) and the paired frames take the rest: 9.5 minutes with the exercises
-# (568 s measured by `scripts/run_notebooks.sh small 11_generalisation` while a test suite and an Atari run shared
-# the two cores, `data/results/notebooks_small/timing.csv`). `ci` trains 2000-env-step agents first (shared
+# (cartpole_swingup, seed 1, 40k env steps) load in seconds; their evaluations under each distraction
+# (2 agents x 5 conditions x 3 episodes) are read from `data/results/notebook_tables_small/` (made by
+# `scripts/notebook_tables_small.py`), and the paired frames and the exercises' episodes take the rest:
+# about a minute and a half (76 s measured with a training run sharing the cores,
+# `data/results/notebooks_small/timing.csv`; `TRAIN = True` trains and evaluates here instead). `ci` trains 2000-env-step agents first (shared
 # with notebook 01) and plays one episode per condition.
 #
 # **What this can show.** The paper's Table 3 trains SVEA and SVEA + DR2 for 500k frames and evaluates
