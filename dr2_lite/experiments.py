@@ -60,7 +60,7 @@ def final_scores(evals: pd.DataFrame) -> pd.DataFrame:
     return table
 
 
-RUN_FILES = ("config.json", "eval.csv", "train.csv", "mask.csv", "status.json", "distraction_eval.csv")
+RUN_FILES = ("config.json", "eval.csv", "train.csv", "mask.csv", "meta_grad.csv", "status.json", "distraction_eval.csv")
 
 
 def collect_runs(src: str | Path, dest: str | Path) -> list[Path]:
