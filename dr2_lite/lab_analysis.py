@@ -249,27 +249,30 @@ def reading(tables: dict[str, pd.DataFrame]) -> str:
 
 def meta_window_lines(window: pd.DataFrame | None) -> list[str]:
     """The reading of ``meta_window`` (:func:`meta_window_over_training` of every run): per method with a
-    mask, whether the first window's meta-gradient turned each confounder kind down relative to the state
-    (on how many seeds, with the paired mean over seeds and its interval where there are seeds enough), and
-    how far the logits travelled by the end against the travel Adam allows."""
+    mask, whether the first and the last window's meta-gradient turned each confounder kind down relative
+    to the state (on how many seeds, with the mean over seeds and its t interval where there are seeds
+    enough), and how far the logits travelled by the end against the travel Adam allows."""
     if window is None or window.empty:
         return []
     lines = ["  What the mask's meta step saw (input-site mask; positive push = turned down relative to the state):"]
     for method, g in window.groupby("method"):
         first = g[g["env_step"] == g.groupby("seed")["env_step"].transform("min")]
         last = g[g["env_step"] == g.groupby("seed")["env_step"].transform("max")]
-        parts = []
-        for kind in [k for k in dict.fromkeys(g["kind"]) if k != "state"]:
-            push = first[first["kind"] == kind].set_index("seed")["push_vs_state"]
-            text = f"{kind} {int((push > 0).sum())}/{len(push)} seeds the right way"
-            if len(push) >= 2:
-                c = stats.paired_comparison(dict.fromkeys(push.index, 0.0), push.to_dict())
-                text += f" (mean push {c.mean:+.2g} [{c.t_low:+.2g}, {c.t_high:+.2g}])"
-            parts.append(text)
+        kinds = [k for k in dict.fromkeys(g["kind"]) if k != "state"]
+        for label, window_rows in (("first window", first), ("last window", last)):
+            parts = []
+            for kind in kinds:
+                push = window_rows[window_rows["kind"] == kind].set_index("seed")["push_vs_state"]
+                text = f"{kind} {int((push > 0).sum())}/{len(push)} seeds the right way"
+                if len(push) >= 2:
+                    c = stats.paired_comparison(dict.fromkeys(push.index, 0.0), push.to_dict())
+                    text += f" (mean push {c.mean:+.2g} [{c.t_low:+.2g}, {c.t_high:+.2g}])"
+                parts.append(text)
+            lines.append(f"    {method}, {label}: " + "; ".join(parts))
         travel = last.groupby("kind")["travel"].mean()
         allowed = float(last["allowed_travel"].mean())
-        lines.append(f"    {method}, first window: " + "; ".join(parts) + "; logits' travel by the end: "
-                     + ", ".join(f"{k} {v:.2f}" for k, v in travel.items()) + f" of {allowed:.2f} allowed")
+        lines.append(f"    {method}, logits' travel by the end: " + ", ".join(f"{k} {v:.2f}" for k, v in travel.items())
+                     + f" of {allowed:.2f} allowed")
     return lines
 
 

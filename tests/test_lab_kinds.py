@@ -235,3 +235,20 @@ def test_the_lab_report_reads_the_meta_window_of_an_input_site_run(tmp_path):
     assert ratio.loc["state", "ratio"] == 1.0
     assert ratio.loc["flaky", "weight"] == pytest.approx(np.mean([mask[f"w{i}"] for i in range(5, 7)]))
     assert ratio.loc["flaky", "ratio"] == pytest.approx(ratio.loc["flaky", "weight"] / np.mean([mask[f"w{i}"] for i in range(5)]))
+
+
+def test_the_meta_window_reading_counts_seeds_in_the_first_and_the_last_window():
+    from dr2_lite.lab_analysis import meta_window_lines
+
+    rows = []
+    for seed, (early, late) in {1: (0.2, -0.1), 2: (0.4, -0.3)}.items():
+        for step, push in ((8000, early), (24000, late)):
+            rows += [{"env_step": step, "kind": "state", "push_vs_state": 0.0, "travel": 0.3, "allowed_travel": 2.75,
+                      "method": "dr2", "seed": seed},
+                     {"env_step": step, "kind": "heavy", "push_vs_state": push, "travel": 0.1, "allowed_travel": 2.75,
+                      "method": "dr2", "seed": seed}]
+    text = "\n".join(meta_window_lines(pd.DataFrame(rows)))
+    assert "dr2, first window: heavy 2/2 seeds the right way (mean push +0.3 [" in text
+    assert "dr2, last window: heavy 0/2 seeds the right way (mean push -0.2 [" in text
+    assert "logits' travel by the end: heavy 0.10, state 0.30 of 2.75 allowed" in text
+    assert meta_window_lines(None) == []
