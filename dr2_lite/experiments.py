@@ -147,6 +147,22 @@ def run_grid(agents, variants, tasks, seeds, budget: str, out: str | Path, progr
     return load_results(out)
 
 
+NOTEBOOK_TABLES = Path(__file__).resolve().parent.parent / "data" / "results" / "notebook_tables_small"
+"""The shipped agents' evaluations that notebooks 02 and 11 read at ``small`` (``scripts/notebook_tables_small.py``)."""
+
+
+def notebook_table(name: str, budget: str, train: bool = False, seed: int = 1) -> pd.DataFrame | None:
+    """The committed table ``NOTEBOOK_TABLES/<name>.csv`` where a notebook would compute it from the shipped
+    agents (``small``, seed 1, not ``train``), with a line saying so; None where the notebook computes it
+    itself (another budget or seed, ``train``, or no such file, as in an installed package)."""
+    path = NOTEBOOK_TABLES / f"{name}.csv"
+    if budget != SHIPPED_BUDGET or train or seed != 1 or not path.is_file():
+        return None
+    print(f"read data/results/notebook_tables_small/{name}.csv: the shipped agents' evaluation, made by "
+          "scripts/notebook_tables_small.py; TRAIN = True trains and evaluates here instead")
+    return pd.read_csv(path)
+
+
 def use_shipped(budget: str, train: bool = False, task: str = "cartpole_swingup", seed: int = 1,
                 variants=("base", "dr2")) -> bool:
     """Whether the notebooks load the shipped agents (``data/agents``, :func:`dr2_lite.catalogue.shipped_agent`)

@@ -95,18 +95,12 @@ print(f'those masks zeroed noise dims {better[:, 4:].size - better[:, 4:].sum():
 # %%
 import pandas as pd
 
-from pathlib import Path
-
-from dr2_lite.experiments import trained_agents
+from dr2_lite.experiments import notebook_table, trained_agents
 
 agents = trained_agents(BUDGET, seed=SEED, runs='../runs/trained', train=TRAIN)  # prints where each agent comes from
 settings = analysis.MASKED_EVALUATION_SETTINGS[BUDGET]
-COMMITTED = Path('../data/results/notebook_tables_small/masked_evaluation.csv')
-if BUDGET == 'small' and not TRAIN and SEED == 1 and COMMITTED.is_file():  # the shipped agents' sweep, committed
-    masked = pd.read_csv(COMMITTED)
-    print(f'read {COMMITTED}: the shipped agents under these masks, evaluated by '
-          'scripts/notebook_tables_small.py; TRAIN = True trains and evaluates here instead')
-else:
+masked = notebook_table('masked_evaluation', BUDGET, TRAIN, SEED)  # at small: the shipped agents' sweep, committed
+if masked is None:
     masked = analysis.masked_evaluations(agents, BUDGET, seed=SEED)
 masked.groupby(['agent', 'ratio'])['episode_return'].agg(['mean', 'min', 'max', 'count'])
 

@@ -88,22 +88,16 @@ table3[(table3.task == TASK) & table3.method.isin(['SVEA', 'DR2'])].pivot(index=
 # writes `distraction_eval.csv` beside `eval.csv`.
 
 # %%
-from pathlib import Path
-
 import pandas as pd
 
 from dr2_lite import generalization
-from dr2_lite.experiments import trained_agents
+from dr2_lite.experiments import notebook_table, trained_agents
 from dr2_lite.generalization import distracted_evaluation
 
 EPISODES = generalization.DISTRACTED_EPISODES[BUDGET]
 agents = trained_agents(BUDGET, seed=SEED, runs='../runs/trained', train=TRAIN)
-COMMITTED = Path('../data/results/notebook_tables_small/distracted_evaluation.csv')
-if BUDGET == 'small' and not TRAIN and SEED == 1 and COMMITTED.is_file():  # the shipped agents' cells, committed
-    rows = pd.read_csv(COMMITTED)
-    print(f'read {COMMITTED}: the shipped agents under each distraction, evaluated by '
-          'scripts/notebook_tables_small.py; TRAIN = True trains and evaluates here instead')
-else:
+rows = notebook_table('distracted_evaluation', BUDGET, TRAIN, SEED)  # at small: the shipped agents' cells, committed
+if rows is None:
     rows = pd.concat([distracted_evaluation(agent, agent.train_config.resolved(), episodes=EPISODES, seed=SEED,
                                             progress=False)
                       for agent in agents.values()], ignore_index=True)

@@ -25,11 +25,11 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from dr2_lite import analysis, generalization  # noqa: E402
-from dr2_lite.experiments import trained_agents  # noqa: E402
+from dr2_lite.experiments import NOTEBOOK_TABLES, trained_agents  # noqa: E402
 from dr2_lite.runfolder import provenance  # noqa: E402
 from dr2_lite.version import __version__  # noqa: E402
 
-OUT = ROOT / "data" / "results" / "notebook_tables_small"
+OUT = NOTEBOOK_TABLES
 SEED = 1
 
 

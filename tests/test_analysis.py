@@ -142,3 +142,17 @@ def test_q_spread_separates_state_from_action_dependence():
     assert s["advantage_std_over_states"] == pytest.approx(1.0) and s["greedy_top_share"] == 0.5
     with pytest.raises(ValueError, match="at least 2 actions"):
         analysis.q_spread(np.ones((3, 1)))
+
+
+def test_notebooks_read_the_committed_tables_only_where_they_would_compute_them_from_the_shipped_agents():
+    import pandas as pd
+
+    from dr2_lite.experiments import NOTEBOOK_TABLES, notebook_table
+
+    table = notebook_table("masked_evaluation", "small")
+    committed = pd.read_csv(NOTEBOOK_TABLES / "masked_evaluation.csv")
+    pd.testing.assert_frame_equal(table, committed)
+    assert set(table["agent"]) == {"sac/base", "sac/dr2"}
+    for kwargs in (dict(budget="ci"), dict(budget="small", train=True), dict(budget="small", seed=2)):
+        assert notebook_table("masked_evaluation", **kwargs) is None
+    assert notebook_table("no_such_table", "small") is None

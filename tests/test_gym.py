@@ -44,7 +44,7 @@ def test_made_envs_are_the_classes_the_training_loop_uses():
     assert lab.observation_space.shape == (len(lab.layout),) == (5 + 8 + 5,)
     atari = gym.make("dr2_lite/Pong-v0", mode="eval").unwrapped
     assert type(atari) is AtariEnv and atari.mode == "eval" and atari.action_space == gym.spaces.Discrete(6)
-    with pytest.raises(UnknownLabTaskError, match="negative count"):
+    with pytest.raises(UnknownLabTaskError, match="noise=-1 must be a whole number >= 0"):
         gym.make("dr2_lite/cartpole_swingup-states-v0", noise=-1)
     with pytest.raises(ValueError, match="render_mode must be one of"):
         gym.make("dr2_lite/cartpole_swingup-v0", render_mode="ansi")
