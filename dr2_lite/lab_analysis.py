@@ -87,14 +87,15 @@ def _input_site_kinds(run_dir: Path):
         env.close()
 
 
-def mask_weight_ratios(run_dir: str | Path) -> pd.DataFrame | None:
+def mask_weight_ratios(run_dir: str | Path, site=None) -> pd.DataFrame | None:
     """The input-site mask's final weights (``mask.csv``'s last row) per observation kind of a lab run:
     ``method``, ``seed``, ``kind``, ``weight`` (mean over the kind's dims) and ``ratio`` (that over the state
-    dims' mean: below 1, the kind is turned down relative to the state); None without an input-site mask."""
+    dims' mean: below 1, the kind is turned down relative to the state); None without an input-site mask.
+    ``site``: the run's ``(TrainConfig, kinds)`` if already read (:func:`_input_site_kinds`)."""
     run_dir = Path(run_dir)
-    if not (run_dir / "mask.csv").is_file() or (found := _input_site_kinds(run_dir)) is None:
+    if not (run_dir / "mask.csv").is_file() or (site := site or _input_site_kinds(run_dir)) is None:
         return None
-    cfg, kinds = found
+    cfg, kinds = site
     mask = pd.read_csv(run_dir / "mask.csv").sort_values("env_step").iloc[-1]
     w = np.array([mask[f"w{i}"] for i in range(len(kinds))])
     state = w[kinds == "state"].mean()
@@ -121,16 +122,15 @@ def ratio_lines(ratios: pd.DataFrame | None) -> list[str]:
     return lines
 
 
-def meta_window_over_training(run_dir: str | Path, kinds=None) -> pd.DataFrame | None:
+def meta_window_over_training(run_dir: str | Path, site=None) -> pd.DataFrame | None:
     """:func:`dr2_lite.lab_diagnostics.meta_window_by_kind` of a run folder's ``meta_grad.csv``, tagged with
     the run's method and seed; None where the run has no such file or its mask is not on the observation
-    dimensions (``state_encoder`` other than ``dimwise``). ``kinds``: the task's (built from it if None)."""
+    dimensions (``state_encoder`` other than ``dimwise``). ``site``: as for :func:`mask_weight_ratios`."""
     run_dir = Path(run_dir)
     path = run_dir / "meta_grad.csv"
-    if not path.is_file() or (found := _input_site_kinds(run_dir)) is None:
+    if not path.is_file() or (site := site or _input_site_kinds(run_dir)) is None:
         return None
-    cfg, task_kinds = found
-    kinds = task_kinds if kinds is None else kinds
+    cfg, kinds = site
     return meta_window_by_kind(pd.read_csv(path), kinds).assign(method=method_name(cfg.variant, cfg.task),
                                                                 seed=cfg.seed)
 
@@ -177,9 +177,12 @@ def lab_report(roots, out: str | Path, reps: int = 2000, seed: int = 0) -> dict[
     gains, probes, masks, corrs, windows, ratios, first = [], [], [], [], [], [], {}
     for root in roots:
         for d in run_dirs(Path(root)):
-            for found, parts in ((meta_window_over_training(d), windows), (mask_weight_ratios(d), ratios)):
-                if found is not None:
-                    parts.append(found)
+            site = _input_site_kinds(d) if (d / "mask.csv").is_file() else None  # read once for both
+            if site is not None:
+                for found, parts in ((meta_window_over_training(d, site), windows),
+                                     (mask_weight_ratios(d, site), ratios)):
+                    if found is not None:
+                        parts.append(found)
             if (d / "checkpoint" / "agent.pt").is_file():
                 r = run_readings(d)
                 gains.append(r["gain"])

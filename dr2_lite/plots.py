@@ -379,13 +379,19 @@ def lab_returns(evals: pd.DataFrame):
     return fig, axes
 
 
+def _kind_order(kinds) -> list[str]:
+    """Observation kinds in order of first appearance, ``state`` first."""
+    seen = list(dict.fromkeys(kinds))
+    return [k for k in ("state",) if k in seen] + [k for k in seen if k != "state"]
+
+
 @_styled
 def lab_kind_bars(df: pd.DataFrame, value: str, ylabel: str, ax=None):
     """A bar per (method, observation kind) of ``value`` (mean over dims and seeds, seed range as error bars)."""
     fig, ax = (ax.figure, ax) if ax is not None else plt.subplots(figsize=(6, 3.6))
     per_seed = df.groupby(["method", "kind", "seed"], as_index=False)[value].mean()
     sns.barplot(per_seed, x="method", y=value, hue="kind", ax=ax, errorbar=("pi", 100),
-                hue_order=sorted(set(df["kind"]), key=lambda k: (k != "state", list(df["kind"]).index(k))))
+                hue_order=_kind_order(df["kind"]))
     ax.set_ylabel(ylabel)
     ax.set_xlabel("")
     fig.tight_layout()
@@ -419,7 +425,7 @@ def meta_window(df: pd.DataFrame):
     logits' travel beside the travel Adam allows (dashed)."""
     fig, axes = _panels(3, 4.2, 3.4)
     style = "method" if df["method"].nunique() > 1 else None
-    order = sorted(set(df["kind"]), key=lambda k: (k != "state", list(df["kind"]).index(k)))
+    order = _kind_order(df["kind"])
     for ax, (column, label) in zip(axes, (("push_vs_state", "meta-gradient minus the state's"),
                                           ("sign_agree", "sign agreement (share of steps)"),
                                           ("travel", "logits' travel from the start"))):

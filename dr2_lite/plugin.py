@@ -200,9 +200,10 @@ class DR2(nn.Module):
         self.grad_norms: list[float] | None = None
         """Running averages ``[other terms, unweighted L_RR]`` of the gradient norms at ``h`` (relative beta)."""
         self._last_view, self._beta_now = None, None
-        self.meta_window: list[list[float]] | None = None
-        """Per mask dimension since the last :meth:`drain_meta_window`: ``[count, sum, sum of squares,
-        positive count]`` of the meta-gradient (``meta_grad.csv``, what the meta step sees)."""
+        self._window_sums: torch.Tensor | None = None
+        """``(3, mask dims)`` float64 since the last :meth:`drain_meta_window`: the meta-gradient's sum, sum of
+        squares and count of positive entries per dim (``meta_grad.csv``, what the meta step sees)."""
+        self._window_steps = 0
         self.meta_steps = 0
 
     @property
@@ -221,13 +222,17 @@ class DR2(nn.Module):
 
     def get_state(self) -> dict:
         """DR2's counters for the agent's extra state (checkpoints); :meth:`set_state` reads them back."""
+        window = None if self._window_sums is None else {"steps": self._window_steps,
+                                                         "sums": self._window_sums.tolist()}
         return {"dr2_updates": self.updates, "dr2_grad_norms": self.grad_norms,
-                "dr2_meta_window": self.meta_window, "dr2_meta_steps": self.meta_steps}
+                "dr2_meta_window": window, "dr2_meta_steps": self.meta_steps}
 
     def set_state(self, state: dict) -> None:
         self.updates = state.get("dr2_updates", 0)
         self.grad_norms = state.get("dr2_grad_norms")
-        self.meta_window = state.get("dr2_meta_window")
+        window = state.get("dr2_meta_window")
+        self._window_steps = 0 if window is None else window["steps"]
+        self._window_sums = None if window is None else torch.tensor(window["sums"], dtype=torch.float64)
         self.meta_steps = state.get("dr2_meta_steps", 0)
 
     # ---- Eq. 3, with omega frozen (the regular theta step) ----
@@ -401,10 +406,9 @@ class DR2(nn.Module):
 
     def _record_meta_gradient(self, grad: torch.Tensor) -> None:
         g = grad.detach().double()
-        stats = torch.stack([torch.ones_like(g), g, g * g, (g > 0).double()])
-        if self.meta_window is not None:
-            stats += torch.tensor(self.meta_window, dtype=torch.float64).T
-        self.meta_window = stats.T.tolist()
+        step = torch.stack([g, g * g, (g > 0).double()])
+        self._window_sums = step if self._window_sums is None else self._window_sums + step
+        self._window_steps += 1
         self.meta_steps += 1
 
     @torch.no_grad()
@@ -414,16 +418,18 @@ class DR2(nn.Module):
         over the window's steps, ``agree<i>`` the share of steps whose sign agrees with that mean, ``travel<i>``
         how far logit ``i`` has moved from its start; ``meta_steps`` in the window, ``meta_steps_total``, and
         ``allowed_travel``: ``mask_lr`` times all meta steps so far, how far Adam moves a logit whose
-        gradient keeps its sign and size (a step can reach 3.16x ``mask_lr`` when the size jumps; empty for SGD). Empty dict without a mask or before the window's first meta step."""
-        if self.mask is None or self.meta_window is None:
+        gradient keeps its sign and size (a step can reach 3.16x ``mask_lr`` when the size jumps; empty for
+        SGD). Empty dict without a mask or before the window's first meta step."""
+        if self.mask is None or self._window_sums is None:
             return {}
-        n, total, squares, positive = torch.tensor(self.meta_window, dtype=torch.float64).T
+        n = self._window_steps
+        total, squares, positive = self._window_sums
         mean = total / n
         sd = (squares / n - mean ** 2).clamp_min(0).sqrt()
-        agree = torch.where(mean > 0, positive / n, torch.where(mean < 0, 1 - positive / n, torch.zeros_like(n)))
+        agree = torch.where(mean > 0, positive / n, torch.where(mean < 0, 1 - positive / n, torch.zeros_like(mean)))
         travel = (self.mask.logits.detach().double() - self.mask.init_logit).abs()
-        self.meta_window = None
-        row = {"meta_steps": int(n[0]), "meta_steps_total": self.meta_steps,
+        self._window_sums, self._window_steps = None, 0
+        row = {"meta_steps": n, "meta_steps_total": self.meta_steps,
                "allowed_travel": self.cfg.mask_lr * self.meta_steps if self.cfg.mask_optimizer == "adam" else float("nan")}
         for name, values in (("g", mean), ("gsd", sd), ("agree", agree), ("travel", travel)):
             row.update({f"{name}{i}": float(v) for i, v in enumerate(values)})
