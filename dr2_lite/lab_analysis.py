@@ -104,18 +104,36 @@ def mask_weight_ratios(run_dir: str | Path, site=None) -> pd.DataFrame | None:
                           "ratio": w[kinds == k].mean() / state} for k in dict.fromkeys(kinds)])
 
 
+def _over_seeds(values: pd.Series, null: float):
+    """``values`` (indexed by seed) against ``null`` on every seed: the paired machinery's mean with its 95 % t
+    interval (:func:`dr2_lite.stats.paired_comparison`); None under two seeds."""
+    return stats.paired_comparison(dict.fromkeys(values.index, null), values.to_dict()) if len(values) >= 2 else None
+
+
+def ratio_intervals(ratios: pd.DataFrame) -> pd.DataFrame:
+    """Per method and confounder kind of :func:`mask_weight_ratios` (several runs concatenated), the final
+    weight ratio kind/state over seeds: ``ratio`` (the mean), ``low``, ``high`` (its 95 % t interval; NaN
+    under two seeds), ``seeds`` and ``below`` (on how many seeds it is below 1)."""
+    rows = []
+    for (method, kind), g in ratios[ratios["kind"] != "state"].groupby(["method", "kind"], sort=False):
+        r = g.set_index("seed")["ratio"]
+        c = _over_seeds(r, 1.0)
+        rows.append({"method": method, "kind": kind, "ratio": r.mean(),
+                     "low": 1 + c.t_low if c else np.nan, "high": 1 + c.t_high if c else np.nan,
+                     "seeds": len(r), "below": int((r < 1).sum())})
+    return pd.DataFrame(rows, columns=["method", "kind", "ratio", "low", "high", "seeds", "below"])
+
+
 def ratio_lines(ratios: pd.DataFrame | None) -> list[str]:
-    """Per method and confounder kind, the final weight ratio kind/state over seeds: its mean with the 95 %
-    t interval (the paired machinery against a ratio of 1 on every seed) and on how many seeds it is below 1."""
+    """:func:`ratio_intervals` in words: per method and confounder kind, the mean ratio with its t interval
+    and on how many seeds it is below 1."""
     if ratios is None or ratios.empty:
         return []
     lines = ["  The input-site mask's final weight ratio kind/state (1: not told apart; below 1: turned down):"]
-    for (method, kind), g in ratios[ratios["kind"] != "state"].groupby(["method", "kind"], sort=False):
-        r = g.set_index("seed")["ratio"]
-        text = f"    {method}, {kind}/state: {r.mean():.3f}"
-        if len(r) >= 2:
-            c = stats.paired_comparison(dict.fromkeys(r.index, 1.0), r.to_dict())
-            text += f" (t [{1 + c.t_low:.3f}, {1 + c.t_high:.3f}]) over {c.n} seeds; below 1 on {c.behind} of {c.n}"
+    for r in ratio_intervals(ratios).itertuples(index=False):
+        text = f"    {r.method}, {r.kind}/state: {r.ratio:.3f}"
+        if r.seeds >= 2:
+            text += f" (t [{r.low:.3f}, {r.high:.3f}]) over {r.seeds} seeds; below 1 on {r.below} of {r.seeds}"
         else:
             text += " (one seed: no interval)"
         lines.append(text)
@@ -250,28 +268,44 @@ def reading(tables: dict[str, pd.DataFrame]) -> str:
     return "\n".join(lines)
 
 
+def window_pushes(window: pd.DataFrame) -> pd.DataFrame:
+    """The first and the last evaluation window of every run in ``window`` (:func:`meta_window_over_training`
+    of several runs), per method and confounder kind: ``push`` (the mean over seeds of ``push_vs_state``,
+    positive turns the kind down relative to the state, the right way for a confounder), ``low``, ``high``
+    (its 95 % t interval; NaN under two seeds), ``seeds`` and ``right_way`` (on how many seeds it is positive)."""
+    rows = []
+    for method, g in window.groupby("method"):
+        kinds = [k for k in dict.fromkeys(g["kind"]) if k != "state"]
+        for label, pick in (("first", "min"), ("last", "max")):
+            rows_at = g[g["env_step"] == g.groupby("seed")["env_step"].transform(pick)]
+            for kind in kinds:
+                push = rows_at[rows_at["kind"] == kind].set_index("seed")["push_vs_state"]
+                c = _over_seeds(push, 0.0)
+                rows.append({"method": method, "window": label, "kind": kind, "push": push.mean(),
+                             "low": c.t_low if c else np.nan, "high": c.t_high if c else np.nan,
+                             "seeds": len(push), "right_way": int((push > 0).sum())})
+    return pd.DataFrame(rows, columns=["method", "window", "kind", "push", "low", "high", "seeds", "right_way"])
+
+
 def meta_window_lines(window: pd.DataFrame | None) -> list[str]:
     """The reading of ``meta_window`` (:func:`meta_window_over_training` of every run): per method with a
-    mask, whether the first and the last window's meta-gradient turned each confounder kind down relative
-    to the state (on how many seeds, with the mean over seeds and its t interval where there are seeds
-    enough), and how far the logits travelled by the end against the travel Adam allows."""
+    mask, :func:`window_pushes` in words (whether the first and the last window's meta-gradient turned each
+    confounder kind down relative to the state, on how many seeds, with the mean and its t interval where
+    there are seeds enough), and how far the logits travelled by the end against the travel Adam allows."""
     if window is None or window.empty:
         return []
     lines = ["  What the mask's meta step saw (input-site mask; positive push = turned down relative to the state):"]
+    pushes = window_pushes(window)
     for method, g in window.groupby("method"):
-        first = g[g["env_step"] == g.groupby("seed")["env_step"].transform("min")]
-        last = g[g["env_step"] == g.groupby("seed")["env_step"].transform("max")]
-        kinds = [k for k in dict.fromkeys(g["kind"]) if k != "state"]
-        for label, window_rows in (("first window", first), ("last window", last)):
+        for label in ("first", "last"):
             parts = []
-            for kind in kinds:
-                push = window_rows[window_rows["kind"] == kind].set_index("seed")["push_vs_state"]
-                text = f"{kind} {int((push > 0).sum())}/{len(push)} seeds the right way"
-                if len(push) >= 2:
-                    c = stats.paired_comparison(dict.fromkeys(push.index, 0.0), push.to_dict())
-                    text += f" (mean push {c.mean:+.2g} [{c.t_low:+.2g}, {c.t_high:+.2g}])"
+            for r in pushes[(pushes["method"] == method) & (pushes["window"] == label)].itertuples(index=False):
+                text = f"{r.kind} {r.right_way}/{r.seeds} seeds the right way"
+                if r.seeds >= 2:
+                    text += f" (mean push {r.push:+.2g} [{r.low:+.2g}, {r.high:+.2g}])"
                 parts.append(text)
-            lines.append(f"    {method}, {label}: " + "; ".join(parts))
+            lines.append(f"    {method}, {label} window: " + "; ".join(parts))
+        last = g[g["env_step"] == g.groupby("seed")["env_step"].transform("max")]
         travel = last.groupby("kind")["travel"].mean()
         allowed = float(last["allowed_travel"].mean())
         lines.append(f"    {method}, logits' travel by the end: " + ", ".join(f"{k} {v:.2f}" for k, v in travel.items())

@@ -11,7 +11,7 @@ folder is ``run_reader.py``'s job, the lab's tables and report ``lab_analysis.py
   :func:`gradient_by_kind`, :func:`common_mode_share` to read it (why a mask moves, or does not).
 - :func:`meta_window_by_kind`: what the mask's meta step saw during training (``meta_grad.csv``, written
   by the loop from ``DR2.drain_meta_window``) per observation kind of an input-site (``dimwise``) mask,
-  and :func:`first_window_direction`: whether, before the mask had moved, it pointed the right way.
+  (``lab_analysis.window_pushes`` reads its first and last window over seeds).
 - :func:`confounder_probe`: how much of each observation dimension a linear read-out of ``h`` recovers
   (held-out R^2), with the confounder columns shuffled across samples so that they are independent of
   the state: a probe-based reading in the spirit of the "denoising factor" of arXiv 2506.00563.
@@ -182,13 +182,3 @@ def meta_window_by_kind(meta: pd.DataFrame, kinds) -> pd.DataFrame:
                          "allowed_travel": float(r["allowed_travel"]), "meta_steps": int(r["meta_steps"])})
     return pd.DataFrame(rows)
 
-
-def first_window_direction(by_kind: pd.DataFrame) -> pd.DataFrame:
-    """Per confounder kind, from the first window of :func:`meta_window_by_kind` (before the mask has moved
-    far): ``push_vs_state`` and ``right_way`` (the meta-gradient turns the kind down relative to the state),
-    with that window's ``travel`` against ``allowed_travel``."""
-    first = by_kind[by_kind["env_step"] == by_kind["env_step"].min()]
-    out = first[first["kind"] != "state"][["env_step", "kind", "push_vs_state", "sign_agree", "travel",
-                                           "allowed_travel"]].copy()
-    out["right_way"] = out["push_vs_state"] > 0
-    return out.reset_index(drop=True)

@@ -418,6 +418,34 @@ def lab_figures(evals: pd.DataFrame, tables: dict) -> dict:
 
 
 @_styled
+def mask_ratios(per_seed: pd.DataFrame, intervals: pd.DataFrame, panel: str = "lab"):
+    """The input-site mask's final weight ratio kind/state, a panel per value of ``panel``: one dot per seed
+    (``per_seed``: ``lab_analysis.mask_weight_ratios`` rows, state rows left out) and the mean with its 95 %
+    t interval over seeds (``intervals``: ``lab_analysis.ratio_intervals`` rows, with ``panel``), and the
+    line at 1 (the kind weighed as the state)."""
+    panels = list(dict.fromkeys(intervals[panel]))
+    fig, axes = _panels(len(panels), 3.6, 3.4)
+    for ax, name in zip(axes, panels):
+        box = intervals[intervals[panel] == name].reset_index(drop=True)
+        dots = per_seed[(per_seed[panel] == name) & (per_seed["kind"] != "state")]
+        for x, r in box.iterrows():
+            ys = dots.loc[dots["kind"] == r["kind"], "ratio"].to_numpy()
+            ax.scatter(x + np.linspace(-0.15, 0.15, len(ys)), ys, s=14, color="0.55", zorder=2,
+                       label="one seed" if x == 0 else None)
+            ax.errorbar([x], [r["ratio"]], yerr=[[r["ratio"] - r["low"]], [r["high"] - r["ratio"]]], fmt="o",
+                        color=sns.color_palette()[x + 1], capsize=5, zorder=3,
+                        label="mean, 95 % t interval" if x == 0 else None)
+        ax.axhline(1.0, color="0.3", lw=0.8, ls="--")
+        ax.set_xticks(range(len(box)), [f"{k}/state" for k in box["kind"]])
+        ax.set_xlim(-0.6, len(box) - 0.4)
+        ax.set_title(str(name))
+    axes[0].set_ylabel("final mask weight ratio")
+    axes[0].legend(fontsize=8, loc="lower left")
+    fig.tight_layout()
+    return fig, axes
+
+
+@_styled
 def meta_window(df: pd.DataFrame):
     """What the mask's meta step saw over training (``lab_analysis.meta_window_over_training``), per
     observation kind, a line per kind (style: method; band: range over seeds): the push relative to the

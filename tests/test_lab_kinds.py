@@ -188,7 +188,7 @@ def test_a_ci_run_of_each_new_kind_through_the_cli_writes_the_meta_window(tmp_pa
 
 
 def test_meta_window_by_kind_averages_each_kind_and_sets_it_against_the_state():
-    from dr2_lite.lab_diagnostics import first_window_direction, meta_window_by_kind
+    from dr2_lite.lab_diagnostics import meta_window_by_kind
 
     kinds = ["state", "state", "flaky", "heavy"]
     rows = []
@@ -205,9 +205,6 @@ def test_meta_window_by_kind_averages_each_kind_and_sets_it_against_the_state():
     assert first.loc["flaky", "push_vs_state"] == pytest.approx(0.4)
     assert first.loc["heavy", "push_vs_state"] == pytest.approx(-0.05)
     assert first.loc["state", "grad_sd"] == pytest.approx(0.05) and first.loc["heavy", "sign_agree"] == pytest.approx(0.8)
-    direction = first_window_direction(by_kind).set_index("kind")
-    assert list(direction.index) == ["flaky", "heavy"]
-    assert direction.loc["flaky", "right_way"] and not direction.loc["heavy", "right_way"]
     with pytest.raises(ValueError, match="input-site mask"):
         meta_window_by_kind(pd.DataFrame(rows), kinds[:3])
 
@@ -238,7 +235,7 @@ def test_the_lab_report_reads_the_meta_window_of_an_input_site_run(tmp_path):
 
 
 def test_the_meta_window_reading_counts_seeds_in_the_first_and_the_last_window():
-    from dr2_lite.lab_analysis import meta_window_lines
+    from dr2_lite.lab_analysis import meta_window_lines, window_pushes
 
     rows = []
     for seed, (early, late) in {1: (0.2, -0.1), 2: (0.4, -0.3)}.items():
@@ -247,8 +244,28 @@ def test_the_meta_window_reading_counts_seeds_in_the_first_and_the_last_window()
                       "method": "dr2", "seed": seed},
                      {"env_step": step, "kind": "heavy", "push_vs_state": push, "travel": 0.1, "allowed_travel": 2.75,
                       "method": "dr2", "seed": seed}]
+    pushes = window_pushes(pd.DataFrame(rows)).set_index(["window", "kind"])
+    assert pushes.loc[("first", "heavy"), ["push", "seeds", "right_way"]].tolist() == pytest.approx([0.3, 2, 2])
+    assert pushes.loc[("last", "heavy"), "right_way"] == 0
+    # two seeds: mean -0.2, sd 0.1414, t_{0.975,1} = 12.706 -> half-width 12.706 * 0.1 = 1.2706
+    assert pushes.loc[("last", "heavy"), ["low", "high"]].tolist() == pytest.approx([-0.2 - 1.2706, -0.2 + 1.2706], abs=1e-3)
     text = "\n".join(meta_window_lines(pd.DataFrame(rows)))
     assert "dr2, first window: heavy 2/2 seeds the right way (mean push +0.3 [" in text
     assert "dr2, last window: heavy 0/2 seeds the right way (mean push -0.2 [" in text
     assert "logits' travel by the end: heavy 0.10, state 0.30 of 2.75 allowed" in text
     assert meta_window_lines(None) == []
+
+
+def test_ratio_intervals_set_each_kind_against_a_ratio_of_one_over_seeds():
+    from dr2_lite.lab_analysis import ratio_intervals, ratio_lines
+
+    rows = [{"method": "dr2", "seed": s, "kind": k, "weight": w, "ratio": r}
+            for s, heavy in ((1, 0.8), (2, 0.9), (3, 1.0)) for k, w, r in (("state", 0.6, 1.0), ("heavy", 0.6 * heavy, heavy))]
+    table = ratio_intervals(pd.DataFrame(rows)).set_index("kind")
+    assert list(table.index) == ["heavy"]
+    # mean 0.9, sd 0.1, t_{0.975,2} = 4.3027 -> half-width 4.3027 * 0.1 / sqrt(3) = 0.2484
+    assert table.loc["heavy", ["ratio", "low", "high"]].tolist() == pytest.approx([0.9, 0.9 - 0.2484, 0.9 + 0.2484], abs=1e-4)
+    assert table.loc["heavy", ["seeds", "below"]].tolist() == [3, 2]
+    assert "dr2, heavy/state: 0.900 (t [0.652, 1.148]) over 3 seeds; below 1 on 2 of 3" in "\n".join(ratio_lines(pd.DataFrame(rows)))
+    one = ratio_intervals(pd.DataFrame(rows[:2]))
+    assert one["seeds"].tolist() == [1] and np.isnan(one["low"].iloc[0])

@@ -108,3 +108,18 @@ def test_distraction_plots():
     fig, ax = plots.distraction_returns(df)
     heights = [p.get_height() for p in ax.patches]
     assert heights == pytest.approx([150.0, 50.0, 120.0, 90.0])  # base: mean of its two clean seeds
+
+
+def test_mask_ratios_draws_each_seed_and_each_kinds_interval_in_its_panel():
+    from dr2_lite.lab_analysis import ratio_intervals
+
+    rows = [{"lab": lab, "method": "dr2", "seed": s, "kind": k, "ratio": r}
+            for lab, kinds in (("new", ("flaky", "heavy")), ("current", ("spurious",)))
+            for s in (1, 2, 3) for k, r in [("state", 1.0)] + [(k, 0.8 + 0.05 * s) for k in kinds]]
+    per_seed = pd.DataFrame(rows)
+    intervals = pd.concat([ratio_intervals(g).assign(lab=lab) for lab, g in per_seed.groupby("lab", sort=False)])
+    fig, axes = plots.mask_ratios(per_seed, intervals)
+    assert [ax.get_title() for ax in axes] == ["new", "current"]
+    assert [t.get_text() for t in axes[0].get_xticklabels()] == ["flaky/state", "heavy/state"]
+    assert [len(c.get_offsets()) for c in axes[0].collections if len(c.get_offsets()) == 3] == [3, 3]  # seeds
+    assert axes[1].lines[-1].get_ydata()[0] == 1.0  # the line at 1
