@@ -5,8 +5,9 @@
 #   scripts/run_notebooks.sh small 00_quickstart 03_redundancy_reduction_loss
 #
 # Executed copies go to runs/notebooks-BUDGET/ (the committed notebooks stay cleared), with
-# timing.csv (notebook, budget, exit status, seconds) and summaries.md (what each notebook's last
-# cell printed). One torch thread, so that it can share the machine with a sweep.
+# timing.csv (notebook, budget, exit status, seconds) and summaries.md (what each notebook's summary
+# cell printed: the code cell under its "## Summary" heading, else its last cell). One torch thread,
+# so that it can share the machine with a sweep.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 BUDGET=${1:?usage: scripts/run_notebooks.sh BUDGET [NOTEBOOK ...]}
@@ -32,7 +33,10 @@ out = Path(sys.argv[1])
 lines = []
 for path in sorted(out.glob("[0-9]*.ipynb")):
     nb = nbformat.read(path, 4)
-    last = [c for c in nb.cells if c.cell_type == "code"][-1]
+    # the code cell under the "## Summary" heading (the exercises' solutions come after it), else the last
+    after = [i for i, c in enumerate(nb.cells) if c.cell_type == "markdown" and c.source.strip() == "## Summary"]
+    code = [c for c in nb.cells[after[0] if after else 0:] if c.cell_type == "code"]
+    last = code[0] if after else code[-1]
     text = "".join(o.get("text", "") for o in last.get("outputs", []) if o.get("output_type") == "stream")
     lines += [f"## {path.stem}", "", "```", text.rstrip(), "```", ""]
 (out / "summaries.md").write_text("\n".join(lines))
