@@ -31,6 +31,11 @@ class RunSetup:
     agent_cfg: object
 
 
+LAB_ONLY_FIELDS = ("state_encoder", "state_hidden_dim")
+"""Agent config fields that mean something on the confounder lab's state tasks only (``nets.StateEncoder``):
+set for a pixel task they would be ignored, so :func:`resolve` refuses them there."""
+
+
 def agent_config(name: str, task: str | None, agent_args: dict | None = None, batch_size: int | None = None):
     """The config of agent ``name`` for ``task``: the paper's defaults, the task's overrides (the state
     overrides on a confounder-lab task; none for ``task=None``, the benchmark's stand-in env), then
@@ -65,6 +70,11 @@ def resolve(cfg: TrainConfig) -> RunSetup:
                           f"batch_size={cfg.agent_args['batch_size']}")
     if spec.kind != task_kind(cfg.task):
         raise mismatch_error(cfg.agent, cfg.task, task_kind(cfg.task))
+    lab_only = sorted(set(cfg.agent_args) & set(LAB_ONLY_FIELDS))
+    if lab_only and not is_lab_task(cfg.task):
+        raise ConfigError(f"{', '.join(lab_only)} set for {cfg.task!r}, which is read from pixels: these fields place the "
+                          f"encoder (and an input-site mask) on the confounder lab's state vectors only, "
+                          f"tasks named <dmc task>-states[+<kind><k>]...")
     try:
         acfg = agent_config(cfg.agent, cfg.task, cfg.agent_args, cfg.batch_size)
         DR2Config.for_variant(cfg.variant, **cfg.dr2_args)  # its ranges

@@ -318,6 +318,17 @@ def test_an_agent_on_the_wrong_kind_of_task_is_refused_by_the_config_check():
         resolve.check_config(TrainConfig(agent="der", task=TASK, budget="ci"))
 
 
+
+@pytest.mark.parametrize("field, value", [("state_encoder", "dimwise"), ("state_hidden_dim", 64)])
+def test_a_lab_only_encoder_setting_on_a_pixel_task_is_refused_not_ignored(field, value):
+    """The input-site mask (``state_encoder=dimwise``) exists on the lab's state vectors only: on pixels the
+    conv encoder would run and the setting be silently dropped."""
+    with pytest.raises(ConfigError, match=rf"{field} set for 'cartpole_swingup', which is read from pixels.*-states"):
+        resolve.check_config(TrainConfig(agent="sac", task="cartpole_swingup", budget="ci", agent_args={field: value}))
+    resolve.check_config(TrainConfig(agent="sac", task="cartpole_swingup-states+heavy2", budget="ci",
+                                     agent_args={field: value}))
+
+
 # ------------------------------------------------------------------------------------------- the API
 
 
