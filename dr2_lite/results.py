@@ -315,3 +315,30 @@ def rr_share_by_block(run_dir: str | Path, block: int,
     beta = dr2_config["beta_rr"]
     blocks = train.groupby(train["env_step"] // block)
     return beta, beta * blocks["rr_loss"].mean() / blocks["rl_loss"].mean()
+
+
+def grad_share(run_dir: str | Path, train: pd.DataFrame | None = None) -> dict | None:
+    """How strongly a DR2 run's RR term reaches the representation ``h`` beside every other term, from its
+    ``train.csv``: the median, quartiles and count over the logged rows (each an episode's, or an Atari
+    life's, mean over its updates; rows before the first update have none) of ``grad_rr_share`` (the norm
+    of ``beta * grad L_RR`` at ``h`` over that of the rest, ``DR2._watch_gradients``), the median
+    ``grad_cos`` (their cosine) and ``beta_rr``. None for a run that logged no gradient share (a base run,
+    a run without RR, or one from before the column existed)."""
+    train = read_csv(Path(run_dir) / "train.csv") if train is None else train
+    if "grad_rr_share" not in train.columns:
+        return None
+    rows = train[np.isfinite(train["grad_rr_share"].astype(float))]
+    if rows.empty:
+        return None
+    share = rows["grad_rr_share"].astype(float)
+    return {"median": float(share.median()), "q25": float(share.quantile(0.25)), "q75": float(share.quantile(0.75)),
+            "rows": int(len(rows)), "cos_median": float(rows["grad_cos"].astype(float).median()),
+            "beta_median": float(rows["beta_rr"].astype(float).median())}
+
+
+def one_significant_figure(x: float) -> float:
+    """``x`` rounded to one significant figure (0.0437 -> 0.04, 1.6 -> 2.0): how the relative beta's
+    ``rr_share`` is set from a calibration median (``data/results/relative_beta_small/README.md``)."""
+    if not np.isfinite(x) or x <= 0:
+        raise ValueError(f"a calibration share must be finite and positive, got {x!r}")
+    return float(f"{x:.0e}")

@@ -1,5 +1,7 @@
 """Issue 55: the gradient each of DR2's terms sends into the representation, logged at every update, and
 the relative beta that holds the RR term's share of it (``plugin.DR2``, ``beta_mode``)."""
+from pathlib import Path
+
 import pytest
 import torch
 
@@ -102,3 +104,29 @@ def test_relative_beta_on_the_variant_without_rr_is_refused_in_one_line(tmp_path
     result = cli(*TRAIN, "--dr2-no-rr", "--dr2-set", "beta_mode=relative", "--out", str(tmp_path / "x"), check=False)
     lines = result.stderr.strip().splitlines()
     assert result.returncode == 1 and len(lines) == 1 and "beta_mode='relative'" in lines[0], result.stderr
+
+
+def test_the_calibration_reading_sets_rr_share_from_the_sac_median(tmp_path):
+    """scripts/relative_beta_report.py's step 0 on two hand-made finished runs: rr_share is sac's median
+    gradient share to one significant figure, and drq_eps's median is read against it."""
+    import importlib.util
+    import json
+
+    import pandas as pd
+
+    root = Path(__file__).resolve().parent.parent
+    spec = importlib.util.spec_from_file_location("relative_beta_report", root / "scripts" / "relative_beta_report.py")
+    report = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(report)
+    for base, shares in (("sac", [0.03, 0.04, 0.05]), ("drq_eps", [0.2, 0.3, 0.4])):
+        run = tmp_path / base
+        run.mkdir()
+        (run / "status.json").write_text(json.dumps({"finished": True, "provenance": {"cpu": "test cpu"}}))
+        pd.DataFrame({"env_step": [1, 2, 3], "grad_rr_share": shares, "grad_cos": [0.0, 0.1, 0.2],
+                      "beta_rr": [0.1] * 3}).to_csv(run / "train.csv", index=False)
+    text = report.calibration_reading(tmp_path)
+    assert "sac (sac + DR2 on cartpole_swingup (pixels), 12k env steps; beta_rr 0.1, test cpu): median 0.04" in text
+    assert "rr_share := 0.04 (the sac median" in text
+    assert "reaches drq_eps's h 7.5x as strongly as sac's: the absolute beta over-weights RR there" in text
+    (tmp_path / "drq_eps" / "status.json").unlink()
+    assert report.calibration_reading(tmp_path) is None

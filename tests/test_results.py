@@ -290,3 +290,20 @@ def test_rr_share_by_block_is_none_for_a_base_run(tmp_path):
     run = write_run(tmp_path / "drq_eps-base/Alien/seed1", agent="drq_eps", task="Alien")
     pd.DataFrame({"env_step": [100], "rl_loss": [1.0]}).to_csv(run / "train.csv", index=False)
     assert results.rr_share_by_block(run, block=1000) is None
+
+
+def test_grad_share_reads_the_rows_with_updates_and_rounds_to_one_figure(tmp_path):
+    run = write_run(tmp_path / "sac-dr2/cartpole_swingup/seed1", variant="dr2")
+    pd.DataFrame({"env_step": [1000, 2000, 3000, 4000, 5000],
+                  "grad_rr_share": [float("nan"), 0.02, 0.05, 0.04, 0.5],  # the first episode had no update
+                  "grad_cos": [float("nan"), -0.1, 0.1, 0.2, 0.3],
+                  "beta_rr": [float("nan"), 0.1, 0.1, 0.1, 0.1]}).to_csv(run / "train.csv", index=False)
+    s = results.grad_share(run)
+    assert s["rows"] == 4 and s["median"] == pytest.approx(0.045) and s["cos_median"] == pytest.approx(0.15)
+    assert s["q25"] == pytest.approx(0.035) and s["beta_median"] == 0.1
+    assert results.one_significant_figure(s["median"]) == 0.04
+    assert results.one_significant_figure(1.6) == 2.0 and results.one_significant_figure(0.000149) == 0.0001
+    with pytest.raises(ValueError, match="finite and positive"):
+        results.one_significant_figure(0.0)
+    pd.DataFrame({"env_step": [1000], "rl_loss": [1.0]}).to_csv(run / "train.csv", index=False)
+    assert results.grad_share(run) is None  # a base run logs no share
