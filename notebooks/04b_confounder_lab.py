@@ -386,7 +386,7 @@ print(f"DR2's z is {(h['dr2'] / z).mean():.1f}x less correlated than its own h; 
 # ## Summary
 
 # %%
-print(f'Committed sweep, small budget (24k env steps, 10 seeds per task for base and DR2, input-site mask):')
+print('Committed sweep, small budget (24k env steps, 10 seeds per task for base and DR2, input-site mask):')
 for r in paired.itertuples():
     print(f'  returns, {r.lab} lab, {r.distribution}: DR2 - base {r.diff:+.0f} (t [{r.low:+.0f}, {r.high:+.0f}])')
 for r in intervals.itertuples():
