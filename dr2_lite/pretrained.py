@@ -1,9 +1,11 @@
 """Small policies: a trained run's acting networks in fp16, for notebooks that study a trained agent
 (00, 01, 02, 05, 09) and for sharing a trained agent without its replay buffer.
 
-``export_policy(run_dir, path)`` keeps what acting and analysis need (encoder, actor, DR2's mask:
-about 6 MB for a DMC sac agent) and drops critic, targets, projector, optimisers and replay, so a
-loaded policy acts and can be studied (Grad-CAM of the actor) but its critic is untrained;
+``export_policy(run_dir, path)`` keeps what acting and analysis need (encoder, actor, DR2's mask and
+its online projector, so that ``h`` and ``z`` can be set side by side: about 6 MB for a DMC sac agent)
+and drops critic, targets, optimisers and replay, so a loaded policy acts and can be studied (Grad-CAM
+of the actor, the projector's ``z``) but its critic is untrained; files exported before the projector
+was kept load without it (``agent.policy_has_projector`` says which);
 ``load_policy(path)`` rebuilds the agent. A JSON provenance file beside each export records the run's
 config, its final evaluation and the command that trained it.
 
@@ -25,6 +27,11 @@ from .results import write_atomic, write_json_atomic
 from .envs import make_env
 
 KEEP = ("encoder.", "actor.", "dr2.mask.")
+"""State-dict prefixes every policy file holds (a file without one of them does not match its agent)."""
+OPTIONAL = ("dr2.projector.",)
+"""Prefixes exported where the agent has them (DR2's online projector, for ``z``), not required on load:
+policies shipped before they were kept have none."""
+
 class PolicyFileError(ValueError):
     """A policy file (or its provenance) that cannot be read, or that does not match its agent."""
 
@@ -57,7 +64,7 @@ def export_policy(run_dir: str | Path, path: str | Path, command: str = "") -> P
     run_dir, path = Path(run_dir), Path(path)
     cfg = TrainConfig.from_dict(json.loads((run_dir / "config.json").read_text())["config"])
     blob = torch.load(run_dir / "checkpoint" / "agent.pt", map_location="cpu", weights_only=True)["agent"]
-    state = {k: (v.half() if v.is_floating_point() else v) for k, v in blob.items() if k.startswith(KEEP)}
+    state = {k: (v.half() if v.is_floating_point() else v) for k, v in blob.items() if k.startswith(KEEP + OPTIONAL)}
     path.parent.mkdir(parents=True, exist_ok=True)
     def save(tmp: Path) -> tuple[int, str]:  # renamed whole: two notebooks may export one run at once
         torch.save({"config": cfg.to_dict(), "state": state, "bf16_convs": run_bf16(run_dir)}, tmp)
@@ -69,7 +76,9 @@ def export_policy(run_dir: str | Path, path: str | Path, command: str = "") -> P
     provenance = {"config": cfg.to_dict(), "trained_env_steps": int(last["env_step"]),
                   "final_eval_return": float(last["episode_return"]),
                   "eval_episodes": int(last["eval_episodes"]), "command": command,
-                  "stored": "encoder, actor and DR2 mask weights in fp16 (no critic)",
+                  "stored": ("encoder, actor, DR2 mask and projector weights in fp16 (no critic)"
+                             if any(k.startswith(OPTIONAL) for k in state) else
+                             "encoder, actor and DR2 mask weights in fp16 (no critic)"),
                   "policy_bytes": size, "policy_sha256": digest}
     write_json_atomic(f"{path}.json", provenance)
     return path
@@ -110,6 +119,7 @@ def load_policy(path: str | Path):
         raise PolicyFileError(f"{path} does not match agent {cfg.agent!r}/{cfg.variant!r}: missing {absent[:3]}, "
                               f"unexpected {result.unexpected_keys[:3]}")
     agent.train_config, agent.shipped = cfg, False
+    agent.policy_has_projector = any(k.startswith(OPTIONAL) for k in state)
     provenance = Path(f"{path}.json")
     agent.provenance = read_provenance(provenance) if provenance.is_file() else {}
     return agent.eval()

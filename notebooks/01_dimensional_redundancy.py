@@ -104,15 +104,16 @@ stats
 # **Predict first:** if DR2's RR loss drives $z$'s mean |off-diagonal correlation| close to 0, how much
 # lower do you expect $h$'s to be than the base agent's?
 #
-# A shipped policy keeps only what acting needs (no projector), so with shipped agents the next cell reads
-# the confounder lab's committed 5-seed measurement instead; with agents trained here it draws the three
-# matrices side by side.
+# With agents trained here, or shipped policies that hold DR2's projector (`export_policy` keeps it since
+# 2026-12-23), the next cell draws the three matrices side by side from the pixel agents themselves. The
+# policies shipped now were exported before that and hold no projector, so with them it reads the
+# confounder lab's committed 5-seed measurement instead (state vectors, not pixels), and says so.
 
 # %%
 from dr2_lite import lab_diagnostics
 from dr2_lite.augment import center_crop
 
-if agents['dr2'].shipped:
+if agents['dr2'].shipped and not agents['dr2'].policy_has_projector:
     lab = pd.read_csv('../data/results/lab_small/correlation.csv')
     summary_hz = lab[lab['method'].isin(['base', 'dr2'])].groupby(['method', 'of'])['mean_abs_offdiag'].agg(
         ['mean', 'min', 'max', 'count'])
@@ -125,7 +126,7 @@ else:
             **{f'dr2: {k}': c for k, c in lab_diagnostics.correlations(agents['dr2'], obs).items()}}
     fig, axes = correlation_heatmaps(mats)
     hz = {k: lab_diagnostics.mean_abs_offdiagonal(c) for k, c in mats.items()}
-    hz_source = f'the agents trained here ({n_obs} observations)'
+    hz_source = f"the pixel agents {'shipped' if agents['dr2'].shipped else 'trained here'} ({n_obs} observations)"
 print(f'mean |off-diagonal correlation| from {hz_source}: ' + ', '.join(f'{k} {v:.3f}' for k, v in hz.items()))
 print(f"DR2's z is {hz['dr2: h'] / hz['dr2: z']:.1f}x less correlated than its h; its h is "
       f"{hz['dr2: h'] / hz['base: h']:.2f}x the base's h.")

@@ -62,6 +62,7 @@ def save(path, blob):
 def test_a_policy_file_loads(policy_file):
     agent = load_policy(policy_file)
     assert agent.train_config.variant == "base" and not agent.training and agent.provenance == {}
+    assert agent.policy_has_projector is False  # a file written without one (as those shipped before it) loads
 
 
 @pytest.mark.parametrize("damage", ["truncated", "garbage", "empty"])
@@ -222,6 +223,14 @@ def test_a_ci_run_ships_loads_and_replays_its_final_evaluation(ci_run, tmp_path)
     assert f"{meta['policy_bytes'] / 2**20:.2f} MiB" in row
     agent = shipped_agent("dr2", budget="ci", root=root)
     assert agent.run_dir == dest and agent.train_config.budget == "ci"
+    # the online projector travels with the policy (notebook 01's h vs z), fp16-rounded; its target does not
+    trained = torch.load(ci_run / "checkpoint" / "agent.pt", map_location="cpu", weights_only=True)["agent"]
+    stored = torch.load(dest / "policy.pt", map_location="cpu", weights_only=True)["state"]
+    projector = [k for k in trained if k.startswith("dr2.projector.")]
+    assert projector and set(projector) <= set(stored) and not any(k.startswith("dr2.target_projector.") for k in stored)
+    for k in projector:
+        torch.testing.assert_close(agent.state_dict()[k], trained[k].half().float())
+    assert agent.policy_has_projector and "projector" in meta["stored"]
     check_replay(agent)
 
 
