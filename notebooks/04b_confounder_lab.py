@@ -286,7 +286,7 @@ for r in intervals.itertuples():
 
 # %% [markdown]
 # The mask does rank the heavy dimensions below the state on every seed, and the spurious copies a few per
-# cent below; the flaky copies, which a training loss can see, are not told apart. None of it is large: the
+# cent below; the noise dimensions and the flaky copies (which a training loss can see) are not told apart. None of it is large: the
 # weights all sit near 0.6, and the differences are 1-12 % of that. Why so small, and why the heavy kind? The
 # mask's meta-gradient, logged at every evaluation window (`meta_grad.csv`), says.
 #
@@ -360,8 +360,9 @@ assert abs(g[new_kinds == 'heavy'].mean() - g[new_kinds == 'state'].mean() - row
 print((COMMITTED / 'mask_lr.txt').read_text())
 
 # %% [markdown]
-# Ten times the step moves the heavy dims further down (the ratio falls) and changes nothing the returns
-# can show; the other kinds stay within a few per cent of 1. A faster mask amplifies what Adam's
+# Ten times the step moves the heavy dims further down (their ratio is lower on 5 of 5 seeds, though the t
+# interval over 5 seeds just covers no change) and changes nothing the returns can show; the other kinds
+# stay within a few per cent of 1. A faster mask amplifies what Adam's
 # per-coordinate steps already did; it does not find a direction the meta-gradient never held.
 #
 # ## `h` is not `z`: what RR decorrelates
