@@ -262,6 +262,29 @@ def training_logs(logs: pd.DataFrame, columns: list[str], x: str = "env_step"):
 
 
 @_styled
+def grad_shares(logs: dict):
+    """Issue 55's balance where it acts: per DR2 run (``logs``: ``{label: train.csv DataFrame}``), the share
+    ``beta * |grad L_RR| / |grad of the rest|`` at ``h`` (``grad_rr_share``, log scale) and the cosine of the
+    two gradients (``grad_cos``) against the run's progress (share of its env steps, so runs of different
+    lengths and step units sit on one axis), a line per run."""
+    fig, axes = _panels(2, 4.4, 3.2)
+    for label, train in logs.items():
+        rows = train[np.isfinite(train["grad_rr_share"].astype(float))]
+        progress = rows["env_step"] / train["env_step"].max()
+        axes[0].plot(progress, rows["grad_rr_share"], marker=".", ms=3, lw=0.8, label=label)
+        axes[1].plot(progress, rows["grad_cos"], marker=".", ms=3, lw=0.8, label=label)
+    axes[0].set_yscale("log")
+    axes[0].set_ylabel("RR gradient share at h")
+    axes[1].set_ylabel("cosine(RR, rest) at h")
+    axes[1].axhline(0.0, color="0.4", lw=0.8)
+    for ax in axes:
+        ax.set_xlabel("share of the run's env steps")
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    return fig, axes
+
+
+@_styled
 def mask_weights_bar(omega, ax=None, title: str | None = None):
     """DR2's mask weights ``omega (D,)`` sorted, with the half-of-max line."""
     omega = np.asarray(omega)

@@ -5,8 +5,9 @@
 
 Step 0 (calibration): ``calibration/reading.txt``, the median gradient share of ``beta * L_RR`` at ``h``
 (``results.grad_share``) of the ``sac`` and the ``drq_eps`` calibration runs at the absolute default
-``beta_rr``, and ``rr_share`` := the ``sac`` median to one significant figure. A step whose runs are not
-in is named and skipped.
+``beta_rr``, and ``rr_share`` := the ``sac`` median to one significant figure; ``calibration/grad_share.png``,
+both runs' share and cosine over training (``plots.grad_shares``). A step whose runs are not in is named and
+skipped.
 """
 from __future__ import annotations
 
@@ -49,6 +50,19 @@ def calibration_reading(folder: Path) -> str | None:
     return "\n".join(lines)
 
 
+def calibration_figure(folder: Path):
+    """``plots.grad_shares`` of the calibration runs (issue 55 item 1's plot: each base's RR gradient share
+    at ``h`` and its cosine with the rest, over training)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from dr2_lite.plots import grad_shares
+    from dr2_lite.results import read_csv
+
+    return grad_shares({f"{base}: {what}": read_csv(folder / base / "train.csv")
+                        for base, what in CALIBRATION.items()})[0]
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--collect", action="store_true", help="copy finished runs of runs/relative_beta/ in first")
@@ -60,6 +74,8 @@ def main(argv=None) -> int:
     if text is not None:
         (OUT / "calibration" / "reading.txt").write_text(text + "\n")
         print(text)
+        calibration_figure(OUT / "calibration").savefig(OUT / "calibration" / "grad_share.png", dpi=110,
+                                                        bbox_inches="tight")
     return 0
 
 

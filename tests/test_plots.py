@@ -123,3 +123,13 @@ def test_mask_ratios_draws_each_seed_and_each_kinds_interval_in_its_panel():
     assert [t.get_text() for t in axes[0].get_xticklabels()] == ["flaky/state", "heavy/state"]
     assert [len(c.get_offsets()) for c in axes[0].collections if len(c.get_offsets()) == 3] == [3, 3]  # seeds
     assert axes[1].lines[-1].get_ydata()[0] == 1.0  # the line at 1
+
+
+def test_grad_shares_draws_a_line_per_run_from_its_updated_rows():
+    logs = {"sac": pd.DataFrame({"env_step": [1000, 2000, 4000], "grad_rr_share": [np.nan, 0.05, 0.04],
+                                 "grad_cos": [np.nan, -0.1, 0.0]}),
+            "drq_eps": pd.DataFrame({"env_step": [4000, 20000], "grad_rr_share": [0.5, 0.3], "grad_cos": [0.2, 0.1]})}
+    fig, axes = plots.grad_shares(logs)
+    assert [line.get_label() for line in axes[0].lines] == ["sac", "drq_eps"]
+    assert axes[0].lines[0].get_xdata().tolist() == [0.5, 1.0] and axes[0].get_yscale() == "log"
+    assert axes[1].lines[1].get_ydata().tolist() == [0.2, 0.1]
