@@ -188,6 +188,38 @@ def masked_evaluation(agent, env, ratios=(0.0, 0.1, 0.2, 0.3, 0.5), masks_per_ra
     return df
 
 
+def mask_ranking_evaluation(agent, env, k: int = 10, episodes: int = 3, n_random: int = 4,
+                            seed: int = 1) -> pd.DataFrame:
+    """Notebook 09's test of DR2's mask ranking: ``agent`` evaluated with no dimension zeroed, with the ``k``
+    dimensions its mask weighs lowest zeroed, the ``k`` it weighs highest, and ``n_random`` random sets of
+    ``k`` (drawn with ``numpy.random.default_rng(seed)``), every setting on the same ``episodes`` seeded
+    episodes (``seed``), so the settings are paired. One row per setting and episode: ``setting``
+    (``none``, ``lowest k``, ``highest k``, ``random k #i``), ``dims`` (the zeroed dims, space-separated),
+    ``episode``, ``episode_return``."""
+    omega = agent.dr2.weights().numpy()
+    order = np.argsort(omega)
+    rng = np.random.default_rng(seed)
+    settings = {"none": [], f"lowest {k}": order[:k], f"highest {k}": order[-k:],
+                **{f"random {k} #{i + 1}": rng.choice(len(omega), k, replace=False) for i in range(n_random)}}
+    rows = []
+    try:
+        for name, dims in settings.items():
+            keep = torch.ones(len(omega))
+            keep[list(dims)] = 0
+            agent.test_mask = keep
+            for i, ret in enumerate(evaluate(agent, env, episodes, seed=seed)):
+                rows.append({"setting": name, "dims": " ".join(str(int(d)) for d in dims), "episode": i,
+                             "episode_return": float(ret)})
+    finally:
+        agent.test_mask = None
+    return pd.DataFrame(rows)
+
+
+MASK_RANKING_SETTINGS = {"ci": dict(k=10, episodes=2, n_random=1), "small": dict(k=10, episodes=3, n_random=4),
+                         "full": dict(k=10, episodes=5, n_random=8)}
+"""Notebook 09's :func:`mask_ranking_evaluation` per budget."""
+
+
 MASKED_EVALUATION_SETTINGS = {
     "ci": dict(ratios=(0.0, 0.1, 0.3), masks_per_ratio=3, episodes=1, unmasked_repeats=2),
     "small": dict(ratios=(0.0, 0.1, 0.3, 0.5), masks_per_ratio=3, episodes=2, unmasked_repeats=4),

@@ -27,8 +27,9 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 #
 # **How long:** at `small` (the default) the agents shipped in `data/agents/` (`sac` and `sac + DR2` on
 # `cartpole_swingup`, seed 1, 40k env steps; `data/agents/README.md` gives the command that trained each)
-# load in seconds, and the Grad-CAM maps, 21 evaluation episodes and the random-mask yardstick take about
-# 4 minutes (235 s measured from a fresh clone with an Atari training run sharing the two cores,
+# load in seconds, the Grad-CAM maps take seconds, and the 21 evaluation episodes of the mask-ranking test
+# and its random-mask yardstick are read from `data/results/notebook_tables_small/mask_ranking.csv` (made
+# by `scripts/notebook_tables_small.py` from the same agents): about a minute in all (60 s measured,
 # `data/results/notebooks_small/timing.csv`). `TRAIN = True` trains them here
 # first (1-2 hours each, shared with notebooks 00, 01, 02 and 05). `ci` about a minute with the agents of
 # notebook 01 (trained for 2000 env steps, so the mask has barely moved); `full` trains at that budget first.
@@ -80,24 +81,21 @@ fig, axes = grad_cam_grid(frames, maps)
 # hypothesis to hold in this run, and by more than the episode-to-episode noise?
 
 # %%
-from dr2_lite.evaluate import evaluate
+from dr2_lite.experiments import notebook_table
 from dr2_lite.plots import mask_weights_bar
 
 omega = agents['dr2'].dr2.weights().numpy()
 fig, ax = mask_weights_bar(omega, title='DR2 mask weights (sorted)')
 order = np.argsort(omega)
-k = {'ci': 10, 'small': 10, 'full': 10}[BUDGET]
-episodes = {'ci': 2, 'small': 3, 'full': 5}[BUDGET]
-n_random = {'ci': 1, 'small': 4, 'full': 8}[BUDGET]
-rng = np.random.default_rng(SEED)
-settings = {'none': [], f'lowest {k}': order[:k], f'highest {k}': order[-k:],
-            **{f'random {k} #{i + 1}': rng.choice(len(omega), k, replace=False) for i in range(n_random)}}
-per_episode = {}
-for name, dims in settings.items():
-    keep = torch.ones(len(omega)); keep[list(dims)] = 0
-    agents['dr2'].test_mask = keep
-    per_episode[name] = evaluate(agents['dr2'], env, episodes, seed=SEED)
-agents['dr2'].test_mask = None
+ranking = notebook_table('mask_ranking', BUDGET, TRAIN, SEED)  # at small: the shipped agent's 21 episodes, committed
+if ranking is None:
+    ranking = analysis.mask_ranking_evaluation(agents['dr2'], env, seed=SEED, **analysis.MASK_RANKING_SETTINGS[BUDGET])
+k = analysis.MASK_RANKING_SETTINGS[BUDGET]['k']
+# the table's "lowest" and "highest" sets are this agent's own lowest- and highest-weighted dims
+dims = {name: sorted(int(d) for d in g['dims'].iloc[0].split()) for name, g in ranking.groupby('setting', sort=False)}
+assert dims[f'lowest {k}'] == sorted(order[:k].tolist()) and dims[f'highest {k}'] == sorted(order[-k:].tolist())
+per_episode = {name: g.sort_values('episode')['episode_return'].to_numpy() for name, g in ranking.groupby('setting', sort=False)}
+episodes = len(per_episode['none'])
 returns = {name: float(r.mean()) for name, r in per_episode.items()}
 returns
 

@@ -1,15 +1,17 @@
-"""The evaluations that notebooks 02 and 11 run on the shipped agents at ``small``, committed so that each
-notebook reads them in seconds (``TRAIN = True`` in a notebook computes them there instead):
+"""The evaluations that notebooks 02, 09 and 11 run on the shipped agents at ``small``, committed so that
+each notebook reads them in seconds (``TRAIN = True`` in a notebook computes them there instead):
 
 - ``masked_evaluation.csv``: notebook 02's Fig. 2 sweep (``analysis.masked_evaluations`` with
   ``MASKED_EVALUATION_SETTINGS['small']``);
+- ``mask_ranking.csv``: notebook 09's DR2 agent with its lowest-, highest-weighted and random dims zeroed
+  (``analysis.mask_ranking_evaluation`` with ``MASK_RANKING_SETTINGS['small']``);
 - ``distracted_evaluation.csv``: notebook 11's agents under each distraction
   (``generalization.distracted_evaluation``, ``DISTRACTED_EPISODES['small']`` episodes per cell);
 - ``computed_on.json``: the settings, the seconds each took, the CPU and the commit.
 
 Both on the shipped ``sac`` and ``sac + DR2`` (cartpole_swingup, seed 1, ``data/agents``), seed 1:
 
-    OMP_NUM_THREADS=1 python scripts/notebook_tables_small.py [masked_evaluation] [distracted_evaluation]
+    OMP_NUM_THREADS=1 python scripts/notebook_tables_small.py [masked_evaluation] [mask_ranking] [distracted_evaluation]
 """
 from __future__ import annotations
 
@@ -47,7 +49,19 @@ def distracted_evaluation(agents) -> tuple[pd.DataFrame, dict]:
     return rows, {"episodes": episodes}
 
 
-TABLES = {"masked_evaluation": masked_evaluation, "distracted_evaluation": distracted_evaluation}
+def mask_ranking(agents) -> tuple[pd.DataFrame, dict]:
+    from dr2_lite.envs import make_env
+
+    settings = analysis.MASK_RANKING_SETTINGS["small"]
+    env = make_env("cartpole_swingup", seed=SEED)
+    try:
+        return analysis.mask_ranking_evaluation(agents["dr2"], env, seed=SEED, **settings), dict(settings)
+    finally:
+        env.close()
+
+
+TABLES = {"masked_evaluation": masked_evaluation, "mask_ranking": mask_ranking,
+          "distracted_evaluation": distracted_evaluation}
 
 
 def main(names) -> None:

@@ -78,6 +78,29 @@ def test_masked_evaluation_rows_and_restores_the_agent():
     assert list(df["beats_band"]) == list(df["beats_unmasked"])  # one unmasked evaluation: the band is that one
 
 
+
+def test_mask_ranking_zeroes_the_masks_lowest_highest_and_random_dims_on_paired_episodes():
+    from dr2_lite.plugin import DR2Config
+
+    torch.manual_seed(0)
+    agent = SACAgent((9, 84, 84), (1,), SACConfig(hidden_dim=16, num_filters=4), dr2=DR2Config())
+    with torch.no_grad():  # weights rising with the dim index: lowest = 0..2, highest = 47..49
+        agent.dr2.mask.logits.copy_(torch.linspace(-2.0, 2.0, agent.cfg.feature_dim))
+    df = analysis.mask_ranking_evaluation(agent, _Env(), k=3, episodes=2, n_random=2, seed=5)
+    assert list(dict.fromkeys(df["setting"])) == ["none", "lowest 3", "highest 3", "random 3 #1", "random 3 #2"]
+    dims = df.groupby("setting", sort=False)["dims"].first()
+    assert dims["none"] == "" and dims["lowest 3"] == "0 1 2" and dims["highest 3"] == "47 48 49"
+    rng = np.random.default_rng(5)
+    assert dims["random 3 #1"] == " ".join(str(d) for d in rng.choice(50, 3, replace=False))
+    assert df.groupby("setting").size().tolist() == [2] * 5 and agent.test_mask is None
+    # the returns are the action with those dims zeroed: the same as evaluating by hand with that test mask
+    keep = torch.ones(50)
+    keep[[47, 48, 49]] = 0
+    agent.test_mask = keep
+    by_hand = analysis.evaluate(agent, _Env(), 2, seed=5)
+    agent.test_mask = None
+    assert df.loc[df["setting"] == "highest 3", "episode_return"].tolist() == pytest.approx(list(by_hand))
+
 def test_masked_evaluation_unmasked_band():
     agent = tiny_agent()
     df = analysis.masked_evaluation(agent, _Env(), ratios=(0.0, 0.5), masks_per_ratio=4, episodes=1,
