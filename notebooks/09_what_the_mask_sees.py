@@ -92,8 +92,11 @@ if ranking is None:
     ranking = analysis.mask_ranking_evaluation(agents['dr2'], env, seed=SEED, **analysis.MASK_RANKING_SETTINGS[BUDGET])
 k = analysis.MASK_RANKING_SETTINGS[BUDGET]['k']
 # the table's "lowest" and "highest" sets are this agent's own lowest- and highest-weighted dims
-dims = {name: sorted(int(d) for d in g['dims'].iloc[0].split()) for name, g in ranking.groupby('setting', sort=False)}
-assert dims[f'lowest {k}'] == sorted(order[:k].tolist()) and dims[f'highest {k}'] == sorted(order[-k:].tolist())
+def zeroed(setting):
+    return sorted(int(d) for d in ranking.loc[ranking['setting'] == setting, 'dims'].iloc[0].split())
+
+
+assert zeroed(f'lowest {k}') == sorted(order[:k].tolist()) and zeroed(f'highest {k}') == sorted(order[-k:].tolist())
 per_episode = {name: g.sort_values('episode')['episode_return'].to_numpy() for name, g in ranking.groupby('setting', sort=False)}
 episodes = len(per_episode['none'])
 returns = {name: float(r.mean()) for name, r in per_episode.items()}
