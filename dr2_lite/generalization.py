@@ -142,6 +142,25 @@ def representation_shift(agent, clean, distracted):
     return abs(h_d - h_c).mean(axis=0) / (h_c.std(axis=0) + 1e-6)
 
 
+
+SHIFT_STEPS = {"ci": 30, "small": 120, "full": 250}
+"""Notebook 11's paired states per distraction for :func:`representation_shifts`, per budget."""
+
+
+def representation_shifts(agents: dict, steps: int, seed: int = 0, distractions=None) -> pd.DataFrame:
+    """:func:`representation_shift` of every agent of ``agents`` (``{variant: agent}``) under every one of
+    ``distractions`` (default: all), on ``steps`` paired states each (:func:`paired_observations`): one row
+    per agent, distraction and representation dimension (``agent`` ``sac/<variant>``, ``distraction``,
+    ``dim``, ``shift``): notebook 11's table, and ``data/results/notebook_tables_small/`` at ``small``."""
+    rows = []
+    for variant, agent in agents.items():
+        for name in (DISTRACTIONS if distractions is None else distractions):
+            clean, distracted = paired_observations(agent, agent.train_config.resolved(), name, steps=steps, seed=seed)
+            shift = representation_shift(agent, clean, distracted)
+            rows.append(pd.DataFrame({"agent": f"sac/{variant}", "distraction": name, "dim": np.arange(len(shift)),
+                                      "shift": shift}))
+    return pd.concat(rows, ignore_index=True)
+
 # ---- several runs' distraction_eval.csv, side by side (Table 3's layout) ----
 
 # our distractions that stand for a Table 3 setting (data/paper/dmcgb.csv tabulates the two video settings)

@@ -192,15 +192,26 @@ for setting, value in table3[(table3.task == TASK) & (table3.method == 'SVEA')].
 # %%
 from scipy.stats import spearmanr
 
-from dr2_lite.generalization import paired_observations, representation_shift
+from dr2_lite.generalization import SHIFT_STEPS, paired_observations, representation_shift, representation_shifts
 
 agent = agents['dr2']
 omega = agent.dr2.weights().numpy()
-STEPS = {'ci': 30, 'small': 120, 'full': 250}[BUDGET]
-shift_rows, shift_by = [], {}
+STEPS = SHIFT_STEPS[BUDGET]
+moved = notebook_table('representation_shift', BUDGET, TRAIN, SEED)  # at small: both shipped agents', committed
+if moved is None:  # what this notebook reads: DR2's shifts under every distraction, the base's under one
+    moved = pd.concat([representation_shifts({'dr2': agent}, STEPS, seed=SEED),
+                       representation_shifts({'base': agents['base']}, STEPS, seed=SEED, distractions=['video_hard_proxy'])])
+shift_by = {name: g.sort_values('dim')['shift'].to_numpy()
+            for name, g in moved[moved['agent'] == 'sac/dr2'].groupby('distraction', sort=False)}
+# the shift by hand on 10 paired states: mean_t |h_i(distracted_t) - h_i(clean_t)| / std_t h_i(clean_t)
+clean, distracted = paired_observations(agent, agent.train_config.resolved(), 'color_easy', steps=10, seed=SEED)
+with torch.no_grad():
+    h_c, h_d = agent.encoder(torch.from_numpy(clean)).numpy(), agent.encoder(torch.from_numpy(distracted)).numpy()
+np.testing.assert_allclose(np.abs(h_d - h_c).mean(0) / (h_c.std(0) + 1e-6), representation_shift(agent, clean, distracted),
+                           rtol=1e-5)
+shift_rows = []
 for name in distractions.DISTRACTIONS:
-    clean, distracted = paired_observations(agent, agent.train_config.resolved(), name, steps=STEPS, seed=SEED)
-    shift = shift_by[name] = representation_shift(agent, clean, distracted)
+    shift = shift_by[name]
     rho = spearmanr(shift, omega).statistic
     masked_share = float((shift * omega).sum() / (shift.sum() * omega.mean()))
     shift_rows.append({'distraction': name, 'median_shift': float(np.median(shift)), 'max_shift': float(shift.max()),
@@ -237,9 +248,8 @@ print(f'(mask weights from {omega.min():.2f} to {omega.max():.2f}; the agent saw
 
 # %% tags=["solution"] jupyter={"source_hidden": true}
 # Solution 1
-base_agent = agents['base']
-pair = paired_observations(base_agent, base_agent.train_config.resolved(), 'video_hard_proxy', steps=STEPS, seed=SEED)
-base_shift = representation_shift(base_agent, *pair)
+hard = moved[(moved['agent'] == 'sac/base') & (moved['distraction'] == 'video_hard_proxy')]
+base_shift = hard.sort_values('dim')['shift'].to_numpy()  # the table above holds the base agent's too
 dr2_shift = shifts.set_index('distraction').loc['video_hard_proxy', 'median_shift']
 print(f'median shift under video_hard_proxy: base {np.median(base_shift):.2f}, DR2 {dr2_shift:.2f} (spreads of each '
       'agent\'s own clean representation; one seed each)')

@@ -5,13 +5,16 @@ each notebook reads them in seconds (``TRAIN = True`` in a notebook computes the
   ``MASKED_EVALUATION_SETTINGS['small']``);
 - ``mask_ranking.csv``: notebook 09's DR2 agent with its lowest-, highest-weighted and random dims zeroed
   (``analysis.mask_ranking_evaluation`` with ``MASK_RANKING_SETTINGS['small']``);
+- ``representation_shift.csv``: how far each representation dimension of notebook 11's agents moves under
+  each distraction (``generalization.representation_shifts``, ``SHIFT_STEPS['small']`` paired states);
 - ``distracted_evaluation.csv``: notebook 11's agents under each distraction
   (``generalization.distracted_evaluation``, ``DISTRACTED_EPISODES['small']`` episodes per cell);
 - ``computed_on.json``: the settings, the seconds each took, the CPU and the commit.
 
 Both on the shipped ``sac`` and ``sac + DR2`` (cartpole_swingup, seed 1, ``data/agents``), seed 1:
 
-    OMP_NUM_THREADS=1 python scripts/notebook_tables_small.py [masked_evaluation] [mask_ranking] [distracted_evaluation]
+    OMP_NUM_THREADS=1 python scripts/notebook_tables_small.py [masked_evaluation] [mask_ranking] [representation_shift]
+        [distracted_evaluation]
 """
 from __future__ import annotations
 
@@ -60,8 +63,13 @@ def mask_ranking(agents) -> tuple[pd.DataFrame, dict]:
         env.close()
 
 
+def representation_shift(agents) -> tuple[pd.DataFrame, dict]:
+    steps = generalization.SHIFT_STEPS["small"]
+    return generalization.representation_shifts(agents, steps, seed=SEED), {"steps": steps}
+
+
 TABLES = {"masked_evaluation": masked_evaluation, "mask_ranking": mask_ranking,
-          "distracted_evaluation": distracted_evaluation}
+          "representation_shift": representation_shift, "distracted_evaluation": distracted_evaluation}
 
 
 def main(names) -> None:
