@@ -193,3 +193,30 @@ def test_svea_dr2_ci_run_evaluated_under_distractions(tmp_path):
     alone = _cli("evaluate", str(logs_only), "--distraction", "clean", check=False)
     assert alone.returncode == 1 and "Traceback" not in alone.stderr  # one run asked for: refused in one line
     assert alone.stderr.strip().splitlines()[-1].startswith("dr2_lite: error:")
+
+
+def test_representation_shifts_are_the_per_dim_moves_of_each_agent_under_each_distraction(monkeypatch):
+    """Long format, one row per (agent, distraction, dim), each the formula of representation_shift on the
+    pair paired_observations gives (here a hand-made pair: the distracted state is the clean one plus 1
+    on dim 0 and 0.5 * the distraction's index on dim 1)."""
+    import types
+
+    import torch
+
+    from dr2_lite import generalization
+
+    clean = np.arange(12, dtype=np.float32).reshape(6, 2) ** 1.5  # six states, two dims
+    names = ["color_easy", "video_hard_proxy"]
+
+    def pair(agent, cfg, name, steps, seed):
+        assert steps == 6 and seed == 3
+        return clean, clean + np.array([1.0, 0.5 * names.index(name)], np.float32)
+
+    monkeypatch.setattr(generalization, "paired_observations", pair)
+    agent = types.SimpleNamespace(encoder=lambda x: torch.as_tensor(x), train_config=types.SimpleNamespace(resolved=lambda: None))
+    table = generalization.representation_shifts({"dr2": agent}, steps=6, seed=3, distractions=names)
+    assert table[["agent", "distraction", "dim"]].values.tolist() == [
+        ["sac/dr2", "color_easy", 0], ["sac/dr2", "color_easy", 1], ["sac/dr2", "video_hard_proxy", 0],
+        ["sac/dr2", "video_hard_proxy", 1]]
+    std = clean.std(axis=0) + 1e-6
+    assert table["shift"].tolist() == pytest.approx([1 / std[0], 0.0, 1 / std[0], 0.5 / std[1]], rel=1e-5)
