@@ -28,7 +28,7 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # shows this toy does *not* need the trial step; and why a mask weight alone is not "the importance" of a
 # dimension (a scale symmetry).
 #
-# **How long:** under a minute at `ci` and at `small` (34 s measured at `small` from a fresh clone,
+# **How long:** under a minute at `ci` and at `small` (48 s measured at `small` from a fresh clone with two training runs sharing the cores,
 # `data/results/notebooks_small/timing.csv`); `full` longer (longer toy runs, three seeds for the control).
 #
 # **Notation.** The paper writes the representation the mask multiplies as $z$ (Eq. 3); the code calls it

@@ -29,7 +29,7 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # `cartpole_swingup`, seed 1, 40k env steps; `data/agents/README.md` gives the command that trained each)
 # load in seconds, the Grad-CAM maps take seconds, and the 21 evaluation episodes of the mask-ranking test
 # and its random-mask yardstick are read from `data/results/notebook_tables_small/mask_ranking.csv` (made
-# by `scripts/notebook_tables_small.py` from the same agents): about a minute in all (60 s measured,
+# by `scripts/notebook_tables_small.py` from the same agents): under a minute in all (40 s measured from a fresh clone with two training runs sharing the cores,
 # `data/results/notebooks_small/timing.csv`). `TRAIN = True` trains them here
 # first (1-2 hours each, shared with notebooks 00, 01, 02 and 05). `ci` about a minute with the agents of
 # notebook 01 (trained for 2000 env steps, so the mask has barely moved); `full` trains at that budget first.

@@ -24,7 +24,7 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # **You will learn** how to put "paper" beside "here" honestly: every number of ours carries its budget
 # and env steps, every paper number comes from `data/paper/`, and nothing is typed into this notebook.
 #
-# **How long:** under a minute at every budget (26 s measured at `small` from a fresh clone, `data/results/notebooks_small/timing.csv`):
+# **How long:** under a minute at every budget (41 s measured at `small` from a fresh clone with two training runs sharing the cores, `data/results/notebooks_small/timing.csv`):
 # it reads the committed results in `data/results/` (their
 # `README.md` gives the command and budget of each). Point `RUNS` at your own runs or sweep to report
 # on those.

@@ -29,11 +29,12 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 #
 # **How long:** at `small` (the default) the shipped `sac` and `sac + DR2` agents of `data/agents/`
 # (cartpole_swingup, seed 1, 40k env steps) load in seconds; their evaluations under each distraction
-# (2 agents x 5 conditions x 3 episodes) are read from `data/results/notebook_tables_small/` (made by
-# `scripts/notebook_tables_small.py`), and the paired frames and the exercises' episodes take the rest:
-# about a minute and a half (76 s measured with a training run sharing the cores,
-# `data/results/notebooks_small/timing.csv`; `TRAIN = True` trains and evaluates here instead). `ci` trains 2000-env-step agents first (shared
-# with notebook 01) and plays one episode per condition.
+# (2 agents x 5 conditions x 3 episodes) and how far each representation dimension moves under each one
+# are read from `data/results/notebook_tables_small/` (made by `scripts/notebook_tables_small.py`), and the
+# paired frames and the exercises' episodes take the rest: about two and a half minutes (151 s measured
+# from a fresh clone with two training runs sharing the cores, `data/results/notebooks_small/timing.csv`;
+# `TRAIN = True` trains and evaluates here instead). `ci` trains 2000-env-step agents first (shared with
+# notebook 01) and plays one episode per condition.
 #
 # **What this can show.** The paper's Table 3 trains SVEA and SVEA + DR2 for 500k frames and evaluates
 # them on DMC-GB's real videos. Here: SAC agents played live (one seed, a few episodes), then Table 3's
