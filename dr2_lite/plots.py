@@ -279,8 +279,8 @@ def grad_shares(logs: dict):
     axes[1].axhline(0.0, color="0.4", lw=0.8)
     for ax in axes:
         ax.set_xlabel("share of the run's env steps")
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.1, 1, 1))
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="lower center", ncol=2, fontsize=8, frameon=False)
     return fig, axes
 
 

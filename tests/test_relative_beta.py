@@ -129,6 +129,6 @@ def test_the_calibration_reading_sets_rr_share_from_the_sac_median(tmp_path):
     assert "rr_share := 0.04 (the sac median" in text
     assert "reaches drq_eps's h 7.5x as strongly as sac's: the absolute beta over-weights RR there" in text
     fig = report.calibration_figure(tmp_path)
-    assert [line.get_label() for line in fig.axes[0].lines][:2] == [f"{b}: {w}" for b, w in report.CALIBRATION.items()]
+    assert [t.get_text() for t in fig.legends[0].get_texts()] == [f"{b}: {w}" for b, w in report.CALIBRATION.items()]
     (tmp_path / "drq_eps" / "status.json").unlink()
     assert report.calibration_reading(tmp_path) is None
