@@ -222,6 +222,40 @@ print(f'{len(tried)} game-seed pair(s) with a second beta: one seed of a game sa
       'not which beta is right')
 
 # %% [markdown]
+# ## Where the two terms meet: the gradient at `h`
+#
+# The loss ratio above says how large the two terms are, not how hard each pulls on the representation. Every
+# DR2 update now logs, at the representation `h` both terms reach, the norm of `beta * grad L_RR` over the
+# norm of every other term's gradient (`grad_rr_share`) and their cosine (`grad_cos`), with no extra
+# backward pass. Issue 55's calibration measured it at `beta_rr` 0.1 on both bases
+# (`data/results/relative_beta_small/calibration/`: `sac + DR2` on cartpole_swingup from pixels, 12k env
+# steps; `drq_eps + DR2` on RoadRunner, 20k frames; one seed each).
+#
+# **Predict first:** on `sac` the RR term's gradient at `h` is a few per cent of the critic's. With the same
+# beta on `drq_eps`, is it about the same, ten times larger, or larger still? And what would you expect the
+# greedy policy of an encoder trained mostly by RR to do?
+
+# %%
+from dr2_lite.plots import grad_shares
+
+CALIBRATION = Path('../data/results/relative_beta_small/calibration')
+calibration_logs = {base: results.read_csv(CALIBRATION / base / 'train.csv') for base in ('sac', 'drq_eps')}
+fig, axes = grad_shares(calibration_logs)
+shares = {base: results.grad_share(CALIBRATION / base) for base in calibration_logs}
+for base, g in shares.items():
+    print(f"{base}: RR gradient share at h, median {g['median']:.3g} over {g['rows']} logged rows "
+          f"(quartiles {g['q25']:.3g}-{g['q75']:.3g}), cosine with the rest {g['cos_median']:+.2f}")
+# by hand: the median over the rows that had updates (each row a life's mean of the per-update ratio)
+rows = calibration_logs['drq_eps'].dropna(subset=['grad_rr_share'])
+assert np.median(rows['grad_rr_share'].to_numpy()) == shares['drq_eps']['median'] and len(rows) == shares['drq_eps']['rows']
+held = results.read_csv(CALIBRATION / 'drq_eps' / 'eval.csv').iloc[-1]
+print(f"the same beta weighs RR {shares['drq_eps']['median'] / shares['sac']['median']:.0f}x more heavily at drq_eps's h; "
+      f"that run's greedy policy at {int(held.env_step)} frames took action {held.top_action:.0f} on "
+      f"{held.top_action_share:.1%} of its evaluation steps. One run, one seed, early in training: the committed "
+      "base runs are evaluated at 0, 50k and 100k frames only, so nothing here says whether the base holds an "
+      "action at 20k; issue 55's relative-beta runs (relative_beta_small/README.md) are the comparison.")
+
+# %% [markdown]
 # ## The paper's own base: PlayVirtual on SPR
 #
 # Table 1's base is PlayVirtual (SPR's self-predictive loss plus predicted "virtual" trajectories), not
