@@ -211,15 +211,16 @@ def test_a_resume_under_changed_defaults_is_refused_naming_the_fields(finished, 
 
 def test_a_config_field_added_since_is_taken_at_its_default(finished, tmp_path):
     """A folder written before a config field existed still resumes when this run leaves the new field at
-    its default (``state_encoder`` was added with the confounder lab), and is refused when it does not."""
+    its default (here ``n_step``, deleted from the record as if the run predated it; ``state_encoder``, the
+    field this first guarded, is now refused on pixel tasks before any folder is read), and is refused
+    when it does not."""
     copy = tmp_path / "before-the-field"
     shutil.copytree(finished, copy)
     record = json.loads((copy / "config.json").read_text())
-    del record["agent_config"]["state_encoder"]
+    del record["agent_config"]["n_step"]
     (copy / "config.json").write_text(json.dumps(record))
     assert "already finished" in cli(*TRAIN, "--out", str(copy)).stdout
-    one_line_error(cli(*TRAIN, "--out", str(copy), "--set", "state_encoder=dimwise", check=False),
-                   "different run", "state_encoder")
+    one_line_error(cli(*TRAIN, "--out", str(copy), "--set", "n_step=3", check=False), "different run", "n_step")
 
 
 def test_a_config_json_from_before_the_resolved_configs_is_compared_on_its_train_config(finished, tmp_path):
