@@ -271,7 +271,8 @@ def _lab_demo_mask_weights(out: Path, task: str, budget: str) -> pd.DataFrame | 
 
 def _lab_demo(budget: str, seeds: int, out: Path, task: str, progress: bool) -> pd.DataFrame:
     from .config import budget_defaults
-    from .plots import lab_kind_bars, lab_returns, learning_curves
+    from .lab_plots import lab_kind_bars, lab_returns
+    from .plots import learning_curves
 
     evals = run_grid(["sac"], ["base", "dr2"], [task], range(1, seeds + 1), budget, out, progress=progress)
     evals = evals[(evals["task"] == task) & (evals["budget"] == budget)].assign(method=evals["variant"])

@@ -183,7 +183,7 @@ def lab_report(roots, out: str | Path, reps: int = 2000, seed: int = 0) -> dict[
     ``mask_ratio.csv`` (:func:`mask_weight_ratios`); figures
     ``lab_returns.png`` (both distributions), ``lab_mask.png``, ``lab_probe.png``, ``lab_correlations.png``,
     ``lab_meta_window.png``."""
-    from .plots import lab_figures
+    from .lab_plots import lab_figures
     from .results import run_dirs
 
     out = Path(out)

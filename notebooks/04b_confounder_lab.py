@@ -207,7 +207,7 @@ from pathlib import Path
 
 from dr2_lite.experiments import run_grid
 from dr2_lite.lab_analysis import method_name
-from dr2_lite.plots import lab_returns
+from dr2_lite.lab_plots import lab_returns
 from dr2_lite.results import load_results
 
 COMMITTED = Path('../data/results/lab_kinds_small')
@@ -271,7 +271,7 @@ assert abs(d.mean() - half - new_shifted['low']) < 1e-9 and abs(d.mean() + half 
 
 # %%
 from dr2_lite.lab_analysis import ratio_intervals
-from dr2_lite.plots import mask_ratios
+from dr2_lite.lab_plots import mask_ratios
 
 labels = {'new': '+flaky5+heavy8', 'current': '+noise8+spurious5'}
 per_seed = pd.concat([pd.read_csv(COMMITTED / lab / 'mask_ratio.csv').assign(lab=labels[lab]) for lab in labels])
@@ -301,7 +301,7 @@ for r in intervals.itertuples():
 
 # %%
 from dr2_lite.lab_analysis import window_pushes
-from dr2_lite.plots import meta_window
+from dr2_lite.lab_plots import meta_window
 
 window = pd.read_csv(COMMITTED / 'new' / 'meta_window.csv')
 window = window[window['method'] == 'dr2']

@@ -7,7 +7,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 
-from dr2_lite import analysis, plots  # noqa: E402
+from dr2_lite import analysis, lab_plots, plots  # noqa: E402
 
 
 @pytest.fixture(autouse=True)
@@ -118,10 +118,11 @@ def test_mask_ratios_draws_each_seed_and_each_kinds_interval_in_its_panel():
             for s in (1, 2, 3) for k, r in [("state", 1.0)] + [(k, 0.8 + 0.05 * s) for k in kinds]]
     per_seed = pd.DataFrame(rows)
     intervals = pd.concat([ratio_intervals(g).assign(lab=lab) for lab, g in per_seed.groupby("lab", sort=False)])
-    fig, axes = plots.mask_ratios(per_seed, intervals)
+    fig, axes = lab_plots.mask_ratios(per_seed, intervals)
     assert [ax.get_title() for ax in axes] == ["new", "current"]
     assert [t.get_text() for t in axes[0].get_xticklabels()] == ["flaky/state", "heavy/state"]
-    assert [len(c.get_offsets()) for c in axes[0].collections if len(c.get_offsets()) == 3] == [3, 3]  # seeds
+    dots = [c.get_offsets()[:, 1].tolist() for c in axes[0].collections if type(c).__name__ == "PathCollection"]
+    assert dots == [pytest.approx([0.85, 0.9, 0.95])] * 2  # one dot per seed, at its ratio, for each kind
     assert axes[1].lines[-1].get_ydata()[0] == 1.0  # the line at 1
 
 
