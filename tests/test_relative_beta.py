@@ -2,6 +2,7 @@
 the relative beta that holds the RR term's share of it (``plugin.DR2``, ``beta_mode``)."""
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -132,3 +133,72 @@ def test_the_calibration_reading_sets_rr_share_from_the_sac_median(tmp_path):
     assert [t.get_text() for t in fig.legends[0].get_texts()] == [f"{b}: {w}" for b, w in report.CALIBRATION.items()]
     (tmp_path / "drq_eps" / "status.json").unlink()
     assert report.calibration_reading(tmp_path) is None
+
+
+def _report_module():
+    import importlib.util
+
+    root = Path(__file__).resolve().parent.parent
+    spec = importlib.util.spec_from_file_location("relative_beta_report", root / "scripts" / "relative_beta_report.py")
+    report = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(report)
+    return report
+
+
+def _grid_run(root, agent, variant, task, seed, final, dr2_args=None, held=0.5, share=0.03, cpu="test cpu"):
+    import json
+
+    import pandas as pd
+
+    run = root / f"{agent}-{variant}" / task / f"seed{seed}"
+    run.mkdir(parents=True)
+    cfg = dict(agent=agent, task=task, variant=variant, seed=seed, budget="small", agent_args={},
+               dr2_args=dr2_args or {}, threads=1)
+    prov = {"cpu": cpu}
+    (run / "config.json").write_text(json.dumps({"config": cfg, "provenance": prov}))
+    (run / "status.json").write_text(json.dumps({"finished": True, "provenance": prov}))
+    pd.DataFrame({"agent": agent, "variant": variant, "task": task, "seed": seed, "env_step": [0, 1000],
+                  "episode_return": [0.0, final], "return_std": 0.0, "eval_episodes": 10, "budget": "small",
+                  "top_action_share": [0.5, held]}).to_csv(run / "eval.csv", index=False)
+    pd.DataFrame({"env_step": [500, 1000], "grad_rr_share": [share, share], "grad_cos": 0.0,
+                  "beta_rr": 1.0}).to_csv(run / "train.csv", index=False)
+
+
+def test_the_grid_reading_pairs_relative_with_absolute_and_base_and_waits_for_the_whole_grid(tmp_path):
+    """Step 1 on hand-made runs of a two-game, two-seed Atari grid and one DMC task: relative minus absolute
+    is the hand-computed mean of the paired HNS differences; the collapse count reads the final held-action
+    share; the decision waits until every pair is in, then follows the README's rule."""
+    from dr2_lite.paper import human_normalized_score
+
+    report = _report_module()
+    rel_args = {"beta_mode": "relative", "rr_share": 0.03}
+    committed = tmp_path / "committed"
+    finals = {("Alien", 1): (300.0, 200.0, 400.0), ("Alien", 2): (350.0, 250.0, 300.0),
+              ("RoadRunner", 1): (5000.0, 2000.0, 6000.0)}  # (base, absolute, relative)
+    for (game, seed), (base, absolute, relative) in finals.items():
+        _grid_run(committed, "drq_eps", "base", game, seed, base)
+        _grid_run(committed, "drq_eps", "dr2", game, seed, absolute, held=0.999)
+        _grid_run(tmp_path / "drq_eps", "drq_eps", "dr2", game, seed, relative, dr2_args=rel_args, held=0.6)
+    for seed, (absolute, relative) in {1: (250.0, 260.0), 2: (300.0, 280.0)}.items():
+        _grid_run(tmp_path / "sac_abs", "sac", "dr2", "cartpole_swingup", seed, absolute)
+        _grid_run(tmp_path / "sac", "sac", "dr2", "cartpole_swingup", seed, relative, dr2_args=rel_args)
+    grid = {"drq_eps": {"absolute": committed, "tasks": ("Alien", "RoadRunner"), "unit": "HNS"},
+            "sac": {"absolute": tmp_path / "sac_abs", "tasks": ("cartpole_swingup",), "unit": "return"}}
+    text = report.grid_reading(tmp_path, grid)
+    hns = {k: [human_normalized_score(np.array([v]), k[0])[0] for v in vals] for k, vals in finals.items()}
+    want = np.mean([h[2] - h[1] for h in hns.values()])
+    assert "drq_eps (Alien, RoadRunner; HNS, final evaluation): 3 of 4 relative runs in" in text
+    assert f"relative - absolute-beta DR2: {want:+.3f} (t [" in text, text
+    assert "relative - base:" in text and "over 3 pairs" in text
+    assert "at the end: relative 0 of 3, absolute 3 of the same pairs" in text
+    assert "realised RR gradient share median 0.03; held-action share at the end relative 0.600, absolute 0.999" in text
+    assert "sac (cartpole_swingup; return, final evaluation): 2 of 2 relative runs in" in text
+    assert "relative - absolute-beta DR2: -5.0 (t [" in text
+    assert "relative - base: no pair in yet" in text
+    assert text.endswith("Decision (README): pending until every pair of the grid is in.")
+    _grid_run(committed, "drq_eps", "base", "RoadRunner", 2, 5000.0)
+    _grid_run(committed, "drq_eps", "dr2", "RoadRunner", 2, 2000.0)
+    _grid_run(tmp_path / "drq_eps", "drq_eps", "dr2", "RoadRunner", 2, 6000.0, dr2_args=rel_args)
+    last = report.grid_reading(tmp_path, grid).splitlines()[-1]
+    assert "DMC -5.0: not both >= 0, so the absolute default stays" in last, last
+    assert report.grid_reading(tmp_path / "nothing", grid) is None
