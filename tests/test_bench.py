@@ -155,3 +155,22 @@ def test_eval_cost_splits_an_evaluation_into_its_three_parts():
     assert set(report["share"]) == {"physics", "render", "policy"}
     assert all(v > 0 for v in report["ms_per_agent_step"].values())
     assert abs(sum(report["share"].values()) - 1) < 0.01
+
+
+def test_relative_beta_cost_ratios_are_the_rounds_absolute_rate_over_relative_rate():
+    """benchmarks/relative_beta_cost.py: each round's ratio is recomputed from the raw timings it keeps, and the
+    median is theirs."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).parents[1] / "benchmarks" / "relative_beta_cost.py"
+    spec = importlib.util.spec_from_file_location("relative_beta_cost", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    script.AGENTS = (("sac", 8),)
+    row = script.relative_beta_cost(rounds=2, n=1, log=lambda *a: None)["agents"]["sac"]
+    rate = lambda t: t["calls"] / t["seconds"]  # noqa: E731
+    ratios = [rate(a) / rate(r) for a, r in zip(row["timings"]["absolute"], row["timings"]["relative"])]
+    assert row["batch"] == 8 and len(ratios) == 2
+    assert row["cost_ratios"] == [round(x, 3) for x in ratios]
+    assert row["cost_ratio_median"] == round(float(np.median(ratios)), 3)
