@@ -1,6 +1,7 @@
 """Issue 55 item 3's readings (``data/results/relative_beta_small/README.md``, written before any run).
 
     python scripts/relative_beta_report.py --collect   # first copy the finished runs of runs/relative_beta/ in
+                                                       # (runs/relative_beta/<base>[-<part>]/ -> <base>/ here)
     python scripts/relative_beta_report.py             # then (or later, from the committed copies) the readings
 
 Step 0 (calibration): ``calibration/reading.txt``, the median gradient share of ``beta * L_RR`` at ``h``
@@ -198,8 +199,10 @@ def main(argv=None) -> int:
     parser.add_argument("--collect", action="store_true", help="copy finished runs of runs/relative_beta/ in first")
     args = parser.parse_args(argv)
     if args.collect and SWEEPS.is_dir():
-        for copy in collect_runs(SWEEPS, OUT):
-            print(f"collected {copy.relative_to(ROOT)}")
+        for sweep in sorted(p for p in SWEEPS.iterdir() if p.is_dir()):
+            # runs/relative_beta/<base>[-<part>]/ -> <base>/ here (a grid split over sweeps lands in one place)
+            for copy in collect_runs(sweep, OUT / sweep.name.split("-")[0]):
+                print(f"collected {copy.relative_to(ROOT)}")
     text = calibration_reading(OUT / "calibration")
     if text is not None:
         (OUT / "calibration" / "reading.txt").write_text(text + "\n")
