@@ -133,20 +133,20 @@ def grid_reading(folder: Path, grid: dict | None = None, seeds=SEEDS) -> str | N
         if cpus[0] != cpus[1]:
             lines.append(f"  CPUs: relative arm {', '.join(sorted(cpus[0]))}; absolute arm {', '.join(sorted(cpus[1]))} "
                          "(returns, not timings, are compared; float rounding differs between kinds)")
+        held_arms = (("relative", rel), ("absolute", committed.get("absolute", {})))
+        held = {k: {arm: _final_held_share(arms[k][2]) for arm, arms in held_arms if k in arms}
+                for k in done} if spec["unit"] == "HNS" else {}
         for t, s in done:
             share = grad_share(rel[(t, s)][2]) or {}
-            held = {arm: _final_held_share(arms[(t, s)][2]) for arm, arms in
-                    (("relative", rel), ("absolute", committed.get("absolute", {}))) if (t, s) in arms}
             ab = committed.get("absolute", {}).get((t, s))
             text = (f"    {t} seed {s}: {spec['unit']} relative {rel[(t, s)][0]:.4g}"
                     + (f", absolute {ab[0]:.4g}" if ab else "")
                     + f"; realised RR gradient share median {share.get('median', float('nan')):.3g}")
             if spec["unit"] == "HNS":
-                text += "; held-action share at the end " + ", ".join(f"{a} {h:.3f}" for a, h in held.items())
+                text += "; held-action share at the end " + ", ".join(f"{a} {h:.3f}" for a, h in held[(t, s)].items())
             lines.append(text)
         if spec["unit"] == "HNS":
-            collapsed = {arm: sum(_final_held_share(arms[k][2]) >= HELD for k in done if k in arms)
-                         for arm, arms in (("relative", rel), ("absolute", committed.get("absolute", {})))}
+            collapsed = {arm: sum(h.get(arm, float("nan")) >= HELD for h in held.values()) for arm, _ in held_arms}
             lines.append(f"  greedy policy holding one action on >= {HELD:.0%} of steps at the end: relative "
                          f"{collapsed['relative']} of {len(done)}, absolute {collapsed['absolute']} of the same pairs")
     if not any_done:
