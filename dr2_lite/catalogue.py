@@ -27,6 +27,10 @@ AGENTS_DIR = Path(__file__).resolve().parent / "data" / "agents"
 links here."""
 SHIPPED_BUDGET = "small"
 """The budget the shipped agents were trained at: the notebooks load them there instead of training."""
+SHIPPED_SEED = 10
+"""The seed of the shipped pair: the pre-registered comparison's seed-10 runs (``sac`` and ``sac + DR2`` on
+cartpole_swingup at ``small``, one AVX2 AMD EPYC; ``data/results/preregistered_cartpole_small``), the latest
+pair whose checkpoints were at hand when the policies were re-exported with DR2's projector."""
 SHIPPED_FILES = ("policy.pt", "policy.pt.json", "eval.csv", "train.csv", "config.json")
 """What a shipped agent's folder must hold for :func:`shipped_agent` and the notebooks."""
 
@@ -84,19 +88,19 @@ def recreate_hint(variant: str, task: str, seed: int, agent: str = "sac", budget
 
 
 # ------------------------------------------------------------------------------- shipped agents
-def shipped_dir(variant: str, task: str = "cartpole_swingup", seed: int = 1, agent: str = "sac",
+def shipped_dir(variant: str, task: str = "cartpole_swingup", seed: int = SHIPPED_SEED, agent: str = "sac",
                 root: str | Path | None = None) -> Path:
     """``data/agents/<agent>-<variant>/<task>/seed<N>/``: a shipped agent's folder (under ``root`` if given)."""
     return Path(AGENTS_DIR if root is None else root) / f"{agent}-{variant}" / task / f"seed{seed}"
 
 
-def shipped_path(variant: str, task: str = "cartpole_swingup", seed: int = 1, agent: str = "sac",
+def shipped_path(variant: str, task: str = "cartpole_swingup", seed: int = SHIPPED_SEED, agent: str = "sac",
                  root: str | Path | None = None) -> Path:
     """The shipped agent's fp16 policy file (``policy.pt`` in :func:`shipped_dir`)."""
     return shipped_dir(variant, task, seed, agent, root) / "policy.pt"
 
 
-def shipped_missing(variant: str, task: str = "cartpole_swingup", seed: int = 1, agent: str = "sac",
+def shipped_missing(variant: str, task: str = "cartpole_swingup", seed: int = SHIPPED_SEED, agent: str = "sac",
                     root: str | Path | None = None) -> list[Path]:
     """The files of :data:`SHIPPED_FILES` that the shipped agent's folder lacks (empty: all there)."""
     folder = shipped_dir(variant, task, seed, agent, root)
@@ -107,7 +111,8 @@ def shipped_table(root: str | Path | None = None) -> pd.DataFrame:
     """One row per shipped agent under ``root`` (default ``data/agents``), read from its provenance:
     ``agent, variant, task, seed, budget, env_steps, final_return`` (``eval.csv``'s last row, a mean over
     ``eval_episodes``), ``fp32`` and ``fp16`` (that evaluation replayed at shipping), ``max_episode_diff``
-    (largest per-episode |fp16 - fp32|), ``policy_mib``, ``command``, ``folder``."""
+    (largest per-episode |fp16 - fp32|), ``policy_mib``, ``command``, ``folder``, ``trained_in`` (the run
+    folder it was shipped from, from ``runs/`` on) and ``cpu`` (where shipping replayed it)."""
     root = Path(AGENTS_DIR if root is None else root)
     rows = []
     for meta in sorted(root.glob("*/*/seed*/policy.pt.json")):
@@ -119,13 +124,20 @@ def shipped_table(root: str | Path | None = None) -> pd.DataFrame:
                      "eval_episodes": p["eval_episodes"], "fp32": ev.get("fp32_mean", np.nan),
                      "fp16": ev.get("fp16_mean", np.nan), "max_episode_diff": diff,
                      "policy_mib": p["policy_bytes"] / 2**20, "command": p["command"],
-                     "folder": meta.parent.relative_to(root).as_posix()})
+                     "folder": meta.parent.relative_to(root).as_posix(),
+                     "trained_in": _from_runs(p.get("shipped_from", "")), "cpu": ev.get("cpu", "")})
     columns = ["agent", "variant", "task", "seed", "budget", "env_steps", "final_return", "eval_episodes", "fp32",
-               "fp16", "max_episode_diff", "policy_mib", "command", "folder"]
+               "fp16", "max_episode_diff", "policy_mib", "command", "folder", "trained_in", "cpu"]
     return pd.DataFrame(rows, columns=columns)
 
 
-def shipped_agent(variant: str, task: str = "cartpole_swingup", seed: int = 1, agent: str = "sac",
+def _from_runs(path: str) -> str:
+    """``.../runs/prereg-s10/sac-dr2/...`` -> ``runs/prereg-s10/sac-dr2/...`` (the checkout's own part)."""
+    parts = Path(path).parts
+    return Path(*parts[parts.index("runs"):]).as_posix() if "runs" in parts else path
+
+
+def shipped_agent(variant: str, task: str = "cartpole_swingup", seed: int = SHIPPED_SEED, agent: str = "sac",
                   budget: str = SHIPPED_BUDGET, root: str | Path | None = None):
     """The shipped ``agent``/``variant`` trained on ``task`` with ``seed`` at ``budget``, loaded from
     ``data/agents`` (:func:`load_policy`) in seconds, with ``run_dir`` (its folder: ``eval.csv``,
@@ -173,14 +185,16 @@ def shipped_agent(variant: str, task: str = "cartpole_swingup", seed: int = 1, a
 def write_readme(root: str | Path | None = None) -> Path:
     """``root/README.md``: one line per shipped agent, every number read from its provenance file."""
     root = Path(AGENTS_DIR if root is None else root)
-    rows = [f"| `{r.folder}/` | `{r.command}` | `{r.budget}`: {r.env_steps} env steps | {r.final_return:.1f} "
+    rows = [f"| `{r.folder}/` | `{r.command}` | `{r.trained_in}/` on {r.cpu or 'an unrecorded CPU'} | "
+            f"`{r.budget}`: {r.env_steps} env steps | {r.final_return:.1f} "
             f"(mean of {r.eval_episodes} episodes) | {r.fp32:.1f} | {r.fp16:.1f} | {r.max_episode_diff:.2f} | "
             f"{r.policy_mib:.2f} MiB |" for r in shipped_table(root).itertuples()]
     text = "\n".join([
         "# data/agents/: trained agents, shipped so that notebooks load them in seconds",
         "",
         "Written by `scripts/ship_agents.py` (`dr2_lite/ship.py`) from each agent's `policy.pt.json`; do not edit.",
-        "Each folder holds `policy.pt` (encoder, actor and DR2 mask in fp16: no critic, no replay), its",
+        "Each folder holds `policy.pt` (encoder, actor, DR2's mask and online projector in fp16: no critic, no",
+        "replay), its"
         "provenance `policy.pt.json` (config, commands, per-episode returns of the final evaluation replayed",
         "with the fp32 checkpoint and with the fp16 policy), and the run's `eval.csv`, `train.csv`,",
         "`config.json` and `status.json`. Load one with `dr2_lite.catalogue.shipped_agent(variant)`.",
@@ -188,9 +202,12 @@ def write_readme(root: str | Path | None = None) -> Path:
         "Final return: the run's last `eval.csv` row. fp32: its checkpoint evaluated again on those episodes",
         "(shipping refuses a run where this differs). fp16: the shipped policy on the same episodes.",
         "",
-        "| folder | command that trained it | budget | final return | fp32 again | fp16 | largest episode "
-        "difference fp16 vs fp32 | policy size |",
-        "|---|---|---|---|---|---|---|---|",
+        "The command is the `train` line that makes the same run (same config, same code path); the run",
+        "itself was trained in the folder named beside it (a sweep's, for the pre-registered comparison's pair).",
+        "",
+        "| folder | command that trains it | trained in | budget | final return | fp32 again | fp16 | largest "
+        "episode difference fp16 vs fp32 | policy size |",
+        "|---|---|---|---|---|---|---|---|---|",
         *rows,
         "",
         "To ship again after training: `python scripts/ship_agents.py RUN_DIR...` (from the repo root).",

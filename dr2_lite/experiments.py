@@ -17,7 +17,7 @@ from .results import list_runs, load_results, run_dirs, run_finished, run_wall_t
 from .tables import final_score_table, method_label
 from .evaluate import random_policy_returns
 from . import catalogue
-from .catalogue import SHIPPED_BUDGET, recreate_hint, shipped_agent, shipped_missing, train_command
+from .catalogue import SHIPPED_BUDGET, SHIPPED_SEED, recreate_hint, shipped_agent, shipped_missing, train_command
 from .pretrained import export_policy, load_policy
 from .runfolder import FolderBusy
 from .loop import train_loop
@@ -151,19 +151,19 @@ NOTEBOOK_TABLES = Path(__file__).resolve().parent.parent / "data" / "results" / 
 """The shipped agents' evaluations that notebooks 02 and 11 read at ``small`` (``scripts/notebook_tables_small.py``)."""
 
 
-def notebook_table(name: str, budget: str, train: bool = False, seed: int = 1) -> pd.DataFrame | None:
+def notebook_table(name: str, budget: str, train: bool = False, seed: int = SHIPPED_SEED) -> pd.DataFrame | None:
     """The committed table ``NOTEBOOK_TABLES/<name>.csv`` where a notebook would compute it from the shipped
-    agents (``small``, seed 1, not ``train``), with a line saying so; None where the notebook computes it
+    agents (``small``, their seed :data:`~dr2_lite.catalogue.SHIPPED_SEED`, not ``train``), with a line saying so; None where the notebook computes it
     itself (another budget or seed, ``train``, or no such file, as in an installed package)."""
     path = NOTEBOOK_TABLES / f"{name}.csv"
-    if budget != SHIPPED_BUDGET or train or seed != 1 or not path.is_file():
+    if budget != SHIPPED_BUDGET or train or seed != SHIPPED_SEED or not path.is_file():
         return None
     print(f"read data/results/notebook_tables_small/{name}.csv: the shipped agents' evaluation, made by "
           "scripts/notebook_tables_small.py; TRAIN = True trains and evaluates here instead")
     return pd.read_csv(path)
 
 
-def use_shipped(budget: str, train: bool = False, task: str = "cartpole_swingup", seed: int = 1,
+def use_shipped(budget: str, train: bool = False, task: str = "cartpole_swingup", seed: int = SHIPPED_SEED,
                 variants=("base", "dr2")) -> bool:
     """Whether the notebooks load the shipped agents (``data/agents``, :func:`dr2_lite.catalogue.shipped_agent`)
     instead of training: at ``small`` (the budget they were trained at), unless ``train``, when every file
@@ -187,7 +187,7 @@ def run_label(variant: str, dr2_args: dict | None = None, overrides: dict | None
     return f"sac-{variant}" + (f"@{suffix}" if suffix else "")
 
 
-def trained_agents(budget: str, task: str = "cartpole_swingup", seed: int = 1, variants=("base", "dr2"),
+def trained_agents(budget: str, task: str = "cartpole_swingup", seed: int = SHIPPED_SEED, variants=("base", "dr2"),
                    runs: str | Path = "runs/trained", progress: bool = False, train: bool = False,
                    dr2_args: dict | None = None, **overrides) -> dict:
     """``{variant: trained sac agent}`` for notebooks that study a trained agent (01, 02, 05, 09).
@@ -216,8 +216,9 @@ def trained_agents(budget: str, task: str = "cartpole_swingup", seed: int = 1, v
         for v, agent in agents.items():
             p, where = agent.provenance, Path(agent.run_dir).relative_to(catalogue.AGENTS_DIR.parent.parent)
             print(f"sac/{v}: loaded the shipped agent {where}/ "
-                  f"(trained by `{p['command']}`: {p['trained_env_steps']} env steps, final evaluation return "
-                  f"{p['final_eval_return']:.1f} over {p['eval_episodes']} episodes)")
+                  f"(the run of `{p['command']}`: {p['trained_env_steps']} env steps, final evaluation return "
+                  f"{p['final_eval_return']:.1f} over {p['eval_episodes']} episodes; where it was trained: "
+                  "data/agents/README.md)")
         return agents
     agents = {}
     for variant in variants:

@@ -12,7 +12,7 @@ import torch
 
 import dr2_lite as dr2
 
-SEED = 1
+SEED = 10  # the shipped agents' seed (data/agents: the pre-registered comparison's seed-10 pair)
 BUDGET = dr2.budget()  # DR2_BUDGET=ci|small|full; default small
 TRAIN = False  # small: load the agents shipped in data/agents; True: train them here (1-2 h). ci/full always train
 torch.manual_seed(SEED)
@@ -27,10 +27,11 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 #
 # **How long:** at `small` (the default) seconds (16 s measured from a fresh clone, `data/results/notebooks_small/timing.csv`):
 # nothing is trained, nothing is evaluated. The two agents,
-# `sac` and `sac + DR2` on `cartpole_swingup` (seed 1, 40k environment steps each), are shipped in
+# `sac` and `sac + DR2` on `cartpole_swingup` (seed 10, 40k environment steps each: one pair of the pre-registered comparison of
+# notebook 10, trained side by side on one CPU), are shipped in
 # `data/agents/`, where `data/agents/README.md` gives the command that trained each one; this notebook draws
 # their committed learning curves. With `TRAIN = True` (first cell) it trains them here instead, roughly 1.5-2 hours on 2
-# CPU cores, into `runs/trained/small/`, where notebooks 01, 02, 05 and 09 find them when their own `TRAIN`
+# CPU cores, into `runs/trained/small/`, where notebooks 01, 02, 05, 09 and 11 find them when their own `TRAIN`
 # is True (runs resume, finished runs are skipped). `ci` (what the test suite runs) always trains two tiny
 # agents of 2000 env steps, about 3 minutes: a pipeline check, not a result; `full` (the paper's 100k) always
 # trains, for hours.
@@ -67,7 +68,7 @@ assert dr2.rr_loss(decorrelated, decorrelated, lambda_offdiag=1.0).item() < 1e-6
 #
 # Both agents were trained by the same training loop as `python -m dr2_lite train`, once without and once
 # with DR2, on `cartpole_swingup`. Step counts are **environment steps** (agent steps × action repeat 8).
-# At `small` this cell reads the shipped runs (`data/agents/sac-{base,dr2}/cartpole_swingup/seed1/`: each
+# At `small` this cell reads the shipped runs (`data/agents/sac-{base,dr2}/cartpole_swingup/seed10/`: each
 # run's `eval.csv` and the provenance of its policy); with `TRAIN = True`, or at `ci`/`full`,
 # `run_grid` trains both here at seed `SEED` (resumable: rerunning this cell skips finished runs).
 
@@ -80,11 +81,12 @@ shipped = use_shipped(BUDGET, TRAIN, seed=SEED)
 if shipped:  # the committed runs: nothing is trained
     for run in catalogue.shipped_table().itertuples():
         print(f'{run.agent}/{run.variant} ({run.task}, seed {run.seed}): {run.env_steps} env steps at budget '
-              f'{run.budget!r}, final evaluation return {run.final_return:.1f}; trained by `{run.command}`')
+              f'{run.budget!r}, final evaluation return {run.final_return:.1f}; trained in {run.trained_in} '
+              f'on {run.cpu} (the same run as `{run.command}`)')
     evals = load_results(catalogue.AGENTS_DIR)
     evals = evals[(evals['task'] == 'cartpole_swingup') & (evals['seed'] == SEED)]
     table = final_scores(evals)
-else:  # trained here, into the folders notebooks 01, 02, 05 and 09 read when they train
+else:  # trained here, into the folders notebooks 01, 02, 05, 09 and 11 read when they train
     out = f'../runs/trained/{BUDGET}'
     run_grid(['sac'], ['base', 'dr2'], ['cartpole_swingup'], [SEED], BUDGET, out)
     evals = load_results([f'{out}/sac-{v}/cartpole_swingup/seed{SEED}' for v in ('base', 'dr2')])  # these two only

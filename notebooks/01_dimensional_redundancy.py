@@ -12,7 +12,7 @@ import torch
 
 import dr2_lite as dr2
 
-SEED = 1
+SEED = 10  # the shipped agents' seed (data/agents: the pre-registered comparison's seed-10 pair)
 BUDGET = dr2.budget()  # DR2_BUDGET=ci|small|full; default small
 TRAIN = False  # small: load the agents shipped in data/agents; True: train them here (1-2 h). ci/full always train
 torch.manual_seed(SEED)
@@ -27,7 +27,7 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # (mean |off-diagonal correlation| and effective rank), for a pixel SAC agent and the same agent with DR2.
 #
 # **How long:** at `small` (the default) nothing is trained: the two agents shipped in `data/agents/` (`sac`
-# and `sac + DR2` on `cartpole_swingup`, seed 1, 40k env steps; `data/agents/README.md` gives the command
+# and `sac + DR2` on `cartpole_swingup`, seed 10, 40k env steps; `data/agents/README.md` gives the command
 # that trained each) load in seconds, then 1000 observations are collected and encoded: under 2 minutes (118 s
 # measured from a fresh clone with an Atari training run sharing the cores, `data/results/notebooks_small/timing.csv`). `TRAIN = True` trains
 # them here instead (about 1-2 hours each at `small`; shared with notebooks 00, 02, 05 and 09 through
@@ -104,10 +104,11 @@ stats
 # **Predict first:** if DR2's RR loss drives $z$'s mean |off-diagonal correlation| close to 0, how much
 # lower do you expect $h$'s to be than the base agent's?
 #
-# With agents trained here, or shipped policies that hold DR2's projector (`export_policy` keeps it since
-# 2026-12-23), the next cell draws the three matrices side by side from the pixel agents themselves. The
-# policies shipped now were exported before that and hold no projector, so with them it reads the
-# confounder lab's committed 5-seed measurement instead (state vectors, not pixels), and says so.
+# The shipped DR2 policy holds its online projector (`export_policy` keeps it), so the next cell draws the
+# three matrices side by side from the pixel agents themselves: the base's `h`, DR2's `h` and DR2's `z`, on
+# the same observations. (A policy file exported without the projector, as the package's first ones were,
+# falls back to the confounder lab's committed 5-seed measurement, state vectors rather than pixels, and
+# says so.)
 
 # %%
 from dr2_lite import lab_diagnostics

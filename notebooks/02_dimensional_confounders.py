@@ -12,7 +12,7 @@ import torch
 
 import dr2_lite as dr2
 
-SEED = 1
+SEED = 10  # the shipped agents' seed (data/agents: the pre-registered comparison's seed-10 pair)
 BUDGET = dr2.budget()  # DR2_BUDGET=ci|small|full; default small
 TRAIN = False  # small: load the agents shipped in data/agents; True: train them here (1-2 h). ci/full always train
 torch.manual_seed(SEED)
@@ -28,7 +28,7 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # time. Some masked agents beating the unmasked one is the paper's evidence for confounders.
 #
 # **How long:** at `small` (the default) the agents shipped in `data/agents/` (`sac` and `sac + DR2` on
-# `cartpole_swingup`, seed 1, 40k env steps; `data/agents/README.md` gives the command that trained each)
+# `cartpole_swingup`, seed 10, 40k env steps; `data/agents/README.md` gives the command that trained each)
 # load in seconds, and their Fig. 2 sweep (10 masks, 2 episodes per mask, and the noise band) is read from
 # `data/results/notebook_tables_small/` (made by `scripts/notebook_tables_small.py`, 3 minutes of pixel
 # episodes): about half a minute in all (28 s measured from a fresh clone with two training runs sharing the cores,

@@ -12,7 +12,7 @@ import torch
 
 import dr2_lite as dr2
 
-SEED = 1
+SEED = 10  # the shipped agents' seed (data/agents: the pre-registered comparison's seed-10 pair)
 BUDGET = dr2.budget()  # DR2_BUDGET=ci|small|full; default small
 TRAIN = False  # small: load the agents shipped in data/agents; True: train them here (1-2 h). ci/full always train
 DR2_ARGS = {}  # DR2Config fields to turn, e.g. {'beta_rr': 0.5, 'mask_lr': 3e-3, 'meta_mode': 'first_order'}:
@@ -31,7 +31,7 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # in `train.csv`.
 #
 # **How long:** at `small` (the default) seconds: it reads the `sac + DR2` run shipped in
-# `data/agents/sac-dr2/cartpole_swingup/seed1/` (its `train.csv`, `eval.csv` and fp16 policy; 40k env
+# `data/agents/sac-dr2/cartpole_swingup/seed10/` (its `train.csv`, `eval.csv` and fp16 policy; 40k env
 # steps, trained by the command in `data/agents/README.md`) and trains nothing (27 s measured from a fresh
 # clone, `data/results/notebooks_small/timing.csv`). `TRAIN = True` trains it here instead:
 # about 2 hours (one 40k-env-step run), or seconds if notebook 00 or 01 already trained it with `TRAIN`

@@ -12,7 +12,7 @@ import torch
 
 import dr2_lite as dr2
 
-SEED = 1
+SEED = 10  # the shipped agents' seed (data/agents: the pre-registered comparison's seed-10 pair)
 BUDGET = dr2.budget()  # DR2_BUDGET=ci|small|full; default small
 TRAIN = False  # small: load the agents shipped in data/agents; True: train them here (1-2 h). ci/full always train
 torch.manual_seed(SEED)
@@ -26,7 +26,7 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # DR2's attention over the same frames compare, and which representation dimensions DR2's mask keeps.
 #
 # **How long:** at `small` (the default) the agents shipped in `data/agents/` (`sac` and `sac + DR2` on
-# `cartpole_swingup`, seed 1, 40k env steps; `data/agents/README.md` gives the command that trained each)
+# `cartpole_swingup`, seed 10, 40k env steps; `data/agents/README.md` gives the command that trained each)
 # load in seconds, the Grad-CAM maps take seconds, and the 21 evaluation episodes of the mask-ranking test
 # and its random-mask yardstick are read from `data/results/notebook_tables_small/mask_ranking.csv` (made
 # by `scripts/notebook_tables_small.py` from the same agents): under a minute in all (40 s measured from a fresh clone with two training runs sharing the cores,

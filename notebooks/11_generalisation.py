@@ -12,7 +12,7 @@ import torch
 
 import dr2_lite as dr2
 
-SEED = 1
+SEED = 10  # the shipped agents' seed (data/agents: the pre-registered comparison's seed-10 pair)
 BUDGET = dr2.budget()  # DR2_BUDGET=ci|small|full; default small
 TRAIN = False  # small: load the agents shipped in data/agents; True: train them here (1-2 h). ci/full always train
 torch.manual_seed(SEED)
@@ -28,7 +28,7 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # and nothing about the task.
 #
 # **How long:** at `small` (the default) the shipped `sac` and `sac + DR2` agents of `data/agents/`
-# (cartpole_swingup, seed 1, 40k env steps) load in seconds; their evaluations under each distraction
+# (cartpole_swingup, seed 10, 40k env steps) load in seconds; their evaluations under each distraction
 # (2 agents x 5 conditions x 3 episodes) and how far each representation dimension moves under each one
 # are read from `data/results/notebook_tables_small/` (made by `scripts/notebook_tables_small.py`), and the
 # paired frames and the exercises' episodes take the rest: about two and a half minutes (151 s measured

@@ -11,7 +11,8 @@ each notebook reads them in seconds (``TRAIN = True`` in a notebook computes the
   (``generalization.distracted_evaluation``, ``DISTRACTED_EPISODES['small']`` episodes per cell);
 - ``computed_on.json``: the settings, the seconds each took, the CPU and the commit.
 
-Both on the shipped ``sac`` and ``sac + DR2`` (cartpole_swingup, seed 1, ``data/agents``), seed 1:
+Both on the shipped ``sac`` and ``sac + DR2`` (cartpole_swingup, seed ``SHIPPED_SEED`` = 10, ``data/agents``),
+with that seed for the episodes too:
 
     OMP_NUM_THREADS=1 python scripts/notebook_tables_small.py [masked_evaluation] [mask_ranking] [representation_shift]
         [distracted_evaluation]
@@ -30,12 +31,13 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from dr2_lite import analysis, generalization  # noqa: E402
+from dr2_lite.catalogue import SHIPPED_SEED  # noqa: E402
 from dr2_lite.experiments import NOTEBOOK_TABLES, trained_agents  # noqa: E402
 from dr2_lite.runfolder import provenance  # noqa: E402
 from dr2_lite.version import __version__  # noqa: E402
 
 OUT = NOTEBOOK_TABLES
-SEED = 1
+SEED = SHIPPED_SEED
 
 
 def masked_evaluation(agents) -> tuple[pd.DataFrame, dict]:

@@ -17,6 +17,8 @@ from pathlib import Path
 import pytest
 from packaging.requirements import Requirement
 
+from dr2_lite.catalogue import SHIPPED_SEED
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -83,7 +85,7 @@ def test_the_installed_wheel_loads_a_shipped_agent_outside_the_checkout(installe
     python, wheel, work = installed
     names = set(zipfile.ZipFile(wheel).namelist())
     for variant in ("base", "dr2"):
-        folder = f"dr2_lite/data/agents/sac-{variant}/cartpole_swingup/seed1"
+        folder = f"dr2_lite/data/agents/sac-{variant}/cartpole_swingup/seed{SHIPPED_SEED}"
         assert {f"{folder}/{name}" for name in ("policy.pt", "policy.pt.json", "eval.csv", "train.csv",
                                                 "config.json", "status.json")} <= names
     code = ("from dr2_lite.catalogue import AGENTS_DIR, shipped_agent; a = shipped_agent('dr2'); "

@@ -45,8 +45,8 @@ def one_line(err) -> str:
 
 @pytest.fixture(scope="module")
 def policy_file(tmp_path_factory):
-    """An untrained sac policy file in export_policy's format (no training: the loader's checks only)."""
-    cfg = TrainConfig(budget="small", threads=1).resolved()
+    """An untrained sac policy file in export_policy's format at the shipped seed (no training: the loader's checks only)."""
+    cfg = TrainConfig(budget="small", seed=catalogue.SHIPPED_SEED, threads=1).resolved()  # the shipped seed
     agent, _ = pretrained._build(cfg)
     path = tmp_path_factory.mktemp("policy") / "policy.pt"
     state = {k: v.half() for k, v in agent.state_dict().items() if k.startswith(KEEP)}
@@ -98,9 +98,9 @@ def test_a_policy_that_does_not_fit_its_agent_is_one_line(policy_file, tmp_path)
     assert "holds a config no agent can be built from (ConfigError: unknown config keys: colour)" in one_line(err)
 
 
-SMALL_DR2 = ("python -m dr2_lite train --agent sac --dr2 --task cartpole_swingup --seed 1 --budget small --threads 1 "
-             "--out runs/trained/small/sac-dr2/cartpole_swingup/seed1")
-SHIP_DR2 = "python scripts/ship_agents.py runs/trained/small/sac-dr2/cartpole_swingup/seed1"
+SMALL_DR2 = ("python -m dr2_lite train --agent sac --dr2 --task cartpole_swingup --seed 10 --budget small --threads 1 "
+             "--out runs/trained/small/sac-dr2/cartpole_swingup/seed10")  # the shipped seed, catalogue.SHIPPED_SEED
+SHIP_DR2 = "python scripts/ship_agents.py runs/trained/small/sac-dr2/cartpole_swingup/seed10"
 
 
 def test_a_missing_shipped_agent_names_the_file_and_the_commands_that_make_it(tmp_path):
@@ -145,7 +145,7 @@ def test_a_shipped_file_that_does_not_match_its_provenance_is_one_line_with_the_
     with pytest.raises(PolicyFileError) as err:
         shipped_agent("base", root=tmp_path)
     assert one_line(err).startswith(f"{folder / 'policy.pt.json'} is not a readable provenance file (")
-    assert "`python -m dr2_lite train --agent sac --task cartpole_swingup --seed 1 --budget small" in str(err.value)
+    assert "`python -m dr2_lite train --agent sac --task cartpole_swingup --seed 10 --budget small" in str(err.value)
 
 
 def test_a_shipped_agent_in_another_runs_folder_is_refused(policy_file, tmp_path):
@@ -174,7 +174,7 @@ def test_notebooks_train_where_nothing_is_shipped(tmp_path, monkeypatch, capsys)
     assert capsys.readouterr().err == ""
     assert not experiments.use_shipped("small")
     note = capsys.readouterr().err
-    assert f"{tmp_path}/sac-base/cartpole_swingup/seed1/policy.pt" in note and "trained here" in note
+    assert f"{tmp_path}/sac-base/cartpole_swingup/seed{catalogue.SHIPPED_SEED}/policy.pt" in note and "trained here" in note
 
 
 # ------------------------------------------------------------------ replaying a final evaluation
@@ -221,7 +221,7 @@ def test_a_ci_run_ships_loads_and_replays_its_final_evaluation(ci_run, tmp_path)
     row = next(line for line in readme.splitlines() if line.startswith("| `sac-dr2/cartpole_swingup/seed1/`"))
     assert f"`{meta['command']}`" in row and f"{ev['eval_csv_mean']:.1f} (mean of 2 episodes)" in row
     assert f"{meta['policy_bytes'] / 2**20:.2f} MiB" in row
-    agent = shipped_agent("dr2", budget="ci", root=root)
+    agent = shipped_agent("dr2", seed=1, budget="ci", root=root)  # the ci run's seed
     assert agent.run_dir == dest and agent.train_config.budget == "ci"
     # the online projector travels with the policy (notebook 01's h vs z), fp16-rounded; its target does not
     trained = torch.load(ci_run / "checkpoint" / "agent.pt", map_location="cpu", weights_only=True)["agent"]
@@ -293,7 +293,7 @@ def test_a_run_another_process_is_training_is_waited_for_not_refused(tmp_path, m
     """Two notebooks sharing ``runs/trained`` (or two test workers): the second waits, says so once, and
     trains (or loads) when the first lets go; the CLI's ``train`` still refuses at once (test_reliability)."""
     tiny = dict(env_steps=80, eval_every=80, eval_episodes=1, init_agent_steps=4, batch_size=4)
-    run = tmp_path / "ci" / experiments.run_label("dr2", None, tiny) / "cartpole_swingup" / "seed1"
+    run = tmp_path / "ci" / experiments.run_label("dr2", None, tiny) / "cartpole_swingup" / f"seed{catalogue.SHIPPED_SEED}"
     run.mkdir(parents=True)
     holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from dr2_lite.runfolder import FolderLock\n"
                                "with FolderLock(sys.argv[1], 'training'):\n print('held', flush=True); time.sleep(2)",
