@@ -25,7 +25,7 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # **You will learn** what the two parts of DR2 are and how to train a pixel SAC agent with and without
 # them from Python.
 #
-# **How long:** at `small` (the default) seconds (16 s measured from a fresh clone, `data/results/notebooks_small/timing.csv`):
+# **How long:** at `small` (the default) seconds (17 s measured from a fresh clone, `data/results/notebooks_small/timing.csv`):
 # nothing is trained, nothing is evaluated. The two agents,
 # `sac` and `sac + DR2` on `cartpole_swingup` (seed 10, 40k environment steps each: one pair of the pre-registered comparison of
 # notebook 10, trained side by side on one CPU), are shipped in

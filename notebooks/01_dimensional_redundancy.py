@@ -28,8 +28,8 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 #
 # **How long:** at `small` (the default) nothing is trained: the two agents shipped in `data/agents/` (`sac`
 # and `sac + DR2` on `cartpole_swingup`, seed 10, 40k env steps; `data/agents/README.md` gives the command
-# that trained each) load in seconds, then 1000 observations are collected and encoded: under 2 minutes (118 s
-# measured from a fresh clone with an Atari training run sharing the cores, `data/results/notebooks_small/timing.csv`). `TRAIN = True` trains
+# that trained each) load in seconds, then 1000 observations are collected and encoded: about two minutes (127 s
+# measured from a fresh clone with two training runs sharing the cores, `data/results/notebooks_small/timing.csv`). `TRAIN = True` trains
 # them here instead (about 1-2 hours each at `small`; shared with notebooks 00, 02, 05 and 09 through
 # `runs/trained/<budget>/`: whichever trains first, the others load). `ci` trains both for 2000 env steps
 # first, about 3 minutes, unless another notebook already did: far too little to show what a trained

@@ -31,7 +31,7 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # `cartpole_swingup`, seed 10, 40k env steps; `data/agents/README.md` gives the command that trained each)
 # load in seconds, and their Fig. 2 sweep (10 masks, 2 episodes per mask, and the noise band) is read from
 # `data/results/notebook_tables_small/` (made by `scripts/notebook_tables_small.py`, 3 minutes of pixel
-# episodes): about half a minute in all (28 s measured from a fresh clone with two training runs sharing the cores,
+# episodes): about half a minute in all (24 s measured from a fresh clone with two training runs sharing the cores,
 # `data/results/notebooks_small/timing.csv`). `TRAIN = True` trains the agents here first (1-2 hours each,
 # shared with notebooks 00, 01, 05 and 09) and evaluates them under the masks here.
 # `ci` about 2 minutes (the agents trained for 2000 env steps, 1 episode per mask); `full` trains and

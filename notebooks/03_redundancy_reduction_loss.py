@@ -26,7 +26,7 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # agents train: uncentred), how DR2's target branch differs from Barlow Twins' (stop-gradient, EMA), and
 # you will watch an encoder's correlation matrix go to the identity.
 #
-# **How long:** under a minute at every budget (33 s measured at `small` from a fresh clone,
+# **How long:** under a minute at every budget (29 s measured at `small` from a fresh clone,
 # `data/results/notebooks_small/timing.csv`; no environment involved; `small`/`full` only train the toy encoder longer).
 #
 # Notation: $z^A, z^B \in \mathbb{R}^{B\times D}$ are the online- and target-projector outputs of two

@@ -30,7 +30,7 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # moved. The agent is the library's `sac` with the DR2 plug-in, trained by the same loop as on pixels, on
 # `cartpole_swingup` observed through its 5-d state vector plus dimensions we plant.
 #
-# **How long:** at `small` (the default) about two minutes (131 s measured with two training runs sharing
+# **How long:** at `small` (the default) about two minutes (134 s measured with two training runs sharing
 # the 2 cores, `data/results/notebooks_small/timing.csv`): the main body reads the committed sweep of
 # `data/results/lab_kinds_small/` (base and DR2 on two lab tasks, 10 seeds each at 24k env steps, plus the
 # ablations, the oracle, the mask pinned and a faster mask; its README has the commands and the plan

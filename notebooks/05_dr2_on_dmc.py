@@ -32,7 +32,7 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 #
 # **How long:** at `small` (the default) seconds: it reads the `sac + DR2` run shipped in
 # `data/agents/sac-dr2/cartpole_swingup/seed10/` (its `train.csv`, `eval.csv` and fp16 policy; 40k env
-# steps, trained by the command in `data/agents/README.md`) and trains nothing (27 s measured from a fresh
+# steps, trained by the command in `data/agents/README.md`) and trains nothing (29 s measured from a fresh
 # clone, `data/results/notebooks_small/timing.csv`). `TRAIN = True` trains it here instead:
 # about 2 hours (one 40k-env-step run), or seconds if notebook 00 or 01 already trained it with `TRAIN`
 # (the run is shared: `runs/trained/<budget>/`). `ci` about 1 minute (a pipeline check); `full` several hours.

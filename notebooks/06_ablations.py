@@ -26,7 +26,7 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # The paper ablates on PlayVirtual (finger_spin, reacher_easy, ball_in_cup_catch, 5 seeds, 100k steps);
 # the same grid runs here on any agent through `dr2.experiments.run_grid`.
 #
-# **How long:** at `small` (the default) about a minute (65 s measured with two training runs sharing the
+# **How long:** at `small` (the default) about a minute (67 s measured with two training runs sharing the
 # cores, `data/results/notebooks_small/timing.csv`): it reads the committed runs of
 # `data/results/ablations_small/` (playvirtual on cartpole_swingup, 4 variants x 2 seeds at 40k env steps;
 # its README has the commands) and trains nothing. `TRAIN = True` trains that grid here instead: about 11

@@ -25,7 +25,7 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # **You will learn** that DR2 is one plug-in (`dr2_lite/plugin.py`) that any agent hands its
 # representation to, and how to compare each base with and without it.
 #
-# **How long:** at `small` (the default) about a minute (55 s measured with two training runs sharing the
+# **How long:** at `small` (the default) about a minute (69 s measured with two training runs sharing the
 # cores, `data/results/notebooks_small/timing.csv`): it reads the committed runs, 2 bases × 2 variants on
 # cartpole_swingup at 40k env steps (`data/results/curl_small/` and `data/results/ablations_small/`, whose
 # READMEs have the commands), and trains nothing. `TRAIN = True` trains them here instead: 4.6 CPU-hours

@@ -35,7 +35,7 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # same games (`data/results/atari_base_choice/README.md` makes the case with numbers).
 #
 # **How long:** `ci` about 3 minutes (two runs of 1000 frames on Breakout: a pipeline check); `small`
-# seconds (31 s measured, `data/results/notebooks_small/timing.csv`), since it reads the committed runs (100k frames = 25k agent steps each, the games and seeds run so
+# seconds (37 s measured, `data/results/notebooks_small/timing.csv`), since it reads the committed runs (100k frames = 25k agent steps each, the games and seeds run so
 # far: 0.6-2.3 hours per run on 2 shared cores, `data/results/atari_base_choice/wall_time.csv`). With
 # `TRAIN = True` it trains those games here into `runs/atari-small` (resumable; better started in the
 # background with the sweep below, same folder); `full` the protocol (400k frames, 26 games): a cluster job.

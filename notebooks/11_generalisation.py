@@ -31,7 +31,7 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # (cartpole_swingup, seed 10, 40k env steps) load in seconds; their evaluations under each distraction
 # (2 agents x 5 conditions x 3 episodes) and how far each representation dimension moves under each one
 # are read from `data/results/notebook_tables_small/` (made by `scripts/notebook_tables_small.py`), and the
-# paired frames and the exercises' episodes take the rest: about two and a half minutes (151 s measured
+# paired frames and the exercises' episodes take the rest: about two minutes (110 s measured
 # from a fresh clone with two training runs sharing the cores, `data/results/notebooks_small/timing.csv`;
 # `TRAIN = True` trains and evaluates here instead). `ci` trains 2000-env-step agents first (shared with
 # notebook 01) and plays one episode per condition.
