@@ -123,3 +123,19 @@ def test_each_header_states_the_time_its_latest_timing_row_measured(name):
 def test_the_header_time_check_can_fail():
     assert header_seconds("# **How long:** about a minute (65 s measured, here).\n#\n# (9 s measured") == [65]
     assert header_seconds("# no paragraph") == []
+
+
+def test_the_timing_table_reads_as_one_table():
+    """``timing.csv`` is read by people with pandas: every row has the header's six fields (an ``alongside``
+    note with a comma in it is quoted), so ``pd.read_csv`` gives one column per field, none spilled over."""
+    import csv
+
+    import pandas as pd
+
+    with TIMING.open() as f:
+        header, *rows = list(csv.reader(f))
+    assert header == ["notebook", "budget", "status", "seconds", "commit", "alongside"]
+    assert [i for i, row in enumerate(rows, 2) if len(row) != len(header)] == []
+    table = pd.read_csv(TIMING)
+    assert list(table.columns) == header and len(table) == len(rows)
+    assert pd.to_numeric(table["seconds"]).notna().all()
