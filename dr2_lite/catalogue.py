@@ -194,9 +194,8 @@ def write_readme(root: str | Path | None = None) -> Path:
         "",
         "Written by `scripts/ship_agents.py` (`dr2_lite/ship.py`) from each agent's `policy.pt.json`; do not edit.",
         "Each folder holds `policy.pt` (encoder, actor, DR2's mask and online projector in fp16: no critic, no",
-        "replay), its"
-        "provenance `policy.pt.json` (config, commands, per-episode returns of the final evaluation replayed",
-        "with the fp32 checkpoint and with the fp16 policy), and the run's `eval.csv`, `train.csv`,",
+        "replay), its provenance `policy.pt.json` (config, commands, per-episode returns of the final evaluation",
+        "replayed with the fp32 checkpoint and with the fp16 policy), and the run's `eval.csv`, `train.csv`,",
         "`config.json` and `status.json`. Load one with `dr2_lite.catalogue.shipped_agent(variant)`.",
         "",
         "Final return: the run's last `eval.csv` row. fp32: its checkpoint evaluated again on those episodes",

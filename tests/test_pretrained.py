@@ -306,3 +306,17 @@ def test_a_run_another_process_is_training_is_waited_for_not_refused(tmp_path, m
     waits = [line for line in capfd.readouterr().err.splitlines() if line.startswith("waiting:")]
     assert waits == [f"waiting: another training process (pid {holder.pid}) is working in {run}; "
                      "this goes on when it lets go"]
+
+
+@pytest.mark.skipif(SHIPPED.empty, reason="data/agents holds no shipped agent yet")
+def test_the_committed_agents_readme_is_what_write_readme_writes_from_the_provenance_files(tmp_path):
+    """``data/agents/README.md`` is generated, never typed: a hand edit, a re-ship without it, or a change to
+    ``write_readme`` left unapplied fails here. Its rows name the seed-10 pair where it was trained."""
+    for folder in SHIPPED["folder"]:
+        shutil.copytree(catalogue.AGENTS_DIR / folder, tmp_path / folder)
+    regenerated = catalogue.write_readme(tmp_path).read_text()
+    committed = (catalogue.AGENTS_DIR / "README.md").read_text()
+    assert committed == regenerated
+    assert "its provenance `policy.pt.json`" in committed  # the prose lines are joined with spaces, not glued
+    for row in SHIPPED.itertuples():
+        assert f"| `{row.folder}/` | `{row.command}` | `{row.trained_in}/` on {row.cpu} |" in committed
