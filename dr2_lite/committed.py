@@ -4,7 +4,8 @@
 
 Every experiment in :data:`COMMITTED` is compared with :func:`dr2_lite.compare.compare` (an Atari one pools
 its game x seed pairs in HNS); the pre-registered comparison shows how many of its pairs are in and no
-number before its end, as its plan (:mod:`dr2_lite.plans`) says.
+number before its end, as its plan (:mod:`dr2_lite.plans`) says; once its runs match the plan, its
+primary metric (the final return, paired by seed) with the plan's decision.
 
 Layer: above ``compare`` and ``plans``; ``scripts/results_table.py`` and notebook 10 call it.
 """
@@ -15,7 +16,7 @@ from pathlib import Path
 import pandas as pd
 
 from .compare import RESULTS_DIR, compare, run_scores
-from .plans import load_plan, plan_runs
+from .plans import PlanMismatch, check_plan, load_plan, plan_runs
 
 #: Every committed DR2-vs-base experiment: (experiment, run folders under ``data/results``, how scores pool).
 #: ``pool`` "hns" pools every game x seed pair on the human-normalised scale (an Atari experiment's one row).
@@ -71,8 +72,8 @@ def committed_comparisons(root: str | Path | None = None) -> pd.DataFrame:
 def results_table(root: str | Path | None = None) -> str:
     """The README's results table (markdown), computed from the committed runs: one row per DR2-vs-base
     comparison of each committed experiment (:func:`committed_comparisons`), with its seeds and the paired
-    difference's 95 % t interval over seeds (or "no interval"), then the pre-registered comparison's progress
-    (no numbers before its end, as its plan says)."""
+    difference's 95 % t interval over seeds (or "no interval"), then the pre-registered comparison
+    (:func:`preregistered_row`)."""
     root = Path(RESULTS_DIR if root is None else root)
     rows = ["| experiment | agent | task | comparison | seeds | DR2 - base: final return (Atari: HNS) [95 % t interval over seeds] | folder |",
             "|---|---|---|---|---|---|---|"]
@@ -82,14 +83,33 @@ def results_table(root: str | Path | None = None) -> str:
                     f"{_cell(r)} | `{r.folder}` |")
     plan_path = root / PREREGISTERED / "plan.json"
     if plan_path.is_file():
-        plan = load_plan(plan_path)
-        have = [p for p in plan_runs(plan, plan_path) if p.exists()]
-        done = run_scores(have) if have else pd.DataFrame(columns=["variant", "seed"])
-        pairs = len(set(done.loc[done["variant"] == "base", "seed"]) & set(done.loc[done["variant"] == "dr2", "seed"]))
-        rows.append(f"| pre-registered ({PREREGISTERED}) | `{plan['grid']['agent']}` | {plan['grid']['task']} | dr2 vs "
-                    f"base | {pairs} of {len(plan['grid']['seeds'])} pairs in | analysed once all are in (`plan.json`) | "
-                    f"`data/results/{PREREGISTERED}/` |")
+        rows.append(preregistered_row(plan_path))
     return "\n".join(rows)
+
+
+def preregistered_row(plan_path: str | Path) -> str:
+    """The results-table row of a pre-registered plan: before its runs match the plan, how many of its pairs
+    are in and no number; after, the primary metric (final return, paired by seed, 95 % t interval) and the
+    plan's decision (helps / hurts / no difference detected)."""
+    plan_path = Path(plan_path)
+    plan, name = load_plan(plan_path), plan_path.parent.name
+    g = plan["grid"]
+    have = [p for p in plan_runs(plan, plan_path) if p.exists()]
+    done = run_scores(have) if have else pd.DataFrame(columns=["variant", "seed"])
+    head = f"| pre-registered ({name}) | `{g['agent']}` | {g['task']} | {g['variants'][1]} vs {g['variants'][0]} |"
+    try:
+        complete = bool(have) and check_plan(plan, done) is None
+    except PlanMismatch:
+        complete = False
+    if not complete:
+        pairs = len(set(done.loc[done["variant"] == g["variants"][0], "seed"])
+                    & set(done.loc[done["variant"] == g["variants"][1], "seed"]))
+        return (f"{head} {pairs} of {len(g['seeds'])} pairs in | analysed once all are in (`plan.json`) | "
+                f"`data/results/{name}/` |")
+    r = next(compare(done, reps=2000).itertuples(index=False))
+    decision = "helps" if r.t_low > 0 else "hurts" if r.t_high < 0 else "no difference detected"
+    return (f"{head} {r.n} (all, as planned) | {_cell(r)}: {decision} (primary metric, `analysis.txt`) | "
+            f"`data/results/{name}/` |")
 
 
 #: The README's results table lies between these two lines; ``scripts/results_table.py`` rewrites it.

@@ -153,8 +153,9 @@ NOTEBOOK_TABLES = Path(__file__).resolve().parent.parent / "data" / "results" / 
 
 def notebook_table(name: str, budget: str, train: bool = False, seed: int = SHIPPED_SEED) -> pd.DataFrame | None:
     """The committed table ``NOTEBOOK_TABLES/<name>.csv`` where a notebook would compute it from the shipped
-    agents (``small``, their seed :data:`~dr2_lite.catalogue.SHIPPED_SEED`, not ``train``), with a line saying so; None where the notebook computes it
-    itself (another budget or seed, ``train``, or no such file, as in an installed package)."""
+    agents (``small``, their seed :data:`~dr2_lite.catalogue.SHIPPED_SEED`, not ``train``), with a line
+    saying so; None where the notebook computes it itself (another budget or seed, ``train``, or no such
+    file, as in an installed package)."""
     path = NOTEBOOK_TABLES / f"{name}.csv"
     if budget != SHIPPED_BUDGET or train or seed != SHIPPED_SEED or not path.is_file():
         return None

@@ -261,3 +261,19 @@ def test_report_and_summarize_state_the_paired_comparison(tmp_path):
     assert "+20.0" in paired_reading(tmp_path / "runs")
     write_run(tmp_path / "solo", "base", 1, 100.0)
     assert paired_reading(tmp_path / "solo").startswith("No DR2-vs-base comparison")
+
+
+def test_the_preregistered_row_shows_no_number_until_the_runs_match_the_plan(tmp_path):
+    folder = _plan(tmp_path, [1, 2, 3])
+    row = committed.preregistered_row(folder / "plan.json")
+    assert "0 of 3 pairs in" in row and "[" not in row
+    grid(folder / "runs", [10.0, 30.0])
+    row = committed.preregistered_row(folder / "plan.json")
+    assert "2 of 3 pairs in" in row and "+20" not in row and "analysed once all are in" in row
+    write_run(folder / "runs", "base", 3, 240.0)
+    write_run(folder / "runs", "dr2", 3, 260.0)
+    row = committed.preregistered_row(folder / "plan.json")
+    # differences 10, 30, 20: mean 20, sd 10, t(0.975, 2) = 4.303 -> 20 +- 24.8
+    assert "| 3 (all, as planned) | +20 [-4.84, +44.8]: no difference detected" in row
+    write_run(folder / "runs", "dr2", 4, 260.0)  # a run outside the plan: back to no number
+    assert "3 of 3 pairs in" in committed.preregistered_row(folder / "plan.json")
