@@ -169,7 +169,10 @@ for setting, g in power.groupby('setting', sort=False):
 # That is why this package runs one comparison designed to answer: `data/results/preregistered_cartpole_small/plan.json`
 # fixed, before its runs, the agents, task, budget, 12 seeds (from the power calculation on the spread of
 # seeds 1-3), the metric and the analysis (`python -m dr2_lite compare --plan ...`). Until every pair is in,
-# the analysis refuses and says what is missing, so nobody reads a partial result as an answer:
+# the analysis refuses and says what is missing, so nobody reads a partial result as an answer; once they
+# are, it prints what the plan said it would, whatever the outcome (its decision is the primary metric's
+# t interval; the secondary metric and the one-CPU-kind sensitivity are read beside it, never used to
+# overturn it):
 
 # %%
 from dr2_lite.plans import PlanMismatch, analyse_plan
@@ -178,6 +181,35 @@ try:
     print(analyse_plan('../data/results/preregistered_cartpole_small/plan.json'))
 except PlanMismatch as err:
     print(f'not yet: {err}')
+
+# %% [markdown]
+# **Look before you read the interval.** Each dot is one seed: that seed's DR2 run minus its base run
+# (`paired.csv`, written by the analysis). The bar is the mean with its 95 % t interval. **Predict first:**
+# with a mean difference of a few points and single seeds spread over tens of points, how many of the 12
+# dots would you expect on each side of 0?
+
+# %%
+import matplotlib.pyplot as plt
+
+PREREG = Path('../data/results/preregistered_cartpole_small')
+if (PREREG / 'paired.csv').is_file():
+    paired = pd.read_csv(PREREG / 'paired.csv')
+    primary = pd.read_csv(PREREG / 'analysis.csv').query("metric == 'final' and pairs == 'all'").iloc[0]
+    fig, ax = plt.subplots(figsize=(7, 2.4))
+    heights = np.linspace(-0.2, 0.2, len(paired))  # spread the dots up and down so that close ones stay apart
+    ax.scatter(paired['diff'], heights, color='tab:blue')
+    for row, y in zip(paired.itertuples(), heights):
+        ax.annotate(f'seed {row.seed}', (row.diff, y), textcoords='offset points', xytext=(0, 6), ha='center', fontsize=7)
+    ax.errorbar(primary['mean'], -0.5, xerr=[[primary['mean'] - primary['t_low']], [primary['t_high'] - primary['mean']]],
+                fmt='D', color='black', capsize=4, label=f"mean {primary['mean']:+.1f}, 95 % t interval")
+    ax.axvline(0, color='grey', lw=0.8)
+    ax.set(yticks=[], ylim=(-0.9, 0.5), xlabel='DR2 - base, final evaluation return (one dot per seed)')
+    ax.legend(loc='lower right', fontsize=8)
+    plt.show()
+    print(f"{int((paired['diff'] > 0).sum())} of {len(paired)} seeds above 0; interval "
+          f"[{primary['t_low']:+.1f}, {primary['t_high']:+.1f}] over {int(primary['n'])} seeds")
+else:
+    print('the analysis has not run yet: no paired.csv')
 
 # %% [markdown]
 # ## Summary
@@ -210,6 +242,10 @@ for row in pv_ours.itertuples():
           f'({row.seeds} seed(s), {int(row.env_step)} frames); Table 1\'s {paper_method}: '
           f'{table1_scores[(row.task, paper_method)]}')
 print(f'{len(apart)} of the {len(rows)} committed DR2-vs-base intervals over seeds exclude 0 (the table above).')
+if (PREREG / 'analysis.csv').is_file():
+    print(f"pre-registered (sac, cartpole_swingup, small, {int(primary['n'])} seeds, planned before its runs): "
+          f"DR2 - base {primary['mean']:+.1f}, 95 % t interval [{primary['t_low']:+.1f}, {primary['t_high']:+.1f}]: "
+          f"{primary['verdict']}")
 most = int(atari_ours['seeds'].max())
 print(f'Ours is the simpler drq_eps base at a quarter of the paper\'s agent steps, at most {most} seed(s) per game: '
       'a pipeline and trend check.')
