@@ -11,8 +11,9 @@ import numpy as np
 import torch
 
 import dr2_lite as dr2
+from dr2_lite.catalogue import SHIPPED_SEED
 
-SEED = 10  # the shipped agents' seed (data/agents: the pre-registered comparison's seed-10 pair)
+SEED = SHIPPED_SEED  # the shipped agents' seed (data/agents: a pair of the pre-registered comparison)
 BUDGET = dr2.budget()  # DR2_BUDGET=ci|small|full; default small
 TRAIN = False  # small: load the agents shipped in data/agents; True: train them here (1-2 h). ci/full always train
 torch.manual_seed(SEED)

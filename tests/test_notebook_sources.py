@@ -139,3 +139,20 @@ def test_the_timing_table_reads_as_one_table():
     table = pd.read_csv(TIMING)
     assert list(table.columns) == header and len(table) == len(rows)
     assert pd.to_numeric(table["seconds"]).notna().all()
+
+
+#: The notebooks that load the shipped agents (data/agents) at ``small``.
+SHIPPED_USERS = [n for n in NAMES if re.search(r"\b(use_shipped|shipped_agent|trained_agents|notebook_table)\(",
+                                               (NOTEBOOKS / f"{n}.py").read_text())]
+
+
+def test_some_notebooks_load_the_shipped_agents():
+    assert {"00_quickstart", "05_dr2_on_dmc"} <= set(SHIPPED_USERS)
+
+
+@pytest.mark.parametrize("name", SHIPPED_USERS)
+def test_a_notebook_that_loads_the_shipped_agents_reads_their_seed_from_the_library(name):
+    # The shipped agents' seed lives once, in dr2_lite.catalogue.SHIPPED_SEED; a notebook typing the number
+    # beside it would load another seed's agents (or train them) silently once the agents are re-shipped.
+    source = (NOTEBOOKS / f"{name}.py").read_text()
+    assert re.search(r"^SEED = SHIPPED_SEED\b", source, re.M), f"{name}: say SEED = SHIPPED_SEED (from dr2_lite.catalogue)"
