@@ -302,19 +302,29 @@ def rr_share_by_block(run_dir: str | Path, block: int,
     """``beta * L_RR / L_RL`` of a DR2 run per ``block`` env steps of its training log, with ``beta``.
 
     Each block's ratio is of the block's mean losses (``rr_loss``, ``rl_loss`` columns of
-    ``train.csv``); ``beta`` is ``dr2_config.beta_rr`` of the run's ``config.json``. The ratio is how
-    much larger the RR term of Eq. 4 is than the RL loss the encoder also learns from. ``train``: the
-    run's ``train.csv`` when the caller has read it already. Returns None for a run without a DR2
-    config or without both loss columns (a base run).
+    ``train.csv``); ``beta`` is ``dr2_config.beta_rr`` of the run's ``config.json``. With the relative
+    beta (``beta_mode="relative"``) the weight changes over the run: each row's RR loss is then weighted
+    by the weight it logged (``beta_rr`` of ``train.csv``, the row's mean over its updates) and ``beta``
+    is that column's median. The ratio is how much larger the RR term of Eq. 4 is than the RL loss the
+    encoder also learns from. ``train``: the run's ``train.csv`` when the caller has read it already.
+    Returns None for a run without a DR2 config or without both loss columns (a base run); ValueError for
+    a relative-beta log without the ``beta_rr`` column (its weights are unknown).
     """
     run_dir = Path(run_dir)
     dr2_config = read_json(run_dir / "config.json", default={}).get("dr2_config")
     train = read_csv(run_dir / "train.csv") if train is None else train
     if not dr2_config or not {"rr_loss", "rl_loss"} <= set(train.columns):
         return None
-    beta = dr2_config["beta_rr"]
-    blocks = train.groupby(train["env_step"] // block)
-    return beta, beta * blocks["rr_loss"].mean() / blocks["rl_loss"].mean()
+    if dr2_config.get("beta_mode", "absolute") == "relative":
+        if "beta_rr" not in train.columns:
+            raise ValueError(f"{run_dir} ran with beta_mode='relative' and its train.csv has no beta_rr column: "
+                             "the RR term's weight per row is unknown")
+        beta, weighted = float(train["beta_rr"].median()), train["beta_rr"] * train["rr_loss"]
+    else:
+        beta = dr2_config["beta_rr"]
+        weighted = beta * train["rr_loss"]
+    blocks = train["env_step"] // block
+    return beta, weighted.groupby(blocks).mean() / train["rl_loss"].groupby(blocks).mean()
 
 
 def grad_share(run_dir: str | Path, train: pd.DataFrame | None = None) -> dict | None:

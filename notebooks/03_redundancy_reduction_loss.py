@@ -262,7 +262,7 @@ assert h_target.grad is None                                          # the targ
 assert all(p.grad is None for p in plug.target_projector.parameters())
 with torch.no_grad():                                                  # what the loss is: beta * Eq. 1, uncentred
     z_a, z_b = plug.projector(h_online), plug.target_projector(h_target)
-torch.testing.assert_close(weighted_rr.detach(), plug.cfg.beta_rr * dr2.rr_loss(z_a, z_b, 1 / D, center=False))
+torch.testing.assert_close(weighted_rr.detach(), plug.beta() * dr2.rr_loss(z_a, z_b, 1 / D, center=False))
 
 with torch.no_grad():                                                  # move the online projector, then one EMA step
     for p in plug.projector.parameters():
@@ -272,7 +272,7 @@ target_w = plug.target_projector.net[0].weight.detach().clone()
 plug.update_target()
 tau = plug.cfg.target_tau
 torch.testing.assert_close(plug.target_projector.net[0].weight, (1 - tau) * target_w + tau * online_w)
-print(f'target branch: no gradient; EMA step with tau = {tau}; the loss is beta ({plug.cfg.beta_rr}) * Eq. 1, uncentred')
+print(f'target branch: no gradient; EMA step with tau = {tau}; the loss is beta ({plug.beta()}) * Eq. 1, uncentred')
 
 # %% [markdown]
 # ## Exercises

@@ -170,7 +170,7 @@ h = before.encoder(obs1)
 q1, q2 = before.critic(h * omega, batch['action'])
 L_td = F.mse_loss(q1, target) + F.mse_loss(q2, target)
 L_rr = dr2.rr_loss(before.dr2.projector(h), z_b, lambda_offdiag=1 / before.dr2.cfg.proj_dim, center=False)
-beta = before.dr2.cfg.beta_rr
+beta = before.dr2.beta()  # the weight in force at this update (beta_rr, or the relative beta's)
 encoder_params = list(before.encoder.parameters())
 eq4 = torch.autograd.grad(L_td + beta * L_rr, encoder_params, retain_graph=True)
 td_only = torch.autograd.grad(L_td, encoder_params)

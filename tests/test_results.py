@@ -286,6 +286,19 @@ def test_rr_share_by_block_is_beta_times_the_ratio_of_block_mean_losses(tmp_path
     assert results.rr_share_by_block(run, 1000, train=read.assign(rr_loss=1.0))[1].tolist() == pytest.approx([0.5, 0.1])
 
 
+def test_rr_share_by_block_weights_each_row_by_its_logged_beta_under_the_relative_beta(tmp_path):
+    run = write_run(tmp_path / "drq_eps-dr2/Alien/seed1", agent="drq_eps", variant="dr2", task="Alien")
+    cfg = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**cfg, "dr2_config": {"beta_rr": 0.1, "beta_mode": "relative"}}))
+    pd.DataFrame({"env_step": [100, 900, 1100, 1500], "rr_loss": [2.0, 4.0, 10.0, 30.0],
+                  "rl_loss": [1.0, 1.0, 5.0, 5.0], "beta_rr": [0.1, 0.01, 0.02, 0.04]}).to_csv(run / "train.csv", index=False)
+    beta, share = results.rr_share_by_block(run, block=1000)
+    assert beta == pytest.approx(0.03)  # the median logged weight, not the config's first-update 0.1
+    assert share.tolist() == pytest.approx([(0.2 + 0.04) / 2 / 1.0, (0.2 + 1.2) / 2 / 5.0])
+    with pytest.raises(ValueError, match="beta_mode='relative'.*no beta_rr column"):
+        results.rr_share_by_block(run, 1000, train=pd.read_csv(run / "train.csv").drop(columns="beta_rr"))
+
+
 def test_rr_share_by_block_is_none_for_a_base_run(tmp_path):
     run = write_run(tmp_path / "drq_eps-base/Alien/seed1", agent="drq_eps", task="Alien")
     pd.DataFrame({"env_step": [100], "rl_loss": [1.0]}).to_csv(run / "train.csv", index=False)
