@@ -27,6 +27,10 @@ class RunConflict(ValueError):
 # TrainConfig fields added after runs were written: an older config.json lacks them and means the default.
 _ADDED_FIELDS = {"render_shadow_size": None}
 
+# DR2Config fields added after runs were written whose meaning in an older config.json is fixed whatever
+# the default becomes: before ``beta_mode`` existed every run's RR weight was the absolute ``beta_rr``.
+DR2_FIELDS_BEFORE = {"beta_mode": "absolute"}
+
 
 
 def _comparable(cfg: dict) -> dict:
@@ -59,10 +63,10 @@ def _differences(theirs: dict, mine: dict, prefix: str = "") -> list[str]:
 
 
 def _block_defaults(record: dict) -> dict:
-    """Every field's default of the record's agent config and of DR2's config: a field added to either
-    after a run folder was written is taken to have had its default there."""
+    """What a field of the record's agent config or of DR2's config that an older run folder lacks meant
+    there: its default, or for DR2's :data:`DR2_FIELDS_BEFORE` the value it had before it existed."""
     return json.loads(json.dumps({"agent_config": dataclasses.asdict(agent_spec(record["config"]["agent"]).config()),
-                                  "dr2_config": dataclasses.asdict(DR2Config())}))
+                                  "dr2_config": {**dataclasses.asdict(DR2Config()), **DR2_FIELDS_BEFORE}}))
 
 
 def run_identity(record: dict) -> dict:

@@ -162,6 +162,23 @@ def test_a_nan_in_a_record_is_the_same_value_on_both_sides():
                            record) == ["agent_config.lr"]
 
 
+def test_a_folder_from_before_beta_mode_means_the_absolute_beta_whatever_the_default(monkeypatch):
+    """A ``config.json`` written before ``beta_mode`` existed ran the absolute ``beta_rr``: a relative-beta run
+    is another run even if the relative beta becomes the default (simulated by patching the defaults)."""
+    from dr2_lite import identity
+
+    cfg = resolve.check_config(TrainConfig(**{**TINY, "variant": "dr2"}))
+    record = run_record(cfg, resolve.agent_config(cfg.agent, cfg.task, {}, cfg.batch_size))
+    old = json.loads(json.dumps(record))
+    del old["dr2_config"]["beta_mode"]  # as a folder from before issue 55 wrote it
+    assert run_differences(old, record) == []  # absolute now, as then
+    relative = {**record, "dr2_config": {**record["dr2_config"], "beta_mode": "relative"}}
+    assert run_differences(old, relative) == ["dr2_config.beta_mode"]
+    monkeypatch.setattr(identity, "DR2Config", dataclasses.make_dataclass(
+        "RelativeByDefault", [("beta_mode", str, dataclasses.field(default="relative"))], bases=(DR2Config,)))
+    assert run_differences(old, relative) == ["dr2_config.beta_mode"]  # a changed default does not change the old run
+
+
 # --------------------------------------------------------------------------------- the batch that ran
 
 
