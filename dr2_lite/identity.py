@@ -32,7 +32,6 @@ _ADDED_FIELDS = {"render_shadow_size": None}
 DR2_FIELDS_BEFORE = {"beta_mode": "absolute"}
 
 
-
 def _comparable(cfg: dict) -> dict:
     return {**_ADDED_FIELDS, **{k: v for k, v in cfg.items() if k not in HOW_NOT_WHICH}}
 
