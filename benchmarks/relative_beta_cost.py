@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 AGENTS = (("sac", 128), ("drq_eps", None))  # (agent, batch): None is the agent's own batch
-MODES = {"absolute": {}, "relative": {"beta_mode": "relative"}}
+MODES = {"absolute": {"beta_mode": "absolute"}, "relative": {"beta_mode": "relative"}}
 
 
 def relative_beta_cost(threads: int = 1, rounds: int = 3, n: int = 8, log=print) -> dict:

@@ -45,7 +45,7 @@ DR2_SETTINGS = {  # row name -> (variant, DR2Config overrides), as ``train --dr2
     "dr2 finite_difference": ("dr2", {"meta_mode": "finite_difference"}),
     "dr2 meta_scope=all": ("dr2", {"meta_scope": "all"}),
     "dr2_no_mask (RR only)": ("dr2_no_mask", {}),
-    "dr2 beta_mode=relative": ("dr2", {"beta_mode": "relative"}),
+    "dr2 beta_mode=absolute": ("dr2", {"beta_mode": "absolute"}),  # the default before issue 55
 }
 
 

@@ -49,7 +49,7 @@ from .redundancy import mean_abs_offdiag, rr_loss_terms
 
 META_SCOPES = ("head", "all")
 MASK_OPTIMIZERS = ("adam", "sgd")
-BETA_MODES = ("absolute", "relative")
+BETA_MODES = ("auto", "absolute", "relative")
 VARIANTS = {
     "base": None,
     "dr2": dict(use_rr=True, use_mask=True),
@@ -71,16 +71,21 @@ class DR2Config:
     beta_rr: float = bounded(0.1, ge=0)
     """beta of Eq. 4. Paper silent; our choice, so that beta * L_RR starts near the critic loss' scale. On
     the Atari base ``drq_eps`` it drowns the Huber TD loss and 0.01 helps two of three games
-    (``data/results/atari_beta_rr``, one seed): no single value fits every base (issue 55)."""
-    beta_mode: str = one_of("absolute", BETA_MODES)
+    (``data/results/atari_beta_rr``, one seed): no single value fits every base (issue 55). Under the
+    relative beta (the default, ``beta_mode``) it is only the first update's weight."""
+    beta_mode: str = one_of("auto", BETA_MODES)
     """``absolute``: the RR term is ``beta_rr * L_RR`` (Eq. 4 as written). ``relative``: its weight is set on
     the fly so that the norm of the RR term's gradient at the representation ``h`` is ``rr_share`` times
     that of every other term's (L_RL and the base's own loss), from running averages of both norms over
-    past updates (``rr_share_momentum``); ``beta_rr`` is then only the weight of the first update
-    (issue 55; ``docs/implementation-details.md``)."""
-    rr_share: float = bounded(0.1, gt=0)
-    """``beta_mode="relative"`` only: the RR gradient's norm at ``h`` as a share of the other terms'.
-    Not yet chosen by a measurement (issue 55, item 3)."""
+    past updates (``rr_share_momentum``); ``beta_rr`` is then only the weight of the first update.
+    ``auto`` (the default) is resolved when the config is built: ``relative`` where there is an RR term,
+    ``absolute`` where there is none (``use_rr=False``, ``dr2_no_rr``); ``config.json`` records the result.
+    Relative is the default since issue 55's measurement (``data/results/relative_beta_small``,
+    ``docs/implementation-details.md``); every run before it was absolute."""
+    rr_share: float = bounded(0.03, gt=0)
+    """``beta_mode="relative"`` only: the RR gradient's norm at ``h`` as a share of the other terms'. 0.03 is
+    what the absolute ``beta_rr`` 0.1 gives on ``sac`` (median of the calibration run, issue 55 step 0), so
+    that every base weighs RR as ``sac`` did at 0.1."""
     rr_share_momentum: float = bounded(0.99, ge=0, lt=1)
     """``beta_mode="relative"`` only: the running averages' momentum (0.99: about the last 100 updates)."""
     lambda_offdiag: float | None = bounded(None, ge=0)
@@ -126,6 +131,8 @@ class DR2Config:
     """Evaluate the meta objective on the first ``meta_batch`` samples of the batch (None: all)."""
 
     def __post_init__(self):
+        if self.beta_mode == "auto":  # a bad use_rr is named by check_fields below
+            self.beta_mode = "absolute" if self.use_rr is False else "relative"
         check_fields(self)
         if self.beta_mode == "relative" and not self.use_rr:
             raise ConfigError("DR2Config.beta_mode='relative' scales the RR loss, and this variant has none "

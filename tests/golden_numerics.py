@@ -5,8 +5,8 @@ changes a number cannot pass: ``python -m tests.golden_numerics`` records this C
 A record is made once per CPU kind, from a commit whose numbers are the reference (say which in the commit):
 torch's kernels round differently on each kind, and some cases amplify that (see the test).
 
-One case is an agent, a DR2 variant and an observation kind (pixels; the confounder lab's state
-vectors for ``sac``), built small (narrow MLPs, 8 conv filters, batch 8) from torch seed 0, then:
+One case is an agent, a DR2 variant (with the absolute beta; ``dr2+relative``: with the relative one) and an
+observation kind (pixels; the confounder lab's state vectors for ``sac``), built small (narrow MLPs, 8 conv filters, batch 8) from torch seed 0, then:
 three updates on a replay buffer filled from a seeded generator (``env_step`` 1000-1002, so the
 actor, the target updates and the meta step all run), every logged float of every update, the sum and
 the sum of squares of every parameter and buffer afterwards, and a greedy and a sampled action. The
@@ -35,8 +35,13 @@ RECORDS = Path(__file__).parent / "data" / "golden_numerics"
 SMALL = {"continuous": dict(batch_size=8, hidden_dim=32, num_filters=8, state_hidden_dim=32),
          "discrete": dict(batch_size=8, hidden=32)}
 LAB_TASK = "cartpole_swingup-states+noise3+spurious4"
+RELATIVE = "+relative"
+"""A variant name ending so is that variant with the relative beta (``beta_mode="relative"``, ``rr_share``
+0.03); every other case pins the absolute beta its record was made with, the default until issue 55."""
+BETA = {"absolute": {"beta_mode": "absolute"}, "relative": {"beta_mode": "relative", "rr_share": 0.03}}
 CASES = [(name, variant, "pixels") for name in AGENTS for variant in VARIANTS] + \
-        [("sac", variant, obs) for obs in ("state_mlp", "state_dimwise") for variant in ("base", "dr2")]
+        [("sac", variant, obs) for obs in ("state_mlp", "state_dimwise") for variant in ("base", "dr2")] + \
+        [(name, "dr2" + RELATIVE, "pixels") for name in AGENTS] + [("sac", "dr2" + RELATIVE, "state_mlp")]
 UPDATES = 3
 EPISODES, EPISODE_LENGTH = 3, 20
 
@@ -89,7 +94,10 @@ def fingerprint(name: str, variant: str, obs: str) -> dict:
         cfg = agent_config(name, task, overrides)
         env = fake_env(spec.kind, obs, getattr(cfg, "render_size", 84))
         torch.manual_seed(0)
-        agent = make_agent(name, env, variant, cfg)
+        relative = variant.endswith(RELATIVE)
+        variant = variant.removesuffix(RELATIVE)
+        dr2_args = None if variant == "base" else BETA["relative" if relative else "absolute"]
+        agent = make_agent(name, env, variant, cfg, dr2_args)
         replay = make_replay(env, agent, 200, total_agent_steps=100, seed=0)
         fill(replay, env, np.random.default_rng(0))
         logs = [{k: float(v) for k, v in agent.update(replay, env_step=1000 + i).items()} for i in range(UPDATES)]

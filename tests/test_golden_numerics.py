@@ -19,7 +19,7 @@ import math
 import pytest
 
 from dr2_lite.runfolder import cpu_name, cpu_slug
-from tests.golden_numerics import CASES, RECORDS, case_id, fingerprint
+from tests.golden_numerics import CASES, RECORDS, RELATIVE, case_id, fingerprint
 
 OWN = RECORDS / f"{cpu_slug()}.json"
 RECORDS_FIRST_OWN = sorted(RECORDS.glob("*.json"), key=lambda p: p != OWN)
@@ -28,8 +28,9 @@ AMPLIFIED = {"playvirtual_atari", "playvirtual_atari_cpu"}
 """Agents whose numbers another CPU kind's rounding moves beyond 1e-3 (module docstring)."""
 ORIGINAL_AGENTS = {"sac", "curl", "playvirtual", "svea", "der", "drq_eps", "playvirtual_atari",
                    "playvirtual_atari_cpu"}
-"""The agents every record holds (both were made with them); an agent added since is recorded on the CPU
-kinds its author had (``python -m tests.golden_numerics --add``) and checked elsewhere at 1e-3."""
+"""The agents every record holds (both were made with them, at the absolute beta); an agent or a case added
+since (the relative beta's, ``RELATIVE``) is recorded on the CPU kinds its author had
+(``python -m tests.golden_numerics --add``) and checked elsewhere at 1e-3."""
 ADDED_LOG_KEYS = {"dormant_ratio", "beta_rr", "grad_rr", "grad_rest", "grad_rr_share", "grad_cos"}
 """Log keys added after the first records were made, by a change that moved no other number; a record
 without one is compared without it (cases recorded since hold it; ``tests/test_plasticity.py`` and
@@ -39,7 +40,7 @@ without one is compared without it (cases recorded since hold it; ``tests/test_p
 def test_every_record_covers_every_case_and_is_filed_under_its_cpu():
     assert RECORDS_FIRST_OWN
     ids = {case_id(c) for c in CASES}
-    original = {case_id(c) for c in CASES if c[0] in ORIGINAL_AGENTS}
+    original = {case_id(c) for c in CASES if c[0] in ORIGINAL_AGENTS and not c[1].endswith(RELATIVE)}
     assert len(original) == 36
     held = set()
     for path in RECORDS_FIRST_OWN:

@@ -220,7 +220,7 @@ def test_drm_with_dr2_resumes_exactly_with_its_schedules(tmp_path):
         pd.testing.assert_frame_equal(pd.read_csv(a / "train.csv")[list(DRM_COLS)],
                                       pd.read_csv(b / "train.csv")[list(DRM_COLS)])
     train = pd.read_csv(whole / "train.csv")
-    assert train["perturb_factor"].between(0.2, 1.0).all()
+    assert train["perturb_factor"].between(0.2 - 1e-12, 1.0 + 1e-12).all()  # a row: the mean of its updates' factors
     config = json.loads((whole / "config.json").read_text())
     assert config["agent_config"]["perturb_every"] == 20 and config["agent_config"]["expectile"] == 0.9
 

@@ -1,5 +1,6 @@
 """Issue 55: the gradient each of DR2's terms sends into the representation, logged at every update, and
 the relative beta that holds the RR term's share of it (``plugin.DR2``, ``beta_mode``)."""
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -90,7 +91,7 @@ def test_the_running_averages_are_checkpointed():
 
 
 @pytest.mark.parametrize("overrides, phrase", [
-    (dict(beta_mode="scaled"), "DR2Config.beta_mode must be one of 'absolute', 'relative', got 'scaled'"),
+    (dict(beta_mode="scaled"), "DR2Config.beta_mode must be one of 'auto', 'absolute', 'relative', got 'scaled'"),
     (dict(beta_mode="relative", rr_share=0.0), "DR2Config.rr_share must be a number > 0, got 0.0"),
     (dict(beta_mode="relative", rr_share=float("nan")), "DR2Config.rr_share must be"),
     (dict(beta_mode="relative", use_rr=False), "beta_mode='relative' scales the RR loss, and this variant has none"),
@@ -99,6 +100,17 @@ def test_bad_beta_settings_are_one_line(overrides, phrase):
     with pytest.raises(ConfigError) as err:
         dr2.DR2Config(**overrides)
     assert phrase in str(err.value) and "\n" not in str(err.value)
+
+
+def test_the_default_is_the_relative_beta_wherever_there_is_an_rr_term():
+    """Issue 55's decision: ``beta_mode`` ``auto`` resolves to ``relative`` (``rr_share`` 0.03) with RR and to
+    ``absolute`` without it, so ``dr2_no_rr`` and ``DR2Config(use_rr=False)`` still build; what is recorded
+    is the resolved mode, and an explicit choice stands."""
+    assert (dr2.DR2Config().beta_mode, dr2.DR2Config().rr_share) == ("relative", 0.03)
+    assert dr2.DR2Config.for_variant("dr2_no_mask").beta_mode == "relative"
+    assert dr2.DR2Config.for_variant("dr2_no_rr").beta_mode == dr2.DR2Config(use_rr=False).beta_mode == "absolute"
+    assert dr2.DR2Config.for_variant("dr2", beta_mode="absolute").beta_mode == "absolute"
+    assert dataclasses.asdict(dr2.DR2Config(beta_mode="auto"))["beta_mode"] == "relative"
 
 
 def test_relative_beta_on_the_variant_without_rr_is_refused_in_one_line(tmp_path):

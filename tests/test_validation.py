@@ -100,7 +100,8 @@ def test_every_config_field_declares_its_range_and_refuses_values_outside_it(cls
         if valid is not None and is_of_type(value, hint):
             assert str(valid) in message, message  # the range is named
     for value in _good_values(cls, name, hint, valid):
-        assert getattr(dataclasses.replace(cls(), **{name: value}), name) == value
+        built = getattr(dataclasses.replace(cls(), **{name: value}), name)
+        assert built == value or (value == "auto" and built in valid.choices), (value, built)  # auto: resolved
 
 
 def test_cross_field_rules_are_checked_too():
@@ -162,21 +163,19 @@ def test_a_nan_in_a_record_is_the_same_value_on_both_sides():
                            record) == ["agent_config.lr"]
 
 
-def test_a_folder_from_before_beta_mode_means_the_absolute_beta_whatever_the_default(monkeypatch):
-    """A ``config.json`` written before ``beta_mode`` existed ran the absolute ``beta_rr``: a relative-beta run
-    is another run even if the relative beta becomes the default (simulated by patching the defaults)."""
-    from dr2_lite import identity
-
+def test_a_folder_from_before_beta_mode_means_the_absolute_beta_whatever_the_default():
+    """A ``config.json`` written before ``beta_mode`` existed ran the absolute ``beta_rr``: since the relative
+    beta became the default (issue 55), a run at today's default is another run than that folder's, and the
+    absolute-beta run is the same one."""
     cfg = resolve.check_config(TrainConfig(**{**TINY, "variant": "dr2"}))
     record = run_record(cfg, resolve.agent_config(cfg.agent, cfg.task, {}, cfg.batch_size))
+    assert record["dr2_config"]["beta_mode"] == "relative"
     old = json.loads(json.dumps(record))
-    del old["dr2_config"]["beta_mode"]  # as a folder from before issue 55 wrote it
-    assert run_differences(old, record) == []  # absolute now, as then
-    relative = {**record, "dr2_config": {**record["dr2_config"], "beta_mode": "relative"}}
-    assert run_differences(old, relative) == ["dr2_config.beta_mode"]
-    monkeypatch.setattr(identity, "DR2Config", dataclasses.make_dataclass(
-        "RelativeByDefault", [("beta_mode", str, dataclasses.field(default="relative"))], bases=(DR2Config,)))
-    assert run_differences(old, relative) == ["dr2_config.beta_mode"]  # a changed default does not change the old run
+    for key in ("beta_mode", "rr_share", "rr_share_momentum"):  # as a folder from before issue 55 wrote it
+        del old["dr2_config"][key]
+    assert run_differences(old, record) == ["dr2_config.beta_mode"]
+    absolute = {**record, "dr2_config": {**record["dr2_config"], "beta_mode": "absolute"}}
+    assert run_differences(old, absolute) == []
 
 
 # --------------------------------------------------------------------------------- the batch that ran
