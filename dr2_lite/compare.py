@@ -3,8 +3,8 @@
     python -m dr2_lite compare RUNS [RUNS ...] [--metric final|last3] [--effect X] [--out DIR]
 
 A *method* is an agent, a variant and any overrides its runs were trained with (``drq_eps+dr2`` or
-``drq_eps+dr2[beta_rr=0.01]``). For every agent and task, each non-base method is compared with that agent's
-``base`` on the seeds both ran (:func:`dr2_lite.stats.paired_comparison`): the per-seed differences, their mean
+``drq_eps+dr2[beta_rr=0.01]``; a relative-beta run always names it, :func:`override_label`). For every
+agent and task, each non-base method is compared with that agent's ``base`` on the seeds both ran (:func:`dr2_lite.stats.paired_comparison`): the per-seed differences, their mean
 with a t and a bootstrap interval over seeds, the sign count, and the seeds an effect needs at 80 % power
 from the spread of those differences. One seed in common gives a difference and the line "one seed: no
 comparison across seeds", never a verdict. Seeds that only one method ran are named and left out.
@@ -31,10 +31,18 @@ METRICS = {"final": "final evaluation return", "last3": "mean of the last three 
 RESULTS_DIR = Path(__file__).resolve().parent.parent / "data" / "results"
 
 
-def override_label(cfg: dict, which=("agent_args", "dr2_args")) -> str:
-    """A run config's overrides as ``key=value`` pairs sorted by key and joined by commas (``""`` for none):
-    ``--set`` (``agent_args``) and ``--dr2-set`` (``dr2_args``) by default, as a method's name brackets them."""
+def override_label(doc: dict, which=("agent_args", "dr2_args")) -> str:
+    """The settings a run's method name brackets, from its ``config.json`` ``doc``, as ``key=value`` pairs
+    sorted by key and joined by commas (``""`` for none): its ``--set`` (``agent_args``) and ``--dr2-set``
+    (``dr2_args``) overrides by default and, with ``dr2_args``, ``beta_mode`` and ``rr_share`` whenever the
+    run used the relative beta (recorded in ``dr2_config``), asked for or the default. The relative beta
+    became the default after runs with the absolute one were committed (issue 55): named this way, a run
+    from before and one from after never share a method name, and both keep the name they had."""
+    cfg = doc.get("config") or {}
     pairs = {k: v for field in which for k, v in (cfg.get(field) or {}).items()}
+    dr2 = doc.get("dr2_config") or {}
+    if "dr2_args" in which and dr2.get("beta_mode") == "relative":
+        pairs = {"beta_mode": "relative", "rr_share": dr2["rr_share"], **pairs}
     return ",".join(f"{k}={pairs[k]}" for k in sorted(pairs))
 
 
@@ -59,7 +67,7 @@ def run_scores(paths, metric: str = "final") -> pd.DataFrame:
         first = group.iloc[0]
         tail = group["episode_return"].iloc[-1:] if metric == "final" else group["episode_return"].iloc[-3:]
         method = f"{first['agent']}+{first['variant']}"
-        extra, agent_extra = override_label(cfg), override_label(cfg, ("agent_args",))
+        extra, agent_extra = override_label(doc), override_label(doc, ("agent_args",))
         rows.append({"agent": first["agent"], "variant": first["variant"],
                      "method": f"{method}[{extra}]" if extra else method,
                      "family": f"{first['agent']}[{agent_extra}]" if agent_extra else first["agent"], "task": first["task"],

@@ -33,7 +33,7 @@ def committed_wall_times(agent: str, task: str, budget: str, variants=("base", "
             doc = read_json(d / "config.json", {}, strict=False)
             cfg = doc.get("config") or {}
             if ((cfg.get("agent"), cfg.get("task"), cfg.get("budget")) != (agent, task, budget)
-                    or cfg.get("variant") not in variants or override_label(cfg) or not run_finished(d)):
+                    or cfg.get("variant") not in variants or override_label(doc) or not run_finished(d)):
                 continue
             try:
                 hours = run_wall_time(d)["total_s"] / 3600

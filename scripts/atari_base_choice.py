@@ -27,6 +27,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from dr2_lite.compare import override_label
 from dr2_lite.paper import human_normalized_score, paper_table
 from dr2_lite.results import rr_share_by_block, run_dirs, run_finished
 from dr2_lite.stats import aggregate_metrics, interval_estimates, paired_comparison, score_gap, score_matrix
@@ -38,10 +39,9 @@ GAMES = ("Alien", "Frostbite", "KungFuMaster", "MsPacman", "RoadRunner")
 def recipe(record: dict) -> str:
     """The agent, its variant, and the agent and DR2 settings the run overrode (e.g. ``drq_eps+dr2
     (beta_rr=0.01)``): runs with overrides are read beside the plain ones but never pooled with them."""
-    cfg = record["config"]
-    args = {**(cfg.get("agent_args") or {}), **(cfg.get("dr2_args") or {})}
-    extra = [f"{k}={v}" for k, v in sorted(args.items())]
-    return cfg["agent"] + ("" if cfg["variant"] == "base" else f"+{cfg['variant']}") + (f" ({', '.join(extra)})" if extra else "")
+    cfg, extra = record["config"], override_label(record)  # a relative-beta run names it, default or not
+    return cfg["agent"] + ("" if cfg["variant"] == "base" else f"+{cfg['variant']}") + \
+        (f" ({extra.replace(',', ', ')})" if extra else "")
 
 
 def main() -> None:

@@ -3,6 +3,7 @@ dr2_lite.plans, dr2_lite.committed, `compare`, `power`)."""
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,15 +15,15 @@ STEPS = [0, 4000, 8000, 12000]
 
 
 def write_run(root, variant, seed, final, agent="sac", task="cartpole_swingup", cpu=CPU, threads=1, agent_args=None,
-              finished=True):
+              finished=True, dr2_args=None, dr2_config=None):
     run = root / f"{agent}-{variant}" / task / f"seed{seed}"
     run.mkdir(parents=True)
     cfg = dict(agent=agent, task=task, variant=variant, seed=seed, budget="small", env_steps=STEPS[-1],
-               eval_every=4000, eval_episodes=5, batch_size=128, agent_args=agent_args or {}, dr2_args={},
+               eval_every=4000, eval_episodes=5, batch_size=128, agent_args=agent_args or {}, dr2_args=dr2_args or {},
                threads=threads)
     prov = {"cpu": cpu, "device": "cpu"}
     (run / "config.json").write_text(json.dumps({"config": cfg, "agent_config": {"bf16_convs": False},
-                                                 "provenance": prov}))
+                                                 "dr2_config": dr2_config, "provenance": prov}))
     (run / "status.json").write_text(json.dumps({"finished": finished, "provenance": prov}))
     returns = [1.0, final - 20, final - 10, final]  # last three: final - 20, final - 10, final
     head = "agent,variant,task,seed,env_step,episode_return,return_std,eval_episodes,budget"
@@ -143,6 +144,24 @@ def test_a_family_with_overrides_is_compared_with_its_own_base(tmp_path):
     table = compare.compare(compare.run_scores(tmp_path))
     pairs = dict(zip(table["other"], table["base"]))
     assert pairs == {"sac+dr2": "sac+base", "sac+dr2[bf16_convs=True]": "sac+base[bf16_convs=True]"}
+
+
+def test_a_relative_beta_run_is_named_so_whether_asked_for_or_the_default(tmp_path):
+    """The relative beta became the default after absolute-beta runs were committed (issue 55): a run at
+    today's default must not share a method name with one from before, nor differ from one that asked."""
+    relative = {"beta_mode": "relative", "rr_share": 0.03}
+    for seed in (1, 2, 3):
+        write_run(tmp_path / "old", "base", seed, 200.0)
+    write_run(tmp_path / "old", "dr2", 1, 210.0, dr2_config={"beta_rr": 0.1})  # before beta_mode existed
+    write_run(tmp_path / "new", "dr2", 2, 220.0, dr2_config={"beta_rr": 0.1, **relative})  # the default
+    write_run(tmp_path / "asked", "dr2", 3, 230.0, dr2_args=relative, dr2_config={"beta_rr": 0.1, **relative})
+    write_run(tmp_path / "abs", "dr2", 2, 240.0, dr2_config={"beta_mode": "absolute", "rr_share": 0.03})
+    scores = compare.run_scores(tmp_path)
+    method = {Path(d).relative_to(tmp_path).parts[0] + f"/{v}/{s}": m
+              for d, v, s, m in scores[["run_dir", "variant", "seed", "method"]].itertuples(index=False)}
+    named = "sac+dr2[beta_mode=relative,rr_share=0.03]"
+    assert method == {"old/base/1": "sac+base", "old/base/2": "sac+base", "old/base/3": "sac+base",
+                      "old/dr2/1": "sac+dr2", "new/dr2/2": named, "asked/dr2/3": named, "abs/dr2/2": "sac+dr2"}
 
 
 def test_nothing_to_pair_is_one_message(tmp_path):
