@@ -4,6 +4,7 @@ in-process grids the notebooks run, and the trained agents notebooks 00, 01, 02,
 from __future__ import annotations
 
 import dataclasses
+import json
 import shutil
 import sys
 import time
@@ -13,7 +14,7 @@ import pandas as pd
 
 from .config import BUDGET_DEFAULTS, HOW_NOT_WHICH, TrainConfig
 from .plots import learning_curves_by_task
-from .results import list_runs, load_results, run_dirs, run_finished, run_wall_time
+from .results import list_runs, load_results, read_json, run_dirs, run_finished, run_wall_time
 from .tables import final_score_table, method_label
 from .evaluate import random_policy_returns
 from . import catalogue
@@ -178,6 +179,19 @@ def use_shipped(budget: str, train: bool = False, task: str = "cartpole_swingup"
     return not missing
 
 
+def _dr2_departures(run_dir: Path, variant: str) -> str:
+    """``"; DR2 settings other than today's defaults: beta_mode=absolute, ..."`` for a run whose recorded
+    ``dr2_config`` differs from the variant's config today (one trained before a default changed), else ``""``."""
+    from .plugin import DR2Config
+
+    recorded, today = read_json(Path(run_dir) / "config.json", {}).get("dr2_config"), DR2Config.for_variant(variant)
+    if not recorded or today is None:
+        return ""
+    today = json.loads(json.dumps(dataclasses.asdict(today)))
+    changed = [f"{k}={v}" for k, v in sorted(recorded.items()) if k in today and today[k] != v]
+    return f"; DR2 settings other than today's defaults: {', '.join(changed)}" if changed else ""
+
+
 def run_label(variant: str, dr2_args: dict | None = None, overrides: dict | None = None) -> str:
     """The folder name of a :func:`trained_agents` run: ``sac-<variant>``, then ``@key=value,...`` for every
     setting changed from the defaults (DR2's only on the variants that have DR2), so that a changed knob
@@ -219,7 +233,7 @@ def trained_agents(budget: str, task: str = "cartpole_swingup", seed: int = SHIP
             print(f"sac/{v}: loaded the shipped agent {where}/ "
                   f"(the run of `{p['command']}`: {p['trained_env_steps']} env steps, final evaluation return "
                   f"{p['final_eval_return']:.1f} over {p['eval_episodes']} episodes; where it was trained: "
-                  "data/agents/README.md)")
+                  f"data/agents/README.md){_dr2_departures(agent.run_dir, v)}")
         return agents
     agents = {}
     for variant in variants:

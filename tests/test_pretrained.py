@@ -14,6 +14,7 @@ Tolerances of the replays (first 2 episodes of the run's final evaluation, same 
   be a step early or late; on a `small` sac checkpoint at 16k env steps the 5 episodes differed by at
   most 1.0 (``docs/implementation-details.md``). A policy off by more is not the agent it claims to be.
 """
+import dataclasses
 import json
 import shlex
 import shutil
@@ -31,6 +32,7 @@ from dr2_lite.catalogue import shipped_agent
 from dr2_lite.pretrained import KEEP, PolicyFileError, load_policy
 from dr2_lite.runfolder import cpu_name
 from dr2_lite.loop import train_loop
+from dr2_lite.plugin import DR2Config
 from dr2_lite.resolve import check_config
 
 REPLAY_EPISODES, REPLAY_ATOL, FP16_ATOL = 2, 0.01, 50.0
@@ -260,6 +262,18 @@ def test_each_shipped_agent_replays_its_recorded_final_evaluation(folder):
     agent = shipped_agent(row.variant, row.task, int(row.seed), row.agent, row.budget)
     assert agent.provenance["final_evaluation"]["fp32_mean"] == pytest.approx(row.final_return, rel=ship.FP32_RTOL)
     check_replay(agent)
+
+
+@pytest.mark.parametrize("folder", list(SHIPPED["folder"]) or [
+    pytest.param(None, marks=pytest.mark.skip(reason="data/agents holds no shipped agent yet"))])
+def test_each_shipped_agents_command_trains_its_dr2_settings_under_todays_defaults(folder):
+    """The recorded ``train`` line makes the shipped run today, not just when it was trained: a DR2 default
+    changed since (the relative beta, issue 55) must be spelt out in the command (``--dr2-set``)."""
+    words = shlex.split(SHIPPED[SHIPPED["folder"] == folder].iloc[0].command)
+    cfg = check_config(cli._train_config(cli.build_parser().parse_args(words[3:])))
+    dr2 = DR2Config.for_variant(cfg.variant, **cfg.dr2_args)
+    recorded = json.loads((catalogue.AGENTS_DIR / folder / "config.json").read_text())["dr2_config"]
+    assert (dataclasses.asdict(dr2) if dr2 else None) == recorded
 
 
 @pytest.mark.skipif(not {"base", "dr2"} <= set(SHIPPED["variant"]), reason="sac and sac+DR2 are not shipped yet")
