@@ -44,7 +44,7 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # | $z^A$ (Eq. 1-2) | `z_a = projector(h)`, `(B, D)`, $D$ = `proj_dim` 50 | online branch, trained |
 # | $z^B$ (Eq. 1-2) | `z_b = target_projector(target_encoder(aug2(obs)))` | target branch: **no gradient**, weights an EMA of the online ones |
 # | $C$ (Eq. 2) | `dr2.cross_correlation(z_a, z_b, center=False)` | uncentred in the agents (`DR2Config.center=False`) |
-# | $\lambda$, $\beta$ (Eq. 1, 4) | `lambda_offdiag` ($1/D$ when None), `beta_rr` (0.1) | |
+# | $\lambda$, $\beta$ (Eq. 1, 4) | `lambda_offdiag` ($1/D$ when None); $\beta$ set each update so that the RR term's gradient at `h` is `rr_share` (0.03) of the rest's (`beta_mode` relative; `beta_rr` 0.1 is the first update's) | the same share on every base (issue 55) |
 # | $\omega$ (Eq. 3, 5) | `DR2.mask`: `omega = mask_scale * sigmoid(logits)` | trained only by the meta step |
 # | $\theta = (\theta_E, \theta_P, \theta_\pi)$ (Eq. 4) | `agent.theta_parameters(encoder, critic)`: encoder, critic, projector | the Eq. 4 step; SAC's actor takes its own step on the detached `h * omega` |
 # | $\ell_\theta$ (Eq. 6) | `meta_lr` ($10^{-3}$) | the trial step (notebook 04) |

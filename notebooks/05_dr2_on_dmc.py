@@ -49,7 +49,7 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # | $C$ (Eq. 2) | `cross_correlation(z_a, z_b, center=False)` | uncentred, as the paper writes it (notebook 03) |
 # | $\theta$ (Eq. 4) | encoder, critic, projector: `critic_optimizer` | SAC's actor and temperature have their own steps |
 # | $\mathcal L_{RL}$ | `twin_td_loss`: MSE of both Q heads to the TD target | `L_TD` below |
-# | $\beta$, $\lambda$, $\ell_\theta$ | `beta_rr` 0.1, `lambda_offdiag` $1/D$, `meta_lr` $10^{-3}$ | `DR2Config`, none given by the paper |
+# | $\beta$, $\lambda$, $\ell_\theta$ | $\beta$ relative (`rr_share` 0.03 of the rest's gradient at `h`; `beta_rr` 0.1 first), `lambda_offdiag` $1/D$, `meta_lr` $10^{-3}$ | `DR2Config`, none given by the paper; the shipped agents ran `beta_rr` 0.1 (absolute) |
 #
 # ## Key equations and one update in pseudocode
 #
