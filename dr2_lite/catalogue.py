@@ -19,7 +19,7 @@ import pandas as pd
 
 from .agents import agent_spec
 from .config import BUDGETS, ConfigError, TrainConfig
-from .plugin import VARIANTS
+from .dr2_config import VARIANTS
 from .pretrained import PolicyFileError, file_sha256, load_policy, read_provenance
 
 AGENTS_DIR = Path(__file__).resolve().parent / "data" / "agents"

@@ -4,9 +4,10 @@
 
 A *method* is an agent, a variant and any overrides its runs were trained with (``drq_eps+dr2`` or
 ``drq_eps+dr2[beta_rr=0.01]``; a relative-beta run always names it, :func:`override_label`). For every
-agent and task, each non-base method is compared with that agent's ``base`` on the seeds both ran (:func:`dr2_lite.stats.paired_comparison`): the per-seed differences, their mean
-with a t and a bootstrap interval over seeds, the sign count, and the seeds an effect needs at 80 % power
-from the spread of those differences. One seed in common gives a difference and the line "one seed: no
+agent and task, each non-base method is compared with that agent's ``base`` on the seeds both ran
+(:func:`dr2_lite.stats.paired_comparison`): the per-seed differences, their mean with a t and a bootstrap
+interval over seeds, the sign count, and the seeds an effect needs at 80 % power from the spread of those
+differences. One seed in common gives a difference and the line "one seed: no
 comparison across seeds", never a verdict. Seeds that only one method ran are named and left out.
 
 What a comparison would take before its runs is :mod:`dr2_lite.power`; a pre-registered plan's analysis,

@@ -182,7 +182,7 @@ def use_shipped(budget: str, train: bool = False, task: str = "cartpole_swingup"
 def _dr2_departures(run_dir: Path, variant: str) -> str:
     """``"; DR2 settings other than today's defaults: beta_mode=absolute, ..."`` for a run whose recorded
     ``dr2_config`` differs from the variant's config today (one trained before a default changed), else ``""``."""
-    from .plugin import DR2Config
+    from .dr2_config import DR2Config
 
     recorded, today = read_json(Path(run_dir) / "config.json", {}).get("dr2_config"), DR2Config.for_variant(variant)
     if not recorded or today is None:

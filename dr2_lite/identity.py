@@ -15,7 +15,7 @@ from .version import __version__
 from .agents import agent_spec
 from .checkpoint import checkpoint_run
 from .config import HOW_NOT_WHICH, TrainConfig
-from .plugin import DR2Config
+from .dr2_config import DR2Config
 from .results import CsvLog
 from .runfolder import provenance
 

@@ -19,7 +19,7 @@ from .device import settle_bf16
 from .envs import task_kind
 from .lab import is_lab_task
 from .overrides import apply_overrides, typed_overrides
-from .plugin import DR2Config
+from .dr2_config import DR2Config
 
 
 @dataclass(frozen=True)

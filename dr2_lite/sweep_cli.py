@@ -38,7 +38,7 @@ def add_parsers(subparsers) -> None:
     """Add the ``sweep`` and ``sweep-status`` subcommands to ``subparsers`` (an argparse subparsers
     action); each parser's default ``handler`` is :func:`main_sweep` or :func:`main_status`."""
     from .agents import AGENTS
-    from .plugin import VARIANTS
+    from .dr2_config import VARIANTS
 
     s = subparsers.add_parser("sweep", help="agents x variants x tasks x seeds through submitit (local or Slurm)",
                               description=DESCRIPTION)

@@ -68,7 +68,7 @@ def make_grid(agents, variants, tasks, seeds, budget_name: str, overrides: dict 
     from .agents import AGENTS, mismatch_error
     from .atari import ATARI_GAMES
     from .envs import TASKS, task_kind
-    from .plugin import VARIANTS
+    from .dr2_config import VARIANTS
     from .resolve import check_config
 
     if budget_name not in BUDGETS:

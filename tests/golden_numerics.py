@@ -6,13 +6,13 @@ A record is made once per CPU kind, from a commit whose numbers are the referenc
 torch's kernels round differently on each kind, and some cases amplify that (see the test).
 
 One case is an agent, a DR2 variant (with the absolute beta; ``dr2+relative``: with the relative one) and an
-observation kind (pixels; the confounder lab's state vectors for ``sac``), built small (narrow MLPs, 8 conv filters, batch 8) from torch seed 0, then:
-three updates on a replay buffer filled from a seeded generator (``env_step`` 1000-1002, so the
-actor, the target updates and the meta step all run), every logged float of every update, the sum and
-the sum of squares of every parameter and buffer afterwards, and a greedy and a sampled action. The
-updates are the agents' own (``agent.update``), so the fingerprint covers the whole update: sampling,
-augmentation, TD targets, auxiliary losses, ``beta * L_RR``, the optimiser steps, the meta step and the
-target updates. The environment is left out: its pixels depend on the GL backend, not on our code.
+observation kind (pixels; the confounder lab's state vectors for ``sac``), built small (narrow MLPs, 8 conv filters,
+batch 8) from torch seed 0, then: three updates on a replay buffer filled from a seeded generator (``env_step``
+1000-1002, so the actor, the target updates and the meta step all run), every logged float of every update, the sum
+and the sum of squares of every parameter and buffer afterwards, and a greedy and a sampled action. The updates are
+the agents' own (``agent.update``), so the fingerprint covers the whole update: sampling, augmentation, TD targets,
+auxiliary losses, ``beta * L_RR``, the optimiser steps, the meta step and the target updates. The environment is
+left out: its pixels depend on the GL backend, not on our code.
 """
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ import torch
 
 from dr2_lite.agents import AGENTS, make_agent
 from dr2_lite.resolve import agent_config
-from dr2_lite.plugin import VARIANTS
+from dr2_lite.dr2_config import VARIANTS
 from dr2_lite.runfolder import cpu_name, cpu_slug
 from dr2_lite.loop import make_replay
 

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import torch
 
 from ..device import settle_bf16
-from ..plugin import VARIANTS, DR2Config
+from ..dr2_config import VARIANTS, DR2Config
 from .curl import CURLAgent, CURLConfig
 from .der import DERAgent, DERConfig, DrQEpsConfig
 from .drm import DrMAgent, DrMConfig
