@@ -266,7 +266,7 @@ def test_plastic_steps_the_encoder_with_the_sharp_gradient_and_the_rest_with_the
     objective()[0].backward()
     plain = [p.grad.clone() for p in params]
     weights = [p.detach().clone() for p in params]
-    before = sam_ascent(encoder, 0.1)
+    before = sam_ascent(encoder, a.cfg.sam_rho)
     a.theta_optimizer.zero_grad()
     objective()[0].backward()
     sharp = {id(p): p.grad.clone() for p in encoder}

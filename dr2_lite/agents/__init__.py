@@ -58,7 +58,7 @@ AGENTS = {
                          "DrQ(eps): dueling double DQN (no noisy layers, no C51, Huber loss), eps-greedy 1 -> 0.01 "
                          "over 5000 steps, shift+intensity augmentation (dopamine's Atari-100k recipe)", {}),
     "plastic": AgentSpec(PlasticAgent, PlasticConfig, "discrete",
-                         "PLASTIC on DrQ(eps): LayerNorm after each conv, CReLU in the head, SAM (rho 0.1) on the "
+                         "PLASTIC on DrQ(eps): LayerNorm after each conv, CReLU in the head, SAM (rho 0.01) on the "
                          "backbone, the head reset periodically (a plug-and-play base of the paper's Fig. 5)", {}),
     "playvirtual_atari": AgentSpec(PlayVirtualAtariAgent, PlayVirtualAtariConfig, "discrete",
                                    "PlayVirtual on SPR: K=9 latent prediction + virtual cycles, 2 updates per "

@@ -8,7 +8,8 @@ with PLASTIC's Atari recipe in the hooks:
   PLASTIC atari/src/models/backbones/cnn/nature.py);
 - **CReLU in the head**: each dueling stream is Linear(in -> hidden/2) -> [relu(x), relu(-x)] ->
   Linear(hidden -> out) (``CReLU_output``, atari/src/models/policies/rainbow_policy.py);
-- **SAM over Adam on the backbone** (``sam_rho`` 0.1, ``sam_head=False``): the encoder steps with the
+- **SAM over Adam on the backbone** (``sam_head=False``; ``sam_rho`` 0.01 here, PLASTIC's Atari 0.1 stalls
+  learning on this base: see :attr:`PlasticConfig.sam_rho`): the encoder steps with the
   gradient taken at ``theta + rho g / ||g||`` (:func:`dr2_lite.plasticity.sam_ascent`), the head with the
   plain gradient; the step's gradient is then clipped to ``grad_clip`` as DrQ(eps)'s is;
 - **Head reset** (PLASTIC's ``llf``): every ``reset_every`` updates the head of the online and the
@@ -41,8 +42,11 @@ class PlasticConfig(DrQEpsConfig):
     """LayerNorm after each conv (``normalization=layernorm``)."""
     crelu: bool = True
     """CReLU in both dueling streams (``CReLU_output``)."""
-    sam_rho: float = bounded(0.1, gt=0, le=1)
-    """SAM's radius on the backbone (PLASTIC Atari: 0.1)."""
+    sam_rho: float = bounded(0.01, gt=0, le=1)
+    """SAM's radius on the backbone. PLASTIC's Atari value is 0.1 (its DMC one 0.01); here 0.1 stalls learning
+    (RoadRunner seed 1: a policy holding one action after 100k frames, the training returns flat from the
+    start) and 0.01 or no SAM learns like ``drq_eps`` (``data/results/plugin_bases_small/plastic_diagnosis``,
+    one seed; ``docs/implementation-details.md``). Runs before 2026-12-24 used 0.1 (``config.json`` says)."""
     reset_every: int = bounded(5000, ge=1)
     """Reset the head every this many updates. PLASTIC: every 40000 optimiser steps of a 200k-step run
     (100k agent steps at replay ratio 2), 4 resets; a ``small`` run here makes about 23.4k updates
