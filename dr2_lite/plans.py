@@ -57,7 +57,8 @@ def check_plan(plan: dict, scores: pd.DataFrame) -> None:
         by_method = {}
         for m, s in absent:
             by_method.setdefault(m, []).append(s)
-        problems += [f"{m} lacks seed(s) {', '.join(map(str, s))}" for m, s in by_method.items()]
+        problems += [f"{m} lacks seed(s) {', '.join(map(str, s))}{_named_twins(m, got - want)}"
+                     for m, s in by_method.items()]
     extra = sorted(got - want)
     if extra:
         problems.append("runs outside the plan: " + ", ".join(f"{m} seed {s}" for m, s in extra))
@@ -80,6 +81,14 @@ def check_plan(plan: dict, scores: pd.DataFrame) -> None:
             problems.append(f"seed {s}'s runs were on different CPU kinds ({', '.join(sorted(group['cpu']))})")
     if problems:
         raise PlanMismatch(f"the runs do not match the plan ({len(problems)} difference(s)): " + "; ".join(problems))
+
+
+def _named_twins(method: str, others) -> str:
+    """A hint where runs of ``method`` with settings in brackets are there instead (a relative-beta run is always
+    named so, ``compare.override_label``): a plan listing ``dr2`` means the runs named ``...+dr2``."""
+    twins = sorted({m for m, _ in others if m.startswith(method + "[")})
+    return (f" (runs named {', '.join(twins)} are there: a plan names such a method in full in its variants, "
+            f"e.g. {twins[0].split('+', 1)[1]!r})" if twins else "")
 
 
 def analyse_plan(plan_path: str | Path, out: str | Path | None = None, reps: int = 10_000) -> str:

@@ -206,6 +206,24 @@ def test_a_plan_refuses_runs_that_differ_and_analyses_those_that_match(tmp_path)
         plans.analyse_plan(folder / "plan.json")
 
 
+def test_a_plan_that_misses_runs_named_with_their_settings_says_so(tmp_path):
+    """Runs at today's default (the relative beta) are named ``sac+dr2[beta_mode=relative,rr_share=0.03]``: a
+    plan listing ``dr2`` finds none of them, and the refusal names them and how to list them."""
+    folder = _plan(tmp_path, [1])
+    relative = {"beta_mode": "relative", "rr_share": 0.03}
+    write_run(folder / "runs", "base", 1, 200.0)
+    write_run(folder / "runs", "dr2", 1, 210.0, dr2_config={"beta_rr": 0.1, **relative})
+    with pytest.raises(plans.PlanMismatch, match=r"sac\+dr2 lacks seed\(s\) 1 \(runs named "
+                       r"sac\+dr2\[beta_mode=relative,rr_share=0.03\] are there: .*variants, e.g. "
+                       r"'dr2\[beta_mode=relative,rr_share=0.03\]'\)"):
+        plans.analyse_plan(folder / "plan.json")
+    plan = json.loads((folder / "plan.json").read_text())
+    plan["grid"]["variants"] = ["base", "dr2[beta_mode=relative,rr_share=0.03]"]
+    (folder / "plan.json").write_text(json.dumps(plan))
+    text = plans.analyse_plan(folder / "plan.json")  # named in full, the plan matches
+    assert "sac+dr2[beta_mode=relative,rr_share=0.03] - sac+base: +10.0 on seed 1" in text
+
+
 def test_a_matching_plan_writes_what_it_said(tmp_path):
     folder = _plan(tmp_path, [1, 2, 3])
     grid(folder / "runs", [10.0, 30.0, 20.0])
