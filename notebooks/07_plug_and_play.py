@@ -20,7 +20,7 @@ np.random.seed(SEED)
 print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 
 # %% [markdown]
-# # 07 · Plug and play (Fig. 5 in small): CURL vs CURL+DR2, PlayVirtual vs PlayVirtual+DR2
+# # 07 · Plug and play (Fig. 5 in small): CURL, PlayVirtual, PLASTIC and DrM, each with and without DR2
 #
 # **You will learn** that DR2 is one plug-in (`dr2_lite/plugin.py`) that any agent hands its
 # representation to, and how to compare each base with and without it.
@@ -31,8 +31,10 @@ print(f'dr2_lite {dr2.__version__}, budget {BUDGET!r}')
 # READMEs have the commands), and trains nothing. `TRAIN = True` trains them here instead: 4.6 CPU-hours
 # measured (`wall_time.csv` of `data/results/curl_small`, CURL 53-59 min a run, and of
 # `data/results/ablations_small`, PlayVirtual 73-89 min); the playvirtual runs are those of notebook 06's
-# sweep (`runs/ablations-small`), so only CURL's two (1.9 h) are trained here. `ci` about 3 minutes (4 runs
-# of 1000 env steps: a pipeline check); `full` a cluster job.
+# sweep (`runs/ablations-small`), so only CURL's two (1.9 h) are trained here. The last section reads PLASTIC's
+# and DrM's committed runs in the same way (`data/results/plugin_bases_small/`, as many as are in). `ci` trains
+# 8 runs of 1000 env steps (a pipeline check): 6 minutes under nbval with two training runs sharing the two
+# cores. `full` is a cluster job.
 
 # %% [markdown]
 # What each base hands to DR2 (see `docs/implementation-details.md`): the 50-d encoder output `h` that
@@ -94,6 +96,94 @@ for r in dr2_gap(['cartpole_swingup']).itertuples():
     print(f"Context: on {r.task} Table 2 itself reports PlayVirtual {r.base_mean:.0f} ± {r.base_std:.0f} and DR2 "
           f"{r.dr2_mean:.0f} ± {r.dr2_std:.0f}" + (', no DR2 gain: a +DR2 gap here is not what the paper predicts '
           'for this task.' if r.within_std else f', a gap of {r.gap:+.0f}.'))
+
+# %% [markdown]
+# ## PLASTIC and DrM: the other half of Fig. 5
+#
+# The paper also adds DR2 to two methods against plasticity loss: PLASTIC on Atari and DrM on DMC (§5.4: "DR2
+# ... consistently enhances the performance and sample efficiency of these leading methods"). Here `plastic`
+# sits on `drq_eps` and `drm` on `sac`; `docs/implementation-details.md` lists what differs from each paper.
+#
+# At `small` this section reads the committed runs of `data/results/plugin_bases_small/`. Its README holds the
+# plan (fixed before the runs), the commands and how many runs are in. The grid is about 19 CPU-hours, so runs
+# are committed as each finishes, and this section shows what is there. First it asks whether each base
+# learns at all (its final return against a uniform random policy's). Then it reads DR2 against its base,
+# paired by seed, once both have run a seed. `ci` trains base and DR2 of each for 1000 env steps instead: a
+# pipeline check.
+
+# %%
+from pathlib import Path
+
+for name in ('plastic', 'drm'):
+    print(f'{name:>12}: {AGENTS[name].description}')
+PLUGIN_TASKS = {'drm': ['cartpole_swingup'], 'plastic': ['RoadRunner', 'KungFuMaster']}
+if BUDGET == 'ci':  # one task each
+    PLUGIN_TASKS = {agent: tasks[:1] for agent, tasks in PLUGIN_TASKS.items()}
+PLUGIN_SEEDS = [1, 2] if BUDGET == 'small' else seeds  # the plan's seeds at small
+if BUDGET == 'small' and not TRAIN:  # the committed runs, as many as are in
+    plugin_out = Path('../data/results/plugin_bases_small/runs')
+    plugin = load_results(plugin_out) if any(plugin_out.rglob('eval.csv')) else pd.DataFrame(columns=evals.columns)
+    print(f'read the committed runs in {plugin_out} (TRAIN = True trains the whole grid here: about 19 CPU-hours)')
+else:
+    plugin_out = Path(f'../runs/nb07-{BUDGET}-plugin')
+    plugin = pd.concat([run_grid([agent], ['base', 'dr2'], tasks, PLUGIN_SEEDS, BUDGET,
+                                 plugin_out, env_steps=steps) for agent, tasks in PLUGIN_TASKS.items()],
+                       ignore_index=True)
+plugin = plugin[plugin['finished'].astype(bool)] if len(plugin) else plugin
+print(f'{plugin["run_dir"].nunique()} finished run(s) of the planned '
+      f'{sum(len(t) for t in PLUGIN_TASKS.values()) * 2 * len(PLUGIN_SEEDS)} (2 variants, {len(PLUGIN_SEEDS)} seed(s)) '
+      f'at budget {BUDGET!r}')
+
+# %%
+from dr2_lite.evaluate import random_policy_returns
+
+COMMITTED_FLOOR = pd.concat([pd.read_csv(f'../data/results/{folder}/random_policy.csv')
+                             for folder in ('atari_small', 'cartpole_small')]).set_index('task')['mean_return']
+
+
+def random_floor(task):
+    """The uniform random policy's mean return: the committed one (10 episodes; ``python -m dr2_lite report``
+    writes it), else measured here."""
+    if task in COMMITTED_FLOOR:
+        return float(COMMITTED_FLOOR[task])
+    return float(random_policy_returns(task, {'ci': 1, 'small': 5, 'full': 10}[BUDGET], seed=SEED).mean())
+
+
+final_plugin = final_scores(plugin) if len(plugin) else pd.DataFrame()
+for r in final_plugin.itertuples(index=False):
+    floor = random_floor(r.task)
+    print(f'{r.agent}/{r.variant} on {r.task}: final return {r.mean:.1f} over {r.seeds} seed(s) at '
+          f'{int(r.env_step)} env steps; the random policy {floor:.1f}'
+          + (' (ci: a pipeline check, too short to learn)' if BUDGET == 'ci' else
+             ': above it' if r.mean > floor else ': NOT above it, so this base does not learn here (yet)'))
+in_grid = set(map(tuple, final_plugin[['agent', 'task']].values)) if len(final_plugin) else set()
+for agent, tasks in PLUGIN_TASKS.items():
+    for task in tasks:
+        if (agent, task) not in in_grid:
+            print(f'{agent} on {task}: no finished run yet')
+
+# %%
+pairs = None
+if len(plugin):
+    plugin_scores = dr2.compare.run_scores([plugin_out])
+    plugin_scores = plugin_scores[plugin_scores['seed'].isin(PLUGIN_SEEDS)]
+    has_both = plugin_scores.groupby(['agent', 'task'])['variant'].agg(lambda v: {'base', 'dr2'} <= set(v))
+    paired = plugin_scores.set_index(['agent', 'task']).loc[has_both[has_both].index].reset_index()
+    if len(paired):
+        pairs = dr2.compare.compare(paired)
+        print(dr2.compare.reading(pairs))
+if pairs is None:
+    print('No base and its DR2 have both finished a seed yet: nothing to pair, so no reading of DR2 here.')
+print(f'{len(PLUGIN_SEEDS)} seed(s) per arm at {BUDGET!r}: with two, the interval is too wide to call a gain. '
+      'The paper reports a gain on every base (Fig. 5).')
+
+# %%
+if len(plugin):
+    plugin['method'] = plugin['agent'] + '/' + plugin['variant']
+    for task, group in plugin.groupby('task'):
+        fig, ax = learning_curves(group, hue='method', title=f'{task}, budget {BUDGET}')
+        ax.axhline(random_floor(task), color='grey', ls='--', label='random policy')
+        ax.legend()
 
 # %% [markdown]
 # ## Exercises

@@ -138,10 +138,15 @@ def test_drm_schedules_by_hand():
     assert a.target_lambda() == pytest.approx(0.0, abs=1e-15)  # exp(40) does not overflow
 
 
-def test_drm_perturbs_on_schedule(replay):
+def test_drm_perturbs_at_the_start_of_the_update_after_each_period(replay):
+    """As DrM (agents/drm.py ``update``): the update that follows a multiple of ``perturb_every`` starts with the
+    perturbation, by the factor of the update before's dormant ratio; the period's own last update does not
+    end with one, so an evaluation after it sees the trained network."""
     a = drm_agent("dr2", perturb_every=2)
     assert "perturb_factor" not in a.update(replay)
-    assert a.update(replay)["perturb_factor"] == pytest.approx(perturb_factor(a.dormant, 2.0, 0.2, 1.0))
+    assert "perturb_factor" not in a.update(replay)
+    before = a.dormant
+    assert a.update(replay)["perturb_factor"] == pytest.approx(perturb_factor(before, 2.0, 0.2, 1.0))
     assert "perturb_factor" not in a.update(replay)
 
 

@@ -23,9 +23,11 @@ update of ``base.Agent``) with DrM's parts in the hooks:
   ``lambda = target_lambda / (1 + exp(lambda_temp * (beta - target_dormant_ratio)))`` (agents/drm.py:218-275).
 
 DrM's order within one update is perturb -> encode -> beta -> V -> critic -> actor -> targets. Ours is the
-skeleton's: critic (with the TD target from the V-network and ``beta`` of the update before), DR2's meta
-step, then ``beta`` on this batch, V, actor, targets and the perturbation, so V and ``beta`` enter the
-target one update later than in DrM. This and the other departures (SAC's hyper-parameters and budget,
+perturbation (where due) first, then the skeleton's: critic (with the TD target from the V-network and
+``beta`` of the update before), DR2's meta step, then ``beta`` on this batch, V, actor and targets, so V
+and ``beta`` enter the target one update later than in DrM. (Until 2026-12-24 the perturbation came last in
+the update, so the evaluation right after it saw a network just perturbed:
+``data/results/plugin_bases_small/drm_diagnosis``.) This and the other departures (SAC's hyper-parameters and budget,
 the schedules in updates scaled to a ``small`` run, the shared encoder trunk) are listed in
 ``docs/implementation-details.md``.
 
@@ -75,8 +77,9 @@ class DrMConfig(SACConfig):
     expectile: float = bounded(0.9, gt=0, lt=1)
     """Expectile of the V-network's regression (DrM: 0.9)."""
     perturb_every: int = bounded(1000, ge=1)
-    """Perturb every this many updates (DrM: every 100k agent steps, a fifth of its reacher_easy run; here
-    a quarter of a ``small`` cartpole run's 4000 updates)."""
+    """Perturb before every update that follows a multiple of this many (DrM: every 100k agent steps, a fifth
+    of its reacher_easy run; here a quarter of a ``small`` cartpole run's 4000 updates: 3 perturbations,
+    none at the end)."""
     perturb_rate: float = bounded(2.0, ge=0)
     """alpha = 1 - perturb_rate * beta before clipping (DrM: 2)."""
     min_perturb_factor: float = bounded(0.2, ge=0, le=1)
@@ -162,9 +165,21 @@ class DrMAgent(SACAgent):
             self.awaken_update = self.num_updates
         return self.dormant
 
+    def update_once(self, replay, batch_size: int, env_step: int | None) -> dict[str, float]:
+        """The skeleton's update, after the perturbation where one is due: DrM perturbs at the start of the
+        update whose step is a multiple of its period (DrM agents/drm.py ``update``), so an evaluation
+        between two updates never sees a network just perturbed, and a run's last update is not a
+        perturbation. The factor comes from the dormant ratio of the update before, as in DrM."""
+        due = self.num_updates > 0 and self.num_updates % self.cfg.perturb_every == 0
+        alpha = self.perturb_networks() if due else None
+        logs = super().update_once(replay, batch_size, env_step)
+        if alpha is not None:
+            logs["perturb_factor"] = alpha
+        return logs
+
     def after_update(self, batch: dict, h_masked: torch.Tensor, replay, logs: dict) -> None:
-        """V by expectile regression, the actor every ``actor_update_every`` updates, the soft target
-        updates every ``target_update_every``, and the perturbation every ``perturb_every``."""
+        """V by expectile regression, the actor every ``actor_update_every`` updates and the soft target
+        updates every ``target_update_every`` (the perturbation is at the start of an update: :meth:`update_once`)."""
         cfg = self.cfg
         h = h_masked.detach()
         logs.update(self._update_value(h, batch["action"]))
@@ -175,8 +190,6 @@ class DrMAgent(SACAgent):
             soft_update(self.encoder, self.target_encoder, cfg.tau_encoder)
             self.dr2.update_target()
         logs["stddev"], logs["target_lambda"] = self.stddev(), self.target_lambda()
-        if self.num_updates % cfg.perturb_every == 0:
-            logs["perturb_factor"] = self.perturb_networks()
 
     def _update_value(self, h: torch.Tensor, action: torch.Tensor) -> dict[str, float]:
         with torch.no_grad():
