@@ -167,8 +167,10 @@ pairs = None
 if len(plugin):
     plugin_scores = dr2.compare.run_scores([plugin_out])
     plugin_scores = plugin_scores[plugin_scores['seed'].isin(PLUGIN_SEEDS)]
-    has_both = plugin_scores.groupby(['agent', 'task'])['variant'].agg(lambda v: {'base', 'dr2'} <= set(v))
-    paired = plugin_scores.set_index(['agent', 'task']).loc[has_both[has_both].index].reset_index()
+    seeds_of = plugin_scores.groupby(['agent', 'task', 'variant'])['seed'].agg(set)
+    shared = {key for key in {k[:2] for k in seeds_of.index}  # (agent, task) whose base and DR2 share a seed
+              if seeds_of.get((*key, 'base'), set()) & seeds_of.get((*key, 'dr2'), set())}
+    paired = plugin_scores[[(a, t) in shared for a, t in zip(plugin_scores['agent'], plugin_scores['task'])]]
     if len(paired):
         pairs = dr2.compare.compare(paired)
         print(dr2.compare.reading(pairs))

@@ -27,8 +27,8 @@ perturbation (where due) first, then the skeleton's: critic (with the TD target 
 ``beta`` of the update before), DR2's meta step, then ``beta`` on this batch, V, actor and targets, so V
 and ``beta`` enter the target one update later than in DrM. (Until 2026-12-24 the perturbation came last in
 the update, so the evaluation right after it saw a network just perturbed:
-``data/results/plugin_bases_small/drm_diagnosis``.) This and the other departures (SAC's hyper-parameters and budget,
-the schedules in updates scaled to a ``small`` run, the shared encoder trunk) are listed in
+``data/results/plugin_bases_small/drm_diagnosis``.) This and the other departures (SAC's hyper-parameters
+and budget, the schedules in updates scaled to a ``small`` run, the shared encoder trunk) are listed in
 ``docs/implementation-details.md``.
 
 With DR2 (``--dr2``) the mask multiplies the 50-d ``h`` that the actor, the critic and the V-network read;
