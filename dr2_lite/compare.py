@@ -7,8 +7,8 @@ A *method* is an agent, a variant and any overrides its runs were trained with (
 agent and task, each non-base method is compared with that agent's ``base`` on the seeds both ran
 (:func:`dr2_lite.stats.paired_comparison`): the per-seed differences, their mean with a t and a bootstrap
 interval over seeds, the sign count, and the seeds an effect needs at 80 % power from the spread of those
-differences. One seed in common gives a difference and the line "one seed: no
-comparison across seeds", never a verdict. Seeds that only one method ran are named and left out.
+differences. One seed in common gives a difference and the line "one seed: no comparison across seeds",
+never a verdict. Seeds that only one method ran are named and left out.
 
 What a comparison would take before its runs is :mod:`dr2_lite.power`; a pre-registered plan's analysis,
 :mod:`dr2_lite.plans`; the README's table of the committed comparisons, :mod:`dr2_lite.committed`.
@@ -54,8 +54,8 @@ def run_scores(paths, metric: str = "final") -> pd.DataFrame:
     ``metric="final"``: the last evaluation's mean return (``episode_return`` at the largest ``env_step``);
     ``"last3"``: the mean over the last three evaluations. ``method`` is ``agent+variant`` with the run's
     ``--set``/``--dr2-set`` overrides in brackets; ``family`` is the agent with its ``--set`` overrides only
-    (``sac[bf16_convs=True]``): a method is compared with the base of its family. Unfinished runs are left out (a half-trained run is not a
-    final score)."""
+    (``sac[bf16_convs=True]``): a method is compared with the base of its family. Unfinished runs are left
+    out (a half-trained run is not a final score)."""
     if metric not in METRICS:
         raise ValueError(f"unknown metric {metric!r}; choose one of {', '.join(METRICS)}")
     evals = load_results(paths)
