@@ -187,6 +187,7 @@ def test_drm_real_awakening_is_recorded_and_checkpointed(replay):
     (PlasticConfig, "sam_rho", 0.0, "PlasticConfig.sam_rho must be a number in (0, 1], got 0.0"),
     (PlasticConfig, "sam_rho", 2.0, "PlasticConfig.sam_rho must be a number in (0, 1], got 2.0"),
     (PlasticConfig, "reset_every", 0, "PlasticConfig.reset_every must be an integer >= 1, got 0"),
+    (PlasticConfig, "sam_norm", "head", "PlasticConfig.sam_norm must be one of"),
 ])
 def test_bad_values_name_the_field_and_range(config, field, value, phrase):
     with pytest.raises(ConfigError) as err:
@@ -257,8 +258,11 @@ def plastic_agent(variant="dr2", **cfg):
     return make_agent("plastic", fake_env("discrete", "pixels", 84), variant, config)
 
 
-def test_plastic_steps_the_encoder_with_the_sharp_gradient_and_the_rest_with_the_plain_one():
-    a = plastic_agent(grad_clip=1e9)  # no clipping, so the gradients can be compared as computed
+@pytest.mark.parametrize("sam_norm", ["encoder", "model"])
+def test_plastic_steps_the_encoder_with_the_sharp_gradient_and_the_rest_with_the_plain_one(sam_norm):
+    # "model" (PLASTIC's code): the ascent moves the encoder and the head, normed over both; "encoder": the
+    # encoder alone. Either way only the encoder takes the sharp gradient.
+    a = plastic_agent(grad_clip=1e9, sam_norm=sam_norm)  # no clipping, so the gradients compare as computed
     x = torch.rand(4, 4, 84, 84) * 255
 
     def objective():
@@ -267,15 +271,16 @@ def test_plastic_steps_the_encoder_with_the_sharp_gradient_and_the_rest_with_the
 
     params = a.theta_parameter_list()
     encoder = list(a.encoder.parameters())
+    ascended = encoder + (list(a.head.parameters()) if sam_norm == "model" else [])
     a.theta_optimizer.zero_grad()
     objective()[0].backward()
     plain = [p.grad.clone() for p in params]
     weights = [p.detach().clone() for p in params]
-    before = sam_ascent(encoder, a.cfg.sam_rho)
+    before = sam_ascent(ascended, a.cfg.sam_rho)
     a.theta_optimizer.zero_grad()
     objective()[0].backward()
     sharp = {id(p): p.grad.clone() for p in encoder}
-    sam_return(encoder, before)
+    sam_return(ascended, before)
 
     stepped = {}
     a.theta_optimizer.step = lambda: stepped.update({id(p): p.grad.clone() for p in params})
@@ -286,6 +291,33 @@ def test_plastic_steps_the_encoder_with_the_sharp_gradient_and_the_rest_with_the
         assert torch.equal(p.detach(), w)  # the ascent was undone exactly
     assert any(not torch.equal(sharp[id(p)], g) for p, g in zip(params, plain) if id(p) in sharp)
     assert logs["sam_sharpness"] > 0
+
+
+@pytest.mark.parametrize("sam_norm", ["encoder", "model"])
+def test_plastic_ascent_is_rho_along_the_gradient_of_what_it_spans(sam_norm):
+    # Where theta_step evaluates the sharp loss: "encoder" moves the encoder by rho along its own gradient and
+    # leaves the head; "model" moves both by rho g / ||g||, the norm over both, so ||e|| is rho in all.
+    a = plastic_agent(grad_clip=1e9, sam_norm=sam_norm, sam_rho=0.05)
+    x = torch.rand(4, 4, 84, 84) * 255
+    encoder, head = list(a.encoder.parameters()), list(a.head.parameters())
+    start = [p.detach().clone() for p in encoder + head]
+    seen = []
+
+    def objective():
+        seen.append([p.detach().clone() for p in encoder + head])
+        return a.head(a.encoder(x)).square().mean(), {}, None, None
+
+    a.theta_optimizer.zero_grad()
+    objective()[0].backward()
+    grads = [p.grad.clone() for p in encoder + head]
+    a.theta_optimizer.step = lambda: None
+    a.theta_step(objective()[0], objective, {})
+    moved = [w - w0 for w, w0 in zip(seen[-1], start)]
+    spans = len(encoder) + (len(head) if sam_norm == "model" else 0)
+    norm = torch.linalg.vector_norm(torch.stack([g.norm() for g in grads[:spans]]))
+    for i, (d, g) in enumerate(zip(moved, grads)):
+        torch.testing.assert_close(d, 0.05 * g / norm if i < spans else torch.zeros_like(d), rtol=1e-4, atol=1e-7)
+    assert sum(float(d.square().sum()) for d in moved) == pytest.approx(0.05 ** 2, rel=1e-3)
 
 
 def atari_replay(agent):

@@ -10,8 +10,9 @@ with PLASTIC's Atari recipe in the hooks:
   Linear(hidden -> out) (``CReLU_output``, atari/src/models/policies/rainbow_policy.py);
 - **SAM over Adam on the backbone** (``sam_head=False``; ``sam_rho`` 0.01 here, PLASTIC's Atari 0.1 stalls
   learning on this base: see :attr:`PlasticConfig.sam_rho`): the encoder steps with the
-  gradient taken at ``theta + rho g / ||g||`` (:func:`dr2_lite.plasticity.sam_ascent`), the head with the
-  plain gradient; the step's gradient is then clipped to ``grad_clip`` as DrQ(eps)'s is;
+  gradient taken at ``theta + rho g / ||g||`` (:func:`dr2_lite.plasticity.sam_ascent`; over the encoder, or
+  the encoder and head as PLASTIC's code does, :attr:`PlasticConfig.sam_norm`), the head with the plain
+  gradient; the step's gradient is then clipped to ``grad_clip`` as DrQ(eps)'s is;
 - **Head reset** (PLASTIC's ``llf``): every ``reset_every`` updates the head of the online and the
   target network is drawn afresh and its optimiser state (and the encoder's) restarts; the encoder's
   weights are kept.
@@ -29,8 +30,12 @@ import torch
 
 from ..nets import AtariEncoder, DuelingHead
 from ..plasticity import forget_optimizer_state, sam_ascent, sam_return
-from ..ranges import bounded
+from ..ranges import bounded, one_of
 from .der import DERAgent, DrQEpsConfig
+
+
+#: What SAM's ascent spans (:attr:`PlasticConfig.sam_norm`).
+SAM_NORMS = ("encoder", "model")
 
 
 @dataclass
@@ -47,6 +52,13 @@ class PlasticConfig(DrQEpsConfig):
     (RoadRunner seed 1: a policy holding one action after 100k frames, the training returns flat from the
     start) and 0.01 or no SAM learns like ``drq_eps`` (``data/results/plugin_bases_small/plastic_diagnosis``,
     one seed; ``docs/implementation-details.md``). Runs before 2026-12-24 used 0.1 (``config.json`` says)."""
+    sam_norm: str = one_of("encoder", SAM_NORMS)
+    """What SAM's ascent spans. ``"encoder"``: the encoder alone, moved by ``sam_rho`` along its own gradient
+    (``||e|| = rho``). ``"model"``: PLASTIC's code (``atari/src/agents/optimizer/sam.py``, driven by
+    ``agents/base.py`` with ``sam_head=False``): the encoder and the head are both moved by
+    ``rho * g / ||g||`` with the norm over the whole Q-network's gradient, so the encoder moves by
+    ``rho * ||g_enc|| / ||g||``. In both the encoder steps with the gradient at the ascended point and the
+    head with its plain gradient."""
     reset_every: int = bounded(5000, ge=1)
     """Reset the head every this many updates. PLASTIC: every 40000 optimiser steps of a 200k-step run
     (100k agent steps at replay ratio 2), 4 resets; a ``small`` run here makes about 23.4k updates
@@ -73,11 +85,12 @@ class PlasticAgent(DERAgent):
         backbone = list(self.encoder.parameters())
         in_backbone = {id(p) for p in backbone}
         plain = {p: p.grad for p in self.theta_parameter_list() if id(p) not in in_backbone and p.grad is not None}
-        before = sam_ascent(backbone, self.cfg.sam_rho)
+        ascended = backbone + (list(self.head.parameters()) if self.cfg.sam_norm == "model" else [])
+        before = sam_ascent(ascended, self.cfg.sam_rho)
         optimizer.zero_grad(set_to_none=True)
         sharp_loss = objective()[0]
         sharp_loss.backward()
-        sam_return(backbone, before)
+        sam_return(ascended, before)
         for p in self.theta_parameter_list():
             if id(p) not in in_backbone:
                 p.grad = plain.get(p)
