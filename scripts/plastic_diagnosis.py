@@ -10,7 +10,8 @@ Arms: the committed ``drq_eps`` base run of RoadRunner seed 1 and the first ``pl
 ``sam_rho`` 0.1, 100k frames), their first 10k agent steps (same seed, same warm-up, so the same first 1600 random
 agent steps); and the 40k-frame runs (``runs/<name>/``) of that first build with one change: ``nosam`` SAM's radius
 1e-9 (SAM off, its cost kept), ``rho001`` radius 0.01 (PLASTIC's DMC value, the default since), ``c51`` PLASTIC's
-own C51 loss in place of DrQ(eps)'s Huber loss, radius 0.1. Read per arm: the mean training return per life in bins
+own C51 loss in place of DrQ(eps)'s Huber loss, radius 0.1; and, run later at 100k frames, ``rr_modelnorm`` PLASTIC's
+own SAM (``sam_norm=model``) at 0.1. Read per arm: the mean training return per life in bins
 of 2500 agent steps, the mean ``q_mean`` of the last bin, and the greedy evaluation at the end of the ablations' 40k
 frames (the committed runs were evaluated at 50k frames: that is shown, and named). One seed on one game: a
 diagnosis of what stalls learning, not a comparison of methods. ``reading.txt`` and ``training_returns.png`` are
@@ -45,7 +46,8 @@ COMMITTED = {
     "plastic, SAM rho 0.1 (first build)": OUT / "first_build/plastic-base/RoadRunner/seed1",
 }
 ABLATIONS = {"nosam": "plastic, SAM off (rho 1e-9)", "rho001": "plastic, SAM rho 0.01",
-             "c51": "plastic, SAM rho 0.1, C51 loss"}
+             "c51": "plastic, SAM rho 0.1, C51 loss",
+             "rr_modelnorm": "plastic, PLASTIC's SAM (sam_norm model, rho 0.1)"}
 BIN, LAST_AGENT_STEP = 2500, 10_000
 DRQ_KFM = ROOT / "data/results/atari_base_choice/runs/drq_eps-base/KungFuMaster"
 #: The studies by game: committed arms (label -> a run folder or a glob under ``plugin_bases_small``), the
