@@ -18,7 +18,8 @@ import pandas as pd
 from .compare import RESULTS_DIR, compare, run_scores
 from .plans import PlanMismatch, check_plan, load_plan, plan_runs
 
-#: Every committed DR2-vs-base experiment: (experiment, run folders under ``data/results``, how scores pool).
+#: Every committed DR2-vs-base experiment: (experiment, run folders or glob patterns under ``data/results``,
+#: how scores pool; :func:`committed_folders`).
 #: ``pool`` "hns" pools every game x seed pair on the human-normalised scale (an Atari experiment's one row).
 COMMITTED = (
     ("cartpole_small", ("cartpole_small/runs",), None),
@@ -33,6 +34,7 @@ COMMITTED = (
     ("atari_small", ("atari_small/runs",), "hns"),
     ("atari_base_choice", ("atari_base_choice/runs", "atari_beta_rr/runs"), "hns"),
     ("atari_pv", ("atari_pv/runs",), "hns"),
+    ("plugin_bases_small (drm)", ("plugin_bases_small/runs/*/drm-*",), None),
 )
 PREREGISTERED = "preregistered_cartpole_small"
 
@@ -54,6 +56,19 @@ def _cell(r) -> str:
     return f"{r.mean:+.3g} [{r.t_low:+.3g}, {r.t_high:+.3g}]"
 
 
+def committed_folders(root: Path, folders) -> list[Path]:
+    """The run folders an experiment's ``folders`` name under ``root``: each a path or a glob pattern
+    (``plugin_bases_small/runs/*/drm-*``: one base's runs on every CPU kind). Raises FileNotFoundError for
+    a pattern that matches nothing, so a moved folder cannot drop out of the table silently."""
+    paths = []
+    for folder in folders:
+        found = sorted(root.glob(folder))
+        if not found:
+            raise FileNotFoundError(f"no committed run folder matches {folder!r} under {root}")
+        paths += found
+    return paths
+
+
 def committed_comparisons(root: str | Path | None = None) -> pd.DataFrame:
     """Every committed experiment's DR2-vs-base comparisons (:func:`compare`'s columns plus ``experiment``,
     ``folder`` and ``pooled``: Atari experiments pool every game x seed pair in HNS), under ``root``
@@ -61,7 +76,7 @@ def committed_comparisons(root: str | Path | None = None) -> pd.DataFrame:
     root = Path(RESULTS_DIR if root is None else root)
     frames = []
     for name, folders, pool in COMMITTED:
-        scores = run_scores([root / f for f in folders])
+        scores = run_scores(committed_folders(root, folders))
         if pool == "hns":
             scores = pooled_hns(scores)
         frames.append(compare(scores, reps=2000).assign(experiment=name, folder=f"data/results/{folders[0].split('/')[0]}/",

@@ -116,7 +116,9 @@ from pathlib import Path
 
 for name in ('plastic', 'drm'):
     print(f'{name:>12}: {AGENTS[name].description}')
-PLUGIN_TASKS = {'drm': ['cartpole_swingup'], 'plastic': ['RoadRunner', 'KungFuMaster']}
+# plastic's second game was KungFuMaster until its base collapsed there on both seeds (SAM kills the encoder:
+# data/results/plugin_bases_small/plastic_diagnosis/); those runs stay committed and are read below too
+PLUGIN_TASKS = {'drm': ['cartpole_swingup'], 'plastic': ['RoadRunner', 'Frostbite']}
 if BUDGET == 'ci':  # one task each
     PLUGIN_TASKS = {agent: tasks[:1] for agent, tasks in PLUGIN_TASKS.items()}
 PLUGIN_SEEDS = [1, 2] if BUDGET == 'small' else seeds  # the plan's seeds at small
@@ -130,9 +132,10 @@ else:
                                  plugin_out, env_steps=steps) for agent, tasks in PLUGIN_TASKS.items()],
                        ignore_index=True)
 plugin = plugin[plugin['finished'].astype(bool)] if len(plugin) else plugin
-print(f'{plugin["run_dir"].nunique()} finished run(s) of the planned '
+planned = [task in PLUGIN_TASKS.get(agent, []) for agent, task in zip(plugin['agent'], plugin['task'])]
+print(f'{plugin.loc[planned, "run_dir"].nunique()} finished run(s) of the planned '
       f'{sum(len(t) for t in PLUGIN_TASKS.values()) * 2 * len(PLUGIN_SEEDS)} (2 variants, {len(PLUGIN_SEEDS)} seed(s)) '
-      f'at budget {BUDGET!r}')
+      f'at budget {BUDGET!r}, and {plugin.loc[[not p for p in planned], "run_dir"].nunique()} outside the plan')
 
 # %%
 from dr2_lite.evaluate import random_policy_returns

@@ -280,6 +280,18 @@ def test_the_readme_results_table_is_what_the_committed_runs_give():
     assert script.main(["--check"]) == 0, "README.md's results table is stale: python scripts/results_table.py"
 
 
+def test_committed_folders_expand_globs_and_a_pattern_matching_nothing_is_an_error(tmp_path):
+    write_run(tmp_path / "runs" / "cpu-a", "base", 1, 100.0, agent="drm")
+    write_run(tmp_path / "runs" / "cpu-b", "dr2", 1, 130.0, agent="drm")
+    write_run(tmp_path / "runs" / "cpu-b", "base", 1, 50.0, agent="plastic", task="RoadRunner")
+    found = committed.committed_folders(tmp_path, ("runs/*/drm-*",))
+    assert [p.relative_to(tmp_path).as_posix() for p in found] == ["runs/cpu-a/drm-base", "runs/cpu-b/drm-dr2"]
+    (row,) = compare.compare(compare.run_scores(found)).itertuples(index=False)
+    assert (row.agent, row.n, row.mean) == ("drm", 1, pytest.approx(30.0))  # paired across the two folders
+    with pytest.raises(FileNotFoundError, match="runs/\\*/svea-\\*"):
+        committed.committed_folders(tmp_path, ("runs/*/drm-*", "runs/*/svea-*"))
+
+
 def test_with_results_table_replaces_only_the_block():
     text = f"head\n{committed.TABLE_BEGIN}\nold\n{committed.TABLE_END}\ntail\n"
     assert committed.with_results_table(text, "| new |") == f"head\n{committed.TABLE_BEGIN}\n| new |\n{committed.TABLE_END}\ntail\n"
