@@ -51,10 +51,11 @@ ABLATIONS = {"nosam": "plastic, SAM off (rho 1e-9)", "rho001": "plastic, SAM rho
 BIN, LAST_AGENT_STEP = 2500, 10_000
 DRQ_KFM = ROOT / "data/results/atari_base_choice/runs/drq_eps-base/KungFuMaster"
 #: The studies by game: committed arms (label -> a run folder or a glob under ``plugin_bases_small``), the
-#: ablations under ``runs/`` (name -> label), the agent steps read, which evaluation, the outputs' suffix.
+#: ablations under ``runs/`` (name -> label), the agent steps read, which evaluation, the outputs' suffix, the
+#: seeds read and the reading's scope.
 STUDIES = {
     "RoadRunner": dict(committed=COMMITTED, ablations=ABLATIONS, last_agent_step=LAST_AGENT_STEP, evaluation="first",
-                       suffix="", title="RoadRunner seed 1: plastic's SAM, one change at a time"),
+                       suffix="", seeds="seed 1", scope="One seed", title="RoadRunner seed 1: plastic's SAM, one change at a time"),
     "KungFuMaster": dict(
         committed={"drq_eps seed 1 (the parent)": DRQ_KFM / "seed1", "drq_eps seed 2": DRQ_KFM / "seed2",
                    "plastic seed 1 (grid)": "runs/*/plastic-base/KungFuMaster/seed1",
@@ -62,6 +63,7 @@ STUDIES = {
         ablations={"kfm_noreset": "plastic seed 1, no head reset", "kfm_samoff": "plastic seed 1, SAM off (rho 1e-9)",
                    "kfm_modelnorm": "plastic seed 1, PLASTIC's SAM (sam_norm model, rho 0.1)"},
         last_agent_step=25_000, evaluation="last", suffix="_kungfumaster",
+        seeds="seeds 1-2", scope="One or two seeds",
         title="KungFuMaster: plastic (rho 0.01) beside drq_eps, one change at a time"),
 }
 
@@ -70,7 +72,7 @@ def arms(study: dict) -> dict[str, Path]:
     """Label -> run folder, the committed runs first (those finished), then the ablations that are in."""
     found = {}
     for label, where in study["committed"].items():
-        runs = sorted((OUT.parent).glob(where)) if isinstance(where, str) else [where]
+        runs = sorted(OUT.parent.glob(where)) if isinstance(where, str) else [where]
         found.update({label: run for run in runs if run_finished(run)})
     found.update({label: OUT / "runs" / name for name, label in study["ablations"].items()
                   if run_finished(OUT / "runs" / name)})
@@ -82,8 +84,7 @@ def reading(runs: dict[str, Path], game: str = "RoadRunner") -> list[str]:
     last = study["last_agent_step"]
     head = ("arm | " + " | ".join(f"return/life {a / 1000:g}-{(a + BIN) / 1000:g}k" for a in range(0, last, BIN))
             + " | q_mean | greedy evaluation | CPU")
-    seeds = "seed 1" if game == "RoadRunner" else "seeds 1-2"
-    lines = [f"plastic diagnosis, {game} {seeds}, first {last} agent steps; training return per life "
+    lines = [f"plastic diagnosis, {game} {study['seeds']}, first {last} agent steps; training return per life "
              f"(mean over the bin's lives), q_mean over the last bin, greedy evaluation ({study['evaluation']})", head]
     for label, run in runs.items():
         train = read_csv(run / "train.csv")
@@ -99,7 +100,7 @@ def reading(runs: dict[str, Path], game: str = "RoadRunner") -> list[str]:
     missing = [label for label in [*study["committed"], *study["ablations"].values()] if label not in runs]
     if missing:
         lines.append("not in yet: " + ", ".join(missing))
-    lines.append(f"{'One seed' if game == 'RoadRunner' else 'One or two seeds'} on one game: a diagnosis of what "
+    lines.append(f"{study['scope']} on one game: a diagnosis of what "
                  "stalls learning, not a comparison of methods.")
     return lines
 
