@@ -120,6 +120,25 @@ def collect_observations(agent, env, n: int, seed: int = 0) -> np.ndarray:
     return np.stack(frames)
 
 
+def fill_replay(agent, env, replay, steps: int, rng: np.random.Generator, eps: float = 1.0) -> None:
+    """Play ``steps`` agent steps of ``env`` into ``replay`` (episodes started and ended as the training loop
+    does): each action uniform-random (``env.random_action(rng)``) with probability ``eps``, else ``agent``'s
+    greedy one. ``eps=1`` (the default) is the training loop's random warm-up and never calls ``agent``."""
+    from .envs import FrameStack
+
+    stack, obs = FrameStack(env.frame_stack), None
+    for _ in range(steps):
+        if obs is None:
+            frame, _ = env.reset()
+            obs = stack.reset(frame)
+            replay.start_episode(frame)
+        explore = eps >= 1 or rng.random() < eps
+        action = env.random_action(rng) if explore else agent.act(obs, deterministic=True)
+        frame, reward, terminated, truncated, _ = env.step(action)
+        replay.add(action, reward, frame, terminal=terminated, episode_end=terminated or truncated)
+        obs = None if terminated or truncated else stack.push(frame)
+
+
 def q_spread(q) -> dict:
     """How much action values ``q: (N states, A actions)`` depend on the state and on the action.
 

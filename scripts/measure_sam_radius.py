@@ -23,22 +23,10 @@ import torch
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from dr2_lite.envs import FrameStack, make_env  # noqa: E402
+from dr2_lite.analysis import fill_replay  # noqa: E402
+from dr2_lite.envs import make_env  # noqa: E402
 from dr2_lite.loop import make_replay  # noqa: E402
 from dr2_lite.run_reader import load_run_agent  # noqa: E402
-
-
-def fill(agent, env, replay, steps: int, rng: np.random.Generator) -> None:
-    stack, obs = FrameStack(env.frame_stack), None
-    for _ in range(steps):
-        if obs is None:
-            frame, _ = env.reset()
-            obs = stack.reset(frame)
-            replay.start_episode(frame)
-        action = env.random_action(rng) if rng.random() < 0.1 else agent.act(obs, deterministic=True)
-        frame, reward, terminated, truncated, _ = env.step(action)
-        replay.add(action, reward, frame, terminal=terminated, episode_end=terminated or truncated)
-        obs = None if terminated or truncated else stack.push(frame)
 
 
 def main(argv=None) -> None:
@@ -52,7 +40,7 @@ def main(argv=None) -> None:
     cfg = agent.train_config
     env = make_env(cfg.task, seed=cfg.seed + 1000)
     replay = make_replay(env, agent, args.steps + 10, total_agent_steps=args.steps, seed=0)
-    fill(agent, env, replay, args.steps, np.random.default_rng(0))
+    fill_replay(agent, env, replay, args.steps, np.random.default_rng(0), eps=0.1)
     shares = []
 
     def measure(loss, objective, logs):  # in place of the agent's theta step: gradients only, no step

@@ -179,3 +179,55 @@ def test_notebooks_read_the_committed_tables_only_where_they_would_compute_them_
     for kwargs in (dict(budget="ci"), dict(budget="small", train=True), dict(budget="small", seed=2)):
         assert notebook_table("masked_evaluation", **kwargs) is None
     assert notebook_table("no_such_table", "small") is None
+
+
+class _CountingEnv:
+    """Frames 0, 1, 2, ... (one channel, 1x1); an episode ends (terminated) every third step."""
+
+    frame_stack = 2
+
+    def __init__(self):
+        self.t = 0
+
+    def reset(self):
+        self.t += 1
+        return np.full((1, 1, 1), self.t, np.uint8), {}
+
+    def step(self, action):
+        self.t += 1
+        return np.full((1, 1, 1), self.t, np.uint8), 0.0, self.t % 3 == 0, False, {}
+
+    def random_action(self, rng):
+        return 7
+
+
+class _Recorder:
+    def __init__(self):
+        self.calls = []
+
+    def start_episode(self, frame):
+        self.calls.append(("start", int(frame[0, 0, 0])))
+
+    def add(self, action, reward, frame, terminal, episode_end):
+        self.calls.append(("add", action, int(frame[0, 0, 0]), terminal))
+
+
+class _GreedyAgent:
+    def __init__(self):
+        self.seen = []
+
+    def act(self, obs, deterministic):
+        assert deterministic
+        self.seen.append(obs[:, 0, 0].tolist())
+        return 1
+
+
+def test_fill_replay_plays_the_warm_up_without_the_agent_and_the_greedy_policy_with_it():
+    env, replay = _CountingEnv(), _Recorder()
+    analysis.fill_replay(None, env, replay, 4, np.random.default_rng(0))  # eps=1: the agent is never called
+    assert replay.calls == [("start", 1), ("add", 7, 2, False), ("add", 7, 3, True),
+                            ("start", 4), ("add", 7, 5, False), ("add", 7, 6, True)]
+    env, replay, agent = _CountingEnv(), _Recorder(), _GreedyAgent()
+    analysis.fill_replay(agent, env, replay, 3, np.random.default_rng(0), eps=0.0)
+    assert [c[1] for c in replay.calls if c[0] == "add"] == [1, 1, 1]
+    assert agent.seen == [[1, 1], [1, 2], [4, 4]]  # the stacked frames, reset repeating the first
