@@ -16,10 +16,12 @@ encoder's output (how far its batch mean dominates its spread). Arms: ``drq_eps`
 
 Part 2, over whole ``small`` runs, from their ``train.csv``: the logged mean ``|C_ij|`` of the RR loss's own
 ``C`` (online vs target projector), the RR term's gradient share at the representation (``grad_rr_share``; the
-relative beta aims at ``rr_share`` 0.03) and ``beta_rr`` where the run logged them, in bins of 5000 agent steps, medians: the committed
-``drq_eps`` + DR2 run of Frostbite seed 1 and the grid's ``plastic`` + DR2 runs. One game, one seed from
-scratch: a diagnosis of a mechanism, not a comparison of methods. Written to ``rr_saturation/reading.txt`` and
-``rr_saturation/offdiag.png`` under ``data/results/plugin_bases_small/``.
+relative beta aims at ``rr_share`` 0.03) and ``beta_rr`` where the run logged them; over each fifth of the
+run's agent steps, medians (``train.csv`` has one row per episode), with the share of rows whose ``grad_rr_share`` is over
+10x the aim and the largest ``beta_rr``. Runs: the committed ``drq_eps`` + DR2 run of Frostbite seed 1 and the
+grid's ``drm`` + DR2 and ``plastic`` + DR2 runs. One game, one seed from scratch: a diagnosis of a mechanism, not a comparison of
+methods. Written to ``rr_saturation/reading.txt`` and ``rr_saturation/offdiag.png`` under
+``data/results/plugin_bases_small/``.
 """
 from __future__ import annotations
 
@@ -35,6 +37,7 @@ sys.path.insert(0, str(ROOT))
 
 from dr2_lite.agents import agent_spec, make_agent  # noqa: E402
 from dr2_lite.analysis import fill_replay  # noqa: E402
+from dr2_lite.dr2_config import DR2Config  # noqa: E402
 from dr2_lite.envs import make_env  # noqa: E402
 from dr2_lite.loop import make_replay  # noqa: E402
 from dr2_lite.redundancy import cross_correlation, mean_abs_offdiag  # noqa: E402
@@ -48,9 +51,12 @@ ARMS = {"drq_eps + DR2": ("drq_eps", {}), "plastic + DR2": ("plastic", {}),
         "plastic + DR2, SAM off (rho 1e-9)": ("plastic", {"sam_rho": 1e-9})}
 #: label -> glob of train.csv files under data/results/ (part 2)
 RUNS = {"drq_eps + DR2": "atari_base_choice/runs/drq_eps-dr2/Frostbite/seed1/train.csv",
+        "drm + DR2": "plugin_bases_small/runs/*/drm-dr2/*/seed*/train.csv",
         "plastic + DR2": "plugin_bases_small/runs/*/plastic-dr2/*/seed*/train.csv"}
-RUN_BIN = 5000
-NAMES = {"rr_mean_abs_offdiag": "mean |C_ij|", "grad_rr_share": "grad_rr_share", "beta_rr": "beta_rr"}
+PARTS = 5  # part 2 reads each run in fifths of its agent steps
+RR_SHARE = DR2Config().rr_share
+NAMES = {"rr_mean_abs_offdiag": "mean |C_ij|", "grad_rr_share": "grad_rr_share", "beta_rr": "beta_rr",
+         "over": f"rows with grad_rr_share > {10 * RR_SHARE:g}", "beta_max": "beta_rr max"}
 
 
 def probe(agent, obs: torch.Tensor) -> dict:
@@ -89,12 +95,17 @@ def whole_runs() -> dict[str, list[str]]:
         for path in sorted((ROOT / "data" / "results").glob(pattern)):
             t = read_csv(path)
             t = t[t["updates"] > 0]
-            bins = t.groupby(t["agent_step"] // RUN_BIN)
+            last = int(t["agent_step"].max()) + 1
+            bins = t.groupby(t["agent_step"] * PARTS // last)
             cols = [c for c in ("rr_mean_abs_offdiag", "grad_rr_share", "beta_rr") if c in t]  # older runs: fewer
             med = bins[cols].median()
+            if "grad_rr_share" in t:  # how often RR's gradient is over 10x the share the relative beta aims at
+                med["over"] = bins["grad_rr_share"].apply(lambda s: float((s > 10 * RR_SHARE).mean()))
+                med["beta_max"] = bins["beta_rr"].max()
+            fmt = {c: ".5f" if c == "rr_mean_abs_offdiag" else ".3g" for c in med.columns}
             out[f"{label}, {t['task'].iloc[0]} seed {t['seed'].iloc[0]}"] = [
-                f"  {int(b) * RUN_BIN // 1000}-{(int(b) + 1) * RUN_BIN // 1000}k agent steps: "
-                + ", ".join(f"{NAMES[c]} {r[c]:.4g}" for c in cols) for b, r in med.iterrows()]
+                f"  agent steps {int(b) * last // PARTS}-{(int(b) + 1) * last // PARTS}: "
+                + ", ".join(f"{NAMES[c]} {r[c]:{fmt[c]}}" for c in med.columns) for b, r in med.iterrows()]
     return out
 
 
@@ -124,7 +135,8 @@ def main(argv=None) -> None:
     parser.add_argument("--every", type=int, default=50)
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    curves = {label: from_scratch(name, overrides, args.updates, args.every) for label, (name, overrides) in ARMS.items()}
+    curves = {label: from_scratch(name, overrides, args.updates, args.every)
+              for label, (name, overrides) in ARMS.items()}
     lines = [f"rr_saturation, part 1: {GAME} seed {SEED} from scratch, {WARMUP} random warm-up agent steps, "
              f"{args.updates} updates of batch {BATCH}; on one fixed batch: mean |C_ij| of C(z, z) uncentred "
              f"(the loss's) / centred, ||mean h|| / ||std h||; CPU {cpu_name()}"]
@@ -132,7 +144,7 @@ def main(argv=None) -> None:
         lines.append(label)
         lines += [f"  update {r['update']}: uncentred {r['offdiag']:.4f}, centred {r['offdiag_centred']:.4f}, "
                   f"mean/spread {r['mean_over_spread']:.2f}" for r in rows]
-    lines.append(f"part 2: whole small runs (train.csv), medians in bins of {RUN_BIN} agent steps")
+    lines.append(f"part 2: whole small runs (train.csv), medians over each fifth of the run's agent steps")
     for label, rows in whole_runs().items():
         lines += [label, *rows]
     lines.append("One game, one seed: a diagnosis of a mechanism, not a comparison of methods.")
