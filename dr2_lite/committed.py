@@ -35,16 +35,21 @@ COMMITTED = (
     ("atari_base_choice", ("atari_base_choice/runs", "atari_beta_rr/runs"), "hns"),
     ("atari_pv", ("atari_pv/runs",), "hns"),
     ("plugin_bases_small (drm)", ("plugin_bases_small/runs/*/drm-*",), None),
+    # the plan's two games; its KungFuMaster base runs (outside the plan, no DR2 arm) are not read
+    ("plugin_bases_small (plastic)", ("plugin_bases_small/runs/*/plastic-*/Frostbite",
+                                      "plugin_bases_small/runs/*/plastic-*/RoadRunner"), "hns"),
 )
 PREREGISTERED = "preregistered_cartpole_small"
 
 
 def pooled_hns(scores: pd.DataFrame) -> pd.DataFrame:
     """``scores`` with every Atari game x seed pair as one unit: ``score`` in HNS, ``task`` "N games (HNS)",
-    ``seed`` "Game:seed" (so pairs stay paired by game and seed)."""
+    ``seed`` "Game:seed" (so pairs stay paired by game and seed). N counts the games on which the base and
+    another variant share a seed: a game with base runs only adds no pair, so it is not counted."""
     from .results import normalized_score
 
-    games = sorted(set(scores["task"]))
+    paired = scores.groupby(["task", "seed"])["variant"].agg(lambda v: "base" in set(v) and len(set(v)) > 1)
+    games = sorted({task for task, _ in paired[paired].index})
     return scores.assign(score=normalized_score(scores["score"], scores["task"]),
                          seed=[f"{t}:{s}" for t, s in zip(scores["task"], scores["seed"])],
                          task=f"{len(games)} game{'s' * (len(games) != 1)} (HNS)")
