@@ -182,6 +182,28 @@ if pairs is None:
 print(f'{len(PLUGIN_SEEDS)} seed(s) per arm at {BUDGET!r}: with two, the interval is too wide to call a gain. '
       'The paper reports a gain on every base (Fig. 5).')
 
+# %% [markdown]
+# Is DR2's RR term doing anything on each base? Eq. (2) divides each dimension by its norm over the batch
+# without subtracting its mean, so when the representation's batch mean swamps its spread every `|C_ij|`
+# goes to 1. There the RR gradient vanishes (a cosine is flat at 1) and the term does nothing. The cell reads
+# each DR2 run's logged mean `|C_ij|` over the last fifth of its updates
+# (`data/results/plugin_bases_small/rr_saturation/` shows how SAM does this to `plastic`).
+
+# %%
+from dr2_lite.results import read_csv
+
+for run_dir in sorted(plugin.loc[plugin['variant'] == 'dr2', 'run_dir'].unique()) if len(plugin) else []:
+    train_log = read_csv(Path(run_dir) / 'train.csv')
+    train_log = train_log[train_log['updates'] > 0]
+    name = f"{train_log['agent'].iloc[0]} + DR2 on {train_log['task'].iloc[0]} seed {train_log['seed'].iloc[0]}" \
+        if len(train_log) else run_dir
+    if 'rr_mean_abs_offdiag' not in train_log or train_log.empty:
+        print(f'{name}: no update logged the RR loss (too short a run)')
+        continue
+    tail = train_log[train_log['agent_step'] >= 0.8 * train_log['agent_step'].max()]['rr_mean_abs_offdiag'].median()
+    print(f'{name}: mean |C_ij| {tail:.5f} over the last fifth: '
+          + ('saturated, so the RR term does nothing here' if tail > 0.99 else 'not saturated'))
+
 # %%
 if len(plugin):
     plugin['method'] = plugin['agent'] + '/' + plugin['variant']
