@@ -49,10 +49,13 @@ def pooled_hns(scores: pd.DataFrame) -> pd.DataFrame:
     from .results import normalized_score
 
     paired = scores.groupby(["task", "seed"])["variant"].agg(lambda v: "base" in set(v) and len(set(v)) > 1)
-    games = sorted({task for task, _ in paired[paired].index})
     return scores.assign(score=normalized_score(scores["score"], scores["task"]),
                          seed=[f"{t}:{s}" for t, s in zip(scores["task"], scores["seed"])],
-                         task=f"{len(games)} game{'s' * (len(games) != 1)} (HNS)")
+                         task=_games_label({task for task, _ in paired[paired].index}))
+
+
+def _games_label(games: set) -> str:
+    return f"{len(games)} game{'s' * (len(games) != 1)} (HNS)"
 
 
 def _cell(r) -> str:
@@ -84,8 +87,11 @@ def committed_comparisons(root: str | Path | None = None) -> pd.DataFrame:
         scores = run_scores(committed_folders(root, folders))
         if pool == "hns":
             scores = pooled_hns(scores)
-        frames.append(compare(scores, reps=2000).assign(experiment=name, folder=f"data/results/{folders[0].split('/')[0]}/",
-                                                         pooled=bool(pool)))
+        rows = compare(scores, reps=2000).assign(experiment=name, folder=f"data/results/{folders[0].split('/')[0]}/",
+                                                 pooled=bool(pool))
+        if pool == "hns":  # each comparison names the games its own pairs come from
+            rows["task"] = [_games_label({pair.split(":")[0] for pair in seeds.split()}) for seeds in rows["seeds"]]
+        frames.append(rows)
     return pd.concat(frames, ignore_index=True)
 
 

@@ -338,3 +338,13 @@ def test_pooled_hns_counts_only_the_games_that_add_a_pair(tmp_path):
     assert sorted(pooled["seed"]) == ["Frostbite:1", "Frostbite:1", "Frostbite:2", "KungFuMaster:1"]
     row = compare.compare(pooled, reps=100).iloc[0]
     assert (row["n"], row["seeds"]) == (1, "Frostbite:1")
+
+
+def test_each_pooled_comparison_names_the_games_of_its_own_pairs(tmp_path, monkeypatch):
+    for game in ("Frostbite", "RoadRunner"):
+        write_run(tmp_path / "runs", "base", 1, 500.0, agent="drq_eps", task=game)
+        write_run(tmp_path / "runs", "dr2", 1, 600.0, agent="drq_eps", task=game)
+    write_run(tmp_path / "other", "dr2", 1, 550.0, agent="drq_eps", task="Frostbite", dr2_args={"beta_rr": 0.01})
+    monkeypatch.setattr(committed, "COMMITTED", (("toy", ("runs", "other"), "hns"),))
+    rows = committed.committed_comparisons(tmp_path).set_index("other")["task"]
+    assert rows.to_dict() == {"drq_eps+dr2": "2 games (HNS)", "drq_eps+dr2[beta_rr=0.01]": "1 game (HNS)"}
