@@ -144,7 +144,7 @@ def main(argv=None) -> None:
         lines.append(label)
         lines += [f"  update {r['update']}: uncentred {r['offdiag']:.4f}, centred {r['offdiag_centred']:.4f}, "
                   f"mean/spread {r['mean_over_spread']:.2f}" for r in rows]
-    lines.append(f"part 2: whole small runs (train.csv), medians over each fifth of the run's agent steps")
+    lines.append("part 2: whole small runs (train.csv), medians over each fifth of the run's agent steps")
     for label, rows in whole_runs().items():
         lines += [label, *rows]
     lines.append("One game (part 1: one seed): a diagnosis of a mechanism, not a comparison of methods.")
