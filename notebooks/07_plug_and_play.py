@@ -186,7 +186,7 @@ print(f'{len(PLUGIN_SEEDS)} seed(s) per arm at {BUDGET!r}: with two, the interva
 # Is DR2's RR term doing anything on each base? Eq. (2) divides each dimension by its norm over the batch
 # without subtracting its mean, so when the representation's batch mean swamps its spread every `|C_ij|`
 # goes to 1. There the RR gradient vanishes (a cosine is flat at 1) and the term does nothing. The cell reads
-# each DR2 run's logged mean `|C_ij|` over the last fifth of its updates
+# each DR2 run's logged mean `|C_ij|` over the last fifth of its agent steps
 # (`data/results/plugin_bases_small/rr_saturation/` shows how SAM does this to `plastic`).
 
 # %%
