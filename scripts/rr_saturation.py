@@ -147,7 +147,7 @@ def main(argv=None) -> None:
     lines.append("part 2: whole small runs (train.csv), medians over each fifth of the run's agent steps")
     for label, rows in whole_runs().items():
         lines += [label, *rows]
-    lines.append("One game (part 1: one seed): a diagnosis of a mechanism, not a comparison of methods.")
+    lines.append("Part 1 one game and seed, part 2 the runs in: a diagnosis of a mechanism, not a comparison of methods.")
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "reading.txt").write_text("\n".join(lines) + "\n")
     plot(curves, OUT / "offdiag.png")
