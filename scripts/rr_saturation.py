@@ -17,10 +17,10 @@ encoder's output (how far its batch mean dominates its spread). Arms: ``drq_eps`
 Part 2, over whole ``small`` runs, from their ``train.csv``: the logged mean ``|C_ij|`` of the RR loss's own
 ``C`` (online vs target projector), the RR term's gradient share at the representation (``grad_rr_share``; the
 relative beta aims at ``rr_share`` 0.03) and ``beta_rr`` where the run logged them; over each fifth of the
-run's agent steps, medians (``train.csv`` has one row per episode), with the share of rows whose ``grad_rr_share`` is over
-10x the aim and the largest ``beta_rr``. Runs: the committed ``drq_eps`` + DR2 run of Frostbite seed 1 and the
-grid's ``drm`` + DR2 and ``plastic`` + DR2 runs. One game, one seed from scratch: a diagnosis of a mechanism, not a comparison of
-methods. Written to ``rr_saturation/reading.txt`` and ``rr_saturation/offdiag.png`` under
+run's agent steps, medians (``train.csv`` has one row per episode), with the share of rows whose
+``grad_rr_share`` is over 10x the aim and the largest ``beta_rr``. Runs: the committed ``drq_eps`` + DR2 run of
+Frostbite seed 1 and the grid's ``drm`` + DR2 and ``plastic`` + DR2 runs. Part 1 is one game and one seed from
+scratch: a diagnosis of a mechanism, not a comparison of methods. Written to ``rr_saturation/reading.txt`` and ``rr_saturation/offdiag.png`` under
 ``data/results/plugin_bases_small/``.
 """
 from __future__ import annotations
@@ -147,7 +147,8 @@ def main(argv=None) -> None:
     lines.append("part 2: whole small runs (train.csv), medians over each fifth of the run's agent steps")
     for label, rows in whole_runs().items():
         lines += [label, *rows]
-    lines.append("Part 1 one game and seed, part 2 the runs in: a diagnosis of a mechanism, not a comparison of methods.")
+    lines.append("Part 1 one game and seed, part 2 the runs in: a diagnosis of a mechanism, not a comparison of "
+                 "methods.")
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "reading.txt").write_text("\n".join(lines) + "\n")
     plot(curves, OUT / "offdiag.png")
