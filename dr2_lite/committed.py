@@ -42,19 +42,23 @@ COMMITTED = (
 PREREGISTERED = "preregistered_cartpole_small"
 
 
+#: The ``task`` of every pooled pair, so that :func:`compare` reads all of an experiment's games as one task.
+POOLED_TASK = "pooled (HNS)"
+
+
 def pooled_hns(scores: pd.DataFrame) -> pd.DataFrame:
-    """``scores`` with every Atari game x seed pair as one unit: ``score`` in HNS, ``task`` "N games (HNS)",
-    ``seed`` "Game:seed" (so pairs stay paired by game and seed). N counts the games on which the base and
-    another variant share a seed: a game with base runs only adds no pair, so it is not counted."""
+    """``scores`` with every Atari game x seed pair as one unit: ``score`` in HNS, ``task`` :data:`POOLED_TASK`,
+    ``seed`` "Game:seed" (so pairs stay paired by game and seed). :func:`games_label` names a comparison's games."""
     from .results import normalized_score
 
-    paired = scores.groupby(["task", "seed"])["variant"].agg(lambda v: "base" in set(v) and len(set(v)) > 1)
     return scores.assign(score=normalized_score(scores["score"], scores["task"]),
-                         seed=[f"{t}:{s}" for t, s in zip(scores["task"], scores["seed"])],
-                         task=_games_label({task for task, _ in paired[paired].index}))
+                         seed=[f"{t}:{s}" for t, s in zip(scores["task"], scores["seed"])], task=POOLED_TASK)
 
 
-def _games_label(games: set) -> str:
+def games_label(seeds: str) -> str:
+    """"N games (HNS)" for a pooled comparison's ``seeds`` ("Game:seed ..."): N counts the games its pairs come
+    from, so a game with base runs only, which adds no pair, is not counted."""
+    games = {pair.split(":")[0] for pair in seeds.split()}
     return f"{len(games)} game{'s' * (len(games) != 1)} (HNS)"
 
 
@@ -89,8 +93,8 @@ def committed_comparisons(root: str | Path | None = None) -> pd.DataFrame:
             scores = pooled_hns(scores)
         rows = compare(scores, reps=2000).assign(experiment=name, folder=f"data/results/{folders[0].split('/')[0]}/",
                                                  pooled=bool(pool))
-        if pool == "hns":  # each comparison names the games its own pairs come from
-            rows["task"] = [_games_label({pair.split(":")[0] for pair in seeds.split()}) for seeds in rows["seeds"]]
+        if pool == "hns":
+            rows["task"] = rows["seeds"].map(games_label)
         frames.append(rows)
     return pd.concat(frames, ignore_index=True)
 

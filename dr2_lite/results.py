@@ -346,6 +346,34 @@ def grad_share(run_dir: str | Path, train: pd.DataFrame | None = None) -> dict |
             "beta_median": float(rows["beta_rr"].astype(float).median())}
 
 
+#: A mean ``|C_ij|`` (i != j) over this means every dimension of the RR term's C points the same way over the
+#: batch: there the RR gradient vanishes (a cosine is flat at 1), so the term does nothing.
+SATURATED_OFFDIAG = 0.99
+
+
+def agent_step_parts(train: pd.DataFrame, parts: int = 5) -> pd.Series:
+    """Each row's part (0 to ``parts - 1``) of a run's agent steps: ``agent_step * parts // (last + 1)``, so
+    the parts split ``0..last`` (the last row's ``agent_step``) into ``parts`` equal ranges."""
+    return train["agent_step"] * parts // (int(train["agent_step"].max()) + 1)
+
+
+def rr_saturation(run_dir: str | Path, parts: int = 5, train: pd.DataFrame | None = None) -> pd.DataFrame | None:
+    """Whether a DR2 run's RR term was saturated, in ``parts`` parts of its agent steps (rows with
+    ``updates > 0`` of its ``train.csv``; :func:`agent_step_parts`): per part its ``first`` agent step, the
+    ``median`` of the logged ``rr_mean_abs_offdiag`` and ``saturated`` (that median over
+    :data:`SATURATED_OFFDIAG`). None for a run that logged no RR loss (a base run, too short a run)."""
+    train = read_csv(Path(run_dir) / "train.csv") if train is None else train
+    if "rr_mean_abs_offdiag" not in train.columns:
+        return None
+    train = train[train["updates"] > 0]
+    if train.empty:
+        return None
+    part = agent_step_parts(train, parts)
+    out = pd.DataFrame({"first": train["agent_step"].groupby(part).min(),
+                        "median": train["rr_mean_abs_offdiag"].astype(float).groupby(part).median()})
+    return out.assign(saturated=out["median"] > SATURATED_OFFDIAG)
+
+
 def one_significant_figure(x: float) -> float:
     """``x`` rounded to one significant figure (0.0437 -> 0.04, 1.6 -> 2.0): how the relative beta's
     ``rr_share`` is set from a calibration median (``data/results/relative_beta_small/README.md``)."""

@@ -190,19 +190,22 @@ print(f'{len(PLUGIN_SEEDS)} seed(s) per arm at {BUDGET!r}: with two, the interva
 # (`data/results/plugin_bases_small/rr_saturation/` shows how SAM does this to `plastic`).
 
 # %%
-from dr2_lite.results import read_csv
+from dr2_lite.results import SATURATED_OFFDIAG, read_csv, rr_saturation
 
 for run_dir in sorted(plugin.loc[plugin['variant'] == 'dr2', 'run_dir'].unique()) if len(plugin) else []:
     train_log = read_csv(Path(run_dir) / 'train.csv')
-    train_log = train_log[train_log['updates'] > 0]
-    name = f"{train_log['agent'].iloc[0]} + DR2 on {train_log['task'].iloc[0]} seed {train_log['seed'].iloc[0]}" \
-        if len(train_log) else run_dir
-    if 'rr_mean_abs_offdiag' not in train_log or train_log.empty:
-        print(f'{name}: no update logged the RR loss (too short a run)')
+    parts = rr_saturation(run_dir, train=train_log)
+    if parts is None:
+        print(f'{run_dir}: no update logged the RR loss (too short a run)')
         continue
-    tail = train_log[train_log['agent_step'] >= 0.8 * train_log['agent_step'].max()]['rr_mean_abs_offdiag'].median()
-    print(f'{name}: mean |C_ij| {tail:.5f} over the last fifth: '
-          + ('saturated, so the RR term does nothing here' if tail > 0.99 else 'not saturated'))
+    last = parts.iloc[-1]
+    # by hand: the median over the updated rows from the last part's first agent step on
+    updated = train_log[train_log['updates'] > 0]
+    assert last['median'] == updated.loc[updated['agent_step'] >= last['first'], 'rr_mean_abs_offdiag'].median()
+    name = f"{updated['agent'].iloc[0]} + DR2 on {updated['task'].iloc[0]} seed {updated['seed'].iloc[0]}"
+    print(f"{name}: mean |C_ij| {last['median']:.5f} over the last fifth of its agent steps: "
+          + (f'saturated (over {SATURATED_OFFDIAG}), so the RR term does nothing here' if last['saturated']
+             else 'not saturated'))
 
 # %%
 if len(plugin):

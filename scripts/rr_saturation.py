@@ -41,7 +41,7 @@ from dr2_lite.dr2_config import DR2Config  # noqa: E402
 from dr2_lite.envs import make_env  # noqa: E402
 from dr2_lite.loop import make_replay  # noqa: E402
 from dr2_lite.redundancy import cross_correlation, mean_abs_offdiag  # noqa: E402
-from dr2_lite.results import read_csv  # noqa: E402
+from dr2_lite.results import agent_step_parts, read_csv  # noqa: E402
 from dr2_lite.runfolder import cpu_name  # noqa: E402
 
 OUT = ROOT / "data" / "results" / "plugin_bases_small" / "rr_saturation"
@@ -96,7 +96,7 @@ def whole_runs() -> dict[str, list[str]]:
             t = read_csv(path)
             t = t[t["updates"] > 0]
             last = int(t["agent_step"].max()) + 1
-            bins = t.groupby(t["agent_step"] * PARTS // last)
+            bins = t.groupby(agent_step_parts(t, PARTS))
             cols = [c for c in ("rr_mean_abs_offdiag", "grad_rr_share", "beta_rr") if c in t]  # older runs: fewer
             med = bins[cols].median()
             if "grad_rr_share" in t:  # how often RR's gradient is over 10x the share the relative beta aims at

@@ -328,16 +328,17 @@ def test_the_preregistered_row_shows_no_number_until_the_runs_match_the_plan(tmp
     assert "3 of 3 pairs in" in committed.preregistered_row(folder / "plan.json")
 
 
-def test_pooled_hns_counts_only_the_games_that_add_a_pair(tmp_path):
-    write_run(tmp_path, "base", 1, 500.0, agent="plastic", task="Frostbite")
-    write_run(tmp_path, "dr2", 1, 100.0, agent="plastic", task="Frostbite")
-    write_run(tmp_path, "base", 2, 400.0, agent="plastic", task="Frostbite")  # no DR2 arm on seed 2
-    write_run(tmp_path, "base", 1, 0.0, agent="plastic", task="KungFuMaster")  # base only: no pair
-    pooled = committed.pooled_hns(compare.run_scores([tmp_path]))
-    assert set(pooled["task"]) == {"1 game (HNS)"}
+def test_pooled_hns_counts_only_the_games_that_add_a_pair(tmp_path, monkeypatch):
+    write_run(tmp_path / "runs", "base", 1, 500.0, agent="plastic", task="Frostbite")
+    write_run(tmp_path / "runs", "dr2", 1, 100.0, agent="plastic", task="Frostbite")
+    write_run(tmp_path / "runs", "base", 2, 400.0, agent="plastic", task="Frostbite")  # no DR2 arm on seed 2
+    write_run(tmp_path / "runs", "base", 1, 0.0, agent="plastic", task="KungFuMaster")  # base only: no pair
+    pooled = committed.pooled_hns(compare.run_scores([tmp_path / "runs"]))
+    assert set(pooled["task"]) == {committed.POOLED_TASK}
     assert sorted(pooled["seed"]) == ["Frostbite:1", "Frostbite:1", "Frostbite:2", "KungFuMaster:1"]
-    row = compare.compare(pooled, reps=100).iloc[0]
-    assert (row["n"], row["seeds"]) == (1, "Frostbite:1")
+    monkeypatch.setattr(committed, "COMMITTED", (("toy", ("runs",), "hns"),))
+    row = committed.committed_comparisons(tmp_path).iloc[0]
+    assert (row["n"], row["seeds"], row["task"]) == (1, "Frostbite:1", "1 game (HNS)")
 
 
 def test_each_pooled_comparison_names_the_games_of_its_own_pairs(tmp_path, monkeypatch):

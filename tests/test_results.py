@@ -320,3 +320,18 @@ def test_grad_share_reads_the_rows_with_updates_and_rounds_to_one_figure(tmp_pat
         results.one_significant_figure(0.0)
     pd.DataFrame({"env_step": [1000], "rl_loss": [1.0]}).to_csv(run / "train.csv", index=False)
     assert results.grad_share(run) is None  # a base run logs no share
+
+
+def test_rr_saturation_reads_the_updated_rows_in_parts_of_the_agent_steps(tmp_path):
+    run = write_run(tmp_path / "plastic-dr2/Frostbite/seed1", variant="dr2")
+    # agent steps 0..9 in 5 parts of 2 steps; the first row had no update, so its 0.5 is not read
+    pd.DataFrame({"agent_step": list(range(10)), "updates": [0] + [1] * 9,
+                  "rr_mean_abs_offdiag": [0.5, 0.6, 0.7, 0.8, 0.995, 0.999, 1.0, 0.2, 0.3, 0.4]}).to_csv(
+        run / "train.csv", index=False)
+    parts = results.rr_saturation(run)
+    assert parts["first"].tolist() == [1, 2, 4, 6, 8]
+    assert parts["median"].tolist() == pytest.approx([0.6, 0.75, 0.997, 0.6, 0.35])
+    assert parts["saturated"].tolist() == [False, False, True, False, False]
+    assert results.rr_saturation(run, parts=2)["median"].tolist() == pytest.approx([0.75, 0.4])
+    pd.DataFrame({"agent_step": [5], "updates": [1], "rl_loss": [1.0]}).to_csv(run / "train.csv", index=False)
+    assert results.rr_saturation(run) is None  # a base run logs no RR loss
