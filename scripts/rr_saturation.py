@@ -19,7 +19,8 @@ Part 2, over whole ``small`` runs, from their ``train.csv``: the logged mean ``|
 relative beta aims at ``rr_share`` 0.03) and ``beta_rr`` where the run logged them; over each fifth of the
 run's agent steps, medians (``train.csv`` has one row per episode), with the share of rows whose
 ``grad_rr_share`` is over 10x the aim and the largest ``beta_rr``. Runs: the committed ``drq_eps`` + DR2 run of
-Frostbite seed 1 and the grid's ``drm`` + DR2 and ``plastic`` + DR2 runs. Part 1 is one game and one seed from
+Frostbite seed 1, the grid's ``drm`` + DR2 and ``plastic`` + DR2 runs, and the diagnosis runs of ``plastic``
++ DR2 with the loss's C centred (``--dr2-set center=true``, ``rr_saturation/runs/``). Part 1 is one game and one seed from
 scratch: a diagnosis of a mechanism, not a comparison of methods. Written to ``rr_saturation/reading.txt``
 and ``rr_saturation/offdiag.png`` under ``data/results/plugin_bases_small/``.
 """
@@ -52,7 +53,9 @@ ARMS = {"drq_eps + DR2": ("drq_eps", {}), "plastic + DR2": ("plastic", {}),
 #: label -> glob of train.csv files under data/results/ (part 2)
 RUNS = {"drq_eps + DR2": "atari_base_choice/runs/drq_eps-dr2/Frostbite/seed1/train.csv",
         "drm + DR2": "plugin_bases_small/runs/*/drm-dr2/*/seed*/train.csv",
-        "plastic + DR2": "plugin_bases_small/runs/*/plastic-dr2/*/seed*/train.csv"}
+        "plastic + DR2": "plugin_bases_small/runs/*/plastic-dr2/*/seed*/train.csv",
+        # a diagnosis outside the grid's plan: the loss's C centred (--dr2-set center=true), so it logs the centred C
+        "plastic + DR2, centred C": "plugin_bases_small/rr_saturation/runs/*/plastic-dr2/*/seed*/train.csv"}
 PARTS = 5  # part 2 reads each run in fifths of its agent steps
 RR_SHARE = DR2Config().rr_share
 NAMES = {"rr_mean_abs_offdiag": "mean |C_ij|", "grad_rr_share": "grad_rr_share", "beta_rr": "beta_rr",
