@@ -19,10 +19,10 @@ Part 2, over whole ``small`` runs, from their ``train.csv``: the logged mean ``|
 relative beta aims at ``rr_share`` 0.03) and ``beta_rr`` where the run logged them; over each fifth of the
 run's agent steps, medians (``train.csv`` has one row per episode), with the share of rows whose
 ``grad_rr_share`` is over 10x the aim and the largest ``beta_rr``. Runs: the committed ``drq_eps`` + DR2 run of
-Frostbite seed 1, the grid's ``drm`` + DR2 and ``plastic`` + DR2 runs, and the diagnosis runs of ``plastic``
-+ DR2 with the loss's C centred (``--dr2-set center=true``, ``rr_saturation/runs/``). Part 1 is one game and one seed from
-scratch: a diagnosis of a mechanism, not a comparison of methods. Written to ``rr_saturation/reading.txt``
-and ``rr_saturation/offdiag.png`` under ``data/results/plugin_bases_small/``.
+Frostbite seed 1, the grid's ``drm`` + DR2 and ``plastic`` + DR2 runs, and the diagnosis runs of ``plastic`` +
+DR2 with the loss's C centred (``--dr2-set center=true``, ``rr_saturation/runs/``). Part 1 is one game and one
+seed from scratch: a diagnosis of a mechanism, not a comparison of methods. Written to
+``rr_saturation/reading.txt`` and ``rr_saturation/offdiag.png`` under ``data/results/plugin_bases_small/``.
 """
 from __future__ import annotations
 
